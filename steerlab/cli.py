@@ -1,0 +1,94 @@
+"""The ``steerlab`` command: the tour, data collection, labelling, training and benchmarks.
+
+Every subcommand takes ``--json`` and then prints a one-line JSON summary as its last line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from steerlab import runtime  # noqa: F401  (sets MUJOCO_GL before mujoco loads)
+
+
+def _emit(summary: dict, as_json: bool) -> None:
+    if as_json:
+        print(json.dumps(summary, sort_keys=True))
+    else:
+        for key, value in summary.items():
+            print(f"{key:>28}: {value}")
+
+
+def cmd_collect(args) -> dict:
+    from steerlab.data import collect
+
+    return collect(args.out, episodes=args.episodes, workers=args.workers, families=args.families, seed=args.seed)
+
+
+def cmd_bench(args) -> dict:
+    if args.what == "env":
+        from steerlab.sim import bench_env
+
+        return bench_env(seconds=args.seconds)
+    raise SystemExit(f"steerlab bench: unknown target {args.what!r}")
+
+
+def cmd_tour(args) -> dict:
+    """Run every stage once, small: scene, demonstrations, and what later stages add."""
+    from steerlab.data import collect
+
+    out = Path(args.out)
+    summary: dict = {}
+    t0 = time.perf_counter()
+    print("== 1/1 collecting scripted demonstrations", flush=True)
+    data = collect(out / "data", episodes=args.episodes, workers=args.workers, seed=args.seed)
+    summary["collect"] = data
+    summary["seconds"] = round(time.perf_counter() - t0, 1)
+    return summary
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="steerlab", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    def add(name, func, help):
+        p = sub.add_parser(name, help=help)
+        p.add_argument("--json", action="store_true", help="print a one-line JSON summary last")
+        p.set_defaults(func=func)
+        return p
+
+    p = add("tour", cmd_tour, "run every stage once, small (the main job)")
+    p.add_argument("--out", default="runs/tour", help="folder for everything the tour writes")
+    p.add_argument("--episodes", type=int, default=16)
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--seed", type=int, default=0)
+
+    p = add("collect", cmd_collect, "collect scripted demonstrations")
+    p.add_argument("--episodes", type=int, default=64)
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--out", required=True)
+    p.add_argument("--families", nargs="+", default=None, help="task families (default: the in-distribution ones)")
+    p.add_argument("--seed", type=int, default=0)
+
+    p = add("bench", cmd_bench, "speed measurements (ours vs the raw ceiling, side by side)")
+    p.add_argument("what", choices=["env"])
+    p.add_argument("--seconds", type=float, default=3.0)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        summary = args.func(args)
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"steerlab {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    _emit(summary, args.json)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,244 @@
+"""Training frames: (image_t, one command drawn from t's segment pool, action bins_t), in memory.
+
+A dataset folder holds ``episode_*.npz`` files (`steerlab.data`) and, for steerable
+training, ``labels.json`` from the command pipeline: per episode a list of segments
+``{"subtask", "start", "end", "commands", ...}`` covering action steps ``[start, end)``.
+A frame's pool is its segment's commands together with the task instruction and the
+subtask label (the paper's recipe); a step outside every segment falls back to the task
+instruction. The baseline uses the task instruction only. Every time a frame is drawn it
+gets a fresh, uniformly chosen command from its pool.
+
+Frames are resized once and kept as uint8 tensors; a batch is gathered, augmented
+(random resized crop, colour jitter) and tokenised with a few vectorised tensor ops, so
+the model, not the data pipeline, sets the training speed.
+
+Taught in notebook 03_training_a_steerable_policy.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch.utils.data import Dataset
+
+from ..data import Episode
+from .model import prepare_images
+from .tokens import ActionTokenizer, CommandTokenizer, normalize_command
+
+LABELS_FILE = "labels.json"
+LABELS_FORMAT_VERSION = 1
+
+
+class LabelsError(ValueError):
+    """``labels.json`` is missing, malformed or disagrees with the episodes; names file and field."""
+
+
+def load_labels(folder: str | os.PathLike) -> dict[str, list[dict]]:
+    """``{episode_name: [segment, ...]}`` from ``folder/labels.json``, structurally checked."""
+    path = Path(folder) / LABELS_FILE
+    if not path.exists():
+        raise LabelsError(f"labels file {str(path)!r} does not exist (steerable training needs command pools)")
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise LabelsError(f"labels file {str(path)!r} is unreadable: {exc}") from exc
+    if not isinstance(data, dict) or data.get("format_version") != LABELS_FORMAT_VERSION:
+        version = data.get("format_version") if isinstance(data, dict) else None
+        raise LabelsError(f"labels file {str(path)!r}: format_version {version!r}, expected {LABELS_FORMAT_VERSION}")
+    episodes = data.get("episodes")
+    if not isinstance(episodes, dict):
+        raise LabelsError(f"labels file {str(path)!r}: 'episodes' must be an object")
+    for name, segments in episodes.items():
+        if not isinstance(segments, list):
+            raise LabelsError(f"labels file {str(path)!r}: episode {name!r} must map to a list of segments")
+        for k, seg in enumerate(segments):
+            where = f"labels file {str(path)!r}: episode {name!r} segment {k}"
+            if not isinstance(seg, dict):
+                raise LabelsError(f"{where} is not an object")
+            for key, kind in (("subtask", str), ("start", int), ("end", int), ("commands", list)):
+                if not isinstance(seg.get(key), kind):
+                    raise LabelsError(f"{where}: field {key!r} is missing or not a {kind.__name__}")
+            if not all(isinstance(c, str) and c.strip() for c in seg["commands"]):
+                raise LabelsError(f"{where}: 'commands' must be non-empty strings")
+            if not 0 <= seg["start"] < seg["end"]:
+                raise LabelsError(f"{where}: want 0 <= start < end, got [{seg['start']}, {seg['end']})")
+    return episodes
+
+
+def _dedupe(texts: list[str]) -> list[str]:
+    seen, out = set(), []
+    for t in texts:
+        key = normalize_command(t)
+        if key not in seen:
+            seen.add(key)
+            out.append(t)
+    return out
+
+
+def frame_pools(episode: Episode, segments: list[dict] | None) -> tuple[list[list[str]], np.ndarray]:
+    """Command pools of one episode and the pool index of each action step ``(T,)``.
+
+    ``segments=None`` means the baseline: one pool holding the task instruction.
+    Raises `LabelsError` if segments overlap or run past the episode's end.
+    """
+    T, task = episode.num_steps, episode.instruction
+    pools, pool_of_step = [[task]], np.zeros(T, dtype=np.int64)
+    if segments is None:
+        return pools, pool_of_step
+    covered = np.zeros(T, dtype=bool)
+    for k, seg in enumerate(segments):
+        start, end = seg["start"], seg["end"]
+        if end > T:
+            raise LabelsError(f"labels for episode {episode.name!r}: segment {k} ends at {end} > {T} actions")
+        if covered[start:end].any():
+            raise LabelsError(f"labels for episode {episode.name!r}: segment {k} [{start}, {end}) overlaps another")
+        covered[start:end] = True
+        pools.append(_dedupe([task, seg["subtask"], *seg["commands"]]))
+        pool_of_step[start:end] = len(pools) - 1
+    return pools, pool_of_step
+
+
+@dataclass
+class FrameTable:
+    """Untokenised frames of some episodes.
+
+    images (N, 3, S, S) uint8; states (N, 7) and actions (N, 7) float32; pool_of_frame
+    (N,) index into ``pools``; episode_of_frame (N,) index into ``episode_names``.
+    """
+
+    images: torch.Tensor
+    states: np.ndarray
+    actions: np.ndarray
+    pool_of_frame: np.ndarray
+    pools: list[list[str]]
+    episode_of_frame: np.ndarray
+    episode_names: list[str]
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+    def texts(self) -> list[str]:
+        """Every distinct command of every pool (for building a vocabulary)."""
+        return sorted({t for pool in self.pools for t in pool})
+
+
+def collect_frames(
+    episodes: list[Episode], labels: dict[str, list[dict]] | None, image_size: int
+) -> FrameTable:
+    """Gather the frames of ``episodes``; ``labels=None`` gives the task-only baseline."""
+    if not episodes:
+        raise ValueError("collect_frames: no episodes given")
+    images, states, actions, pool_idx, ep_idx, pools = [], [], [], [], [], []
+    for e, ep in enumerate(episodes):
+        if labels is not None and ep.name not in labels:
+            raise LabelsError(f"labels.json has no entry for episode {ep.name!r}")
+        ep_pools, pool_of_step = frame_pools(ep, None if labels is None else labels[ep.name])
+        T = ep.num_steps
+        images.append(prepare_images(ep["images"][:T], image_size))
+        states.append(np.asarray(ep["states"][:T], dtype=np.float32))
+        actions.append(np.asarray(ep["actions"], dtype=np.float32))
+        pool_idx.append(pool_of_step + len(pools))
+        ep_idx.append(np.full(T, e, dtype=np.int64))
+        pools.extend(ep_pools)
+    return FrameTable(
+        images=torch.cat(images),
+        states=np.concatenate(states),
+        actions=np.concatenate(actions),
+        pool_of_frame=np.concatenate(pool_idx),
+        pools=pools,
+        episode_of_frame=np.concatenate(ep_idx),
+        episode_names=[ep.name for ep in episodes],
+    )
+
+
+@dataclass
+class Augment:
+    """Batched image augmentation.
+
+    crop_scale: smallest crop area (fraction of the image) of the random resized crop;
+    the crop is square, placed uniformly inside the image and resized back.
+    brightness, contrast, saturation: jitter strength d, factors drawn from [1 - d, 1 + d].
+    """
+
+    crop_scale: float = 0.9
+    brightness: float = 0.2
+    contrast: float = 0.2
+    saturation: float = 0.2
+
+    def __call__(self, images: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+        """``(B, 3, S, S)`` uint8 -> augmented ``(B, 3, S, S)`` float in [0, 1]."""
+        x = images.float() / 255.0
+        B = x.shape[0]
+
+        def uniform(low: float, high: float) -> torch.Tensor:
+            return low + (high - low) * torch.rand(B, generator=generator)
+
+        side = uniform(self.crop_scale**0.5, 1.0)
+        tx, ty = (1 - side) * uniform(-1, 1), (1 - side) * uniform(-1, 1)
+        theta = torch.zeros(B, 2, 3)
+        theta[:, 0, 0], theta[:, 1, 1], theta[:, 0, 2], theta[:, 1, 2] = side, side, tx, ty
+        grid = F.affine_grid(theta, list(x.shape), align_corners=False)
+        x = F.grid_sample(x, grid, mode="bilinear", padding_mode="border", align_corners=False)
+        x = x * uniform(1 - self.brightness, 1 + self.brightness).view(B, 1, 1, 1)
+        gray = (0.299 * x[:, 0] + 0.587 * x[:, 1] + 0.114 * x[:, 2])[:, None]
+        mean = gray.mean((2, 3), keepdim=True)
+        x = (x - mean) * uniform(1 - self.contrast, 1 + self.contrast).view(B, 1, 1, 1) + mean
+        x = (x - gray) * uniform(1 - self.saturation, 1 + self.saturation).view(B, 1, 1, 1) + gray
+        return x.clamp_(0.0, 1.0)
+
+
+class FrameDataset(Dataset):
+    """Map-style dataset of tokenised frames with batched fetching (``__getitems__``).
+
+    A fetched batch is a dict: ``images (B, 3, S, S)`` float in [0, 1], ``tokens (B, L)``
+    int64, ``states (B, 7)`` float32, ``bins (B, 7)`` int64. ``seed`` drives the command
+    draws and the augmentation; ``augment=None`` serves the plain images.
+    """
+
+    def __init__(
+        self,
+        table: FrameTable,
+        command_tokenizer: CommandTokenizer,
+        action_tokenizer: ActionTokenizer,
+        seed: int,
+        augment: Augment | None = None,
+    ):
+        self.table = table
+        self.augment = augment
+        self.generator = torch.Generator().manual_seed(int(seed))
+        texts = [t for pool in table.pools for t in pool]
+        self.command_tokens = torch.as_tensor(command_tokenizer.encode_batch(texts))
+        sizes = np.array([len(pool) for pool in table.pools], dtype=np.int64)
+        starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+        self.pool_start = torch.as_tensor(starts[table.pool_of_frame])
+        self.pool_size = torch.as_tensor(sizes[table.pool_of_frame])
+        self.states = torch.as_tensor(table.states)
+        self.bins = torch.as_tensor(action_tokenizer.encode(table.actions))
+
+    def __len__(self) -> int:
+        return len(self.table)
+
+    def __getitems__(self, indices: list[int]) -> dict[str, torch.Tensor]:
+        idx = torch.as_tensor(indices, dtype=torch.long)
+        pick = (torch.rand(len(idx), generator=self.generator) * self.pool_size[idx]).long()
+        images = self.table.images[idx]
+        return {
+            "images": self.augment(images, self.generator) if self.augment else images.float() / 255.0,
+            "tokens": self.command_tokens[self.pool_start[idx] + pick],
+            "states": self.states[idx],
+            "bins": self.bins[idx],
+        }
+
+    def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
+        return {k: v[0] for k, v in self.__getitems__([index]).items()}
+
+
+def collate_batch(batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """DataLoader ``collate_fn`` for `FrameDataset`: its ``__getitems__`` already batched."""
+    return batch

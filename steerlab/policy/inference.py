@@ -1,0 +1,109 @@
+"""`Policy`: a trained network plus its tokenizers, acting on (camera image, command text).
+
+Every command first goes through the steering-command grammar (``steerlab.commands.parse``
+unless another ``parse`` callable is given), so unparseable text is rejected with the
+grammar's own error before it reaches the model. Actions are the greedy (arg-max) bins,
+decoded back to 7-D actions. The policy is stateless: each step depends only on its
+inputs.
+
+Taught in notebook 03_training_a_steerable_policy.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import numpy as np
+import torch
+
+from .model import SteerablePolicyNet, prepare_images
+from .tokens import ActionTokenizer, CommandTokenizer, normalize_command
+
+_CACHE_SIZE = 4096
+
+
+def _default_parse(text: str):
+    from ..commands import parse  # imported lazily: the grammar knows nothing of torch
+
+    return parse(text)
+
+
+class Policy:
+    """Act with a `SteerablePolicyNet`.
+
+    parse: callable raising on a bad command (default ``steerlab.commands.parse``).
+    device: torch device for the network ("cpu", "cuda", ...).
+    """
+
+    def __init__(
+        self,
+        model: SteerablePolicyNet,
+        command_tokenizer: CommandTokenizer,
+        action_tokenizer: ActionTokenizer,
+        parse: Callable[[str], object] | None = None,
+        device: str | torch.device = "cpu",
+    ):
+        self.device = torch.device(device)
+        self.model = model.to(self.device).eval()
+        self.command_tokenizer = command_tokenizer
+        self.action_tokenizer = action_tokenizer
+        self.parse = parse or _default_parse
+        self._tokens: dict[str, np.ndarray] = {}
+
+    @property
+    def image_size(self) -> int:
+        return self.model.cfg.image_size
+
+    @property
+    def uses_state(self) -> bool:
+        return self.model.cfg.use_state
+
+    def encode_command(self, command: str) -> np.ndarray:
+        """Parse (raising the grammar's error if it fails) and tokenise one command -> ``(L,)``."""
+        key = normalize_command(command)
+        ids = self._tokens.get(key)
+        if ids is None:
+            self.parse(key)
+            ids = self.command_tokenizer.encode(key)
+            if len(self._tokens) >= _CACHE_SIZE:
+                self._tokens.clear()
+            self._tokens[key] = ids
+        return ids
+
+    @torch.inference_mode()
+    def logits_batch(self, images: np.ndarray, commands: Sequence[str], states: np.ndarray | None = None) -> torch.Tensor:
+        """``(B, H, W, 3)`` uint8 images, B commands[, (B, 7) states] -> ``(B, 7, 256)`` logits."""
+        if isinstance(commands, str):
+            raise ValueError("commands must be a sequence of str, one per image; use act() for one")
+        x = prepare_images(images, self.image_size).to(self.device).float().div_(255.0)
+        if len(commands) != x.shape[0]:
+            raise ValueError(f"{x.shape[0]} images but {len(commands)} commands")
+        tokens = torch.as_tensor(np.stack([self.encode_command(c) for c in commands])).to(self.device)
+        s = None
+        if self.uses_state:
+            if states is None:
+                raise ValueError("this policy takes the 7-D state: pass state / states")
+            s = torch.as_tensor(np.asarray(states, dtype=np.float32).reshape(x.shape[0], 7)).to(self.device)
+        return self.model(x, tokens, s)
+
+    def act_batch(self, images: np.ndarray, commands: Sequence[str], states: np.ndarray | None = None) -> np.ndarray:
+        """Greedy actions ``(B, 7)`` float32 for a batch."""
+        bins = self.logits_batch(images, commands, states).argmax(-1).cpu().numpy()
+        return self.action_tokenizer.decode(bins)
+
+    def act(self, image: np.ndarray, command: str, state: np.ndarray | None = None) -> np.ndarray:
+        """Greedy action ``(7,)`` for one ``(H, W, 3)`` uint8 image and one command."""
+        image = np.asarray(image)
+        if image.ndim != 3:
+            raise ValueError(f"act: image must be (H, W, 3) uint8, got shape {image.shape}")
+        states = None if state is None else np.asarray(state, dtype=np.float32)[None]
+        return self.act_batch(image[None], [command], states)[0]
+
+    def probabilities(self, image: np.ndarray, command: str, state: np.ndarray | None = None) -> np.ndarray:
+        """Per-dimension bin probabilities ``(7, 256)`` for one image and command."""
+        states = None if state is None else np.asarray(state, dtype=np.float32)[None]
+        logits = self.logits_batch(np.asarray(image)[None], [command], states)[0]
+        return torch.softmax(logits.float(), -1).cpu().numpy()
+
+    def reset(self) -> None:
+        """Start a new episode. The policy is stateless, so there is nothing to clear."""

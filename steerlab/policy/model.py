@@ -1,0 +1,256 @@
+"""The tiny steerable policy network: a command-conditioned CNN predicting 7 x 256 action-bin logits.
+
+Architecture (``ModelConfig`` holds every size):
+
+* **Command encoder.** Token embeddings; coordinate tokens also get Fourier features of
+  their value and an x/y role embedding, so ``[144, 123]`` carries its numbers, not just
+  two arbitrary symbols. A small pre-norm transformer; masked mean pooling.
+* **Coordinate grounding.** Two CoordConv channels (pixel x, y in [-1, 1]) and two
+  *command-point* channels: every ``[x, y]`` in the command is drawn as a Gaussian bump at
+  its place in the image (one channel with all points, one weighted by their order so a
+  trace has a direction). Points and image pixels thus share one frame before any learning.
+* **Image encoder.** A strided CNN whose blocks are FiLM-modulated by the pooled command,
+  ending in a spatial softmax (expected x, y of ``keypoints`` feature maps) plus average
+  pooling.
+* **Head.** An MLP on [keypoints, pooled image, pooled command (, state)] -> ``(7, 256)``.
+
+The 7-D state is *not* fed by default (``use_state=False``), like the paper's policies:
+the gripper's pose is visible in the image, and state input lets behavioural cloning
+latch onto proprioception instead of the command and the scene. ``use_state=True``
+exists so the choice can be measured (see notebook 03).
+
+Taught in notebook 03_training_a_steerable_policy.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from .tokens import ACTION_DIM, COORD_OFFSET, NUM_BINS, NUM_COORDS
+
+
+@dataclass
+class ModelConfig:
+    """Sizes of `SteerablePolicyNet`.
+
+    vocab_size, max_len: from the `CommandTokenizer`.
+    image_size: square input side in pixels (images are resized to it).
+    text_dim, text_layers, text_heads: command transformer width, depth, heads.
+    channels: CNN widths; the first is a stride-2 5x5 stem, then 3x3 blocks whose
+        ``strides`` give their strides.
+    keypoints: spatial-softmax maps. hidden: head MLP width. dropout: in text and head.
+    max_points: command points drawn into the point channels (extra ones are ignored).
+    point_sigma: Gaussian radius of a drawn point in normalised image units ([-1, 1] wide).
+    use_state: feed the normalised 7-D state to the head.
+    """
+
+    vocab_size: int
+    max_len: int
+    image_size: int = 64
+    text_dim: int = 128
+    text_layers: int = 2
+    text_heads: int = 4
+    channels: tuple[int, ...] = (32, 32, 64, 64, 128)
+    strides: tuple[int, ...] = (1, 2, 1, 1)
+    keypoints: int = 32
+    hidden: int = 512
+    dropout: float = 0.1
+    max_points: int = 16
+    point_sigma: float = 0.06
+    use_state: bool = False
+
+    def __post_init__(self):
+        self.channels = tuple(int(c) for c in self.channels)
+        self.strides = tuple(int(s) for s in self.strides)
+        if len(self.strides) != len(self.channels) - 1:
+            raise ValueError(f"ModelConfig: {len(self.channels)} channels need {len(self.channels) - 1} strides")
+        if self.image_size < 16 or self.vocab_size <= COORD_OFFSET + NUM_COORDS - 1 or self.max_len < 1:
+            raise ValueError(f"ModelConfig: bad sizes image_size={self.image_size} vocab_size={self.vocab_size}")
+        if self.max_points < 1:
+            raise ValueError("ModelConfig: max_points must be >= 1")
+        if self.text_dim % self.text_heads:
+            raise ValueError("ModelConfig: text_dim must be divisible by text_heads")
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["channels"], d["strides"] = list(self.channels), list(self.strides)
+        return d
+
+
+def prepare_images(images: np.ndarray | torch.Tensor, size: int) -> torch.Tensor:
+    """``(H, W, 3)`` or ``(N, H, W, 3)`` uint8 RGB -> ``(N, 3, size, size)`` uint8, antialiased resize.
+
+    Training frames and `Policy.act` both go through this, so they see identical pixels.
+    """
+    images = torch.as_tensor(images)
+    if images.dtype != torch.uint8:
+        raise ValueError(f"images must be uint8 RGB, got dtype {images.dtype}")
+    if images.ndim == 3:
+        images = images[None]
+    if images.ndim != 4 or images.shape[-1] != 3:
+        raise ValueError(f"images must have shape (H, W, 3) or (N, H, W, 3), got {tuple(images.shape)}")
+    x = images.permute(0, 3, 1, 2)
+    if x.shape[-2:] == (size, size):
+        return x.contiguous()
+    x = F.interpolate(x.float(), size=(size, size), mode="bilinear", antialias=True, align_corners=False)
+    return x.round_().clamp_(0, 255).to(torch.uint8)
+
+
+def command_points(tokens: torch.Tensor, max_points: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Pixel points written in the commands, in order.
+
+    tokens: ``(B, L)`` ids. Coordinate tokens pair up in order (x, y), (x, y), ...
+    Returns ``points (B, P, 2)`` in normalised image units [-1, 1] (pixel centres) and
+    ``valid (B, P)`` bool, with ``P = max_points``.
+    """
+    is_coord = (tokens >= COORD_OFFSET) & (tokens < COORD_OFFSET + NUM_COORDS)
+    value = ((tokens - COORD_OFFSET).clamp(0, NUM_COORDS - 1).float() + 0.5) / NUM_COORDS * 2.0 - 1.0
+    rank = torch.cumsum(is_coord.long(), dim=1) - 1
+    point = rank // 2
+    B, P = tokens.shape[0], max_points
+    out = torch.zeros(B, 2, P + 1, device=tokens.device)
+    for axis in (0, 1):
+        slot = torch.where(is_coord & (rank % 2 == axis) & (point < P), point, P)
+        out[:, axis].scatter_(1, slot, torch.where(slot < P, value, 0.0))
+    count = torch.clamp(is_coord.sum(1) // 2, max=P)
+    valid = torch.arange(P, device=tokens.device)[None] < count[:, None]
+    return out[:, :, :P].transpose(1, 2), valid
+
+
+def coordinate_channels(tokens: torch.Tensor, size: int, max_points: int, sigma: float) -> torch.Tensor:
+    """``(B, 4, size, size)``: CoordConv x, y, then the command-point and point-order channels."""
+    points, valid = command_points(tokens, max_points)
+    grid = (torch.arange(size, device=tokens.device, dtype=torch.float32) + 0.5) / size * 2.0 - 1.0
+    gx = torch.exp(-((grid[None, None] - points[..., :1]) ** 2) / (2 * sigma**2))  # (B, P, S)
+    gy = torch.exp(-((grid[None, None] - points[..., 1:]) ** 2) / (2 * sigma**2))
+    bumps = gy[..., :, None] * gx[..., None, :] * valid[..., None, None]  # (B, P, S, S)
+    count = valid.sum(1, keepdim=True).clamp(min=1)
+    order = (torch.arange(1, max_points + 1, device=tokens.device)[None] / count).clamp(max=1.0)
+    heat = bumps.amax(1)
+    ordered = (bumps * order[..., None, None]).amax(1)
+    B = tokens.shape[0]
+    xs = grid[None, None, :].expand(B, size, size)
+    ys = grid[None, :, None].expand(B, size, size)
+    return torch.stack([xs, ys, heat, ordered], dim=1)
+
+
+class CommandEncoder(nn.Module):
+    """``(B, L)`` ids -> token features ``(B, L, D)`` and pooled ``(B, D)``."""
+
+    def __init__(self, cfg: ModelConfig, fourier: int = 16):
+        super().__init__()
+        d = cfg.text_dim
+        self.embed = nn.Embedding(cfg.vocab_size, d, padding_idx=0)
+        self.register_buffer("freqs", math.pi * 2.0 ** torch.linspace(0, 6, fourier), persistent=False)
+        self.coord_proj = nn.Linear(2 * fourier, d)
+        self.role = nn.Embedding(2, d)
+        self.pos = nn.Parameter(torch.randn(cfg.max_len, d) * 0.02)
+        layer = nn.TransformerEncoderLayer(
+            d, cfg.text_heads, 2 * d, cfg.dropout, activation="gelu", batch_first=True, norm_first=True
+        )
+        self.encoder = nn.TransformerEncoder(layer, cfg.text_layers, enable_nested_tensor=False)
+        self.norm = nn.LayerNorm(d)
+
+    def forward(self, tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        is_coord = (tokens >= COORD_OFFSET) & (tokens < COORD_OFFSET + NUM_COORDS)
+        value = (tokens - COORD_OFFSET).clamp(0, NUM_COORDS - 1).float() / (NUM_COORDS - 1)
+        angles = value[..., None] * self.freqs
+        coord = self.coord_proj(torch.cat([angles.sin(), angles.cos()], -1))
+        role = self.role(((torch.cumsum(is_coord.long(), 1) - 1) % 2).clamp(min=0))
+        x = self.embed(tokens) + self.pos[: tokens.shape[1]] + (coord + role) * is_coord[..., None]
+        pad = tokens == 0
+        x = self.norm(self.encoder(x, src_key_padding_mask=pad))
+        keep = (~pad).float()[..., None]
+        pooled = (x * keep).sum(1) / keep.sum(1).clamp(min=1.0)
+        return x, pooled
+
+
+class FiLMBlock(nn.Module):
+    """Conv -> GroupNorm (no affine) -> ``(1 + gamma) * h + beta`` from the command -> ReLU."""
+
+    def __init__(self, c_in: int, c_out: int, kernel: int, stride: int, cond_dim: int):
+        super().__init__()
+        self.conv = nn.Conv2d(c_in, c_out, kernel, stride, kernel // 2, bias=False)
+        self.norm = nn.GroupNorm(min(8, c_out), c_out, affine=False)
+        self.film = nn.Linear(cond_dim, 2 * c_out)
+        nn.init.zeros_(self.film.weight)
+        nn.init.zeros_(self.film.bias)
+
+    def forward(self, x: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+        gamma, beta = self.film(cond)[..., None, None].chunk(2, dim=1)
+        return F.relu(self.norm(self.conv(x)) * (1.0 + gamma) + beta)
+
+
+class SpatialSoftmax(nn.Module):
+    """``(B, C, H, W)`` -> ``(B, 2K)`` expected (x, y) in [-1, 1] of K learned 1x1 maps."""
+
+    def __init__(self, channels: int, keypoints: int):
+        super().__init__()
+        self.proj = nn.Conv2d(channels, keypoints, 1)
+        self.log_temp = nn.Parameter(torch.zeros(()))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        B, _, H, W = x.shape
+        attn = torch.softmax(self.proj(x).flatten(2) / self.log_temp.exp(), dim=-1)  # (B, K, HW)
+        ys = (torch.arange(H, device=x.device, dtype=x.dtype) + 0.5) / H * 2 - 1
+        xs = (torch.arange(W, device=x.device, dtype=x.dtype) + 0.5) / W * 2 - 1
+        ex = (attn.view(B, -1, H, W).sum(2) * xs).sum(-1)
+        ey = (attn.view(B, -1, H, W).sum(3) * ys).sum(-1)
+        return torch.cat([ex, ey], dim=1)
+
+
+class SteerablePolicyNet(nn.Module):
+    """``(images (B,3,S,S) float in [0,1], tokens (B,L) int64[, states (B,7)]) -> logits (B, 7, 256)``."""
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        self.cfg = cfg
+        self.text = CommandEncoder(cfg)
+        d, ch = cfg.text_dim, cfg.channels
+        self.stem = FiLMBlock(3 + 4, ch[0], 5, 2, d)
+        self.blocks = nn.ModuleList(FiLMBlock(a, b, 3, s, d) for a, b, s in zip(ch[:-1], ch[1:], cfg.strides))
+        self.keypoints = SpatialSoftmax(ch[-1], cfg.keypoints)
+        self.register_buffer("state_mean", torch.zeros(ACTION_DIM))
+        self.register_buffer("state_std", torch.ones(ACTION_DIM))
+        head_in = 2 * cfg.keypoints + ch[-1] + d + (ACTION_DIM if cfg.use_state else 0)
+        self.head = nn.Sequential(
+            nn.Linear(head_in, cfg.hidden),
+            nn.ReLU(),
+            nn.Dropout(cfg.dropout),
+            nn.Linear(cfg.hidden, cfg.hidden),
+            nn.ReLU(),
+            nn.Linear(cfg.hidden, ACTION_DIM * NUM_BINS),
+        )
+
+    def num_parameters(self) -> int:
+        return sum(p.numel() for p in self.parameters())
+
+    def set_state_stats(self, states: np.ndarray) -> None:
+        """Store the mean / std of ``(N, 7)`` training states used to normalise the state input."""
+        states = torch.as_tensor(np.asarray(states, dtype=np.float32))
+        self.state_mean.copy_(states.mean(0))
+        self.state_std.copy_(states.std(0).clamp(min=1e-3))
+
+    def forward(self, images: torch.Tensor, tokens: torch.Tensor, states: torch.Tensor | None = None) -> torch.Tensor:
+        cfg = self.cfg
+        if images.ndim != 4 or images.shape[1:] != (3, cfg.image_size, cfg.image_size):
+            raise ValueError(f"images must be (B, 3, {cfg.image_size}, {cfg.image_size}), got {tuple(images.shape)}")
+        if tokens.ndim != 2 or tokens.shape[0] != images.shape[0] or tokens.shape[1] > cfg.max_len:
+            raise ValueError(f"tokens must be (B, <= {cfg.max_len}) matching images, got {tuple(tokens.shape)}")
+        _, cond = self.text(tokens)
+        coords = coordinate_channels(tokens, cfg.image_size, cfg.max_points, cfg.point_sigma)
+        x = self.stem(torch.cat([images - 0.5, coords], dim=1), cond)
+        for block in self.blocks:
+            x = block(x, cond)
+        feats = [self.keypoints(x), x.mean((2, 3)), cond]
+        if cfg.use_state:
+            if states is None:
+                raise ValueError("this policy was trained with use_state=True: pass states (B, 7)")
+            feats.append((states - self.state_mean) / self.state_std)
+        return self.head(torch.cat(feats, dim=1)).view(-1, ACTION_DIM, NUM_BINS)
