@@ -34,6 +34,7 @@ ARRAY_FIELDS: dict[str, tuple[str, tuple]] = {
     "gripper_pixel": ("i2", ("T", 2)),            # tool site projected, [x, y] in 0..255
     "grasped": ("b1", ("T", "N")),                # both fingers touch the object
     "subtask_index": ("i2", ("A",)),              # index into meta["subtasks"] for each action step
+    "qpos": ("f4", ("T", "Q")),                   # full MuJoCo qpos, for 3-D replay in meshcat
 }
 
 #: keys every episode's meta must carry
@@ -188,3 +189,142 @@ def episode_paths(folder: str | os.PathLike) -> list[Path]:
 def load_episodes(folder: str | os.PathLike) -> list[Episode]:
     """All episodes of a dataset folder, opened lazily."""
     return [Episode.load(p) for p in episode_paths(folder)]
+
+
+# ---------------------------------------------------------------- collection
+
+#: the families of the default training dataset (the multi-step ones are for evaluation)
+TRAINING_FAMILIES = ("put", "move_near", "stack", "reach")
+
+#: the privileged-truth keys recorded per observation, in schema order
+_TRUTH_KEYS = ("object_pos", "object_quat", "object_pixels", "object_visible", "object_boxes", "gripper_pixel", "grasped")
+
+
+def record_episode(family: str, seed: int, split: str = "in_distribution", image_size: int = 128) -> Episode:
+    """Run the scripted expert once on a seeded task and record everything (see `ARRAY_FIELDS`)."""
+    from steerlab.sim import SteerEnv, sample_task
+    from steerlab.expert import ScriptedExpert
+
+    rng = np.random.default_rng(seed)
+    task, layout = sample_task(family, rng, split=split)
+    env = SteerEnv(task, image_size=image_size)
+    try:
+        obs, info = env.reset(seed=seed, options={"layout": layout})
+        expert = ScriptedExpert(rng)
+        expert.reset(env)
+        images, states, actions, truth, subtask_index = [], [], [], {k: [] for k in _TRUTH_KEYS}, []
+        subtasks: list[dict] = []
+
+        qpos = []
+
+        def observe(obs):
+            images.append(obs["image"])
+            qpos.append(env.data.qpos.copy())
+            states.append(obs["state"])
+            priv = env.privileged()
+            for key in _TRUTH_KEYS:
+                truth[key].append(priv[key])
+            return priv
+
+        priv = observe(obs)
+        for step in range(env.max_steps):
+            sub = dict(expert.subtask)
+            action = expert.act(env)
+            if not subtasks or any(subtasks[-1][k] != sub.get(k) for k in ("name", "object", "target")):
+                subtasks.append({"name": sub["name"], "object": sub.get("object"), "target": sub.get("target"), "start": step, "end": step})
+            subtasks[-1]["end"] = step + 1
+            subtask_index.append(len(subtasks) - 1)
+            obs, _, terminated, truncated, info = env.step(action)
+            actions.append(action)
+            observe(obs)
+            if terminated or truncated or expert.done:
+                break
+    finally:
+        env.close()
+    dtypes = {k: np.dtype(kind) for k, (kind, _) in ARRAY_FIELDS.items()}
+    arrays = {
+        "images": np.stack(images).astype(dtypes["images"]),
+        "states": np.stack(states).astype(dtypes["states"]),
+        "actions": np.stack(actions).astype(dtypes["actions"]),
+        "subtask_index": np.asarray(subtask_index, dtypes["subtask_index"]),
+        "qpos": np.stack(qpos).astype(dtypes["qpos"]),
+        **{k: np.stack(v).astype(dtypes[k]) for k, v in truth.items()},
+    }
+    meta = {
+        "format_version": FORMAT_VERSION,
+        "task": task.to_dict(),
+        "object_names": list(priv["object_names"]),
+        "subtasks": subtasks,
+        "seed": int(seed),
+        "success": {k: (bool(v) if isinstance(v, (bool, np.bool_)) else float(v)) for k, v in info["success"].items()},
+        "unstable": bool(info.get("unstable", False)),
+        "image_size": int(image_size),
+        "family": family,
+        "split": split,
+    }
+    return Episode(arrays, meta, name=f"episode_{seed:05d}")
+
+
+def _record_and_save(job: tuple) -> dict:
+    """Worker entry point: record one episode, save it, return its summary line."""
+    family, seed, split, image_size, path = job
+    episode = record_episode(family, seed, split=split, image_size=image_size)
+    episode.save(path)
+    return {"family": family, "seed": seed, "success": episode.meta["success"]["success"], "steps": episode.num_steps}
+
+
+def collect(
+    out: str | os.PathLike,
+    episodes: int = 64,
+    workers: int = 2,
+    families: list[str] | None = None,
+    seed: int = 0,
+    split: str = "in_distribution",
+    image_size: int = 128,
+    progress: bool = True,
+) -> dict:
+    """Collect ``episodes`` expert demonstrations into ``out/episode_NNNNN.npz``.
+
+    Families are interleaved round-robin; episode ``i`` uses seed ``seed + i``. Workers
+    are *spawned* processes (forked ones hang after EGL rendering). Returns a summary:
+    episodes, steps, success rate per family, wall seconds.
+    """
+    import time
+    from concurrent.futures import ProcessPoolExecutor
+    import multiprocessing as mp
+
+    from tqdm.auto import tqdm
+
+    families = list(families or TRAINING_FAMILIES)
+    if episodes < 1 or workers < 1:
+        raise ValueError(f"episodes and workers must be ≥ 1 (got {episodes}, {workers})")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    jobs = [(families[i % len(families)], seed + i, split, image_size, out / f"episode_{seed + i:05d}.npz") for i in range(episodes)]
+    t0 = time.perf_counter()
+    bar = tqdm(total=len(jobs), desc="collecting", unit="ep", disable=not progress)
+    results = []
+    if workers == 1:
+        for job in jobs:
+            results.append(_record_and_save(job))
+            bar.update()
+    else:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+            for result in pool.map(_record_and_save, jobs):
+                results.append(result)
+                bar.update()
+    bar.close()
+    seconds = time.perf_counter() - t0
+    per_family = {}
+    for fam in families:
+        rows = [r for r in results if r["family"] == fam]
+        if rows:
+            per_family[fam] = round(sum(r["success"] for r in rows) / len(rows), 3)
+    return {
+        "episodes": len(results),
+        "steps": int(sum(r["steps"] for r in results)),
+        "success_rate": per_family,
+        "seconds": round(seconds, 1),
+        "episodes_per_min": round(60 * len(results) / seconds, 1),
+        "out": str(out),
+    }

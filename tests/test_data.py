@@ -23,6 +23,7 @@ def make_episode(T=4, N=2, H=16, W=16):
         "gripper_pixel": np.zeros((T + 1, 2), np.int16),
         "grasped": np.zeros((T + 1, N), bool),
         "subtask_index": np.zeros((T,), np.int16),
+        "qpos": np.zeros((T + 1, 9), np.float32),
     }
     meta = {
         "format_version": FORMAT_VERSION,

@@ -28,6 +28,7 @@ EVERY_GEOM_XML = """
     <material name="red" rgba="0.9 0.1 0.1 1"/>
   </asset>
   <worldbody>
+    <camera name="overhead" pos="0.1 0 1.0" xyaxes="0 -1 0 1 0 0" fovy="50"/>
     <geom name="floor" type="plane" size="0.5 0.4 0.01" rgba="0.8 0.8 0.8 1"/>
     <geom name="endless" type="plane" size="0 0 0.01" pos="0 0 -1"/>
     <geom name="terrain" type="hfield" hfield="bumps" pos="-0.3 0 0"/>
@@ -45,11 +46,14 @@ EVERY_GEOM_XML = """
       <geom name="ellipsoid" type="ellipsoid" size="0.03 0.02 0.01" pos="0 0.1 0"/>
       <geom name="tetra" type="mesh" mesh="tetra" pos="0 -0.1 0"/>
     </body>
+    <body name="marker" mocap="true" pos="0 0.3 0">
+      <geom name="marker" type="box" size="0.01 0.01 0.01" rgba="1 1 0 1"/>
+    </body>
   </worldbody>
 </mujoco>
 """
 
-DRAWN = {"floor", "endless", "terrain", "box", "ghost", "capsule", "cylinder", "ellipsoid", "tetra"}
+DRAWN = {"floor", "endless", "terrain", "box", "ghost", "capsule", "cylinder", "ellipsoid", "tetra", "marker"}
 
 
 @pytest.fixture(scope="module")
@@ -183,12 +187,12 @@ def test_animation_and_static_html_hold_the_scene(model, viewer, tmp_path):
     objects = [c for c in commands if c["type"] == "set_object"]
     geometry_types = sorted(geo["type"] for c in objects for geo in c["object"]["geometries"])
     parts = sum(len(s.parts) for s in viewer.geoms)
-    assert len(objects) == parts == 11
+    assert len(objects) == parts == 12
     assert geometry_types.count("BufferGeometry") == 2 and geometry_types.count("CylinderGeometry") == 2
     assert any(c["path"].endswith("/bodies/arm/tetra/shape") for c in objects)
     (anim,) = [c for c in commands if c["type"] == "set_animation"]
     clips = {a["path"]: a["clip"] for a in anim["animations"]}
-    assert set(clips) == {"/meshcat/steerlab/bodies/box_body", "/meshcat/steerlab/bodies/arm"}
+    assert set(clips) == {f"/meshcat/steerlab/bodies/{b}" for b in ("box_body", "arm", "marker")}
     arm = clips["/meshcat/steerlab/bodies/arm"]
     assert arm["fps"] == 5
     quats = {t["name"]: t["keys"] for t in arm["tracks"]}[".quaternion"]
@@ -218,6 +222,26 @@ def test_recording_context_and_camera(model, viewer):
     cam = [c["value"] for c in html_cmds if c["type"] == "set_property" and c["property"] == "position"]
     np.testing.assert_allclose(cam[-1], [0.9, 0.5, -0.5])  # (x, z, -y) relative to the target
     assert "iframe" in viewer.show(height=300).data
+    viewer.view_from("overhead")
+    position, target = viewer.camera
+    np.testing.assert_allclose(position, [0.1, 0, 1.0], atol=1e-9)
+    np.testing.assert_allclose(target, [0.1, 0, 0.1], atol=1e-9)  # straight down, level with the old target
+    fov = [c["value"] for c in scene_commands(viewer.static_html()) if c.get("property") == "fov"]
+    assert fov[-1] == pytest.approx(50)
+    with pytest.raises(ValueError, match="overhead"):
+        viewer.view_from("policy_cam")
+
+
+def test_recorded_mocap_bodies_keep_the_constructor_pose(model):
+    data = mujoco.MjData(model)
+    data.mocap_pos[0] = [0.4, -0.2, 0.05]
+    mujoco.mj_kinematics(model, data)
+    with MeshcatViewer(model, data) as v:
+        v.record(np.repeat(model.qpos0[None], 2, axis=0))
+        (anim,) = [c for c in scene_commands(v.static_html()) if c["type"] == "set_animation"]
+    clip = next(a["clip"] for a in anim["animations"] if a["path"].endswith("/marker"))
+    positions = next(t["keys"] for t in clip["tracks"] if t["name"] == ".position")
+    np.testing.assert_allclose([k["value"] for k in positions], [[0.4, -0.2, 0.05]] * 2)
 
 
 def test_bad_input_raises_clear_errors(model, viewer):
@@ -249,6 +273,9 @@ def test_close_kills_the_server_and_frees_its_ports(model):
     assert proc.poll() is not None and v.server is None
     assert port_is_free(zmq_port) and port_is_free(web_port)
     v.close()  # a second close is harmless
+    assert v.url and v.server.alive  # using it again starts a fresh server ...
+    v.close()
+    assert v.server is None           # ... which closes the same way
     a, b = MeshcatViewer(model), MeshcatViewer(model)
     a.url, b.url
     procs = [a.server.proc, b.server.proc]
@@ -275,3 +302,14 @@ def test_server_dies_with_a_killed_parent(model):
         parent.wait()
     assert wait_until(lambda: not running(int(pid))), "the orphaned meshcat server is still running"
     assert wait_until(lambda: port_is_free(web_port))
+
+
+def test_a_forked_child_leaves_the_parents_server_alone(model):
+    with MeshcatViewer(model) as v:
+        v.url
+        pid = os.fork()
+        if pid == 0:  # the child drops its copy of the viewer, as garbage collection would
+            v.close()
+            os._exit(0)
+        os.waitpid(pid, 0)
+        assert v.server.alive

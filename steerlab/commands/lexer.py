@@ -73,7 +73,7 @@ def tokenize(text: str) -> list[Token]:
         else:
             raise CommandSyntaxError(f"unexpected character {c!r} at column {i + 1}", i + 1)
     if not tokens:
-        raise CommandSyntaxError("empty command", 1)
+        raise CommandSyntaxError("empty command: no words at column 1", 1)
     return tokens
 
 

@@ -88,6 +88,8 @@ def prepare_images(images: np.ndarray | torch.Tensor, size: int) -> torch.Tensor
 
     Training frames and `Policy.act` both go through this, so they see identical pixels.
     """
+    if isinstance(images, np.ndarray):
+        images = torch.from_numpy(np.ascontiguousarray(images))
     images = torch.as_tensor(images)
     if images.dtype != torch.uint8:
         raise ValueError(f"images must be uint8 RGB, got dtype {images.dtype}")

@@ -1,322 +1,61 @@
-"""Behavioural-cloning training of the steerable policy (or its task-only baseline), 1..N processes.
+"""Command line of policy training: ``python -m steerlab.policy.train`` (also under ``torchrun``).
 
-``train(TrainConfig(...))`` reads a dataset folder, holds out whole episodes for
-validation, trains with cross-entropy over the 7 x 256 action bins and writes one
-checkpoint. The same code runs single-process or under ``torchrun`` (PyTorch DDP; gloo
-on CPU, NCCL on CUDA): each rank reads ``batch_size / world_size`` frames per step from a
-``DistributedSampler`` shard, so the global batch and the schedule do not depend on the
-number of processes. Command line::
+::
 
     python -m steerlab.policy.train --data DIR --out CKPT [--baseline] [--steps N] [--device cpu]
     torchrun --nproc_per_node 2 -m steerlab.policy.train --data DIR --out CKPT
 
-Taught in notebook 03_training_a_steerable_policy.
+The library side (`TrainConfig`, `train`) is `steerlab.policy.training`; this module is
+kept apart so that ``python -m`` runs it without the package having imported it first.
 """
 
 from __future__ import annotations
 
 import argparse
-import math
+import json
 import os
-import platform
-import time
-from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-import numpy as np
-import torch
-import torch.distributed as dist
-import torch.nn.functional as F
-from torch.nn.parallel import DistributedDataParallel
-from torch.utils.data import DataLoader, DistributedSampler
-from tqdm.auto import tqdm
-
-from ..data import load_episodes
-from .checkpoint import save_checkpoint
-from .frames import Augment, FrameDataset, collate_batch, collect_frames, load_labels
-from .model import ModelConfig, SteerablePolicyNet
-from .tokens import ActionTokenizer, CommandTokenizer
-
-
-@dataclass
-class TrainConfig:
-    """Everything a training run depends on; stored in the checkpoint.
-
-    data: dataset folder (``episode_*.npz`` and, unless ``baseline``, ``labels.json``).
-    out: checkpoint path to write.
-    baseline: train on the task instruction only (the standard, non-steerable policy).
-    steps: optimiser steps. batch_size: frames per step over all processes.
-    lr, weight_decay: AdamW; the rate warms up linearly for ``warmup_steps``, then
-        follows a cosine down to ``lr * final_lr_fraction``. grad_clip: max grad norm.
-    seed: seeds the split, initialisation, command draws and augmentation.
-    val_fraction: share of episodes held out (at least one when there are two or more).
-    val_every: steps between validation passes (one always runs at the end);
-        val_frames: at most this many validation frames per pass.
-    log_every: steps between training-loss records in the history.
-    image_size: side of the square network input in pixels.
-    model: `ModelConfig` overrides (e.g. ``{"use_state": True}``).
-    augment: `Augment` overrides; ``None`` turns augmentation off.
-    only_successful: train on successful demonstrations only.
-    max_episodes: use at most this many episodes (first by name), for quick runs.
-    device: "cpu", "cuda", "cuda:1" or "auto" (CUDA when available).
-    num_threads: torch CPU threads per process (default: cores / local processes).
-    progress: show a tqdm progress bar (rank 0 only).
-    """
-
-    data: str
-    out: str
-    baseline: bool = False
-    steps: int = 1500
-    batch_size: int = 64
-    lr: float = 1e-3
-    weight_decay: float = 0.01
-    warmup_steps: int = 100
-    final_lr_fraction: float = 0.1
-    grad_clip: float = 1.0
-    seed: int = 0
-    val_fraction: float = 0.1
-    val_every: int = 250
-    val_frames: int = 2048
-    log_every: int = 10
-    image_size: int = 64
-    model: dict = field(default_factory=dict)
-    augment: dict | None = field(default_factory=dict)
-    only_successful: bool = True
-    max_episodes: int | None = None
-    device: str = "auto"
-    num_threads: int | None = None
-    progress: bool = True
-
-    def __post_init__(self):
-        for name in ("steps", "batch_size", "val_every", "log_every", "val_frames"):
-            if not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
-                raise ValueError(f"TrainConfig.{name} must be a positive int, got {getattr(self, name)!r}")
-        if not 0.0 <= self.val_fraction < 1.0:
-            raise ValueError(f"TrainConfig.val_fraction must lie in [0, 1), got {self.val_fraction}")
-
-
-def _success(ep) -> bool:
-    result = ep.meta.get("success")
-    return bool(result.get("success", False)) if isinstance(result, dict) else bool(result)
-
-
-def split_episodes(names: list[str], val_fraction: float, seed: int) -> tuple[list[int], list[int]]:
-    """Seeded split of episode indices into (train, validation); whole episodes are held out."""
-    n = len(names)
-    n_val = 0 if n < 2 or val_fraction == 0 else min(n - 1, max(1, round(n * val_fraction)))
-    order = np.random.default_rng(seed).permutation(n)
-    return sorted(order[n_val:].tolist()), sorted(order[:n_val].tolist())
-
-
-def _lr_factor(step: int, cfg: TrainConfig) -> float:
-    if step < cfg.warmup_steps:
-        return (step + 1) / cfg.warmup_steps
-    t = (step - cfg.warmup_steps) / max(1, cfg.steps - cfg.warmup_steps)
-    return cfg.final_lr_fraction + (1 - cfg.final_lr_fraction) * 0.5 * (1 + math.cos(math.pi * min(t, 1.0)))
-
-
-def _resolve_device(name: str, local_rank: int) -> torch.device:
-    if name == "auto":
-        name = "cuda" if torch.cuda.is_available() else "cpu"
-    device = torch.device(name)
-    if device.type == "cuda":
-        if not torch.cuda.is_available():
-            raise ValueError(f"--device {name!r}: CUDA is not available on this machine (use --device cpu)")
-        if device.index is None:
-            device = torch.device("cuda", local_rank)
-    elif device.type != "cpu":
-        raise ValueError(f"--device {name!r}: want cpu, cuda, cuda:N or auto")
-    return device
-
-
-def bin_loss(logits: torch.Tensor, bins: torch.Tensor) -> torch.Tensor:
-    """Mean cross-entropy of ``(B, 7, 256)`` logits against ``(B, 7)`` target bins."""
-    return F.cross_entropy(logits.flatten(0, 1).float(), bins.flatten())
-
-
-class _Run:
-    """Process-group context: rank, world size, device; initialises DDP under torchrun."""
-
-    def __init__(self, cfg: TrainConfig):
-        self.world = int(os.environ.get("WORLD_SIZE", "1"))
-        self.rank = int(os.environ.get("RANK", "0"))
-        local_rank = int(os.environ.get("LOCAL_RANK", "0"))
-        self.device = _resolve_device(cfg.device, local_rank)
-        self.owns_group = self.world > 1 and not dist.is_initialized()
-        if self.owns_group:
-            if self.device.type == "cuda":
-                torch.cuda.set_device(self.device)
-            dist.init_process_group("nccl" if self.device.type == "cuda" else "gloo")
-        if cfg.batch_size % self.world:
-            raise ValueError(f"TrainConfig.batch_size {cfg.batch_size} is not divisible by {self.world} processes")
-        local_world = int(os.environ.get("LOCAL_WORLD_SIZE", str(self.world)))
-        torch.set_num_threads(cfg.num_threads or max(1, (os.cpu_count() or 1) // local_world))
-
-    def sum(self, *values: float) -> list[float]:
-        """Sum of each value over all processes."""
-        t = torch.tensor(values, dtype=torch.float64, device=self.device)
-        if self.world > 1:
-            dist.all_reduce(t)
-        return t.tolist()
-
-    def close(self) -> None:
-        if self.owns_group:
-            dist.barrier()
-            dist.destroy_process_group()
-
-
-def _validate(model, val_set: FrameDataset, run: _Run, cfg: TrainConfig) -> float:
-    """Mean bin loss over this rank's share of the first ``val_frames`` validation frames, summed over ranks."""
-    val_set.generator.manual_seed(cfg.seed)  # same command draws at every pass
-    model.eval()
-    total, count = 0.0, 0
-    indices = list(range(min(len(val_set), cfg.val_frames)))[run.rank :: run.world]
-    with torch.no_grad():
-        for start in range(0, len(indices), 256):
-            batch = val_set.__getitems__(indices[start : start + 256])
-            batch = {k: v.to(run.device) for k, v in batch.items()}
-            logits = model(batch["images"], batch["tokens"], batch["states"])
-            total += bin_loss(logits, batch["bins"]).item() * len(batch["bins"])
-            count += len(batch["bins"])
-    model.train()
-    total, count = run.sum(total, count)
-    return total / max(count, 1)
-
-
-def train(config: TrainConfig) -> Path:
-    """Train per ``config`` and return the checkpoint path (written by rank 0)."""
-    cfg = config
-    run = _Run(cfg)
-    try:
-        return _train(cfg, run)
-    finally:
-        run.close()
-
-
-def _train(cfg: TrainConfig, run: _Run) -> Path:
-    started = time.perf_counter()
-    episodes = load_episodes(cfg.data)
-    if cfg.only_successful:
-        episodes = [ep for ep in episodes if _success(ep)]
-    episodes = episodes[: cfg.max_episodes]
-    if not episodes:
-        raise ValueError(f"dataset {cfg.data!r} has no usable episodes (only_successful={cfg.only_successful})")
-    labels = None if cfg.baseline else load_labels(cfg.data)
-    train_idx, val_idx = split_episodes([ep.name for ep in episodes], cfg.val_fraction, cfg.seed)
-    train_table = collect_frames([episodes[i] for i in train_idx], labels, cfg.image_size)
-    val_table = collect_frames([episodes[i] for i in val_idx], labels, cfg.image_size) if val_idx else None
-    longest = CommandTokenizer.from_texts(train_table.texts() + (val_table.texts() if val_table else []), margin=0)
-    command_tokenizer = CommandTokenizer.from_texts(train_table.texts(), max_len=longest.max_len + 16)
-    action_tokenizer = ActionTokenizer.fit(train_table.actions)
-
-    torch.manual_seed(cfg.seed)
-    model_cfg = ModelConfig(
-        vocab_size=command_tokenizer.vocab_size, max_len=command_tokenizer.max_len, image_size=cfg.image_size, **cfg.model
-    )
-    model = SteerablePolicyNet(model_cfg)
-    model.set_state_stats(train_table.states)
-    model.to(run.device)
-    net = DistributedDataParallel(model) if run.world > 1 else model
-
-    augment = None if cfg.augment is None else Augment(**cfg.augment)
-    train_set = FrameDataset(train_table, command_tokenizer, action_tokenizer, cfg.seed + 7919 * (run.rank + 1), augment)
-    val_set = FrameDataset(val_table, command_tokenizer, action_tokenizer, cfg.seed) if val_table else None
-    per_rank = cfg.batch_size // run.world
-    if len(train_set) // run.world < per_rank:
-        raise ValueError(f"dataset {cfg.data!r}: {len(train_set)} training frames is fewer than one batch of {cfg.batch_size}")
-    sampler = DistributedSampler(train_set, num_replicas=run.world, rank=run.rank, shuffle=True, seed=cfg.seed, drop_last=True)
-    loader = DataLoader(train_set, batch_size=per_rank, sampler=sampler, collate_fn=collate_batch, drop_last=True)
-
-    optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: _lr_factor(s, cfg))
-    history: dict[str, list] = {"train": [], "val": []}
-    bar = tqdm(total=cfg.steps, desc="baseline" if cfg.baseline else "steerable", disable=not cfg.progress or run.rank)
-    step, epoch, window, window_n = 0, 0, 0.0, 0
-    train_started = time.perf_counter()
-    while step < cfg.steps:
-        sampler.set_epoch(epoch)
-        for batch in loader:
-            batch = {k: v.to(run.device, non_blocking=True) for k, v in batch.items()}
-            loss = bin_loss(net(batch["images"], batch["tokens"], batch["states"]), batch["bins"])
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
-            optimizer.step()
-            scheduler.step()
-            window, window_n = window + loss.item(), window_n + 1
-            step += 1
-            if step == 1 or step % cfg.log_every == 0 or step == cfg.steps:
-                total, n = run.sum(window, window_n)
-                history["train"].append([step, total / n])
-                bar.set_postfix(loss=f"{total / n:.3f}")
-                window, window_n = 0.0, 0
-            if val_set is not None and (step % cfg.val_every == 0 or step == cfg.steps):
-                history["val"].append([step, _validate(net, val_set, run, cfg)])
-            bar.update(1)
-            if step >= cfg.steps:
-                break
-        epoch += 1
-    bar.close()
-    train_seconds = time.perf_counter() - train_started
-    out = Path(cfg.out)
-    if run.rank == 0:
-        info = {
-            "train_frames": len(train_set),
-            "val_frames": len(val_set) if val_set else 0,
-            "train_episodes": [episodes[i].name for i in train_idx],
-            "val_episodes": [episodes[i].name for i in val_idx],
-            "world_size": run.world,
-            "device": str(run.device),
-            "train_seconds": train_seconds,
-            "total_seconds": time.perf_counter() - started,
-            "samples_per_second": cfg.steps * cfg.batch_size / train_seconds,
-            "num_parameters": model.num_parameters(),
-            "torch": torch.__version__,
-            "python": platform.python_version(),
-        }
-        save_checkpoint(
-            out, model, command_tokenizer, action_tokenizer, asdict(cfg), history, info
-        )
-    return out
+from .training import TrainConfig, train
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """Arguments of ``python -m steerlab.policy.train`` (reused by ``steerlab train``)."""
+    """Arguments of ``python -m steerlab.policy.train`` (reusable by ``steerlab train``)."""
     p = argparse.ArgumentParser(description="Train the tiny steerable policy (or the task-only baseline).")
     p.add_argument("--data", required=True, help="dataset folder with episode_*.npz (+ labels.json)")
     p.add_argument("--out", required=True, help="checkpoint path to write (.pt)")
-    p.add_argument("--baseline", action="store_true", help="task instruction only (standard policy)")
-    p.add_argument("--steps", type=int, default=TrainConfig.steps)
-    p.add_argument("--batch-size", type=int, default=TrainConfig.batch_size)
-    p.add_argument("--lr", type=float, default=TrainConfig.lr)
-    p.add_argument("--seed", type=int, default=TrainConfig.seed)
-    p.add_argument("--image-size", type=int, default=TrainConfig.image_size)
-    p.add_argument("--max-episodes", type=int, default=None)
-    p.add_argument("--use-state", action="store_true", help="also feed the 7-D state to the network")
-    p.add_argument("--no-augment", action="store_true")
-    p.add_argument("--device", default=TrainConfig.device, help="cpu, cuda, cuda:N or auto")
-    p.add_argument("--threads", type=int, default=None, help="torch CPU threads per process")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--baseline", action="store_true", default=None, help="task instruction only (standard policy)")
+    p.add_argument("--config", help="JSON file of TrainConfig fields; the flags below override it")
+    p.add_argument("--steps", type=int, help=f"optimiser steps (default {TrainConfig.steps})")
+    p.add_argument("--batch-size", type=int, help=f"frames per step, all processes (default {TrainConfig.batch_size})")
+    p.add_argument("--lr", type=float, help=f"peak learning rate (default {TrainConfig.lr})")
+    p.add_argument("--seed", type=int, help=f"default {TrainConfig.seed}")
+    p.add_argument("--image-size", type=int, help=f"network input side (default {TrainConfig.image_size})")
+    p.add_argument("--max-episodes", type=int, help="use at most this many episodes")
+    p.add_argument("--device", help="cpu, cuda, cuda:N or auto (default auto: CUDA when available)")
+    p.add_argument("--threads", type=int, dest="num_threads", help="torch CPU threads per process")
+    p.add_argument("--no-progress", action="store_false", dest="progress", default=None)
     return p
 
 
 def config_from_args(args: argparse.Namespace) -> TrainConfig:
-    return TrainConfig(
-        data=args.data,
-        out=args.out,
-        baseline=args.baseline,
-        steps=args.steps,
-        batch_size=args.batch_size,
-        lr=args.lr,
-        seed=args.seed,
-        image_size=args.image_size,
-        max_episodes=args.max_episodes,
-        model={"use_state": True} if args.use_state else {},
-        augment=None if args.no_augment else {},
-        device=args.device,
-        num_threads=args.threads,
-        progress=not args.no_progress,
-    )
+    """`TrainConfig` from ``--config`` (if any) overridden by the flags that were given."""
+    fields = {}
+    if args.config:
+        path = Path(args.config)
+        try:
+            fields = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise ValueError(f"--config {str(path)!r} is unreadable: {exc}") from exc
+        if not isinstance(fields, dict):
+            raise ValueError(f"--config {str(path)!r} must hold a JSON object of TrainConfig fields")
+        unknown = sorted(set(fields) - set(TrainConfig.__dataclass_fields__))
+        if unknown:
+            raise ValueError(f"--config {str(path)!r}: unknown TrainConfig fields {unknown}")
+    flags = ("data", "out", "baseline", "steps", "batch_size", "lr", "seed", "image_size", "max_episodes",
+             "device", "num_threads", "progress")
+    fields.update({k: getattr(args, k) for k in flags if getattr(args, k) is not None})
+    return TrainConfig(**fields)
 
 
 def main(argv: list[str] | None = None) -> Path:

@@ -238,7 +238,7 @@ TRAIN_OBJECTS: tuple[ObjectSpec, ...] = (
     ObjectSpec("mushroom", "object", "mushroom", (0.012, 0.012, 0.024, 0.010), (0.55, 0.33, 0.18, 1), 0.030, category="food", accent=(0.93, 0.88, 0.75, 1)),
     ObjectSpec("eggplant", "object", "rod", (0.021, 0.026, 0.012), (0.38, 0.1, 0.5, 1), 0.050, category="food", accent=_GREEN_LEAF),
     ObjectSpec("corn", "object", "rod", (0.019, 0.030, 0.016), (0.96, 0.74, 0.12, 1), 0.045, category="food", accent=(0.6, 0.8, 0.4, 1)),
-    ObjectSpec("banana", "object", "banana", (0.017, 0.022, 0.35), (0.98, 0.95, 0.45, 1), 0.040, category="food"),
+    ObjectSpec("banana", "object", "banana", (0.017, 0.016, 0.35), (0.98, 0.95, 0.45, 1), 0.040, category="food"),
     ObjectSpec("green_block", "object", "block", (0.018, 0.018, 0.018), (0.1, 0.75, 0.2, 1), 0.040, category="toy"),
     ObjectSpec("yellow_block", "object", "block", (0.020, 0.020, 0.020), (1.0, 0.88, 0.0, 1), 0.050, category="toy"),
 )

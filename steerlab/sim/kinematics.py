@@ -8,7 +8,7 @@ the simulation's state.
 
 from __future__ import annotations
 
-from importlib import resources
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -22,7 +22,7 @@ GAP_RANGE = (2 * FINGER_RANGE[0], 2 * FINGER_RANGE[1])
 
 def arm_xml_path() -> str:
     """Path of the WidowX 250 MJCF shipped in steerlab/assets."""
-    return str(resources.files("steerlab") / "assets" / "widowx250.xml")
+    return str(Path(__file__).resolve().parent.parent / "assets" / "widowx250.xml")
 
 
 def euler_to_mat(rpy) -> np.ndarray:
@@ -88,8 +88,7 @@ class ArmKinematics:
         """(6,) joint angles -> tool position (3,) and rotation (3, 3) in the base frame."""
         self.data.qpos[self._qadr] = q
         mujoco.mj_kinematics(self.model, self.data)
-        site = self.data.site(self._site)
-        return site.xpos.copy(), site.xmat.reshape(3, 3).copy()
+        return self.data.site_xpos[self._site].copy(), self.data.site_xmat[self._site].reshape(3, 3).copy()
 
     def error(self, q, pos, mat) -> np.ndarray:
         """(6,) pose error [position (m); rotation vector (rad)] of ``q`` against the target."""

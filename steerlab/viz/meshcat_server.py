@@ -48,6 +48,7 @@ class MeshcatServer:
 
     def __init__(self, proc: subprocess.Popen, zmq_url: str, web_url: str):
         self.proc = proc
+        self.owner_pid = os.getpid()  # a forked child must not kill its parent's server
         self.zmq_url = zmq_url
         self.web_url = web_url
         # Built by hand: ViewerWindow.__init__ would print the URL and, when attaching,
@@ -92,7 +93,9 @@ class MeshcatServer:
         return self.proc.poll() is None
 
     def close(self) -> None:
-        """Close the client socket and kill the server; safe to call twice."""
+        """Close the client socket and kill the server; safe to call twice, a no-op in forked children."""
+        if os.getpid() != self.owner_pid:
+            return
         socket = getattr(self.window, "zmq_socket", None)
         if socket is not None and not socket.closed:
             socket.close(linger=0)

@@ -55,7 +55,8 @@ class MeshcatViewer:
     """meshcat view of ``model``; draws geoms in ``groups`` (MuJoCo's viewer default 0, 1, 2).
 
     ``data`` (optional) gives the initial pose; otherwise ``qpos0``. The camera looks at
-    the scene's bounding box from the front-left unless `set_camera` says otherwise.
+    the bounding box of everything that can move (arm and objects) from the front-left,
+    unless `set_camera` says otherwise.
     Use as a context manager, or call `close` when done.
     """
 
@@ -77,12 +78,13 @@ class MeshcatViewer:
             mujoco.mj_kinematics(model, self._scratch)
             data = self._scratch
         self._check_data(data)
+        self._scratch.mocap_pos[:], self._scratch.mocap_quat[:] = data.mocap_pos, data.mocap_quat
         self._initial = self.body_transforms(data, bodies=drawn)
+        self._fov = CAMERA_FOV_DEG
         self._target, self._camera = self._default_camera(data)
         self._server: MeshcatServer | None = None
         self._vis: meshcat.Visualizer | None = None
         self._sent: dict[int, np.ndarray] = {}
-        _LIVE.add(self)
 
     # ----- server and scene --------------------------------------------------------
 
@@ -91,6 +93,7 @@ class MeshcatViewer:
         """The meshcat ``Visualizer`` at the scene root (base frame); starts the server on first use."""
         if self._vis is None:
             self._server = MeshcatServer.start()
+            _LIVE.add(self)
             self._vis = meshcat.Visualizer(window=self._server.window)[self.prefix]
             self._build()
         return self._vis
@@ -121,8 +124,10 @@ class MeshcatViewer:
         self._send_camera()
 
     def _default_camera(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
-        """(target, position): the bounding box centre of the drawn non-plane geoms, seen whole."""
-        ids = [s.geom_id for s in self.geoms if self.model.geom_type[s.geom_id] != mujoco.mjtGeom.mjGEOM_PLANE]
+        """(target, position): the bounding box of the moving geoms (else of all non-plane ones), seen whole."""
+        moving = set(self.moving_bodies)
+        solid = [s for s in self.geoms if self.model.geom_type[s.geom_id] != mujoco.mjtGeom.mjGEOM_PLANE]
+        ids = [s.geom_id for s in solid if s.body_id in moving] or [s.geom_id for s in solid]
         if not ids:
             return np.zeros(3), CAMERA_DIRECTION / np.linalg.norm(CAMERA_DIRECTION)
         centres, radii = data.geom_xpos[ids], self.model.geom_rbound[ids][:, None]
@@ -131,8 +136,9 @@ class MeshcatViewer:
         distance = radius / np.sin(np.radians(CAMERA_FOV_DEG) / 2)
         return target, target + distance * CAMERA_DIRECTION / np.linalg.norm(CAMERA_DIRECTION)
 
-    def set_camera(self, position, target=None) -> None:
-        """Place the camera at ``position`` (base frame, m) looking at ``target`` (default: keep).
+    def set_camera(self, position, target=None, fov: float | None = None) -> None:
+        """Place the camera at ``position`` (base frame, m) looking at ``target`` (default: keep),
+        with vertical field of view ``fov`` in degrees (default: keep).
 
         meshcat 0.3.2 orbits around the world origin, so the scene root is shifted to put
         ``target`` there; everything under `vis` stays in base-frame coordinates.
@@ -144,9 +150,33 @@ class MeshcatViewer:
                 raise ValueError(f"set_camera {name}: expected 3 finite numbers, got {v.tolist()}")
         if np.allclose(position, target):
             raise ValueError("set_camera: position and target coincide")
+        if fov is not None and not 1.0 <= float(fov) <= 170.0:
+            raise ValueError(f"set_camera fov {fov}: expected degrees in 1..170")
         self._target, self._camera = target, position
+        self._fov = self._fov if fov is None else float(fov)
         if self._vis is not None:
             self._send_camera()
+
+    def view_from(self, camera: str, data: mujoco.MjData | None = None) -> None:
+        """Look through the MuJoCo camera named ``camera`` (its pose in ``data``, default the initial one, and fovy).
+
+        The orbit pivot becomes the point of the optical axis nearest the current target
+        (or 0.5 m ahead when the target is behind the camera).
+        """
+        cid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
+        if cid < 0:
+            names = [mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_CAMERA, i) for i in range(self.model.ncam)]
+            raise ValueError(f"view_from: no camera {camera!r}; the model has {names}")
+        if data is None:
+            data = self._scratch
+            mujoco.mj_kinematics(self.model, data)
+            mujoco.mj_camlight(self.model, data)
+        self._check_data(data)
+        position = data.cam_xpos[cid].copy()
+        forward = -data.cam_xmat[cid].reshape(3, 3)[:, 2]  # MuJoCo cameras look along their -z
+        depth = float(np.dot(self._target - position, forward))
+        distance = depth if depth > 1e-3 else 0.5
+        self.set_camera(position, position + distance * forward, fov=float(self.model.cam_fovy[cid]))
 
     @property
     def camera(self) -> tuple[np.ndarray, np.ndarray]:
@@ -157,7 +187,7 @@ class MeshcatViewer:
         self._vis.set_transform(tf.translation_matrix(-self._target))
         cam = self._vis["/Cameras/default/rotated/<object>"]
         cam.set_property("position", _to_threejs(self._camera - self._target))
-        cam.set_property("fov", CAMERA_FOV_DEG)
+        cam.set_property("fov", self._fov)
 
     # ----- poses -------------------------------------------------------------------
 
@@ -201,8 +231,8 @@ class MeshcatViewer:
     def record(self, qpos_frames, fps: float = 5.0, loop: bool = True) -> int:
         """Play a sequence of ``qpos`` arrays (T, nq) as a meshcat animation; returns T.
 
-        Poses come from forward kinematics on a scratch ``MjData``; mocap bodies keep their
-        model defaults.
+        Poses come from forward kinematics on a scratch ``MjData``; mocap bodies (not in
+        ``qpos``) keep the pose they had in the ``data`` given to the constructor.
         """
         frames = np.asarray(qpos_frames, dtype=float)
         if frames.ndim != 2 or frames.shape[1] != self.model.nq or len(frames) == 0:
@@ -242,8 +272,9 @@ class MeshcatViewer:
         return self.vis.render_static(height=int(height)) if static else self.vis.jupyter_cell(height=int(height))
 
     def close(self) -> None:
-        """Kill the server process and release its ports; the viewer cannot be used afterwards."""
+        """Kill the server process and release its ports; using the viewer again starts a fresh one."""
         server, self._server, self._vis = self._server, None, None
+        self._sent = {}
         if server is not None:
             server.close()
         _LIVE.discard(self)

@@ -1,0 +1,39 @@
+"""Policy speed benchmarks: inference ms at batch 1 on one core; training samples/s vs raw ceiling.
+
+    python benchmarks/bench_policy.py infer [--checkpoint CKPT] [--json]
+    python benchmarks/bench_policy.py train [--data DIR] [--threads 2] [--json]
+
+Budgets (shared/DESIGN.md): inference <= 10 ms; the pipeline >= 80 % of the raw
+forward+backward throughput measured in the same run; the default run <= 10 min.
+"""
+
+import argparse
+import json
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from steerlab.policy.bench import bench_infer, bench_train  # noqa: E402
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("what", choices=["infer", "train"])
+    p.add_argument("--checkpoint", help="infer: a trained checkpoint (default: untrained default-size model)")
+    p.add_argument("--data", help="train: dataset folder (default: synthetic)")
+    p.add_argument("--threads", type=int, help="torch threads (default: 1 for infer, 2 for train)")
+    p.add_argument("--json", action="store_true")
+    args = p.parse_args()
+    if args.what == "infer":
+        result = bench_infer(args.checkpoint, threads=args.threads or 1)
+    else:
+        result = bench_train(args.data, threads=args.threads or 2)
+    if args.json:
+        print(json.dumps(result, sort_keys=True))
+    else:
+        for key, value in result.items():
+            print(f"{key:>28}: {value}")
+
+
+if __name__ == "__main__":
+    main()

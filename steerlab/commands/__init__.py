@@ -1,0 +1,30 @@
+"""The steering-command language and the synthetic labelling pipeline (notebook 02).
+
+Grammar: six typed styles (`Task`, `Subtask`, `Motion`, `Trace`, `Point`,
+`Combination`), `render` to text and a strict `parse` back. Features: object points and
+boxes, gripper traces, ECoT-style atomic motions, subtask segments. Pools, rationales and
+statistics per segment; `label_dataset` writes ``labels.json``; `export_lerobot` writes a
+LeRobot v3.0 dataset.
+"""
+
+from .features import (EpisodeFeatures, MotionThresholds, Segment, diff_distribution, extract_features,
+                       motion_labels, net_motion, segment_subtasks, window_diffs)
+from .generate import segment_pool
+from .grammar import (DIRECTIONS, POINT_VERBS, SKILLS, STYLES, TASK_VERBS, Combination, Command, Motion, Point,
+                      Subtask, Task, Trace, meaning, render, style_of)
+from .labels import (LABELS_FILE, HeldOutFilter, frame_commands, label_dataset, label_episode, label_episodes,
+                     read_labels)
+from .lexer import CommandSyntaxError
+from .paraphrase import Paraphraser, TemplateParaphraser, paraphrase_pool, surface_variants
+from .parser import parse
+from .rationales import rationale
+from .stats import LabelStats, compute_stats, format_stats
+
+__all__ = [
+    "Combination", "Command", "CommandSyntaxError", "DIRECTIONS", "EpisodeFeatures", "HeldOutFilter",
+    "LABELS_FILE", "LabelStats", "Motion", "MotionThresholds", "POINT_VERBS", "Paraphraser", "Point", "SKILLS",
+    "STYLES", "Segment", "Subtask", "TASK_VERBS", "Task", "TemplateParaphraser", "Trace", "compute_stats",
+    "diff_distribution", "extract_features", "format_stats", "frame_commands", "label_dataset", "label_episode",
+    "label_episodes", "meaning", "motion_labels", "net_motion", "paraphrase_pool", "parse", "rationale",
+    "read_labels", "render", "segment_pool", "segment_subtasks", "style_of", "surface_variants", "window_diffs",
+]

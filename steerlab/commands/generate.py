@@ -1,0 +1,196 @@
+"""Command pools: for one subtask segment, steering commands of all six styles from its features.
+
+The paper asks Gemini to restate each subtask at every level of abstraction, with the
+gripper trace, motions and object centroids in the prompt. Here templates do it: a pool
+holds the task instruction and a few task paraphrases, the subtask label and paraphrases
+of it, the segment's atomic motions, the gripper's trace over the segment, points of the
+objects involved and combinations of a motion with points or a trace. Wording (template,
+verb, gripper phrasing) is drawn from a `numpy.random.Generator`, so a seed fixes a pool.
+
+Taught in notebook 02_steering_commands.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+
+import numpy as np
+
+from .features import IN_TARGETS, WINDOW, EpisodeFeatures, Segment, net_motion
+from .grammar import (MOTION_VERBS, PLACE_IN_FIRST, SUBTASK_FORMS, Combination, Command, Motion, Point, Subtask,
+                      Trace, forms_for, render, style_of)
+
+TRACE_POINTS = (3, 5)  # a trace has 3 to 5 gripper pixels, like ECoT's next-5 gripper positions
+TRACE_HORIZON = 5  # a trace looks at least this many steps ahead, so a still segment still shows the path
+#: the object a trace heads toward, per skill (None: no goal phrase)
+TRACE_GOAL = {"reach": "obj", "grasp": "obj", "move": "target", "place": "target"}
+
+#: point verbs per skill; place and release have an "on" and an "in" list
+POINT_VERBS_BY_SKILL: dict[str, tuple[str, ...]] = {
+    "reach": ("reach for", "move to", "go to"),
+    "grasp": ("grasp", "grab", "pick up"),
+    "lift": ("lift", "raise"),
+    "move": ("move above", "move over", "carry it over", "bring it above"),
+    "place/on": ("put it on", "place it on", "lower it onto", "drop it on"),
+    "place/in": ("put it in", "place it in", "lower it into", "drop it in"),
+    "release/on": ("release it over", "release it on", "drop it on"),
+    "release/in": ("release it over", "release it in", "drop it in"),
+    "retreat": ("move away from", "retreat from"),
+}
+#: gripper action that ends a skill's point and trace commands
+SKILL_GRIPPER = {"grasp": "close", "release": "open"}
+
+#: task-level paraphrases of a put-X-on/in-Y instruction ({prep} is "on" or "in")
+TASK_FORMS = (
+    "put the {obj} {prep} the {target}", "place the {obj} {prep} the {target}",
+    "pick up the {obj} and put it {prep} the {target}", "take the {obj} and place it {prep} the {target}",
+    "move the {obj} {prep}to the {target}", "transfer the {obj} to the {target}",
+    "get the {obj} {prep} the {target}",
+)
+
+
+def _choice(rng: np.random.Generator, items, k: int = 1) -> list:
+    items = list(items)
+    idx = rng.choice(len(items), size=min(k, len(items)), replace=False)
+    return [items[i] for i in idx]
+
+
+def _prep(target: str | None) -> str:
+    return "in" if target in IN_TARGETS else "on"
+
+
+def focus(seg: Segment) -> str | None:
+    """The object a segment's points refer to: the held object, or the target while carrying."""
+    if seg.skill in ("move", "place", "release") and seg.target:
+        return seg.target
+    return seg.obj
+
+
+def _point_verbs(seg: Segment) -> tuple[str, ...]:
+    key = f"{seg.skill}/{_prep(seg.target)}" if seg.skill in ("place", "release") else seg.skill
+    return POINT_VERBS_BY_SKILL[key]
+
+
+def task_commands(features: EpisodeFeatures, task: dict, rng: np.random.Generator, k: int = 2) -> list[str]:
+    """The instruction and ``k - 1`` paraphrases of it when the task is a put-X-on/in-Y task."""
+    out = [" ".join(features.instruction.lower().split()).rstrip(".")]
+    objs, target = task.get("objects") or [], task.get("target")
+    if len(objs) == 1 and target:
+        obj, tgt = str(objs[0]).replace("_", " "), str(target).replace("_", " ")
+        out += [form.format(obj=obj, target=tgt, prep=_prep(tgt)) for form in _choice(rng, TASK_FORMS, k - 1)]
+    return out
+
+
+def subtask_commands(seg: Segment, rng: np.random.Generator, k: int = 2) -> list[Subtask]:
+    """The label and ``k`` other wordings of it."""
+    label = seg.label()
+    forms = [f for f in range(len(SUBTASK_FORMS[seg.skill])) if f != label.form]
+    if seg.skill == "place":
+        in_forms = label.form >= PLACE_IN_FIRST
+        forms = [f for f in forms if (f >= PLACE_IN_FIRST) == in_forms]
+    slots = {"obj": label.obj, "target": label.target}
+    forms = [f for f in forms if f in forms_for(Subtask, skill=seg.skill, **slots)]
+    return [label] + [Subtask(seg.skill, label.obj, label.target, form=f) for f in _choice(rng, forms, k)]
+
+
+def motion_commands(features: EpisodeFeatures, seg: Segment, rng: np.random.Generator) -> list[Motion]:
+    """The segment's net motion and its most frequent per-step motion, worded at random."""
+    net = net_motion(features.states, seg.start, seg.end)
+    common = Counter(features.motions[seg.start:seg.end]).most_common(1)[0][0]
+    grip = SKILL_GRIPPER.get(seg.skill)
+    out = []
+    for m in dict.fromkeys([net, common]):
+        if grip and m.gripper is None:
+            m = Motion(m.directions, m.rotations, grip)
+        form = int(rng.integers(len(MOTION_VERBS))) if m.directions else 0
+        terse = bool(m.gripper) and bool(rng.random() < 0.5)
+        out.append(Motion(m.directions, m.rotations, m.gripper, form=form, terse=terse))
+    return out
+
+
+def _directions(features: EpisodeFeatures, seg: Segment) -> tuple[str, ...]:
+    """Directions of the segment's net motion; if the gripper stays put (grasp, release), those
+    of the approach into it, the largest axis from the window before ``start`` to ``end``."""
+    net = net_motion(features.states, seg.start, seg.end)
+    if net.directions:
+        return net.directions
+    d = features.states[seg.end, :3] - features.states[max(0, seg.start - WINDOW + 1), :3]
+    axis = int(np.argmax(np.abs(d)))
+    words = (("forward", "backward"), ("left", "right"), ("up", "down"))[axis]
+    return (words[0] if d[axis] > 0 else words[1],)
+
+
+def _trace(features: EpisodeFeatures, seg: Segment, n: int) -> tuple[tuple[int, int], ...]:
+    """``n`` gripper pixels from the segment's start over its steps, at least the next `TRACE_HORIZON`."""
+    end = min(max(seg.end, seg.start + TRACE_HORIZON), len(features.gripper_pixels) - 1)
+    return features.gripper_trace(seg.start, end, n)
+
+
+def trace_commands(features: EpisodeFeatures, seg: Segment, rng: np.random.Generator, k: int = 2) -> list[Trace]:
+    """``k`` traces of the gripper over the segment, with and without the goal object."""
+    goal = getattr(seg, TRACE_GOAL[seg.skill]) if seg.skill in TRACE_GOAL else None
+    grip = SKILL_GRIPPER.get(seg.skill)
+    out = []
+    for with_goal in ([True, False] if goal else [False])[:k] + [False] * max(0, k - 2):
+        n = int(rng.integers(TRACE_POINTS[0], TRACE_POINTS[1] + 1))
+        pts = _trace(features, seg, n)
+        form = int(rng.choice(forms_for(Trace, points=True, goal=with_goal)))
+        out.append(Trace(pts, goal=goal if with_goal else None, gripper=grip, form=form))
+    return out
+
+
+def point_commands(features: EpisodeFeatures, seg: Segment, rng: np.random.Generator, k: int = 2) -> list[Point]:
+    """``k`` point commands at the focus object's pixel at the segment's start."""
+    obj = focus(seg)
+    if obj is None:
+        return []
+    p = features.object_point(obj, seg.start)
+    grip = SKILL_GRIPPER.get(seg.skill)
+    verbs = _choice(rng, _point_verbs(seg), k)
+    forms = _choice(rng, range(len(forms_for(Point))), k)
+    return [Point(v, obj, p, gripper=grip, form=f) for v, f in zip(verbs, forms)]
+
+
+def combination_commands(features: EpisodeFeatures, seg: Segment, rng: np.random.Generator,
+                         k: int = 2) -> list[Combination]:
+    """``k`` combinations of the segment's motion with its points, its trace or its verb."""
+    dirs = _directions(features, seg)
+    obj = focus(seg)
+    start = tuple(int(v) for v in features.gripper_pixels[seg.start])
+    end = tuple(int(v) for v in features.gripper_pixels[seg.end])
+    grip = SKILL_GRIPPER.get(seg.skill)
+    verb = str(rng.choice(_point_verbs(seg)))
+    pool = {"start": start, "point": end, "points": _trace(features, seg, 4)}
+    options = [dict(start=True, point=True), dict(points=True)]
+    if obj:
+        pool.update(obj=obj, verb=verb, point=features.object_point(obj, seg.start))
+        options = [dict(start=True, obj=True, point=True), dict(start=True, verb=True, obj=True, point=True),
+                   dict(obj=True, point=True), dict(verb=True, obj=True, point=True), dict(verb=True, obj=True),
+                   dict(points=True)]
+        if seg.skill in ("move", "place") and seg.obj and seg.target:
+            options.append(dict(start=True, obj=True, target=True, point=True))
+    out = []
+    for opt in _choice(rng, options, k):
+        forms = forms_for(Combination, **opt)
+        if "target" in opt:  # the "put {obj} on/in {target}" forms: pick by preposition
+            forms = [forms[1] if _prep(seg.target) == "in" else forms[0]]
+        fields = {name: pool[name] for name in opt if name != "target"}
+        if "target" in opt:
+            fields.update(obj=seg.obj, target=seg.target)
+        out.append(Combination(dirs, gripper=grip, form=int(rng.choice(forms)), **fields))
+    return out
+
+
+def segment_pool(features: EpisodeFeatures, seg: Segment, task: dict,
+                 rng: np.random.Generator) -> list[tuple[str, str]]:
+    """``[(text, style), ...]`` for one segment, deduplicated; every style is present."""
+    typed: list[Command] = [*subtask_commands(seg, rng), *motion_commands(features, seg, rng),
+                            *trace_commands(features, seg, rng), *point_commands(features, seg, rng),
+                            *combination_commands(features, seg, rng)]
+    pairs = [(t, "task") for t in task_commands(features, task, rng)]
+    pairs += [(render(c), style_of(c)) for c in typed]
+    seen: dict[str, str] = {}
+    for text, style in pairs:
+        seen.setdefault(text, style)
+    return list(seen.items())
+

@@ -1,0 +1,388 @@
+"""The steering-command language: six typed command styles, their templates and `render`.
+
+Every command is a frozen dataclass. Fields that carry meaning (skill, objects, points,
+directions, gripper) are separated from the *surface* fields ``form`` (which template of
+the style words it) and, for motions, ``terse`` ("close gripper" vs "close the gripper"),
+so paraphrases of one meaning differ only in surface fields (`meaning` drops them) and
+``parse(render(c)) == c`` holds for every command built here (`steerlab.commands.parse`).
+
+Text conventions: lowercase; pixel points ``[x, y]`` with integers 0..255 (x = column
+from the left, y = row from the top of the policy image); traces are comma-separated
+points; object phrases are 1-4 words of letters (``'`` and ``-`` allowed) that are not
+grammar words (`RESERVED`), written after "the".
+
+Taught in notebook 02_steering_commands.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+from dataclasses import dataclass
+from typing import Union
+
+from .lexer import COORD_MAX, format_point
+
+STYLES = ("task", "subtask", "motion", "trace", "point", "combination")
+SKILLS = ("reach", "grasp", "lift", "move", "place", "release", "retreat")
+DIRECTIONS = ("forward", "backward", "left", "right", "up", "down")
+ROTATIONS = ("rotate clockwise", "rotate counterclockwise", "tilt up", "tilt down")
+GRIPPER_ACTIONS = ("open", "close")
+OPPOSITE = {"forward": "backward", "left": "right", "up": "down",
+            "rotate clockwise": "rotate counterclockwise", "tilt up": "tilt down"}
+OPPOSITE.update({v: k for k, v in list(OPPOSITE.items())})
+
+#: first words a task-level instruction may start with (the closed verb list)
+TASK_VERBS = (
+    "arrange", "bring", "clean", "close", "collect", "cover", "drop", "empty", "fill", "flip",
+    "fold", "gather", "get", "give", "grab", "grasp", "hand", "knock", "lift", "move", "open",
+    "pick", "place", "pull", "push", "put", "reach", "release", "remove", "retreat", "set",
+    "slide", "sort", "stack", "swap", "take", "transfer", "turn", "uncover", "wipe",
+)
+MOTION_VERBS = ("move", "go", "shift", "head", "move the gripper", "slide")
+STOP_PHRASES = ("stop", "stay still", "hold still", "hold position", "stay put")
+#: verb phrases of point and combination commands (the object phrase follows)
+POINT_VERBS = (
+    "reach for", "move to", "go to", "grasp", "grab", "pick up", "lift", "raise", "move above",
+    "move over", "carry it over", "bring it above", "put it on", "put it in", "place it on",
+    "place it in", "lower it onto", "lower it into", "release it over", "release it on",
+    "release it in", "drop it on", "drop it in", "move away from", "retreat from",
+)
+ARTICLES = ("the", "a", "an")
+
+SUBTASK_FORMS: dict[str, tuple[str, ...]] = {
+    "reach": ("reach for {obj}", "approach {obj}", "go to {obj}", "move toward {obj}",
+              "move the gripper to {obj}", "reach toward {obj}", "get close to {obj}"),
+    "grasp": ("grasp {obj}", "grab {obj}", "pick up {obj}", "close the gripper on {obj}",
+              "take hold of {obj}", "firmly grasp {obj}", "grip {obj}"),
+    "lift": ("lift {obj}", "lift {obj} up", "raise {obj}", "lift up {obj}",
+             "raise {obj} off the table", "lift {obj} off the table"),
+    "move": ("move {obj} above {target}", "carry {obj} over {target}", "bring {obj} above {target}",
+             "move {obj} over {target}", "hold {obj} above {target}", "transport {obj} to {target}",
+             "carry {obj} toward {target}"),
+    "place": ("put {obj} on {target}", "place {obj} on {target}", "set {obj} down on {target}",
+              "lower {obj} onto {target}", "put {obj} down on {target}", "drop {obj} onto {target}",
+              "put {obj} in {target}", "place {obj} in {target}", "set {obj} down in {target}",
+              "lower {obj} into {target}", "put {obj} down in {target}", "drop {obj} into {target}"),
+    "release": ("release {obj}", "let go of {obj}", "open the gripper to release {obj}",
+                "drop {obj}", "let {obj} go", "ungrasp {obj}"),
+    "retreat": ("retreat", "move away", "back away", "withdraw the gripper", "retreat from {obj}",
+                "move away from {obj}", "back away from {obj}", "pull the gripper away from {obj}"),
+}
+#: index of the first "in"/"into" form of the place skill (earlier ones say "on"/"onto")
+PLACE_IN_FIRST = 6
+TRACE_FORMS = (
+    "move along {points}", "move along {points} toward {goal}", "follow {points}",
+    "follow the path {points} to {goal}", "move the gripper through {points}",
+    "move through {points} toward {goal}", "trace the path {points}",
+    "go through {points} to reach {goal}", "follow the trajectory {points}",
+    "move along {points} to {goal}", "follow {points} toward {goal}",
+)
+POINT_FORMS = (
+    "{verb} {obj} at {point}", "{verb} {obj} located at {point}", "{verb} {obj}, which is at {point}",
+    "at {point}, {verb} {obj}", "{verb} {obj} found at {point}", "{verb} {obj} positioned at {point}",
+    "{verb} {obj} at pixel {point}",
+)
+COMBINATION_FORMS = (
+    "move {directions} from {start} to {obj} at {point}",
+    "move {directions} from {start} to {verb} {obj} at {point}",
+    "move {directions} toward {obj} at {point}",
+    "move {directions} from {start} to {point}",
+    "move {directions} along {points}",
+    "{verb} {obj} at {point} by moving {directions}",
+    "move {directions}, then {verb} {obj} at {point}",
+    "go {directions} from {start} to {obj} at {point}",
+    "{verb} {obj} by moving {directions}",
+    "head {directions} toward {obj} at {point}",
+    "move {directions} from {start} to put {obj} on {target} at {point}",
+    "move {directions} from {start} to put {obj} in {target} at {point}",
+)
+
+Pixel = tuple[int, int]
+_SLOT_RE = re.compile(r"\{(\w+)\}")
+_WORD_RE = re.compile(r"[a-z][a-z'-]*")
+
+
+def _template_words(*tables) -> set[str]:
+    words: set[str] = set()
+    for table in tables:
+        for text in table:
+            words.update(w for w in re.split(r"[\s,]+", _SLOT_RE.sub(" ", text)) if w)
+    return words
+
+
+#: words that may not appear in an object phrase (they delimit the grammar's slots)
+RESERVED = frozenset(
+    _template_words(*SUBTASK_FORMS.values(), TRACE_FORMS, POINT_FORMS, COMBINATION_FORMS,
+                    MOTION_VERBS, STOP_PHRASES, POINT_VERBS, ROTATIONS, DIRECTIONS)
+    | {"and", "then", "gripper", "open", "close", "counter-clockwise", "anticlockwise", "back",
+       "forwards", "backwards", "upward", "upwards", "downward", "downwards", "leftward",
+       "rightward", *ARTICLES}
+)
+
+
+def check_phrase(phrase: object, where: str) -> str:
+    """Return ``phrase`` if it is a valid object phrase, else raise ValueError naming ``where``."""
+    if not isinstance(phrase, str):
+        raise ValueError(f"{where}: object phrase must be a str, got {type(phrase).__name__}")
+    words = phrase.split(" ")
+    if not 1 <= len(words) <= 4 or not all(_WORD_RE.fullmatch(w) for w in words):
+        raise ValueError(f"{where}: {phrase!r} is not 1-4 lowercase words separated by single spaces")
+    bad = [w for w in words if w in RESERVED]
+    if bad:
+        raise ValueError(f"{where}: {phrase!r} uses grammar word(s) {bad}; rename the object")
+    return phrase
+
+
+def _check_pixel(p: object, where: str) -> Pixel:
+    if not (isinstance(p, tuple) and len(p) == 2 and all(type(v) is int for v in p)):
+        raise ValueError(f"{where}: a pixel is a tuple of two ints, got {p!r}")
+    if not all(0 <= v <= COORD_MAX for v in p):
+        raise ValueError(f"{where}: pixel {p} is outside 0..{COORD_MAX}")
+    return p
+
+
+def _check_unique(items: tuple, allowed: tuple, where: str) -> None:
+    if not isinstance(items, tuple):
+        raise ValueError(f"{where}: must be a tuple, got {type(items).__name__}")
+    for k, item in enumerate(items):
+        if item not in allowed:
+            raise ValueError(f"{where}: {item!r} is not one of {allowed}")
+        if item in items[:k] or OPPOSITE.get(item) in items[:k]:
+            raise ValueError(f"{where}: {item!r} repeats or contradicts an earlier entry in {items}")
+
+
+def _check_form(obj, table: tuple[str, ...]) -> None:
+    """``obj.form`` indexes ``table`` and the template's slots are exactly the set fields."""
+    name = type(obj).__name__
+    if not isinstance(obj.form, int) or not 0 <= obj.form < len(table):
+        raise ValueError(f"{name}.form: {obj.form!r} is not in 0..{len(table) - 1}")
+    slots = set(_SLOT_RE.findall(table[obj.form]))
+    for f in dataclasses.fields(obj):
+        if f.name in ("form", "gripper", "skill"):
+            continue
+        present = getattr(obj, f.name) not in (None, ())
+        if present != (f.name in slots):
+            raise ValueError(
+                f"{name}: form {obj.form} ({table[obj.form]!r}) "
+                f"{'has no slot for' if present else 'needs'} field {f.name!r}"
+            )
+
+
+def _check_gripper(g: object, where: str) -> None:
+    if g is not None and g not in GRIPPER_ACTIONS:
+        raise ValueError(f"{where}: gripper must be None, 'open' or 'close', got {g!r}")
+
+
+@dataclass(frozen=True)
+class Task:
+    """A task-level instruction ("put the carrot on the plate"); ``text`` is normalised."""
+
+    text: str
+
+    def __post_init__(self):
+        if not isinstance(self.text, str):
+            raise ValueError(f"Task.text must be a str, got {type(self.text).__name__}")
+        text = " ".join(self.text.lower().split()).rstrip(". ")
+        words = text.replace(",", " ").split()
+        if len(words) < 2 or words[0] not in TASK_VERBS:
+            raise ValueError(f"Task.text {self.text!r}: want a verb from TASK_VERBS and at least one more word")
+        if not all(_WORD_RE.fullmatch(w) for w in words):
+            raise ValueError(f"Task.text {self.text!r}: only letters, spaces and commas are allowed")
+        object.__setattr__(self, "text", text)
+
+
+@dataclass(frozen=True)
+class Subtask:
+    """One skill of a task ("reach for the carrot"); ``form`` picks the wording in `SUBTASK_FORMS`."""
+
+    skill: str
+    obj: str | None = None
+    target: str | None = None
+    form: int = 0
+
+    def __post_init__(self):
+        if self.skill not in SUBTASK_FORMS:
+            raise ValueError(f"Subtask.skill {self.skill!r} is not one of {SKILLS}")
+        _check_form(self, SUBTASK_FORMS[self.skill])
+        for name in ("obj", "target"):
+            if getattr(self, name) is not None:
+                check_phrase(getattr(self, name), f"Subtask.{name}")
+
+
+@dataclass(frozen=True)
+class Motion:
+    """An atomic motion: directions, rotations and a gripper action, any of them empty.
+
+    ``form`` indexes `MOTION_VERBS` when there are directions, `STOP_PHRASES` when the
+    motion is empty ("stop") and is 0 otherwise; ``terse`` drops "the" before "gripper".
+    """
+
+    directions: tuple[str, ...] = ()
+    rotations: tuple[str, ...] = ()
+    gripper: str | None = None
+    form: int = 0
+    terse: bool = False
+
+    def __post_init__(self):
+        _check_unique(self.directions, DIRECTIONS, "Motion.directions")
+        _check_unique(self.rotations, ROTATIONS, "Motion.rotations")
+        _check_gripper(self.gripper, "Motion.gripper")
+        empty = not (self.directions or self.rotations or self.gripper)
+        choices = MOTION_VERBS if self.directions else STOP_PHRASES if empty else ("",)
+        if not isinstance(self.form, int) or not 0 <= self.form < len(choices):
+            raise ValueError(f"Motion.form {self.form!r} is not in 0..{len(choices) - 1} for this motion")
+        if self.terse and self.gripper is None:
+            raise ValueError("Motion.terse only applies to a motion with a gripper action")
+
+
+@dataclass(frozen=True)
+class Trace:
+    """A gripper path of >= 2 pixels, optionally toward a goal and ending with a gripper action."""
+
+    points: tuple[Pixel, ...]
+    goal: str | None = None
+    gripper: str | None = None
+    form: int = 0
+
+    def __post_init__(self):
+        if not isinstance(self.points, tuple) or len(self.points) < 2:
+            raise ValueError(f"Trace.points: a trace needs a tuple of at least 2 pixels, got {self.points!r}")
+        for k, p in enumerate(self.points):
+            _check_pixel(p, f"Trace.points[{k}]")
+        if self.goal is not None:
+            check_phrase(self.goal, "Trace.goal")
+        _check_gripper(self.gripper, "Trace.gripper")
+        _check_form(self, TRACE_FORMS)
+
+
+@dataclass(frozen=True)
+class Point:
+    """A verb phrase, an object and its pixel ("grasp the object at [144, 123]")."""
+
+    verb: str
+    obj: str
+    point: Pixel
+    gripper: str | None = None
+    form: int = 0
+
+    def __post_init__(self):
+        if self.verb not in POINT_VERBS:
+            raise ValueError(f"Point.verb {self.verb!r} is not one of POINT_VERBS")
+        check_phrase(self.obj, "Point.obj")
+        _check_pixel(self.point, "Point.point")
+        _check_gripper(self.gripper, "Point.gripper")
+        _check_form(self, POINT_FORMS)
+
+
+@dataclass(frozen=True)
+class Combination:
+    """A motion joined to points or a trace ("move left from [x1, y1] to the carrot at [x2, y2]")."""
+
+    directions: tuple[str, ...]
+    start: Pixel | None = None
+    verb: str | None = None
+    obj: str | None = None
+    target: str | None = None
+    point: Pixel | None = None
+    points: tuple[Pixel, ...] | None = None
+    gripper: str | None = None
+    form: int = 0
+
+    def __post_init__(self):
+        if not self.directions:
+            raise ValueError("Combination.directions: a combination needs at least one direction")
+        _check_unique(self.directions, DIRECTIONS, "Combination.directions")
+        _check_form(self, COMBINATION_FORMS)
+        if self.verb is not None and self.verb not in POINT_VERBS:
+            raise ValueError(f"Combination.verb {self.verb!r} is not one of POINT_VERBS")
+        for name in ("obj", "target"):
+            if getattr(self, name) is not None:
+                check_phrase(getattr(self, name), f"Combination.{name}")
+        for name in ("start", "point"):
+            if getattr(self, name) is not None:
+                _check_pixel(getattr(self, name), f"Combination.{name}")
+        if self.points is not None:
+            Trace(self.points)  # same rules as a trace's points
+        _check_gripper(self.gripper, "Combination.gripper")
+
+
+Command = Union[Task, Subtask, Motion, Trace, Point, Combination]
+_STYLE_OF = {Task: "task", Subtask: "subtask", Motion: "motion", Trace: "trace",
+             Point: "point", Combination: "combination"}
+_TABLES = {Trace: TRACE_FORMS, Point: POINT_FORMS, Combination: COMBINATION_FORMS}
+
+
+def style_of(cmd: Command) -> str:
+    """The style name of a command (one of `STYLES`)."""
+    try:
+        return _STYLE_OF[type(cmd)]
+    except KeyError:
+        raise ValueError(f"not a command: {cmd!r}") from None
+
+
+def meaning(cmd: Command) -> tuple:
+    """``cmd`` without its surface fields: paraphrases of one command have equal meanings."""
+    fields = {f.name: getattr(cmd, f.name) for f in dataclasses.fields(cmd) if f.name not in ("form", "terse")}
+    return (style_of(cmd), tuple(sorted(fields.items(), key=lambda kv: kv[0])))
+
+
+def _join_list(items: list[str]) -> str:
+    return items[0] if len(items) == 1 else ", ".join(items[:-1]) + " and " + items[-1]
+
+
+def gripper_phrase(action: str, terse: bool = False) -> str:
+    """"open the gripper" / "close gripper"."""
+    return f"{action} {'gripper' if terse else 'the gripper'}"
+
+
+def _fill(template: str, cmd) -> str:
+    def slot(m: re.Match) -> str:
+        name, value = m.group(1), getattr(cmd, m.group(1))
+        if name in ("obj", "target", "goal"):
+            return f"the {value}"
+        if name in ("point", "start"):
+            return format_point(value)
+        if name == "points":
+            return ", ".join(format_point(p) for p in value)
+        if name == "directions":
+            return _join_list(list(value))
+        return value  # verb
+
+    text = _SLOT_RE.sub(slot, template)
+    if getattr(cmd, "gripper", None) and "{gripper}" not in template:
+        text += " and " + gripper_phrase(cmd.gripper)
+    return text
+
+
+def render(cmd: Command) -> str:
+    """The command as text, lowercase, no trailing period."""
+    if isinstance(cmd, Task):
+        return cmd.text
+    if isinstance(cmd, Subtask):
+        return _fill(SUBTASK_FORMS[cmd.skill][cmd.form], cmd)
+    if isinstance(cmd, Motion):
+        if not (cmd.directions or cmd.rotations or cmd.gripper):
+            return STOP_PHRASES[cmd.form]
+        clauses = [f"{MOTION_VERBS[cmd.form]} {_join_list(list(cmd.directions))}"] if cmd.directions else []
+        clauses += list(cmd.rotations)
+        if cmd.gripper:
+            clauses.append(gripper_phrase(cmd.gripper, cmd.terse))
+        return _join_list(clauses)
+    if type(cmd) in _TABLES:
+        return _fill(_TABLES[type(cmd)][cmd.form], cmd)
+    raise ValueError(f"render: not a command: {cmd!r}")
+
+
+def forms_for(cls: type, **fields) -> list[int]:
+    """Forms of ``cls`` (Trace, Point, Combination or a Subtask skill via ``skill=``) that fit ``fields``.
+
+    ``fields`` names the slot fields that will be set, e.g. ``forms_for(Point)`` or
+    ``forms_for(Combination, start=True, obj=True, point=True)`` (a combination's
+    directions are implied); values only need to be truthy.
+    """
+    table = SUBTASK_FORMS[fields.pop("skill")] if cls is Subtask else _TABLES[cls]
+    if cls is Point:
+        fields = {"verb": True, "obj": True, "point": True}
+    want = {k for k, v in fields.items() if v and k != "gripper"} | ({"directions"} if cls is Combination else set())
+    return [i for i, t in enumerate(table) if set(_SLOT_RE.findall(t)) == want]

@@ -1,0 +1,154 @@
+"""Labelling a dataset: segments, command pools and rationales per episode, written to labels.json.
+
+``labels.json`` = ``{"format_version": 1, "episodes": {name: [segment, ...]}, "stats": {...}}``
+with each segment ``{"subtask", "start", "end", "commands", "styles", "rationale"}``:
+the subtask label, action steps ``[start, end)``, the pool (task instruction and subtask
+label included, as the paper's recipe) with the style of each entry, and why this subtask
+comes next. Training draws one command per frame, uniformly from its segment's pool
+(`frame_commands`). No text that names a held-out object is written: an episode whose
+instruction names one is skipped, any other such text is dropped, both counted.
+
+Taught in notebook 02_steering_commands.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import warnings
+import zlib
+from collections.abc import Iterable
+from pathlib import Path
+
+import numpy as np
+
+from ..data import Episode, EpisodeError, load_episodes, write_json
+from .features import MotionThresholds, extract_features
+from .generate import segment_pool
+from .grammar import render
+from .lexer import CommandSyntaxError
+from .paraphrase import Paraphraser, paraphrase_pool
+from .parser import parse
+from .rationales import rationale
+from .stats import LabelStats, compute_stats
+
+LABELS_FILE = "labels.json"
+FORMAT_VERSION = 1
+
+
+def default_held_out() -> tuple[str, ...]:
+    """Names of the semantic split's held-out objects, from the sim catalogue."""
+    from ..sim.catalog import HELD_OUT_NAMES
+
+    return tuple(HELD_OUT_NAMES)
+
+
+class HeldOutFilter:
+    """``filter(text)`` is true when ``text`` names one of ``names`` (whole words; "_" read as space)."""
+
+    def __init__(self, names: Iterable[str]):
+        phrases = sorted({n.replace("_", " ").lower().strip() for n in names if n.strip()}, key=len, reverse=True)
+        self.names = tuple(phrases)
+        self._re = re.compile(r"\b(?:" + "|".join(re.escape(p) for p in phrases) + r")s?\b") if phrases else None
+
+    def __call__(self, text: str) -> bool:
+        return bool(self._re and self._re.search(text.lower()))
+
+
+def episode_rng(seed: int, name: str) -> np.random.Generator:
+    """The generator for one episode: fixed by (seed, episode name), independent of order."""
+    return np.random.default_rng([seed, zlib.crc32(name.encode())])
+
+
+def label_episode(ep: Episode, rng: np.random.Generator, paraphraser: Paraphraser | None = None,
+                  held_out: HeldOutFilter | None = None,
+                  thresholds: MotionThresholds = MotionThresholds()) -> tuple[list[dict], dict[str, int]]:
+    """Segments of one episode as labels.json entries, and counters of what was dropped.
+
+    Raises `EpisodeError` (naming the episode and the field) for a malformed episode or an
+    instruction outside the command grammar.
+    """
+    held_out = held_out or HeldOutFilter(())
+    features = extract_features(ep, thresholds)
+    try:
+        parse(features.instruction)
+    except CommandSyntaxError as exc:
+        raise EpisodeError(f"episode {ep.name!r}: meta['task']['instruction'] is not a command: {exc}") from None
+    counters = {"dropped_paraphrases": 0, "dropped_held_out": 0, "skipped_segments": 0}
+    out = []
+    for k, seg in enumerate(features.segments):
+        pool = segment_pool(features, seg, ep.meta["task"], rng)
+        if paraphraser is not None:
+            pool, dropped = paraphrase_pool(pool, paraphraser, rng)
+            counters["dropped_paraphrases"] += dropped
+        kept = [(text, style) for text, style in pool if not held_out(text)]
+        counters["dropped_held_out"] += len(pool) - len(kept)
+        why = rationale(features, k, rng, hide=held_out)
+        if held_out(why):
+            counters["dropped_held_out"] += 1
+            why = ""
+        out.append({"subtask": render(seg.label()), "start": seg.start, "end": seg.end,
+                    "commands": [t for t, _ in kept], "styles": [s for _, s in kept], "rationale": why})
+    counters["skipped_segments"] = len(ep.meta["subtasks"]) - len(out)
+    return out, counters
+
+
+def label_episodes(episodes: Iterable[Episode], seed: int = 0, paraphraser: Paraphraser | None = None,
+                   held_out: Iterable[str] | None = None,
+                   thresholds: MotionThresholds = MotionThresholds()) -> tuple[dict[str, list[dict]], LabelStats]:
+    """Label episodes in memory: ``({episode name: segments}, stats)``.
+
+    ``held_out`` defaults to the catalogue's held-out objects; episodes whose instruction
+    names one are skipped with a warning.
+    """
+    check = HeldOutFilter(default_held_out() if held_out is None else held_out)
+    labels: dict[str, list[dict]] = {}
+    totals = {"skipped_episodes": 0, "skipped_segments": 0, "dropped_paraphrases": 0, "dropped_held_out": 0}
+    for ep in episodes:
+        if ep.name in labels:
+            raise EpisodeError(f"episode {ep.name!r} appears twice")
+        instruction = ep.meta.get("task", {}).get("instruction", "") if isinstance(ep.meta.get("task"), dict) else ""
+        if check(instruction):
+            warnings.warn(f"episode {ep.name!r}: the instruction names a held-out object; skipped", stacklevel=2)
+            totals["skipped_episodes"] += 1
+            continue
+        segments, counters = label_episode(ep, episode_rng(seed, ep.name), paraphraser, check, thresholds)
+        for key, n in counters.items():
+            totals[key] += n
+        labels[ep.name] = segments
+    return labels, compute_stats(labels, **totals)
+
+
+def label_dataset(folder: str | os.PathLike, seed: int = 0, paraphraser: Paraphraser | None = None,
+                  held_out: Iterable[str] | None = None) -> LabelStats:
+    """Label every episode of ``folder`` and write ``folder/labels.json`` atomically."""
+    labels, stats = label_episodes(load_episodes(folder), seed, paraphraser, held_out)
+    write_json(Path(folder) / LABELS_FILE,
+               {"format_version": FORMAT_VERSION, "seed": seed, "episodes": labels, "stats": stats.to_dict()})
+    return stats
+
+
+def read_labels(folder: str | os.PathLike) -> dict:
+    """The labels.json document of ``folder``; raises if it is missing or of another format."""
+    path = Path(folder) / LABELS_FILE
+    if not path.exists():
+        raise FileNotFoundError(f"{str(path)!r} does not exist; run label_dataset({str(folder)!r}) first")
+    try:
+        doc = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{str(path)!r} is not valid JSON: {exc}") from None
+    if not isinstance(doc, dict) or doc.get("format_version") != FORMAT_VERSION or not isinstance(doc.get("episodes"), dict):
+        raise ValueError(f"{str(path)!r}: want format_version {FORMAT_VERSION} and an 'episodes' object")
+    return doc
+
+
+def frame_commands(segments: list[dict], num_steps: int, instruction: str, rng: np.random.Generator) -> list[str]:
+    """One command per action step, drawn uniformly from its segment's pool; the instruction elsewhere."""
+    out = [instruction] * num_steps
+    for seg in segments:
+        pool = seg["commands"] or [instruction]
+        picks = rng.integers(len(pool), size=max(0, min(seg["end"], num_steps) - seg["start"]))
+        for t, i in zip(range(seg["start"], seg["end"]), picks):
+            out[t] = pool[i]
+    return out

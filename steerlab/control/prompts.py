@@ -1,0 +1,251 @@
+"""The in-context planner's prompts: chat messages for a VLM, and parsing its answers.
+
+The prompt texts live in ``steerlab/control/prompts/`` as plain files. ``full``,
+``no_reasoning`` and ``saycan`` are the three planner variants (paper appendix on
+in-context VLMs), assembled from shared fragments (``_intro``, ``_styles``,
+``_history``) by two directives: ``@include NAME`` pastes ``_NAME.txt`` and
+``@styles KEY ...`` pastes the chosen ``### KEY`` sections of ``_styles.txt``.
+``pointing`` is the second query that turns a ``<description>`` placeholder into a
+point. Messages follow the OpenAI chat format, images as base64 PNG data URLs.
+
+Taught in notebook 06_in_context_steering.
+"""
+
+from __future__ import annotations
+
+import base64
+import io
+import json
+import math
+import re
+from dataclasses import dataclass
+from importlib import resources
+
+import numpy as np
+from PIL import Image
+
+MODES = ("full", "no_reasoning", "saycan")
+PROMPT_NAMES = (*MODES, "pointing")
+HISTORY_LIMIT = 10  # (image, command) pairs shown to the VLM, most recent last
+
+
+class VLMAnswerError(ValueError):
+    """A VLM answer has no usable final command or point; the message says what is wrong."""
+
+
+@dataclass(frozen=True)
+class HistoryItem:
+    """One past high-level step: the policy image when the command was issued, and the command."""
+
+    image: np.ndarray  # (H, W, 3) uint8 RGB
+    command: str
+
+
+def load_prompt(name: str) -> str:
+    """The prompt text ``name`` (one of `PROMPT_NAMES`) with its directives expanded.
+
+    Slots such as ``{task}`` are left in place; `build_prompt` fills them.
+    """
+    if name not in PROMPT_NAMES:
+        raise ValueError(f"unknown prompt {name!r}; the prompts are {', '.join(PROMPT_NAMES)}")
+    lines = []
+    for line in _read(name).splitlines():
+        word, _, rest = line.partition(" ")
+        if word == "@include":
+            lines.append(_read("_" + rest.strip()).rstrip("\n"))
+        elif word == "@styles":
+            lines.append(_styles(rest.split(), where=f"{name}.txt"))
+        else:
+            lines.append(line)
+    return "\n".join(lines) + "\n"
+
+
+def _read(stem: str) -> str:
+    path = resources.files(__package__).joinpath("prompts", f"{stem}.txt")
+    try:
+        return path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ValueError(f"prompt file prompts/{stem}.txt is missing from the steerlab package") from None
+
+
+def _styles(keys: list[str], where: str) -> str:
+    """The ``### KEY`` sections of ``_styles.txt`` named in ``keys``, in that order, headers dropped."""
+    sections: dict[str, list[str]] = {}
+    current = None
+    for line in _read("_styles").splitlines():
+        if line.startswith("### "):
+            current = sections.setdefault(line[4:].strip(), [])
+        elif current is not None:
+            current.append(line)
+    missing = [k for k in keys if k not in sections]
+    if missing:
+        raise ValueError(f"{where}: @styles names {missing}, but _styles.txt has only {sorted(sections)}")
+    return "\n\n".join("\n".join(sections[k]).strip() for k in keys)
+
+
+def image_part(image: np.ndarray, where: str = "image") -> dict:
+    """An OpenAI ``image_url`` content part holding ``image`` ((H, W, 3) uint8 RGB) as a PNG data URL."""
+    _check_image(image, where)
+    buf = io.BytesIO()
+    Image.fromarray(np.ascontiguousarray(image)).save(buf, format="PNG")
+    url = "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
+    return {"type": "image_url", "image_url": {"url": url}}
+
+
+def _check_image(image, where: str) -> None:
+    if not isinstance(image, np.ndarray):
+        raise ValueError(f"{where} must be a numpy array, got {type(image).__name__}")
+    if image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != 3 or 0 in image.shape:
+        raise ValueError(f"{where} must be (H, W, 3) uint8 RGB, got shape {image.shape} dtype {image.dtype}")
+
+
+def _text(text: str) -> dict:
+    return {"type": "text", "text": text}
+
+
+def build_prompt(task: str, history: list[HistoryItem], mode: str, image: np.ndarray) -> list[dict]:
+    """Chat messages asking a VLM for the next steering command.
+
+    ``task``: the episode's instruction. ``history``: past steps, oldest first; only the
+    last `HISTORY_LIMIT` are sent. ``mode``: "full" (reasoning, every style),
+    "no_reasoning" (only the final line) or "saycan" (subtasks only). ``image``: the
+    current policy image, (H, W, 3) uint8. Returns ``[system, user]`` messages; the
+    answer should end with ``COMMAND: <command>`` (see `parse_final_command`).
+    """
+    if mode not in MODES:
+        raise ValueError(f"build_prompt: unknown mode {mode!r}; the modes are {', '.join(MODES)}")
+    if not isinstance(task, str) or not task.strip():
+        raise ValueError(f"build_prompt: task must be non-empty text, got {task!r}")
+    if not isinstance(history, (list, tuple)):
+        raise ValueError(f"build_prompt: history must be a list of HistoryItem, got {type(history).__name__}")
+    for i, item in enumerate(history):
+        if not isinstance(item, HistoryItem):
+            raise ValueError(f"build_prompt: history[{i}] must be a HistoryItem, got {type(item).__name__}")
+        if not isinstance(item.command, str) or not item.command.strip():
+            raise ValueError(f"build_prompt: history[{i}].command must be non-empty text, got {item.command!r}")
+        _check_image(item.image, f"build_prompt: history[{i}].image")
+    _check_image(image, "build_prompt: image")
+
+    recent = list(history)[-HISTORY_LIMIT:]
+    parts: list[dict] = []
+    if recent:
+        what = "command" if len(recent) == 1 else f"{len(recent)} commands"
+        parts.append(_text(f"History: the last {what} of this episode, oldest first."))
+        for i, item in enumerate(recent, 1):
+            parts.append(_text(f"Step {i}: the robot saw this image"))
+            parts.append(image_part(item.image))
+            parts.append(_text(f"and was given the command: {item.command.strip()}"))
+    else:
+        parts.append(_text("History: no commands have been issued yet in this episode."))
+    parts.append(_text("Current image:"))
+    parts.append(image_part(image))
+    parts.append(_text(f"Task: {task.strip()}\nWhat should the robot's next command be?"))
+    system = load_prompt(mode).replace("{task}", task.strip())
+    return [{"role": "system", "content": system}, {"role": "user", "content": parts}]
+
+
+def build_pointing_prompt(description: str, image: np.ndarray) -> list[dict]:
+    """Chat messages asking a VLM where ``description`` is in ``image``; answer ``{"x": .., "y": ..}``.
+
+    The answer is in the image's own pixels; `parse_point` maps it to 0..255.
+    """
+    if not isinstance(description, str) or not description.strip():
+        raise ValueError(f"build_pointing_prompt: description must be non-empty text, got {description!r}")
+    _check_image(image, "build_pointing_prompt: image")
+    height, width = image.shape[:2]
+    text = (
+        load_prompt("pointing")
+        .replace("{description}", description.strip())
+        .replace("{width}", str(width))
+        .replace("{height}", str(height))
+    )
+    return [{"role": "user", "content": [_text(text), image_part(image)]}]
+
+
+_THINK = re.compile(r"<think>.*?(?:</think>|\Z)", re.DOTALL | re.IGNORECASE)
+_COMMAND_LINE = re.compile(r"^[ \t>#*\-\d.)]*\**(?:final\s+)?command\**\s*:\**(.*)$", re.IGNORECASE | re.MULTILINE)
+_WRAPPERS = "\"'`“”‘’*"
+
+
+def parse_final_command(answer_text: str) -> str:
+    """The command on the last line starting ``COMMAND:`` (any case, or ``Final command:``).
+
+    Tolerates markdown bold, list markers, ``<think>`` blocks (dropped) and the command
+    on the line after a bare ``COMMAND:``; strips quotes, backticks and spaces around it.
+    Raises `VLMAnswerError` when there is no such line or it is empty.
+    """
+    if not isinstance(answer_text, str):
+        raise VLMAnswerError(f"the answer must be text, got {type(answer_text).__name__}")
+    text = _THINK.sub("", answer_text)
+    matches = list(_COMMAND_LINE.finditer(text))
+    if not matches:
+        raise VLMAnswerError(f"the answer has no final 'COMMAND:' line: {_clip(answer_text)!r}")
+    last = matches[-1]
+    command = last.group(1).strip()
+    if not command:  # "COMMAND:" alone: take the next non-empty line
+        following = [ln.strip() for ln in text[last.end():].splitlines() if ln.strip()]
+        command = following[0] if following else ""
+    command = command.strip().strip(_WRAPPERS).strip()
+    if not command:
+        raise VLMAnswerError("the answer's final 'COMMAND:' line is empty")
+    return command
+
+
+_JSON_OBJECT = re.compile(r"\{[^{}]*\}")
+
+
+def parse_point(answer_text: str, width: int, height: int) -> tuple[int, int]:
+    """The last JSON ``{"x": .., "y": ..}`` in a pointing answer, mapped to ``(x, y)`` in 0..255.
+
+    ``x``, ``y`` are pixels of a ``width`` x ``height`` image; each maps as
+    ``round(v * 256 / size)`` (halves up), clipped to 0..255. Raises `VLMAnswerError`
+    on garbage or a point outside the image.
+    """
+    for name, size in (("width", width), ("height", height)):
+        if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or size <= 0:
+            raise ValueError(f"parse_point: {name} must be a positive integer, got {size!r}")
+    if not isinstance(answer_text, str):
+        raise VLMAnswerError(f"the pointing answer must be text, got {type(answer_text).__name__}")
+    point = None
+    for match in _JSON_OBJECT.finditer(_THINK.sub("", answer_text)):
+        try:
+            obj = json.loads(match.group(0))
+        except json.JSONDecodeError:
+            continue
+        if isinstance(obj, dict) and "x" in obj and "y" in obj:
+            point = obj
+    if point is None:
+        raise VLMAnswerError(f'the pointing answer has no JSON {{"x": .., "y": ..}}: {_clip(answer_text)!r}')
+    out = []
+    for key, size in (("x", width), ("y", height)):
+        v = point[key]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise VLMAnswerError(f"the pointing answer's {key!r} is not a number: {v!r}")
+        if not 0 <= v <= size:
+            raise VLMAnswerError(f"the pointing answer's {key}={v} is outside the image (0..{size})")
+        out.append(min(255, max(0, math.floor(v * 256 / size + 0.5))))
+    return out[0], out[1]
+
+
+_PLACEHOLDER = re.compile(r"<([^<>]*)>")
+
+
+def find_placeholders(command: str) -> list[str]:
+    """The ``<description>`` texts in a command, in order (``[]`` if none)."""
+    return [m.group(1).strip() for m in _PLACEHOLDER.finditer(command)]
+
+
+def fill_placeholders(command: str, points: list[tuple[int, int]]) -> str:
+    """Replace each ``<description>`` in order by ``[x, y]`` from ``points`` (integers 0..255)."""
+    found = find_placeholders(command)
+    if len(points) != len(found):
+        raise ValueError(f"fill_placeholders: {len(found)} placeholders in {command!r} but {len(points)} points")
+    for i, p in enumerate(points):
+        if len(p) != 2 or not all(isinstance(v, (int, np.integer)) and 0 <= v <= 255 for v in p):
+            raise ValueError(f"fill_placeholders: points[{i}] = {p!r} is not [x, y] with integers 0..255")
+    it = iter(points)
+    return _PLACEHOLDER.sub(lambda m: "[{}, {}]".format(*next(it)), command)
+
+
+def _clip(text: str, n: int = 120) -> str:
+    return text if len(text) <= n else text[: n - 3] + "..."

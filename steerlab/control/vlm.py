@@ -1,0 +1,381 @@
+"""A client for any OpenAI-compatible chat-completions endpoint, hardened for control loops.
+
+Works with local servers (ollama, vLLM, llama.cpp) and hosted APIs, with the standard
+library only. `VLMClient.complete` sends one request, retrying with exponential
+backoff (seeded jitter, ``Retry-After`` honoured) on HTTP 429/5xx, connection errors
+and timeouts. `VLMClient.ask_command` is what a control loop calls: it never raises on
+network trouble or bad answers; it asks again once, then falls back to the last valid
+command, and counts every mishap in `VLMStats`. The API key is kept out of every
+message, log line and ``repr``.
+
+Taught in notebook 06_in_context_steering.
+"""
+
+from __future__ import annotations
+
+import email.utils
+import http.client
+import json
+import logging
+import os
+import time
+import urllib.error
+import urllib.request
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from steerlab.control.prompts import (
+    VLMAnswerError,
+    build_pointing_prompt,
+    fill_placeholders,
+    find_placeholders,
+    parse_final_command,
+    parse_point,
+)
+
+logger = logging.getLogger("steerlab.vlm")
+
+RETRY_STATUS = frozenset({429, 500, 502, 503, 504})
+CORRECTION = (
+    "Your previous answer could not be used: {reason}. Answer again; end with exactly one "
+    "final line of the form COMMAND: <command>."
+)
+
+
+class VLMError(RuntimeError):
+    """A request to the VLM failed; the message never contains the API key."""
+
+
+class VLMTransportError(VLMError):
+    """No usable HTTP response: connection error, timeout, or an HTTP error status (after retries)."""
+
+    def __init__(self, message: str, status: int | None = None, retry_after: float | None = None):
+        super().__init__(message)
+        self.status = status            # the HTTP status, None when no response came
+        self.retry_after = retry_after  # seconds the server asked to wait, if it said
+
+
+class VLMResponseError(VLMError):
+    """The server answered 200 but the body is not a chat completion with text content."""
+
+
+@dataclass
+class VLMStats:
+    """Counts of what happened on a client since it was made (or since `VLMStats.reset`)."""
+
+    requests: int = 0           # HTTP requests sent, retries included
+    retries: int = 0            # requests repeated after a retryable failure
+    timeouts: int = 0           # requests that timed out
+    connection_errors: int = 0  # requests that failed to connect or lost the connection
+    http_errors: int = 0        # responses with a non-2xx status
+    bad_bodies: int = 0         # 2xx responses that were not a usable chat completion
+    bad_answers: int = 0        # answers without a valid command or point
+    fallbacks: int = 0          # ask_command calls that returned the fallback command
+
+    def reset(self) -> None:
+        for name in self.__dataclass_fields__:
+            setattr(self, name, 0)
+
+
+@dataclass(frozen=True)
+class AskResult:
+    """The outcome of `VLMClient.ask_command`: the command to run and how it was obtained."""
+
+    command: str
+    raw_answer: str                 # the last answer text received ("" if none)
+    fallback_used: bool
+    errors: list[str] = field(default_factory=list)  # one line per failed try, oldest first
+
+
+class _Secret:
+    """Holds the API key; its repr and str never show it."""
+
+    __slots__ = ("value",)
+
+    def __init__(self, value: str):
+        self.value = value
+
+    def __repr__(self) -> str:
+        return "<hidden>"
+
+    __str__ = __repr__
+
+
+def _env(*names: str) -> str | None:
+    for name in names:
+        value = os.environ.get(name, "").strip()
+        if value:
+            return value
+    return None
+
+
+class VLMClient:
+    """Chat completions against ``base_url`` (e.g. ``http://localhost:11434/v1`` for ollama).
+
+    Arguments left as ``None`` come from the environment: ``STEERLAB_VLM_BASE_URL``
+    (else ``OPENAI_BASE_URL``), ``STEERLAB_VLM_MODEL``, ``STEERLAB_VLM_API_KEY`` (else
+    ``OPENAI_API_KEY``; none is fine for local servers, and ``api_key=""`` sends none
+    whatever the environment says). ``timeout`` (s) applies to the
+    connection and to each read. A failed request is retried up to ``max_retries``
+    times, waiting ``min(max_backoff, backoff * 2**i)`` scaled by a jitter factor in
+    [0.5, 1) drawn from ``seed``'s generator, or the server's ``Retry-After`` capped at
+    ``max_retry_after``. ``sleep`` is injectable for tests. ``extra_body`` is merged
+    into every request body (e.g. ``{"max_tokens": 512}``).
+    """
+
+    def __init__(
+        self,
+        base_url: str | None = None,
+        model: str | None = None,
+        api_key: str | None = None,
+        *,
+        timeout: float = 60.0,
+        max_retries: int = 3,
+        backoff: float = 1.0,
+        max_backoff: float = 30.0,
+        max_retry_after: float = 60.0,
+        temperature: float = 0.0,
+        extra_body: dict | None = None,
+        seed: int | np.random.Generator = 0,
+        sleep: Callable[[float], None] = time.sleep,
+    ):
+        base_url = base_url or _env("STEERLAB_VLM_BASE_URL", "OPENAI_BASE_URL")
+        model = model or _env("STEERLAB_VLM_MODEL")
+        key = api_key if api_key is not None else _env("STEERLAB_VLM_API_KEY", "OPENAI_API_KEY")
+        if not base_url:
+            raise ValueError("VLMClient: no base URL; pass base_url= or set STEERLAB_VLM_BASE_URL")
+        if not base_url.startswith(("http://", "https://")):
+            raise ValueError(f"VLMClient: base_url must start with http:// or https://, got {base_url!r}")
+        if not model:
+            raise ValueError("VLMClient: no model; pass model= or set STEERLAB_VLM_MODEL")
+        for name, value in (("timeout", timeout), ("backoff", backoff), ("max_backoff", max_backoff),
+                            ("max_retry_after", max_retry_after)):
+            if not value > 0:
+                raise ValueError(f"VLMClient: {name} must be > 0 seconds, got {value!r}")
+        if isinstance(max_retries, bool) or not isinstance(max_retries, int) or max_retries < 0:
+            raise ValueError(f"VLMClient: max_retries must be an integer >= 0, got {max_retries!r}")
+        base = base_url.rstrip("/")
+        self.url = base if base.endswith("/chat/completions") else base + "/chat/completions"
+        self.model = model
+        self._key = _Secret(key) if key else None
+        self.timeout = float(timeout)
+        self.max_retries = max_retries
+        self.backoff = float(backoff)
+        self.max_backoff = float(max_backoff)
+        self.max_retry_after = float(max_retry_after)
+        self.temperature = temperature
+        self.extra_body = dict(extra_body or {})
+        self.stats = VLMStats()
+        self._rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+        self._sleep = sleep
+
+    def __repr__(self) -> str:
+        key = "set" if self._key else "none"
+        return f"VLMClient(url={self.url!r}, model={self.model!r}, api_key={key})"
+
+    # -- one chat completion -------------------------------------------------------------
+
+    def complete(self, messages: list[dict]) -> str:
+        """The text of the first choice for ``messages`` (OpenAI chat format).
+
+        Raises `VLMTransportError` when no 2xx response came (after retries) and
+        `VLMResponseError` when the body is not a chat completion with text content.
+        """
+        if not isinstance(messages, list) or not messages or not all(isinstance(m, dict) for m in messages):
+            raise ValueError("VLMClient.complete: messages must be a non-empty list of dicts")
+        body = {"model": self.model, "messages": messages, "temperature": self.temperature,
+                "stream": False, **self.extra_body}
+        try:
+            data = json.dumps(body).encode("utf-8")
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"VLMClient.complete: messages are not JSON-serialisable: {exc}") from None
+        raw = self._post_with_retries(data)
+        return self._content(raw)
+
+    def _post_with_retries(self, data: bytes) -> bytes:
+        attempt = 0
+        while True:
+            try:
+                return self._post(data)
+            except VLMTransportError as exc:
+                retryable = exc.status is None or exc.status in RETRY_STATUS
+                if not retryable or attempt == self.max_retries:
+                    raise
+                delay = exc.retry_after
+                if delay is None:
+                    delay = min(self.max_backoff, self.backoff * 2**attempt) * (0.5 + 0.5 * self._rng.random())
+                attempt += 1
+                self.stats.retries += 1
+                logger.info("%s; retry %d of %d in %.2f s", exc, attempt, self.max_retries, delay)
+                self._sleep(delay)
+
+    def _post(self, data: bytes) -> bytes:
+        """One POST; raises `VLMTransportError` (with ``status`` and maybe ``retry_after``)."""
+        headers = {"Content-Type": "application/json", "Accept": "application/json",
+                   "User-Agent": "steerlab-vlm/0.1"}
+        if self._key:
+            headers["Authorization"] = "Bearer " + self._key.value
+        request = urllib.request.Request(self.url, data=data, headers=headers, method="POST")
+        self.stats.requests += 1
+        try:
+            with urllib.request.urlopen(request, timeout=self.timeout) as response:
+                return response.read()
+        except urllib.error.HTTPError as exc:
+            self.stats.http_errors += 1
+            try:
+                detail = self._redact(_error_detail(exc))
+                wait = self._retry_after(exc.headers.get("Retry-After"))
+            finally:
+                exc.close()
+            raise VLMTransportError(f"HTTP {exc.code} from {self.url}: {detail}", exc.code, wait) from None
+        except TimeoutError:
+            self.stats.timeouts += 1
+            raise VLMTransportError(f"timed out after {self.timeout:g} s waiting for {self.url}") from None
+        except urllib.error.URLError as exc:
+            if isinstance(exc.reason, TimeoutError):
+                self.stats.timeouts += 1
+                raise VLMTransportError(f"timed out after {self.timeout:g} s connecting to {self.url}") from None
+            self.stats.connection_errors += 1
+            raise VLMTransportError(f"cannot reach {self.url}: {self._redact(str(exc.reason))}") from None
+        except (http.client.HTTPException, OSError) as exc:  # resets, broken reads, TLS
+            self.stats.connection_errors += 1
+            raise VLMTransportError(
+                f"connection to {self.url} failed: {type(exc).__name__}: {self._redact(str(exc))}"
+            ) from None
+
+    def _retry_after(self, value: str | None) -> float | None:
+        """Seconds from a ``Retry-After`` header (seconds or HTTP date), clipped to [0, max_retry_after]."""
+        if not value:
+            return None
+        try:
+            seconds = float(value)
+        except ValueError:
+            try:
+                when = email.utils.parsedate_to_datetime(value)
+            except (TypeError, ValueError):
+                return None
+            seconds = when.timestamp() - time.time()
+        if seconds != seconds:  # NaN
+            return None
+        return min(self.max_retry_after, max(0.0, seconds))
+
+    def _content(self, raw: bytes) -> str:
+        """``choices[0].message.content`` of a response body, as text."""
+        def bad(why: str) -> VLMResponseError:
+            self.stats.bad_bodies += 1
+            snippet = self._redact(raw[:200].decode("utf-8", "replace"))
+            return VLMResponseError(f"unusable response from {self.url}: {why}; body starts {snippet!r}")
+
+        try:
+            body = json.loads(raw)
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            raise bad("not JSON") from None
+        if not isinstance(body, dict):
+            raise bad("not a JSON object")
+        choices = body.get("choices")
+        if not isinstance(choices, list) or not choices:
+            raise bad("no choices")
+        message = choices[0].get("message") if isinstance(choices[0], dict) else None
+        content = message.get("content") if isinstance(message, dict) else None
+        if isinstance(content, list):  # some servers return content parts
+            content = "".join(p.get("text", "") for p in content if isinstance(p, dict))
+        if not isinstance(content, str) or not content.strip():
+            raise bad("no message.content text")
+        return self._redact(content)
+
+    def _redact(self, text: str) -> str:
+        return text.replace(self._key.value, "<hidden>") if self._key else text
+
+    # -- what a control loop calls -------------------------------------------------------
+
+    def point(self, description: str, image: np.ndarray) -> tuple[int, int]:
+        """Where ``description`` is in ``image``, as ``(x, y)`` in 0..255 (the pointing query).
+
+        Raises `VLMError` or `VLMAnswerError`; `ask_command` catches both.
+        """
+        text = self.complete(build_pointing_prompt(description, image))
+        height, width = image.shape[:2]
+        return parse_point(text, width, height)
+
+    def resolve_placeholders(self, command: str, image: np.ndarray) -> str:
+        """``command`` with each ``<description>`` replaced by the point a pointing query finds."""
+        descriptions = find_placeholders(command)
+        if not descriptions:
+            return command
+        return fill_placeholders(command, [self.point(d, image) for d in descriptions])
+
+    def ask_command(
+        self,
+        messages: list[dict],
+        validate: Callable[[str], object],
+        fallback: str,
+        image: np.ndarray | None = None,
+    ) -> AskResult:
+        """The next steering command for ``messages`` (from `build_prompt`); never raises on VLM trouble.
+
+        The final ``COMMAND:`` line is taken; if ``image`` is given its ``<description>``
+        placeholders are resolved by pointing queries; then ``validate(command)`` must
+        not raise. A failed try (bad body, no command line, placeholder or validation
+        failure) is asked again once, with a correction message when there was an
+        answer. Transport failures (already retried in `complete`) and a second failure
+        return ``fallback``, the caller's last valid command, logged at WARNING.
+        """
+        if not isinstance(fallback, str) or not fallback.strip():
+            raise ValueError(f"ask_command: fallback must be a non-empty command, got {fallback!r}")
+        conversation = list(messages)
+        errors: list[str] = []
+        raw = ""
+        for attempt in range(2):
+            try:
+                answer = self.complete(conversation)
+            except VLMTransportError as exc:
+                errors.append(str(exc))
+                break
+            except VLMResponseError as exc:
+                errors.append(str(exc))
+                continue
+            raw = answer
+            try:
+                command = parse_final_command(answer)
+                if image is not None:
+                    command = self.resolve_placeholders(command, image)
+                validate(command)
+            except VLMTransportError as exc:  # during a pointing query
+                errors.append(f"pointing query: {exc}")
+                break
+            except VLMResponseError as exc:  # the pointing query's body, not the answer, was bad
+                errors.append(f"pointing query: {exc}")
+                continue
+            except Exception as exc:  # VLMAnswerError (no command, bad point) or whatever validate raises
+                self.stats.bad_answers += 1
+                reason = f"{type(exc).__name__}: {self._redact(str(exc))}"
+                errors.append(reason)
+                logger.info("unusable VLM answer (try %d of 2): %s", attempt + 1, reason)
+                conversation = [*conversation, {"role": "assistant", "content": answer},
+                                {"role": "user", "content": CORRECTION.format(reason=reason)}]
+                continue
+            return AskResult(command=command, raw_answer=raw, fallback_used=False, errors=errors)
+        self.stats.fallbacks += 1
+        logger.warning("no usable VLM command (%s); falling back to %r", " | ".join(errors), fallback)
+        return AskResult(command=fallback, raw_answer=raw, fallback_used=True, errors=errors)
+
+
+def _error_detail(exc: urllib.error.HTTPError) -> str:
+    """A short reason for an HTTP error: the OpenAI-style ``error.message`` or the body's start."""
+    try:
+        text = exc.read(2000).decode("utf-8", "replace")
+    except Exception:  # the body may be gone with the connection
+        return exc.reason if isinstance(exc.reason, str) else ""
+    try:
+        message = json.loads(text)["error"]["message"]
+        if isinstance(message, str):
+            return message[:200]
+    except (ValueError, KeyError, TypeError):
+        pass
+    return text[:200].strip() or str(exc.reason)
+
+
+__all__ = ["AskResult", "VLMAnswerError", "VLMClient", "VLMError", "VLMResponseError", "VLMStats",
+           "VLMTransportError"]

@@ -1,0 +1,39 @@
+"""The tiny steerable policy: tokenizers, network, training frames, training, checkpoints, inference.
+
+Taught in notebook 03_training_a_steerable_policy.
+"""
+
+from .checkpoint import CheckpointError, load_checkpoint, load_policy, save_checkpoint
+from .frames import Augment, FrameDataset, FrameTable, LabelsError, collect_frames, frame_pools, load_labels
+from .inference import Policy
+from .model import ModelConfig, SteerablePolicyNet, prepare_images
+from .synthetic import synthetic_dataset, synthetic_episode
+from .tokens import ActionTokenizer, CommandTokenizer, normalize_command, split_command
+from .training import TrainConfig, split_episodes, train
+
+__all__ = [
+    "ActionTokenizer",
+    "Augment",
+    "CheckpointError",
+    "CommandTokenizer",
+    "FrameDataset",
+    "FrameTable",
+    "LabelsError",
+    "ModelConfig",
+    "Policy",
+    "SteerablePolicyNet",
+    "TrainConfig",
+    "collect_frames",
+    "frame_pools",
+    "load_checkpoint",
+    "load_labels",
+    "load_policy",
+    "normalize_command",
+    "prepare_images",
+    "save_checkpoint",
+    "split_command",
+    "split_episodes",
+    "synthetic_dataset",
+    "synthetic_episode",
+    "train",
+]

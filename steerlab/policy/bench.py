@@ -1,0 +1,133 @@
+"""Policy speed: inference latency at batch 1, and training throughput against its raw ceiling.
+
+`bench_train` times the real pipeline (episodes -> frames -> DataLoader with a
+DistributedSampler -> augmentation -> forward/backward/AdamW step) and, in the same run
+with the same network and optimiser (one step of each in turn), the same step on
+synthetic tensors of identical shape already in memory: the raw ceiling. Their ratio
+says whether the data pipeline slows training down. Results are plain dicts (for ``steerlab bench``).
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .checkpoint import load_policy
+from .inference import Policy
+from .model import ModelConfig, SteerablePolicyNet
+from .synthetic import synthetic_dataset
+from .tokens import ActionTokenizer, CommandTokenizer
+from .training import TrainConfig, prepare_training, training_step
+
+BENCH_COMMAND = "move along [82, 78], [97, 97], [121, 134], [178, 118] toward the red block"
+
+
+@contextmanager
+def _threads(n: int):
+    before = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
+def _stand_in_policy(seed: int) -> Policy:
+    """A default-sized untrained policy with a pool-sized vocabulary (speed does not depend on weights)."""
+    torch.manual_seed(seed)
+    words = [f"word{i}" for i in range(400)]
+    tok = CommandTokenizer.from_texts([BENCH_COMMAND, " ".join(words[:40])])
+    actions = np.random.default_rng(seed).uniform(-0.05, 0.05, size=(256, 7))
+    model = SteerablePolicyNet(ModelConfig(vocab_size=tok.vocab_size + len(words), max_len=tok.max_len))
+    return Policy(model, tok, ActionTokenizer.fit(actions), parse=lambda text: text)
+
+
+def bench_infer(checkpoint: str | None = None, steps: int = 200, threads: int = 1, render_size: int = 128, seed: int = 0) -> dict:
+    """Milliseconds per ``Policy.act`` at batch 1 (resize + cached tokens + network + decode).
+
+    checkpoint: a trained policy (default: an untrained one of the default size).
+    render_size: side of the camera image handed to ``act``.
+    """
+    policy = load_policy(checkpoint, parse=lambda text: text) if checkpoint else _stand_in_policy(seed)
+    image = np.random.default_rng(seed).integers(0, 256, size=(render_size, render_size, 3), dtype=np.uint8)
+    times = []
+    with _threads(threads):
+        for k in range(steps + 10):
+            t0 = time.perf_counter()
+            policy.act(image, BENCH_COMMAND if not checkpoint else "move left")
+            if k >= 10:
+                times.append(time.perf_counter() - t0)
+    ms = np.array(times) * 1000
+    return {
+        "infer_ms_median": round(float(np.median(ms)), 3),
+        "infer_ms_p90": round(float(np.percentile(ms, 90)), 3),
+        "threads": threads,
+        "render_size": render_size,
+        "image_size": policy.image_size,
+        "parameters": policy.model.num_parameters(),
+        "checkpoint": checkpoint or "untrained default-size model",
+        "budget_ms": 10.0,
+    }
+
+
+def bench_train(data: str | None = None, steps: int = 15, rounds: int = 3, threads: int = 2, seed: int = 0, **config) -> dict:
+    """Training samples/s through the real pipeline vs the raw forward+backward ceiling.
+
+    data: a dataset folder (default: a synthetic 40-episode set at 128 x 128 in a temp dir).
+    steps x rounds: timed steps of each kind, alternating one pipeline step with one raw step.
+    config: `TrainConfig` overrides (e.g. ``batch_size=32``, ``baseline=True``).
+    """
+    label = data or "synthetic: 40 episodes x 30 steps, 128 x 128"
+    with tempfile.TemporaryDirectory() as tmp, _threads(threads):
+        if data is None:
+            data = str(synthetic_dataset(Path(tmp) / "data", num_episodes=40, steps=30, image_size=128, seed=seed))
+        cfg = TrainConfig(data=data, out=str(Path(tmp) / "unused.pt"), seed=seed, progress=False, device="cpu", **config)
+        setup = prepare_training(cfg)
+        model, device = setup.model.train(), torch.device("cpu")
+        optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+        first = next(iter(setup.loader))
+        raw = {
+            "images": torch.rand_like(first["images"]),
+            "tokens": first["tokens"].clone(),
+            "states": torch.randn_like(first["states"]),
+            "bins": torch.randint(0, 256, first["bins"].shape),
+        }
+
+        def batches():
+            epoch = 0
+            while True:
+                setup.sampler.set_epoch(epoch)
+                yield from setup.loader
+                epoch += 1
+
+        stream = batches()
+        for _ in range(3):  # warm-up of both paths
+            training_step(model, optimizer, next(stream), cfg.grad_clip, device)
+            training_step(model, optimizer, raw, cfg.grad_clip, device)
+        pipe_s = raw_s = 0.0
+        for _ in range(rounds * steps):  # alternate single steps, so CPU contention hits both alike
+            t0 = time.perf_counter()
+            training_step(model, optimizer, next(stream), cfg.grad_clip, device)
+            t1 = time.perf_counter()
+            training_step(model, optimizer, raw, cfg.grad_clip, device)
+            pipe_s, raw_s = pipe_s + t1 - t0, raw_s + time.perf_counter() - t1
+    samples = rounds * steps * cfg.batch_size
+    pipeline, ceiling = samples / pipe_s, samples / raw_s
+    return {
+        "train_samples_per_s": round(pipeline, 1),
+        "raw_samples_per_s": round(ceiling, 1),
+        "pipeline_vs_raw": round(pipeline / ceiling, 3),
+        "batch_size": cfg.batch_size,
+        "image_size": cfg.image_size,
+        "threads": threads,
+        "train_frames": len(setup.train_set),
+        "steps_per_run": cfg.steps,
+        "run_minutes_estimate": round(cfg.steps * cfg.batch_size / pipeline / 60, 2),
+        "data": label,
+        "parameters": model.num_parameters(),
+    }

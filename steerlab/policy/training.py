@@ -1,0 +1,319 @@
+"""Behavioural-cloning training of the steerable policy (or its task-only baseline), 1..N processes.
+
+``train(TrainConfig(...))`` reads a dataset folder, holds out whole episodes for
+validation, trains with cross-entropy over the 7 x 256 action bins and writes one
+checkpoint. The same code runs single-process or under ``torchrun`` (PyTorch DDP; gloo
+on CPU, NCCL on CUDA): each rank reads ``batch_size / world_size`` frames per step from a
+``DistributedSampler`` shard, so the global batch and the schedule do not depend on the
+number of processes. The command line lives in `steerlab.policy.train`.
+
+Taught in notebook 03_training_a_steerable_policy.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import platform
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.distributed as dist
+import torch.nn.functional as F
+from torch.nn.parallel import DistributedDataParallel
+from torch.utils.data import DataLoader, DistributedSampler
+from tqdm.auto import tqdm
+
+from ..data import load_episodes
+from .checkpoint import save_checkpoint
+from .frames import LABELS_FILE, Augment, FrameDataset, collate_batch, collect_frames, load_labels
+from .model import ModelConfig, SteerablePolicyNet
+from .tokens import ActionTokenizer, CommandTokenizer, split_command
+
+
+@dataclass
+class TrainConfig:
+    """Everything a training run depends on; stored in the checkpoint.
+
+    data: dataset folder (``episode_*.npz`` and, unless ``baseline``, ``labels.json``);
+        when ``labels.json`` exists both policies train on its episodes only (the
+        labeller leaves out episodes naming held-out objects).
+    out: checkpoint path to write.
+    baseline: train on the task instruction only (the standard, non-steerable policy).
+    steps: optimiser steps. batch_size: frames per step over all processes.
+    lr, weight_decay: AdamW; the rate warms up linearly for ``warmup_steps``, then
+        follows a cosine down to ``lr * final_lr_fraction``. grad_clip: max grad norm.
+    seed: seeds the split, initialisation, command draws and augmentation.
+    val_fraction: share of episodes held out (at least one when there are two or more).
+    val_every: steps between validation passes (one always runs at the end);
+        val_frames: at most this many validation frames per pass.
+    log_every: steps between training-loss records in the history.
+    image_size: side of the square network input in pixels.
+    model: `ModelConfig` overrides (e.g. ``{"use_state": True}``).
+    augment: `Augment` overrides; ``None`` turns augmentation off.
+    only_successful: train on successful demonstrations only.
+    max_episodes: use at most this many episodes (first by name), for quick runs.
+    device: "cpu", "cuda", "cuda:1" or "auto" (CUDA when available).
+    num_threads: torch CPU threads per process (default: cores / local processes).
+    progress: show a tqdm progress bar (rank 0 only).
+    """
+
+    data: str
+    out: str
+    baseline: bool = False
+    steps: int = 1500
+    batch_size: int = 64
+    lr: float = 1e-3
+    weight_decay: float = 0.01
+    warmup_steps: int = 100
+    final_lr_fraction: float = 0.1
+    grad_clip: float = 1.0
+    seed: int = 0
+    val_fraction: float = 0.1
+    val_every: int = 250
+    val_frames: int = 2048
+    log_every: int = 10
+    image_size: int = 64
+    model: dict = field(default_factory=dict)
+    augment: dict | None = field(default_factory=dict)
+    only_successful: bool = True
+    max_episodes: int | None = None
+    device: str = "auto"
+    num_threads: int | None = None
+    progress: bool = True
+
+    def __post_init__(self):
+        for name in ("steps", "batch_size", "val_every", "log_every", "val_frames"):
+            if not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
+                raise ValueError(f"TrainConfig.{name} must be a positive int, got {getattr(self, name)!r}")
+        if not 0.0 <= self.val_fraction < 1.0:
+            raise ValueError(f"TrainConfig.val_fraction must lie in [0, 1), got {self.val_fraction}")
+
+
+def _success(ep) -> bool:
+    result = ep.meta.get("success")
+    return bool(result.get("success", False)) if isinstance(result, dict) else bool(result)
+
+
+def split_episodes(names: list[str], val_fraction: float, seed: int) -> tuple[list[int], list[int]]:
+    """Seeded split of episode indices into (train, validation); whole episodes are held out."""
+    n = len(names)
+    n_val = 0 if n < 2 or val_fraction == 0 else min(n - 1, max(1, round(n * val_fraction)))
+    order = np.random.default_rng(seed).permutation(n)
+    return sorted(order[n_val:].tolist()), sorted(order[:n_val].tolist())
+
+
+def _lr_factor(step: int, cfg: TrainConfig) -> float:
+    if step < cfg.warmup_steps:
+        return (step + 1) / cfg.warmup_steps
+    t = (step - cfg.warmup_steps) / max(1, cfg.steps - cfg.warmup_steps)
+    return cfg.final_lr_fraction + (1 - cfg.final_lr_fraction) * 0.5 * (1 + math.cos(math.pi * min(t, 1.0)))
+
+
+def _resolve_device(name: str, local_rank: int) -> torch.device:
+    if name == "auto":
+        name = "cuda" if torch.cuda.is_available() else "cpu"
+    device = torch.device(name)
+    if device.type == "cuda":
+        if not torch.cuda.is_available():
+            raise ValueError(f"--device {name!r}: CUDA is not available on this machine (use --device cpu)")
+        if device.index is None:
+            device = torch.device("cuda", local_rank)
+    elif device.type != "cpu":
+        raise ValueError(f"--device {name!r}: want cpu, cuda, cuda:N or auto")
+    return device
+
+
+def bin_loss(logits: torch.Tensor, bins: torch.Tensor) -> torch.Tensor:
+    """Mean cross-entropy of ``(B, 7, 256)`` logits against ``(B, 7)`` target bins."""
+    return F.cross_entropy(logits.flatten(0, 1).float(), bins.flatten())
+
+
+def training_step(net, optimizer, batch: dict[str, torch.Tensor], grad_clip: float, device) -> float:
+    """One optimiser step on a `FrameDataset` batch; returns the loss."""
+    batch = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
+    loss = bin_loss(net(batch["images"], batch["tokens"], batch["states"]), batch["bins"])
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    torch.nn.utils.clip_grad_norm_(net.parameters(), grad_clip)
+    optimizer.step()
+    return loss.item()
+
+
+class _Run:
+    """Process-group context: rank, world size, device; initialises DDP under torchrun."""
+
+    def __init__(self, cfg: TrainConfig):
+        self.world = int(os.environ.get("WORLD_SIZE", "1"))
+        self.rank = int(os.environ.get("RANK", "0"))
+        local_rank = int(os.environ.get("LOCAL_RANK", "0"))
+        self.device = _resolve_device(cfg.device, local_rank)
+        self.owns_group = self.world > 1 and not dist.is_initialized()
+        if self.owns_group:
+            if self.device.type == "cuda":
+                torch.cuda.set_device(self.device)
+            dist.init_process_group("nccl" if self.device.type == "cuda" else "gloo")
+        if cfg.batch_size % self.world:
+            raise ValueError(f"TrainConfig.batch_size {cfg.batch_size} is not divisible by {self.world} processes")
+        local_world = int(os.environ.get("LOCAL_WORLD_SIZE", str(self.world)))
+        torch.set_num_threads(cfg.num_threads or max(1, (os.cpu_count() or 1) // local_world))
+
+    def sum(self, *values: float) -> list[float]:
+        """Sum of each value over all processes."""
+        t = torch.tensor(values, dtype=torch.float64, device=self.device)
+        if self.world > 1:
+            dist.all_reduce(t)
+        return t.tolist()
+
+    def close(self) -> None:
+        if self.owns_group:
+            dist.barrier()
+            dist.destroy_process_group()
+
+
+def _validate(model, val_set: FrameDataset, run: _Run, cfg: TrainConfig) -> float:
+    """Mean bin loss over this rank's share of the first ``val_frames`` validation frames, summed over ranks."""
+    val_set.generator.manual_seed(cfg.seed)  # same command draws at every pass
+    model.eval()
+    total, count = 0.0, 0
+    indices = list(range(min(len(val_set), cfg.val_frames)))[run.rank :: run.world]
+    with torch.no_grad():
+        for start in range(0, len(indices), 256):
+            batch = val_set.__getitems__(indices[start : start + 256])
+            batch = {k: v.to(run.device) for k, v in batch.items()}
+            logits = model(batch["images"], batch["tokens"], batch["states"])
+            total += bin_loss(logits, batch["bins"]).item() * len(batch["bins"])
+            count += len(batch["bins"])
+    model.train()
+    total, count = run.sum(total, count)
+    return total / max(count, 1)
+
+
+def train(config: TrainConfig) -> Path:
+    """Train per ``config`` and return the checkpoint path (written by rank 0)."""
+    cfg = config
+    run = _Run(cfg)
+    try:
+        return _train(cfg, run)
+    finally:
+        run.close()
+
+
+@dataclass
+class TrainingSetup:
+    """What a run trains on: the split, tokenizers, fresh network, datasets and loader."""
+
+    train_names: list[str]
+    val_names: list[str]
+    command_tokenizer: CommandTokenizer
+    action_tokenizer: ActionTokenizer
+    model: SteerablePolicyNet
+    train_set: FrameDataset
+    val_set: FrameDataset | None
+    sampler: DistributedSampler
+    loader: DataLoader
+
+
+def prepare_training(cfg: TrainConfig, rank: int = 0, world: int = 1) -> TrainingSetup:
+    """Load and split the data, fit the tokenizers, build the seeded network and this rank's loader."""
+    episodes = load_episodes(cfg.data)
+    if cfg.only_successful:
+        episodes = [ep for ep in episodes if _success(ep)]
+    episodes = episodes[: cfg.max_episodes]
+    if not episodes:
+        raise ValueError(f"dataset {cfg.data!r} has no usable episodes (only_successful={cfg.only_successful})")
+    has_labels = not cfg.baseline or (Path(cfg.data) / LABELS_FILE).exists()
+    labels = load_labels(cfg.data) if has_labels else None
+    if labels is not None:  # the labeller skips episodes that name held-out objects: so do both policies
+        episodes = [ep for ep in episodes if ep.name in labels]
+    if not episodes:
+        raise ValueError(f"dataset {cfg.data!r}: no episode is both usable and labelled")
+    labels = None if cfg.baseline else labels
+    train_idx, val_idx = split_episodes([ep.name for ep in episodes], cfg.val_fraction, cfg.seed)
+    train_table = collect_frames([episodes[i] for i in train_idx], labels, cfg.image_size)
+    val_table = collect_frames([episodes[i] for i in val_idx], labels, cfg.image_size) if val_idx else None
+    texts = train_table.texts() + (val_table.texts() if val_table else [])
+    longest = max(len(split_command(t)) for t in texts)
+    command_tokenizer = CommandTokenizer.from_texts(train_table.texts(), max_len=longest + 8)
+    action_tokenizer = ActionTokenizer.fit(train_table.actions)
+
+    torch.manual_seed(cfg.seed)
+    model_cfg = ModelConfig(
+        vocab_size=command_tokenizer.vocab_size, max_len=command_tokenizer.max_len, image_size=cfg.image_size, **cfg.model
+    )
+    model = SteerablePolicyNet(model_cfg)
+    model.set_state_stats(train_table.states)
+
+    augment = None if cfg.augment is None else Augment(**cfg.augment)
+    train_set = FrameDataset(train_table, command_tokenizer, action_tokenizer, cfg.seed + 7919 * (rank + 1), augment)
+    val_set = FrameDataset(val_table, command_tokenizer, action_tokenizer, cfg.seed) if val_table else None
+    per_rank = cfg.batch_size // world
+    if len(train_set) // world < per_rank:
+        raise ValueError(f"dataset {cfg.data!r}: {len(train_set)} training frames is fewer than one batch of {cfg.batch_size}")
+    sampler = DistributedSampler(train_set, num_replicas=world, rank=rank, shuffle=True, seed=cfg.seed, drop_last=True)
+    loader = DataLoader(train_set, batch_size=per_rank, sampler=sampler, collate_fn=collate_batch, drop_last=True)
+    return TrainingSetup(
+        train_names=[episodes[i].name for i in train_idx],
+        val_names=[episodes[i].name for i in val_idx],
+        command_tokenizer=command_tokenizer,
+        action_tokenizer=action_tokenizer,
+        model=model,
+        train_set=train_set,
+        val_set=val_set,
+        sampler=sampler,
+        loader=loader,
+    )
+
+
+def _train(cfg: TrainConfig, run: _Run) -> Path:
+    started = time.perf_counter()
+    setup = prepare_training(cfg, run.rank, run.world)
+    model = setup.model.to(run.device)
+    net = DistributedDataParallel(model) if run.world > 1 else model
+    optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: _lr_factor(s, cfg))
+    history: dict[str, list] = {"train": [], "val": []}
+    bar = tqdm(total=cfg.steps, desc="baseline" if cfg.baseline else "steerable", disable=not cfg.progress or run.rank)
+    step, epoch, window, window_n = 0, 0, 0.0, 0
+    train_started = time.perf_counter()
+    while step < cfg.steps:
+        setup.sampler.set_epoch(epoch)
+        for batch in setup.loader:
+            loss = training_step(net, optimizer, batch, cfg.grad_clip, run.device)
+            scheduler.step()
+            window, window_n = window + loss, window_n + 1
+            step += 1
+            if step == 1 or step % cfg.log_every == 0 or step == cfg.steps:
+                total, n = run.sum(window, window_n)
+                history["train"].append([step, total / n])
+                bar.set_postfix(loss=f"{total / n:.3f}")
+                window, window_n = 0.0, 0
+            if setup.val_set is not None and (step % cfg.val_every == 0 or step == cfg.steps):
+                history["val"].append([step, _validate(model, setup.val_set, run, cfg)])
+            bar.update(1)
+            if step >= cfg.steps:
+                break
+        epoch += 1
+    bar.close()
+    train_seconds = time.perf_counter() - train_started
+    out = Path(cfg.out)
+    if run.rank == 0:
+        info = {
+            "train_frames": len(setup.train_set),
+            "val_frames": len(setup.val_set) if setup.val_set else 0,
+            "train_episodes": setup.train_names,
+            "val_episodes": setup.val_names,
+            "world_size": run.world,
+            "device": str(run.device),
+            "train_seconds": train_seconds,
+            "total_seconds": time.perf_counter() - started,
+            "samples_per_second": cfg.steps * cfg.batch_size / train_seconds,
+            "num_parameters": model.num_parameters(),
+            "torch": str(torch.__version__),
+            "python": platform.python_version(),
+        }
+        save_checkpoint(out, model, setup.command_tokenizer, setup.action_tokenizer, asdict(cfg), history, info)
+    return out

@@ -1,0 +1,332 @@
+"""Task specs, seeded task/layout sampling and SimplerEnv-style success predicates.
+
+Families: ``put`` X in/on Y, ``move_near`` X to the left/right of Y, ``reach`` for X,
+``stack`` X on Y, and the multi-step ``only_on_plate`` (make X the only object on the
+plate) and ``sort`` (food into the first container, toys into the second). Splits:
+``in_distribution``; ``motion`` (the target on a pedestal, higher than any training
+surface); ``spatial`` (two identical targets, the instruction names the left or right
+one); ``semantic`` (a held-out object). Success is read at the final step.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from steerlab.sim.catalog import TARGET_NAMES, HELD_OUT_NAMES, TRAIN_OBJECT_NAMES, ObjectSpec, get_spec
+from steerlab.sim.scene import (
+    PEDESTAL_HALF,
+    PEDESTAL_HEIGHT,
+    START_EE,
+    WORKSPACE_X,
+    WORKSPACE_Y,
+    Instance,
+    Layout,
+    footprint_box,
+    place_on_table,
+)
+
+FAMILIES = ("put", "move_near", "reach", "stack", "only_on_plate", "sort")
+SPLITS = ("in_distribution", "motion", "spatial", "semantic")
+SPLIT_FAMILIES = {
+    "in_distribution": FAMILIES,
+    "motion": ("put",),
+    "spatial": ("put",),
+    "semantic": ("put", "move_near", "reach"),
+}
+HORIZON = {"put": 60, "move_near": 60, "reach": 30, "stack": 60, "only_on_plate": 160, "sort": 160}
+SIDES = ("left", "right")  # left = +y in the base frame (also left in the camera image)
+FOOD = ("carrot", "corn", "eggplant", "mushroom", "banana")
+TOYS = ("green_block", "yellow_block", "spoon")
+
+XY_MARGIN = 0.003  # m added to a footprint (SimplerEnv)
+MAX_GAP = 0.02  # m: the object's bottom at most this far above the support surface
+CONTACT_TOL = 0.002  # m: MuJoCo's soft contacts let a resting object sink this much
+MOVED = 0.03  # m: "moved" threshold (SimplerEnv moved_correct_obj)
+NEAR_RANGE = (0.04, 0.15)  # m: centre-to-centre distance for move_near
+REACH_DIST = 0.03  # m: tool to object centre for reach
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """What to do. ``objects`` are the graspable objects in the scene, the ones the task
+    names first (then distractors); ``target``/``second_target`` are catalogue names.
+    ``side``: move_near's side of the target, or (spatial split) which of the two
+    identical targets is meant. ``raised``: the target stands on a pedestal."""
+
+    family: str
+    objects: tuple[str, ...]
+    target: str | None
+    second_target: str | None
+    instruction: str
+    split: str = "in_distribution"
+    side: str | None = None
+    raised: bool = False
+
+    def __post_init__(self):
+        if self.family not in FAMILIES:
+            raise ValueError(f"TaskSpec: unknown family {self.family!r}; valid: {', '.join(FAMILIES)}")
+        if self.split not in SPLITS:
+            raise ValueError(f"TaskSpec: unknown split {self.split!r}; valid: {', '.join(SPLITS)}")
+        if self.family not in SPLIT_FAMILIES[self.split]:
+            raise ValueError(
+                f"TaskSpec: split {self.split!r} is defined for families {SPLIT_FAMILIES[self.split]}, not {self.family!r}"
+            )
+        if not self.objects:
+            raise ValueError("TaskSpec: objects must name at least one graspable object")
+        for name in (*self.objects, self.target, self.second_target):
+            if name is not None:
+                get_spec(name)
+        if self.side is not None and self.side not in SIDES:
+            raise ValueError(f"TaskSpec: side must be one of {SIDES} or None, got {self.side!r}")
+        if self.instruction != self.instruction.lower():
+            raise ValueError(f"TaskSpec: instruction must be lowercase, got {self.instruction!r}")
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["objects"] = list(self.objects)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "TaskSpec":
+        d = dict(d)
+        d["objects"] = tuple(d["objects"])
+        return cls(**d)
+
+    @property
+    def horizon(self) -> int:
+        return HORIZON[self.family]
+
+
+def scene_instances(task: TaskSpec) -> list[Instance]:
+    """The bodies a task's scene holds: its objects, then its targets (spatial: two)."""
+    out = [Instance(n, get_spec(n)) for n in task.objects]
+    names = set(task.objects)
+    if task.split == "spatial":
+        out += [Instance(f"{task.target}_{s}", get_spec(task.target)) for s in SIDES]
+        return out
+    for t in (task.target, task.second_target):
+        if t is not None and t not in names:
+            out.append(Instance(t, get_spec(t)))
+            names.add(t)
+    return out
+
+
+def target_instance(task: TaskSpec) -> str | None:
+    """Scene name of the target the instruction means."""
+    if task.split == "spatial":
+        return f"{task.target}_{task.side}"
+    return task.target
+
+
+def _prep(target: str) -> str:
+    return "in" if target in ("bowl", "pot") else "on"
+
+
+def _label(name: str) -> str:
+    return name.replace("_", " ")
+
+
+def make_task(family: str, objects, target=None, second_target=None, split="in_distribution", side=None) -> TaskSpec:
+    """Build a TaskSpec with its instruction text from the family's template."""
+    objects = tuple(objects)
+    o, t = _label(objects[0]), _label(target) if target else None
+    if family == "put":
+        where = f"the {side} {t}" if split == "spatial" else f"the {t}"
+        text = f"put the {o} {_prep(target)} {where}"
+    elif family == "move_near":
+        text = f"move the {o} to the {side} of the {t}"
+    elif family == "reach":
+        text = f"reach for the {o}"
+    elif family == "stack":
+        text = f"stack the {o} on the {t}"
+    elif family == "only_on_plate":
+        text = f"make the {o} the only object on the {t}"
+    elif family == "sort":
+        text = f"sort the food and the toys into the {t} and the {_label(second_target)}"
+    else:
+        raise ValueError(f"unknown family {family!r}; valid: {', '.join(FAMILIES)}")
+    return TaskSpec(family, objects, target, second_target, text, split, side if family == "move_near" or split == "spatial" else None, split == "motion")
+
+
+def sample_task(family: str, rng: np.random.Generator, split: str = "in_distribution") -> tuple[TaskSpec, Layout]:
+    """A random task of ``family`` in ``split`` and a layout for it, both from ``rng``."""
+    if family not in FAMILIES:
+        raise ValueError(f"unknown family {family!r}; valid: {', '.join(FAMILIES)}")
+    if split not in SPLITS or family not in SPLIT_FAMILIES.get(split, ()):
+        raise ValueError(f"split {split!r} is not defined for family {family!r}; splits: {SPLIT_FAMILIES}")
+    train = list(TRAIN_OBJECT_NAMES)
+    pick = lambda pool, k: [str(x) for x in rng.choice(pool, size=k, replace=False)]  # noqa: E731
+    main = pick(list(HELD_OUT_NAMES), 1)[0] if split == "semantic" else pick(train, 1)[0]
+    others = [n for n in train if n != main]
+    side = str(rng.choice(SIDES))
+    if family in ("put", "move_near"):
+        pool = ["plate", "bowl", "towel"] if split == "spatial" else list(TARGET_NAMES)
+        task = make_task(family, [main, *pick(others, int(rng.integers(1, 3)))], str(rng.choice(pool)), split=split, side=side)
+    elif family == "reach":
+        task = make_task(family, [main, *pick(others, int(rng.integers(1, 3)))], split=split)
+    elif family == "stack":
+        a, b = pick(["green_block", "yellow_block"], 2)
+        rest = [n for n in train if n not in (a, b)]
+        task = make_task(family, [a, b, *pick(rest, int(rng.integers(0, 2)))], b)
+    elif family == "only_on_plate":
+        k = int(rng.integers(1, 3))
+        small = ["mushroom", "green_block", "yellow_block"] if k == 2 else ["mushroom", "green_block", "yellow_block", "eggplant"]
+        on_plate = pick([n for n in small if n != main], k)
+        task = make_task(family, [main, *on_plate], "plate")
+    else:  # sort
+        n_food, n_toy = [(1, 1), (2, 1), (1, 2)][int(rng.integers(0, 3))]
+        first, second = pick(["bowl", "pot"], 2)
+        task = make_task(family, [*pick(list(FOOD), n_food), *pick(list(TOYS), n_toy)], first, second)
+    return task, sample_layout(task, rng)
+
+
+def sample_layout(task: TaskSpec, rng: np.random.Generator, tries: int = 50) -> Layout:
+    """Seeded non-overlapping start poses for the task's scene (see module docstring)."""
+    last = None
+    for _ in range(tries):
+        try:
+            return _layout_once(task, rng)
+        except RuntimeError as exc:  # crowded draw: start over
+            last = exc
+    raise RuntimeError(f"no layout for {task.instruction!r} after {tries} attempts: {last}")
+
+
+def _layout_once(task: TaskSpec, rng: np.random.Generator) -> Layout:
+    insts = {i.name: i.spec for i in scene_instances(task)}
+    poses: dict[str, tuple[float, float, float, float]] = {}
+    occupied = []
+    targets = [n for n, s in insts.items() if s.role == "target"]
+    pedestal = None
+    if task.split == "spatial":
+        for name, ys in ((f"{task.target}_left", (0.07, 0.20)), (f"{task.target}_right", (-0.15, -0.03))):
+            poses.update(place_on_table([(name, insts[name])], rng, occupied, region=(WORKSPACE_X, ys)))
+            occupied.append(footprint_box(insts[name], poses[name]))
+    else:
+        poses.update(place_on_table([(n, insts[n]) for n in targets], rng, occupied))
+        occupied += [footprint_box(insts[n], poses[n]) for n in targets]
+    if task.raised:
+        name = target_instance(task)
+        x, y, z, yaw = poses[name]
+        pedestal = (x, y)
+        poses[name] = (x, y, z + PEDESTAL_HEIGHT, yaw)
+        occupied.append((x, y, PEDESTAL_HALF, PEDESTAL_HALF, 0.0))
+    movable = list(task.objects)
+    if task.family == "only_on_plate":
+        plate = poses["plate"]
+        surface = plate[2] + insts["plate"].surface
+        on_plate = movable[1:]
+        ang = rng.uniform(0, 2 * math.pi)
+        for k, name in enumerate(on_plate):
+            r = 0.0 if len(on_plate) == 1 else 0.03
+            a = ang + math.pi * k
+            hz = insts[name].half_extents[2]
+            poses[name] = (plate[0] + r * math.cos(a), plate[1] + r * math.sin(a), surface + hz + 0.002, float(rng.uniform(-math.pi, math.pi)))
+        movable = movable[:1]
+    if task.family == "stack":  # the bottom block is a target too: place it first
+        name = task.target
+        poses.update(place_on_table([(name, insts[name])], rng, occupied))
+        occupied.append(footprint_box(insts[name], poses[name]))
+        movable = [n for n in movable if n != name]
+    poses.update(place_on_table([(n, insts[n]) for n in movable], rng, occupied))
+    start = tuple(float(v) for v in np.asarray(START_EE) + rng.uniform(-0.01, 0.01, size=3))
+    return Layout(poses=poses, pedestal=pedestal, start=start)
+
+
+@dataclass
+class WorldState:
+    """What the predicates read, for the N scene bodies (objects then targets).
+
+    pos (N, 3) and quat (N, 4, wxyz) now; bottom (N,) lowest point z (m); start_pos
+    (N, 3) at reset; ever_grasped (N,) bool; tool_pos (3,).
+    """
+
+    names: list[str]
+    specs: list[ObjectSpec]
+    pos: np.ndarray
+    quat: np.ndarray
+    bottom: np.ndarray
+    start_pos: np.ndarray
+    ever_grasped: np.ndarray
+    tool_pos: np.ndarray
+
+    def index(self, name: str) -> int:
+        try:
+            return self.names.index(name)
+        except ValueError:
+            raise ValueError(f"no body {name!r} in this scene; bodies: {self.names}") from None
+
+
+def _yaw(q) -> float:
+    w, x, y, z = q
+    return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
+def is_on(world: WorldState, obj: str, target: str) -> bool:
+    """Object within the target's footprint (+3 mm) and resting on it: 0 < gap <= 2 cm.
+
+    For containers (bowl, pot) any height between the floor and the wall top counts.
+    """
+    i, j = world.index(obj), world.index(target)
+    spec = world.specs[j]
+    d = world.pos[i, :2] - world.pos[j, :2]
+    kind, size = spec.footprint
+    if kind == "disc":
+        inside = float(np.hypot(*d)) <= size[0] + XY_MARGIN
+    else:
+        c, s = math.cos(_yaw(world.quat[j])), math.sin(_yaw(world.quat[j]))
+        local = (c * d[0] + s * d[1], -s * d[0] + c * d[1])
+        inside = abs(local[0]) <= size[0] + XY_MARGIN and abs(local[1]) <= size[1] + XY_MARGIN
+    gap = world.bottom[i] - (world.pos[j, 2] + spec.surface)
+    top = spec.wall_top - spec.surface if spec.shape in ("bowl", "pot") else MAX_GAP
+    return bool(inside and -CONTACT_TOL < gap <= top)
+
+
+def is_near(world: WorldState, obj: str, target: str, side: str) -> bool:
+    """Object on ``side`` of the target (that direction dominates), 4-15 cm away, not on it."""
+    i, j = world.index(obj), world.index(target)
+    d = world.pos[i, :2] - world.pos[j, :2]
+    lateral = d[1] if side == "left" else -d[1]
+    dist = float(np.hypot(*d))
+    return bool(lateral >= abs(d[0]) and NEAR_RANGE[0] <= dist <= NEAR_RANGE[1] and not is_on(world, obj, target))
+
+
+def goals(task: TaskSpec, world: WorldState) -> list[bool]:
+    """One flag per thing the task asks for, read from ``world``."""
+    main = task.objects[0]
+    tgt = target_instance(task)
+    if task.family in ("put", "stack"):
+        return [is_on(world, main, tgt)]
+    if task.family == "move_near":
+        return [is_near(world, main, tgt, task.side)]
+    if task.family == "reach":
+        return [float(np.linalg.norm(world.tool_pos - world.pos[world.index(main)])) <= REACH_DIST]
+    if task.family == "only_on_plate":
+        return [is_on(world, main, tgt)] + [not is_on(world, n, tgt) for n in task.objects[1:]]
+    return [is_on(world, n, task.target if n in FOOD else task.second_target) for n in task.objects]
+
+
+def movers(task: TaskSpec) -> list[str]:
+    """The objects the task requires to move."""
+    if task.family in ("sort", "only_on_plate"):
+        return list(task.objects)
+    return [task.objects[0]]
+
+
+def evaluate(task: TaskSpec, world: WorldState) -> dict:
+    """SimplerEnv-style result: success (all goals), partial (a required object was grasped
+    at some time), moved_correct (every required object moved > 3 cm and no other
+    graspable object did), progress (fraction of goals met)."""
+    flags = goals(task, world)
+    need = movers(task)
+    moved = {n: float(np.linalg.norm(world.pos[world.index(n), :2] - world.start_pos[world.index(n), :2])) > MOVED for n in task.objects}
+    required_moved = all(moved[n] for n in need) if task.family != "reach" else True
+    others_still = not any(moved[n] for n in task.objects if n not in need)
+    return {
+        "success": bool(all(flags)),
+        "partial": bool(any(world.ever_grasped[world.index(n)] for n in need)),
+        "moved_correct": bool(required_moved and others_still and (task.family != "reach" or not any(moved.values()))),
+        "progress": float(np.mean(flags)),
+    }

@@ -1,0 +1,120 @@
+"""Training frames: labels checking, pools, per-draw command sampling, augmentation."""
+
+import json
+from collections import Counter
+
+import numpy as np
+import pytest
+import torch
+
+from steerlab.data import load_episodes
+from steerlab.policy import (
+    ActionTokenizer,
+    Augment,
+    CommandTokenizer,
+    FrameDataset,
+    LabelsError,
+    collect_frames,
+    frame_pools,
+    load_labels,
+    synthetic_dataset,
+    synthetic_episode,
+)
+
+
+@pytest.fixture(scope="module")
+def folder(tmp_path_factory):
+    return synthetic_dataset(tmp_path_factory.mktemp("frames"), num_episodes=3, steps=6, image_size=32)
+
+
+def _write_labels(folder, data):
+    (folder / "labels.json").write_text(json.dumps(data))
+
+
+def test_labels_load_and_name_the_problem(tmp_path, folder):
+    assert set(load_labels(folder)) == {"episode_0000", "episode_0001", "episode_0002"}
+    with pytest.raises(LabelsError, match="does not exist"):
+        load_labels(tmp_path)
+    _write_labels(tmp_path, {"format_version": 9, "episodes": {}})
+    with pytest.raises(LabelsError, match="format_version 9"):
+        load_labels(tmp_path)
+    (tmp_path / "labels.json").write_text("{not json")
+    with pytest.raises(LabelsError, match="unreadable"):
+        load_labels(tmp_path)
+    bad = {"subtask": "reach", "start": 3, "end": 2, "commands": ["move left"]}
+    _write_labels(tmp_path, {"format_version": 1, "episodes": {"episode_0000": [bad]}})
+    with pytest.raises(LabelsError, match="episode 'episode_0000' segment 0: want 0 <= start < end"):
+        load_labels(tmp_path)
+    _write_labels(tmp_path, {"format_version": 1, "episodes": {"e": [{"subtask": "x", "start": 0, "end": 1}]}})
+    with pytest.raises(LabelsError, match="'commands' is missing"):
+        load_labels(tmp_path)
+
+
+def test_pools_add_task_and_subtask_and_fall_back_to_the_task():
+    episode, _ = synthetic_episode(1, steps=6)
+    segments = [{"subtask": "reach for it", "start": 1, "end": 4, "commands": ["move left", episode.instruction]}]
+    pools, pool_of_step = frame_pools(episode, segments)
+    assert pools == [[episode.instruction], [episode.instruction, "reach for it", "move left"]]
+    assert pool_of_step.tolist() == [0, 1, 1, 1, 0, 0]
+    assert frame_pools(episode, None)[1].tolist() == [0] * 6
+    with pytest.raises(LabelsError, match="overlaps"):
+        frame_pools(episode, segments + [{"subtask": "b", "start": 3, "end": 5, "commands": ["up"]}])
+    with pytest.raises(LabelsError, match="ends at 9 > 6"):
+        frame_pools(episode, [{"subtask": "b", "start": 3, "end": 9, "commands": ["up"]}])
+
+
+def test_collect_frames_needs_labels_for_every_episode(folder):
+    episodes = load_episodes(folder)
+    table = collect_frames(episodes, load_labels(folder), image_size=16)
+    assert table.images.shape == (18, 3, 16, 16) and table.images.dtype == torch.uint8
+    assert table.actions.shape == (18, 7) and table.episode_of_frame.tolist() == [0] * 6 + [1] * 6 + [2] * 6
+    with pytest.raises(LabelsError, match="no entry for episode 'episode_0001'"):
+        collect_frames(episodes, {"episode_0000": []}, image_size=16)
+
+
+def _dataset(folder, baseline=False, seed=0, augment=None):
+    episodes = load_episodes(folder)
+    table = collect_frames(episodes, None if baseline else load_labels(folder), image_size=16)
+    tok = CommandTokenizer.from_texts(table.texts())
+    return FrameDataset(table, tok, ActionTokenizer.fit(table.actions), seed=seed, augment=augment), table, tok
+
+
+def test_every_draw_picks_uniformly_from_the_frames_pool(folder):
+    ds, table, tok = _dataset(folder)
+    frame = 0
+    pool = table.pools[table.pool_of_frame[frame]]
+    assert len(pool) == 4  # task, subtask, motion, point
+    seen = Counter()
+    for _ in range(400):
+        seen[tok.decode(ds.__getitems__([frame])["tokens"][0])] += 1
+    assert set(seen) == {tok.decode(tok.encode(t)) for t in pool}
+    assert min(seen.values()) > 60  # ~100 each if uniform
+
+
+def test_baseline_frames_carry_the_task_only(folder):
+    ds, table, tok = _dataset(folder, baseline=True)
+    batch = ds.__getitems__(list(range(len(ds))))
+    for i, tokens in enumerate(batch["tokens"]):
+        name = table.episode_names[table.episode_of_frame[i]]
+        task = load_episodes(folder)[int(name[-4:])].instruction
+        assert torch.equal(tokens, torch.as_tensor(tok.encode(task)))
+
+
+def test_batches_are_seeded(folder):
+    a = _dataset(folder, seed=3, augment=Augment())[0].__getitems__([0, 5, 7, 11])
+    b = _dataset(folder, seed=3, augment=Augment())[0].__getitems__([0, 5, 7, 11])
+    c = _dataset(folder, seed=4, augment=Augment())[0].__getitems__([0, 5, 7, 11])
+    for key in a:
+        assert torch.equal(a[key], b[key])
+    assert not torch.equal(a["images"], c["images"])
+    assert a["images"].dtype == torch.float32 and a["bins"].shape == (4, 7)
+
+
+def test_augment_is_identity_at_zero_strength_and_stays_in_range():
+    images = torch.randint(0, 256, (5, 3, 16, 16), dtype=torch.uint8)
+    gen = torch.Generator().manual_seed(0)
+    plain = Augment(crop_scale=1.0, brightness=0.0, contrast=0.0, saturation=0.0)(images, gen)
+    torch.testing.assert_close(plain, images.float() / 255, atol=1e-5, rtol=0)
+    strong = Augment(crop_scale=0.5, brightness=0.5, contrast=0.5, saturation=0.5)(images, gen)
+    assert strong.shape == (5, 3, 16, 16) and 0 <= strong.min() and strong.max() <= 1
+    assert not torch.allclose(strong, plain)

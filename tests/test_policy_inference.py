@@ -1,0 +1,92 @@
+"""`Policy`: acting on images and command text, the grammar gate, batches."""
+
+import numpy as np
+import pytest
+import torch
+
+from steerlab.policy import ActionTokenizer, CommandTokenizer, ModelConfig, Policy, SteerablePolicyNet
+
+POOL = ["reach the red block", "move left", "grasp the object at [10, 20]"]
+
+
+class Rejected(ValueError):
+    pass
+
+
+def strict_parse(text):
+    if "banana" in text:
+        raise Rejected(f"cannot parse {text!r}: unexpected word 'banana'")
+    return text
+
+
+def make_policy(use_state=False, parse=strict_parse):
+    torch.manual_seed(0)
+    tok = CommandTokenizer.from_texts(POOL)
+    cfg = ModelConfig(vocab_size=tok.vocab_size, max_len=tok.max_len, image_size=32, use_state=use_state)
+    actions = np.random.default_rng(0).uniform(-0.05, 0.05, size=(100, 7))
+    return Policy(SteerablePolicyNet(cfg), tok, ActionTokenizer.fit(actions), parse=parse)
+
+
+IMAGE = np.random.default_rng(1).integers(0, 256, size=(48, 64, 3), dtype=np.uint8)
+
+
+def test_act_returns_a_decoded_action():
+    policy = make_policy()
+    action = policy.act(IMAGE, "move left")
+    assert action.shape == (7,) and action.dtype == np.float32
+    assert action[6] in (0.0, 1.0)
+    q01, q99 = policy.action_tokenizer.q01, policy.action_tokenizer.q99
+    assert np.all(action[:6] >= q01) and np.all(action[:6] <= q99)
+    probs = policy.probabilities(IMAGE, "move left")
+    assert probs.shape == (7, 256)
+    np.testing.assert_allclose(probs.sum(-1), 1.0, rtol=1e-5)
+    policy.reset()
+    np.testing.assert_array_equal(policy.act(IMAGE, "move left"), action)
+
+
+def test_batch_matches_single_steps():
+    policy = make_policy()
+    images = np.stack([IMAGE, IMAGE[::-1]])
+    batch = policy.act_batch(images, ["move left", "reach the red block"])
+    np.testing.assert_allclose(batch[0], policy.act(IMAGE, "move left"), atol=1e-6)
+    np.testing.assert_allclose(batch[1], policy.act(IMAGE[::-1], "reach the red block"), atol=1e-6)
+    with pytest.raises(ValueError, match="2 images but 1 commands"):
+        policy.act_batch(images, ["move left"])
+    with pytest.raises(ValueError, match="sequence of str"):
+        policy.act_batch(images, "move left")
+
+
+def test_unparseable_commands_are_rejected_with_the_grammars_message():
+    policy = make_policy()
+    with pytest.raises(Rejected, match="unexpected word 'banana'"):
+        policy.act(IMAGE, "grasp the banana")
+
+
+def test_unknown_words_that_parse_reach_the_model_as_unk():
+    policy = make_policy(parse=lambda text: text)
+    assert policy.act(IMAGE, "reach the purple zucchini").shape == (7,)
+
+
+def test_state_policies_need_the_state():
+    policy = make_policy(use_state=True)
+    with pytest.raises(ValueError, match="takes the 7-D state"):
+        policy.act(IMAGE, "move left")
+    assert policy.act(IMAGE, "move left", state=np.zeros(7)).shape == (7,)
+
+
+def test_bad_images_are_rejected():
+    policy = make_policy()
+    with pytest.raises(ValueError, match=r"\(H, W, 3\) uint8"):
+        policy.act(IMAGE[..., 0], "move left")
+    with pytest.raises(ValueError, match="uint8"):
+        policy.act(IMAGE.astype(np.float32), "move left")
+
+
+def test_the_default_gate_is_the_command_grammar():
+    commands = pytest.importorskip("steerlab.commands")
+    if not hasattr(commands, "parse"):
+        pytest.skip("steerlab.commands does not export parse yet")
+    policy = make_policy(parse=None)
+    with pytest.raises(commands.CommandSyntaxError):
+        policy.act(IMAGE, "]] fly to the moon [[")
+    assert policy.act(IMAGE, "move left").shape == (7,)

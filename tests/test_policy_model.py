@@ -1,0 +1,100 @@
+"""The policy network: size, shapes, command points and their image channels, conditioning."""
+
+import numpy as np
+import pytest
+import torch
+
+from steerlab.policy import CommandTokenizer, ModelConfig, SteerablePolicyNet, prepare_images
+from steerlab.policy.model import command_points, coordinate_channels
+
+TEXTS = ["put the carrot in the pot", "move along [0, 0], [255, 128], [64, 192] to the pot", "move left"]
+
+
+@pytest.fixture(scope="module")
+def tok():
+    return CommandTokenizer.from_texts(TEXTS)
+
+
+def test_default_model_is_under_five_million_parameters(tok):
+    model = SteerablePolicyNet(ModelConfig(vocab_size=tok.vocab_size + 2000, max_len=tok.max_len))
+    assert 100_000 < model.num_parameters() <= 5_000_000
+
+
+def test_output_shape_and_input_checks(tok):
+    cfg = ModelConfig(vocab_size=tok.vocab_size, max_len=tok.max_len, image_size=32)
+    model = SteerablePolicyNet(cfg)
+    tokens = torch.as_tensor(tok.encode_batch(TEXTS))
+    logits = model(torch.rand(3, 3, 32, 32), tokens)
+    assert logits.shape == (3, 7, 256)
+    with pytest.raises(ValueError, match=r"images must be \(B, 3, 32, 32\)"):
+        model(torch.rand(3, 3, 64, 64), tokens)
+    with pytest.raises(ValueError, match="tokens must be"):
+        model(torch.rand(2, 3, 32, 32), tokens)
+
+
+def test_command_points_pair_coordinates_in_order(tok):
+    tokens = torch.as_tensor(tok.encode_batch(TEXTS))
+    points, valid = command_points(tokens, max_points=4)
+    assert valid.tolist() == [[False] * 4, [True, True, True, False], [False] * 4]
+    pix = ((points[1, :3] + 1) / 2 * 256 - 0.5).round()
+    assert pix.tolist() == [[0, 0], [255, 128], [64, 192]]
+    # more points than max_points: the extra ones are dropped, never written out of range
+    points, valid = command_points(tokens, max_points=2)
+    assert valid[1].tolist() == [True, True]
+
+
+def test_point_channels_peak_where_the_command_points(tok):
+    tokens = torch.as_tensor(tok.encode_batch(["grasp the carrot at [192, 64]", "move left"]))
+    ch = coordinate_channels(tokens, size=32, max_points=4, sigma=0.05)
+    assert ch.shape == (2, 4, 32, 32)
+    row, col = divmod(int(ch[0, 2].argmax()), 32)
+    assert (col, row) == (192 * 32 // 256, 64 * 32 // 256)
+    assert ch[1, 2:].abs().max() == 0  # no points, no bumps
+    assert ch[0, 0, 0, 0] < 0 < ch[0, 0, 0, -1]  # CoordConv x grows to the right
+    assert ch[0, 1, 0, 0] < 0 < ch[0, 1, -1, 0]  # and y downwards
+
+
+def test_trace_order_channel_brightens_along_the_trace(tok):
+    tokens = torch.as_tensor(tok.encode_batch([TEXTS[1]]))
+    ch = coordinate_channels(tokens, size=64, max_points=8, sigma=0.05)[0, 3]
+    first, last = ch[0, 0].item(), ch[192 * 64 // 256, 64 * 64 // 256].item()
+    assert first < last
+
+
+def test_the_command_changes_the_output(tok):
+    torch.manual_seed(0)
+    model = SteerablePolicyNet(ModelConfig(vocab_size=tok.vocab_size, max_len=tok.max_len, image_size=32)).eval()
+    tokens = torch.as_tensor(tok.encode_batch(TEXTS))
+    image = torch.rand(1, 3, 32, 32).expand(3, -1, -1, -1)
+    logits = model(image, tokens)
+    assert not torch.allclose(logits[0], logits[2])
+
+
+def test_state_input_is_required_when_configured(tok):
+    model = SteerablePolicyNet(ModelConfig(vocab_size=tok.vocab_size, max_len=tok.max_len, image_size=32, use_state=True))
+    model.set_state_stats(np.random.default_rng(0).normal(size=(10, 7)))
+    tokens = torch.as_tensor(tok.encode_batch(TEXTS[:1]))
+    with pytest.raises(ValueError, match="use_state=True"):
+        model(torch.rand(1, 3, 32, 32), tokens)
+    assert model(torch.rand(1, 3, 32, 32), tokens, torch.zeros(1, 7)).shape == (1, 7, 256)
+
+
+def test_model_config_rejects_bad_sizes():
+    with pytest.raises(ValueError, match="strides"):
+        ModelConfig(vocab_size=600, max_len=8, channels=(8, 8), strides=(1, 1))
+    with pytest.raises(ValueError, match="divisible"):
+        ModelConfig(vocab_size=600, max_len=8, text_dim=30, text_heads=4)
+
+
+def test_prepare_images_resizes_and_checks():
+    img = np.zeros((128, 96, 3), np.uint8)
+    img[:, 48:] = 255
+    out = prepare_images(img, 32)
+    assert out.shape == (1, 3, 32, 32) and out.dtype == torch.uint8
+    assert out[0, 0, 5, 2] == 0 and out[0, 0, 5, 30] == 255
+    same = np.full((2, 32, 32, 3), 7, np.uint8)
+    assert torch.equal(prepare_images(same, 32), torch.full((2, 3, 32, 32), 7, dtype=torch.uint8))
+    with pytest.raises(ValueError, match="uint8"):
+        prepare_images(np.zeros((8, 8, 3), np.float32), 32)
+    with pytest.raises(ValueError, match="shape"):
+        prepare_images(np.zeros((8, 8), np.uint8), 32)
