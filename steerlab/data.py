@@ -328,3 +328,28 @@ def collect(
         "episodes_per_min": round(60 * len(results) / seconds, 1),
         "out": str(out),
     }
+
+
+def dataset_stats(episodes: list[Episode]) -> dict:
+    """Counts and action statistics of a dataset, to set beside Bridge's (facts §2).
+
+    Returns episodes, frames, mean episode length (steps), success rate per family,
+    subtask counts by name, and per-dimension action mean/std (first 6 dims: m, rad;
+    the gripper's mean is the fraction of steps commanded open).
+    """
+    actions = np.concatenate([ep["actions"] for ep in episodes])
+    families: dict[str, list[bool]] = {}
+    subtasks: dict[str, int] = {}
+    for ep in episodes:
+        families.setdefault(ep.meta["task"]["family"], []).append(bool(ep.meta["success"]["success"]))
+        for sub in ep.meta["subtasks"]:
+            subtasks[sub["name"]] = subtasks.get(sub["name"], 0) + 1
+    return {
+        "episodes": len(episodes),
+        "frames": int(actions.shape[0]),
+        "mean_length": float(actions.shape[0] / len(episodes)),
+        "success_rate": {f: float(np.mean(v)) for f, v in families.items()},
+        "subtasks": subtasks,
+        "action_mean": actions.mean(0).round(5).tolist(),
+        "action_std": actions.std(0).round(5).tolist(),
+    }

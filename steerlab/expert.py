@@ -210,10 +210,14 @@ class ScriptedExpert:
         if sg.dest[0] == "on":
             j = names.index(sg.dest[1])
             spec = env.instances[j].spec
-            kind, size = spec.footprint
-            jitter = 0.25 * min(size) if spec.role == "target" else 0.003
-            xy = priv["object_pos"][j, :2] + r.uniform(-jitter, jitter, size=2)
-            return xy, float(priv["object_pos"][j, 2] + spec.surface)
+            _, size = spec.footprint
+            jitter = 0.3 * min(size) if spec.role == "target" else 0.003
+            centre = priv["object_pos"][j, :2]
+            # of a few jittered spots, take the one farthest from what already lies there
+            others = [priv["object_pos"][k, :2] for k in range(len(names)) if k not in (j, names.index(sg.obj))]
+            spots = centre + r.uniform(-jitter, jitter, size=(6, 2))
+            room = [min([np.linalg.norm(s - o) for o in others if np.linalg.norm(o - centre) < 0.1], default=1.0) for s in spots]
+            return spots[int(np.argmax(room))], float(priv["object_pos"][j, 2] + spec.surface)
         if sg.dest[0] == "near":
             j = names.index(sg.dest[1])
             tspec, ospec = env.instances[j].spec, env.instances[names.index(sg.obj)].spec

@@ -9,7 +9,8 @@ so paraphrases of one meaning differ only in surface fields (`meaning` drops the
 Text conventions: lowercase; pixel points ``[x, y]`` with integers 0..255 (x = column
 from the left, y = row from the top of the policy image); traces are comma-separated
 points; object phrases are 1-4 words of letters (``'`` and ``-`` allowed) that are not
-grammar words (`RESERVED`), written after "the".
+grammar words (`RESERVED`), written after "the"; only a side ("left", "right") may open a
+longer phrase as an adjective ("the left plate").
 
 Taught in notebook 02_steering_commands.
 """
@@ -28,6 +29,8 @@ SKILLS = ("reach", "grasp", "lift", "move", "place", "release", "retreat")
 DIRECTIONS = ("forward", "backward", "left", "right", "up", "down")
 ROTATIONS = ("rotate clockwise", "rotate counterclockwise", "tilt up", "tilt down")
 GRIPPER_ACTIONS = ("open", "close")
+#: sides of a target ("to the left of the towel"); also the adjective of a target's twin ("the left plate")
+SIDES = ("left", "right")
 OPPOSITE = {"forward": "backward", "left": "right", "up": "down",
             "rotate clockwise": "rotate counterclockwise", "tilt up": "tilt down"}
 OPPOSITE.update({v: k for k, v in list(OPPOSITE.items())})
@@ -37,7 +40,8 @@ TASK_VERBS = (
     "arrange", "bring", "clean", "close", "collect", "cover", "drop", "empty", "fill", "flip",
     "fold", "gather", "get", "give", "grab", "grasp", "hand", "knock", "lift", "move", "open",
     "pick", "place", "pull", "push", "put", "reach", "release", "remove", "retreat", "set",
-    "slide", "sort", "stack", "swap", "take", "transfer", "turn", "uncover", "wipe",
+    "slide", "sort", "stack", "swap", "take", "transfer", "turn", "uncover", "wipe", "clear", "leave",
+    "separate", "pile",
 )
 MOTION_VERBS = ("move", "go", "shift", "head", "move the gripper", "slide")
 STOP_PHRASES = ("stop", "stay still", "hold still", "hold position", "stay put")
@@ -46,7 +50,8 @@ POINT_VERBS = (
     "reach for", "move to", "go to", "grasp", "grab", "pick up", "lift", "raise", "move above",
     "move over", "carry it over", "bring it above", "put it on", "put it in", "place it on",
     "place it in", "lower it onto", "lower it into", "release it over", "release it on",
-    "release it in", "drop it on", "drop it in", "move away from", "retreat from",
+    "release it in", "drop it on", "drop it in", "move away from", "retreat from", "move next to",
+    "put it next to", "place it next to",
 )
 ARTICLES = ("the", "a", "an")
 
@@ -59,18 +64,24 @@ SUBTASK_FORMS: dict[str, tuple[str, ...]] = {
              "raise {obj} off the table", "lift {obj} off the table"),
     "move": ("move {obj} above {target}", "carry {obj} over {target}", "bring {obj} above {target}",
              "move {obj} over {target}", "hold {obj} above {target}", "transport {obj} to {target}",
-             "carry {obj} toward {target}"),
+             "carry {obj} toward {target}",
+             "move {obj} to the {side} of {target}", "carry {obj} to the {side} of {target}",
+             "bring {obj} to the {side} of {target}", "take {obj} over to the {side} of {target}",
+             "move {obj} next to {target}, on its {side}"),
     "place": ("put {obj} on {target}", "place {obj} on {target}", "set {obj} down on {target}",
               "lower {obj} onto {target}", "put {obj} down on {target}", "drop {obj} onto {target}",
               "put {obj} in {target}", "place {obj} in {target}", "set {obj} down in {target}",
-              "lower {obj} into {target}", "put {obj} down in {target}", "drop {obj} into {target}"),
+              "lower {obj} into {target}", "put {obj} down in {target}", "drop {obj} into {target}",
+              "put {obj} down to the {side} of {target}", "set {obj} down to the {side} of {target}",
+              "place {obj} to the {side} of {target}", "lower {obj} to the {side} of {target}",
+              "put {obj} down next to {target}, on its {side}"),
     "release": ("release {obj}", "let go of {obj}", "open the gripper to release {obj}",
                 "drop {obj}", "let {obj} go", "ungrasp {obj}"),
     "retreat": ("retreat", "move away", "back away", "withdraw the gripper", "retreat from {obj}",
                 "move away from {obj}", "back away from {obj}", "pull the gripper away from {obj}"),
 }
-#: index of the first "in"/"into" form of the place skill (earlier ones say "on"/"onto")
-PLACE_IN_FIRST = 6
+#: first form of the place skill saying "in"/"into" (earlier ones say "on"/"onto"), and first with a side
+PLACE_IN_FIRST, PLACE_SIDE_FIRST = 6, 12
 TRACE_FORMS = (
     "move along {points}", "move along {points} toward {goal}", "follow {points}",
     "follow the path {points} to {goal}", "move the gripper through {points}",
@@ -128,7 +139,7 @@ def check_phrase(phrase: object, where: str) -> str:
     words = phrase.split(" ")
     if not 1 <= len(words) <= 4 or not all(_WORD_RE.fullmatch(w) for w in words):
         raise ValueError(f"{where}: {phrase!r} is not 1-4 lowercase words separated by single spaces")
-    bad = [w for w in words if w in RESERVED]
+    bad = [w for k, w in enumerate(words) if w in RESERVED and not (k == 0 and w in SIDES and len(words) > 1)]
     if bad:
         raise ValueError(f"{where}: {phrase!r} uses grammar word(s) {bad}; rename the object")
     return phrase
@@ -200,10 +211,13 @@ class Subtask:
     obj: str | None = None
     target: str | None = None
     form: int = 0
+    side: str | None = None
 
     def __post_init__(self):
         if self.skill not in SUBTASK_FORMS:
             raise ValueError(f"Subtask.skill {self.skill!r} is not one of {SKILLS}")
+        if self.side is not None and self.side not in SIDES:
+            raise ValueError(f"Subtask.side must be None or one of {SIDES}, got {self.side!r}")
         _check_form(self, SUBTASK_FORMS[self.skill])
         for name in ("obj", "target"):
             if getattr(self, name) is not None:
@@ -347,7 +361,7 @@ def _fill(template: str, cmd) -> str:
             return ", ".join(format_point(p) for p in value)
         if name == "directions":
             return _join_list(list(value))
-        return value  # verb
+        return value  # verb, side
 
     text = _SLOT_RE.sub(slot, template)
     if getattr(cmd, "gripper", None) and "{gripper}" not in template:

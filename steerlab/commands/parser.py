@@ -39,7 +39,7 @@ _DANGLING = frozenset("at to from on in onto into above over toward towards alon
                       "and then the a an for".split())
 _MOTION_FIRST = frozenset(v.split()[0] for v in g.MOTION_VERBS)
 _SLOT_KIND = {"obj": "phrase", "target": "phrase", "goal": "phrase", "point": "point", "start": "point",
-              "points": "points", "directions": "dirs", "verb": "verb"}
+              "points": "points", "directions": "dirs", "verb": "verb", "side": "side"}
 
 
 class _Failure:
@@ -61,15 +61,26 @@ def _word(toks: list[Token], i: int) -> str | None:
     return toks[i].text if i < len(toks) and toks[i].kind == "word" else None
 
 
+def _free(toks, k) -> bool:
+    return _word(toks, k) is not None and toks[k].text not in g.RESERVED
+
+
 def _phrase(toks, i, fail):
     j = i + 1 if _word(toks, i) in g.ARTICLES else i
-    k = j
-    while k - j < 4 and _word(toks, k) is not None and toks[k].text not in g.RESERVED:
+    k = j + 1 if _word(toks, j) in g.SIDES and _free(toks, j + 1) else j  # "the left plate"
+    while k - j < 4 and _free(toks, k):
         k += 1
     if k == j:
         fail.note(j, "an object name")
     for e in range(k, j, -1):
         yield " ".join(t.text for t in toks[j:e]), e
+
+
+def _side(toks, i, fail):
+    if _word(toks, i) in g.SIDES:
+        yield toks[i].text, i + 1
+    else:
+        fail.note(i, "'left' or 'right'")
 
 
 def _point(toks, i, fail):
@@ -151,7 +162,7 @@ def _separators(toks, i):
             yield i + len(sep)
 
 
-_MATCHERS = {"phrase": _phrase, "point": _point, "points": _points, "dirs": _dirs, "verb": _verb}
+_MATCHERS = {"phrase": _phrase, "point": _point, "points": _points, "dirs": _dirs, "verb": _verb, "side": _side}
 _POINT_VERBS_LONGEST_FIRST = sorted(g.POINT_VERBS, key=lambda v: -len(v.split()))
 
 

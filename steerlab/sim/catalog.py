@@ -234,7 +234,7 @@ _GREEN_LEAF = (0.15, 0.55, 0.15, 1.0)
 
 TRAIN_OBJECTS: tuple[ObjectSpec, ...] = (
     ObjectSpec("carrot", "object", "rod", (0.018, 0.034, 0.014), (1.0, 0.45, 0.05, 1), 0.040, category="food", accent=_GREEN_LEAF),
-    ObjectSpec("spoon", "object", "handled", (0.045, 0.017, 0.009, 0, 0.024, 0.009, 0.0), (0.75, 0.75, 0.8, 1), 0.035, category="toy"),
+    ObjectSpec("spoon", "object", "handled", (0.037, 0.017, 0.009, 0, 0.024, 0.009, 0.0), (0.75, 0.75, 0.8, 1), 0.035, category="toy"),
     ObjectSpec("mushroom", "object", "mushroom", (0.012, 0.012, 0.024, 0.010), (0.55, 0.33, 0.18, 1), 0.030, category="food", accent=(0.93, 0.88, 0.75, 1)),
     ObjectSpec("eggplant", "object", "rod", (0.021, 0.026, 0.012), (0.38, 0.1, 0.5, 1), 0.050, category="food", accent=_GREEN_LEAF),
     ObjectSpec("corn", "object", "rod", (0.019, 0.030, 0.016), (0.96, 0.74, 0.12, 1), 0.045, category="food", accent=(0.6, 0.8, 0.4, 1)),
@@ -245,7 +245,7 @@ TRAIN_OBJECTS: tuple[ObjectSpec, ...] = (
 
 TARGETS: tuple[ObjectSpec, ...] = (
     ObjectSpec("plate", "target", "plate", (0.065, 0.003, 0.003), (0.95, 0.95, 0.92, 1), 0.15, category="container", accent=(0.8, 0.8, 0.75, 1)),
-    ObjectSpec("bowl", "target", "bowl", (0.070, 0.017, 0.003), (0.45, 0.75, 0.95, 1), 0.20, category="container"),
+    ObjectSpec("bowl", "target", "bowl", (0.075, 0.017, 0.003), (0.45, 0.75, 0.95, 1), 0.20, category="container"),
     ObjectSpec("pot", "target", "pot", (0.078, 0.024, 0.003), (0.3, 0.3, 0.33, 1), 0.40, category="container", accent=(0.2, 0.2, 0.22, 1)),
     ObjectSpec("towel", "target", "slab", (0.060, 0.060, 0.003), (0.2, 0.4, 0.9, 1), 0.05, category="container"),
 )
