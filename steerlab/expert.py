@@ -165,7 +165,7 @@ class ScriptedExpert:
         q = priv["object_quat"][i]
         rot = _quat_mat(q)
         grasp = priv["object_pos"][i] + rot @ np.asarray(spec.grasp_point)
-        yaw = self._grasp_yaw(env, spec, _yaw(q))
+        yaw = self._grasp_yaw(env, i, grasp)
         if sg.dest[0] == "reach":
             z = grasp[2] + self.rng.uniform(0.008, 0.02)
             yield from self._goto(env, [grasp[0], grasp[1], z + self.style["hover"]], yaw, 1.0, self.style["speed"])
@@ -181,18 +181,29 @@ class ScriptedExpert:
         yield from self._settle(env, 1.0)
 
     # ---------------------------------------------------------------- geometry
-    def _grasp_yaw(self, env, spec, obj_yaw: float) -> float:
-        """Gripper yaw that closes across the object's narrow axis, nearest the current yaw."""
+    def _grasp_yaw(self, env, i: int, grasp: np.ndarray) -> float:
+        """Gripper yaw that closes across the object's narrow axis, keeping the open fingers
+        clear of neighbours; ties go to the yaw nearest the current one."""
+        priv = env.privileged()
+        spec = env.instances[i].spec
+        obj_yaw = _yaw(priv["object_quat"][i])
         _, rpy = env.target_pose
         hx, hy, _ = spec.half_extents
         if spec.shape in ("sphere", "mushroom"):
-            return float(np.clip(rpy[2] + self.style["yaw_noise"], -1.5, 1.5))
-        period = math.pi / 2 if abs(hx - hy) < 1e-6 else math.pi
-        k = round((rpy[2] - obj_yaw) / period)
-        yaw = obj_yaw + k * period
-        if abs(yaw) > 1.55:  # keep well inside the controller's yaw clamp
-            yaw -= math.copysign(period, yaw)
-        return float(yaw + self.style["yaw_noise"])
+            candidates = np.linspace(-1.5, 1.5, 13)
+        else:
+            period = math.pi / 2 if abs(hx - hy) < 1e-6 else math.pi
+            candidates = np.array([obj_yaw + k * period for k in range(-4, 5)])
+            candidates = candidates[np.abs(candidates) <= 1.65]  # inside the controller's yaw clamp
+        others = [(priv["object_pos"][k, :2], inst.spec.radius) for k, inst in enumerate(env.instances) if k != i]
+
+        def clearance(yaw):
+            close_dir = np.array([-math.sin(yaw), math.cos(yaw)])  # the fingers' closing axis
+            fingers = [grasp[:2] + sgn * 0.045 * close_dir for sgn in (1, -1)]
+            return min([np.linalg.norm(f - c) - r for f in fingers for c, r in others], default=1.0)
+
+        score = [min(clearance(y), 0.03) - 0.01 * abs(_wrap(y - rpy[2])) for y in candidates]
+        return float(candidates[int(np.argmax(score))] + self.style["yaw_noise"])
 
     def _carry_z(self, env, obj: str) -> float:
         """Tool height that keeps the carried object 3 cm above everything else."""

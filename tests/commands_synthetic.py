@@ -128,6 +128,7 @@ def make_episode(seed: int = 0, name: str | None = None, obj: str | None = None,
         "gripper_pixel": project(states[:, :3].astype(np.float64)),
         "grasped": grasped,
         "subtask_index": np.array(subtask_of_step, dtype=np.int16),
+        "qpos": np.concatenate([states, obj_pos.reshape(T + 1, -1)], axis=1).astype(np.float32),
     }
     ep = Episode(arrays=arrays, meta=meta, name=name or f"episode_{seed:06d}")
     ep.validate()

@@ -11,7 +11,8 @@ from steerlab.commands import grammar as g
 FAST = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 words = st.text(alphabet="abcdefghijklmnopqrstuvwxyz", min_size=2, max_size=8).filter(lambda w: w not in g.RESERVED)
-phrases = st.one_of(st.sampled_from(["carrot", "green block", "drawer's handle", "object", "yellow-ish cube"]),
+phrases = st.one_of(st.sampled_from(["carrot", "green block", "drawer's handle", "object", "yellow-ish cube",
+                                     "left plate", "right green bowl"]),
                     st.lists(words, min_size=1, max_size=4).map(" ".join))
 pixels = st.tuples(st.integers(0, 255), st.integers(0, 255))
 grippers = st.sampled_from([None, "open", "close"])
@@ -34,7 +35,8 @@ def subtasks(draw):
     form = draw(st.integers(0, len(g.SUBTASK_FORMS[skill]) - 1))
     template = g.SUBTASK_FORMS[skill][form]
     return Subtask(skill, obj=draw(phrases) if "{obj}" in template else None,
-                   target=draw(phrases) if "{target}" in template else None, form=form)
+                   target=draw(phrases) if "{target}" in template else None, form=form,
+                   side=draw(st.sampled_from(g.SIDES)) if "{side}" in template else None)
 
 
 @st.composite
@@ -125,6 +127,8 @@ def test_paraphrases_keep_the_meaning(cmd):
     ("pick up the spoon and put it in the pot", Task("pick up the spoon and put it in the pot")),
     ("put the carrot on the plate", Subtask("place", obj="carrot", target="plate")),
     ("retreat", Subtask("retreat")),
+    ("move the eggplant to the right of the towel", Subtask("move", "eggplant", "towel", form=7, side="right")),
+    ("put the carrot on the left plate", Subtask("place", obj="carrot", target="left plate")),
 ])
 def test_parse_examples(text, expected):
     assert parse(text) == expected
@@ -171,7 +175,7 @@ def test_commands_validate_their_fields():
     with pytest.raises(ValueError, match="at least 2"):
         Trace(((1, 2),))
     with pytest.raises(ValueError, match="grammar word"):
-        Subtask("reach", obj="left block")
+        Subtask("reach", obj="block on left")
     with pytest.raises(ValueError, match="needs field 'obj'"):
         Subtask("reach", form=0)
     with pytest.raises(ValueError, match="contradicts"):

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..data import Episode, EpisodeError
-from .grammar import SKILLS, Motion, Subtask, check_phrase
+from .grammar import PLACE_IN_FIRST, PLACE_SIDE_FIRST, SIDES, SKILLS, SUBTASK_FORMS, Motion, Subtask, check_phrase
 
 WINDOW = 4
 #: targets that things go *in* rather than *on*
@@ -42,21 +42,31 @@ class MotionThresholds:
 
 @dataclass(frozen=True)
 class Segment:
-    """One subtask over action steps ``[start, end)``; ``obj``/``target`` are object phrases."""
+    """One subtask over action steps ``[start, end)``; ``obj``/``target`` are object phrases.
+
+    ``side`` ("left"/"right") is set from the move onwards in a move-near task: the object
+    goes beside the target, not onto it.
+    """
 
     skill: str
     obj: str | None
     target: str | None
     start: int
     end: int
+    side: str | None = None
 
     def label(self) -> Subtask:
         """The paper-style subtask label ("reach for the carrot", "put the carrot in the bowl")."""
-        form = 0
-        if self.skill == "place" and self.target in IN_TARGETS:
-            form = 6  # "put {obj} in {target}"
-        obj = self.obj if self.skill != "retreat" else None
-        return Subtask(self.skill, obj=obj, target=self.target if self.skill in ("move", "place") else None, form=form)
+        if self.skill == "retreat":
+            return Subtask("retreat")
+        if self.skill not in ("move", "place"):
+            return Subtask(self.skill, obj=self.obj)
+        if self.side:
+            first = PLACE_SIDE_FIRST if self.skill == "place" else SUBTASK_FORMS["move"].index(
+                "move {obj} to the {side} of {target}")
+            return Subtask(self.skill, self.obj, self.target, form=first, side=self.side)
+        form = PLACE_IN_FIRST if self.skill == "place" and self.target in IN_TARGETS else 0
+        return Subtask(self.skill, self.obj, self.target, form=form)
 
 
 @dataclass
@@ -104,8 +114,11 @@ class EpisodeFeatures:
 
 
 def object_phrase(name: str, where: str = "object name") -> str:
-    """Catalogue name -> phrase used in text ("green_block" -> "green block")."""
-    return check_phrase(name.replace("_", " ").strip().lower(), where)
+    """Scene name -> phrase used in text ("green_block" -> "green block", "plate_left" -> "left plate")."""
+    words = name.strip().lower().split("_")
+    if len(words) > 1 and words[-1] in SIDES:
+        words = [words[-1], *words[:-1]]
+    return check_phrase(" ".join(words), where)
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:
@@ -183,6 +196,8 @@ def net_motion(states: np.ndarray, start: int, end: int, thresholds: MotionThres
 
 def _expert_segments(ep: Episode, objects: list[str]) -> list[Segment]:
     T = ep.num_steps
+    task = ep.meta["task"]
+    side = task.get("side") if task.get("family") == "move_near" else None
     segs = []
     for k, s in enumerate(ep.meta["subtasks"]):
         where = f"episode {ep.name!r}: meta['subtasks'][{k}]"
@@ -203,7 +218,8 @@ def _expert_segments(ep: Episode, objects: list[str]) -> list[Segment]:
             phrases.append(None if name is None else object_phrase(str(name)))
         if phrases[0] is None and s["name"] in ("release", "retreat") and segs:
             phrases = [segs[-1].obj, phrases[1] or segs[-1].target]  # what was just let go of
-        segs.append(Segment(s["name"], phrases[0], phrases[1], s["start"], s["end"]))
+        beside = side if s["name"] in ("move", "place", "release", "retreat") and phrases[1] else None
+        segs.append(Segment(s["name"], phrases[0], phrases[1], s["start"], s["end"], beside))
     return segs
 
 
@@ -251,7 +267,7 @@ def segment_subtasks(ep: Episode) -> list[Segment]:
         if bounds[k + 1] <= bounds[k]:
             warnings.warn(f"episode {ep.name!r}: subtask {k} ({s.skill}) is empty after refinement; skipped", stacklevel=2)
             continue
-        out.append(Segment(s.skill, s.obj, s.target, bounds[k], bounds[k + 1]))
+        out.append(Segment(s.skill, s.obj, s.target, bounds[k], bounds[k + 1], s.side))
     return out
 
 

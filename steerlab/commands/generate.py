@@ -13,12 +13,13 @@ Taught in notebook 02_steering_commands.
 from __future__ import annotations
 
 from collections import Counter
+from dataclasses import replace
 
 import numpy as np
 
 from .features import IN_TARGETS, WINDOW, EpisodeFeatures, Segment, net_motion
-from .grammar import (MOTION_VERBS, PLACE_IN_FIRST, SUBTASK_FORMS, Combination, Command, Motion, Point, Subtask,
-                      Trace, forms_for, render, style_of)
+from .grammar import (MOTION_VERBS, Combination, Command, Motion, Point, Subtask, Trace, forms_for, place_group,
+                      render, style_of)
 
 TRACE_POINTS = (3, 5)  # a trace has 3 to 5 gripper pixels, like ECoT's next-5 gripper positions
 TRACE_HORIZON = 5  # a trace looks at least this many steps ahead, so a still segment still shows the path
@@ -36,17 +37,35 @@ POINT_VERBS_BY_SKILL: dict[str, tuple[str, ...]] = {
     "release/on": ("release it over", "release it on", "drop it on"),
     "release/in": ("release it over", "release it in", "drop it in"),
     "retreat": ("move away from", "retreat from"),
+    "move/beside": ("move next to",),
+    "place/beside": ("put it next to", "place it next to"),
+    "release/beside": ("release it next to",),
 }
 #: gripper action that ends a skill's point and trace commands
 SKILL_GRIPPER = {"grasp": "close", "release": "open"}
 
-#: task-level paraphrases of a put-X-on/in-Y instruction ({prep} is "on" or "in")
-TASK_FORMS = (
-    "put the {obj} {prep} the {target}", "place the {obj} {prep} the {target}",
-    "pick up the {obj} and put it {prep} the {target}", "take the {obj} and place it {prep} the {target}",
-    "move the {obj} {prep}to the {target}", "transfer the {obj} to the {target}",
-    "get the {obj} {prep} the {target}",
-)
+#: task-level wordings per task family; slots {obj}, {target}, {prep} ("on"/"in"), {side}, {second}
+TASK_FORMS: dict[str, tuple[str, ...]] = {
+    "put": ("put the {obj} {prep} the {target}", "place the {obj} {prep} the {target}",
+            "pick up the {obj} and put it {prep} the {target}", "take the {obj} and place it {prep} the {target}",
+            "move the {obj} {prep}to the {target}", "transfer the {obj} to the {target}",
+            "get the {obj} {prep} the {target}"),
+    "move_near": ("move the {obj} to the {side} of the {target}", "put the {obj} to the {side} of the {target}",
+                  "place the {obj} on the {side} side of the {target}", "set the {obj} down to the {side} of the {target}",
+                  "bring the {obj} next to the {target}, on its {side}"),
+    "stack": ("stack the {obj} on the {target}", "put the {obj} on top of the {target}",
+              "place the {obj} onto the {target}", "set the {obj} on the {target}", "pile the {obj} on the {target}"),
+    "reach": ("reach for the {obj}", "move the gripper to the {obj}", "go to the {obj}", "approach the {obj}",
+              "reach toward the {obj}"),
+    "only_on_plate": ("make the {obj} the only object on the {target}", "leave only the {obj} on the {target}",
+                      "clear the {target} of everything but the {obj}", "remove everything except the {obj} from the {target}",
+                      "make sure the {obj} is the only thing on the {target}"),
+    "sort": ("sort the food and the toys into the {target} and the {second}",
+             "put the food in the {target} and the toys in the {second}",
+             "separate the food from the toys, food into the {target} and toys into the {second}",
+             "place the food in the {target} and the toys in the {second}",
+             "sort the objects, food into the {target} and toys into the {second}"),
+}
 
 
 def _choice(rng: np.random.Generator, items, k: int = 1) -> list:
@@ -67,30 +86,36 @@ def focus(seg: Segment) -> str | None:
 
 
 def _point_verbs(seg: Segment) -> tuple[str, ...]:
+    if seg.side and seg.skill in ("move", "place", "release"):
+        return POINT_VERBS_BY_SKILL[f"{seg.skill}/beside"]
     key = f"{seg.skill}/{_prep(seg.target)}" if seg.skill in ("place", "release") else seg.skill
     return POINT_VERBS_BY_SKILL[key]
 
 
 def task_commands(features: EpisodeFeatures, task: dict, rng: np.random.Generator, k: int = 2) -> list[str]:
-    """The instruction and ``k - 1`` paraphrases of it when the task is a put-X-on/in-Y task."""
-    out = [" ".join(features.instruction.lower().split()).rstrip(".")]
-    objs, target = task.get("objects") or [], task.get("target")
-    if len(objs) == 1 and target:
-        obj, tgt = str(objs[0]).replace("_", " "), str(target).replace("_", " ")
-        out += [form.format(obj=obj, target=tgt, prep=_prep(tgt)) for form in _choice(rng, TASK_FORMS, k - 1)]
-    return out
+    """The instruction and ``k - 1`` other wordings of it from the family's `TASK_FORMS`."""
+    instruction = " ".join(features.instruction.lower().split()).rstrip(".")
+    forms = TASK_FORMS.get(task.get("family"), ())
+    objs = task.get("objects") or []
+    if not forms or not objs:
+        return [instruction]
+    label = lambda n: str(n).replace("_", " ") if n else ""  # noqa: E731
+    target = label(task.get("target"))
+    if task.get("split") == "spatial" and task.get("side"):
+        target = f"{task['side']} {target}"
+    values = dict(obj=label(objs[0]), target=target, prep=_prep(label(task.get("target"))),
+                  side=task.get("side") or "", second=label(task.get("second_target")))
+    texts = [f.format(**values) for f in forms]
+    others = [t for t in texts if t != instruction]
+    return [instruction] + (_choice(rng, others, k - 1) if instruction in texts else [])
 
 
 def subtask_commands(seg: Segment, rng: np.random.Generator, k: int = 2) -> list[Subtask]:
     """The label and ``k`` other wordings of it."""
     label = seg.label()
-    forms = [f for f in range(len(SUBTASK_FORMS[seg.skill])) if f != label.form]
-    if seg.skill == "place":
-        in_forms = label.form >= PLACE_IN_FIRST
-        forms = [f for f in forms if (f >= PLACE_IN_FIRST) == in_forms]
-    slots = {"obj": label.obj, "target": label.target}
-    forms = [f for f in forms if f in forms_for(Subtask, skill=seg.skill, **slots)]
-    return [label] + [Subtask(seg.skill, label.obj, label.target, form=f) for f in _choice(rng, forms, k)]
+    forms = [f for f in forms_for(Subtask, skill=seg.skill, obj=label.obj, target=label.target, side=label.side)
+             if f != label.form and place_group(seg.skill, f) == place_group(seg.skill, label.form)]
+    return [label] + [replace(label, form=f) for f in _choice(rng, forms, k)]
 
 
 def motion_commands(features: EpisodeFeatures, seg: Segment, rng: np.random.Generator) -> list[Motion]:
@@ -167,7 +192,7 @@ def combination_commands(features: EpisodeFeatures, seg: Segment, rng: np.random
         options = [dict(start=True, obj=True, point=True), dict(start=True, verb=True, obj=True, point=True),
                    dict(obj=True, point=True), dict(verb=True, obj=True, point=True), dict(verb=True, obj=True),
                    dict(points=True)]
-        if seg.skill in ("move", "place") and seg.obj and seg.target:
+        if seg.skill in ("move", "place") and seg.obj and seg.target and not seg.side:
             options.append(dict(start=True, obj=True, target=True, point=True))
     out = []
     for opt in _choice(rng, options, k):

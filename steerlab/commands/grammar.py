@@ -51,7 +51,7 @@ POINT_VERBS = (
     "move over", "carry it over", "bring it above", "put it on", "put it in", "place it on",
     "place it in", "lower it onto", "lower it into", "release it over", "release it on",
     "release it in", "drop it on", "drop it in", "move away from", "retreat from", "move next to",
-    "put it next to", "place it next to",
+    "put it next to", "place it next to", "release it next to",
 )
 ARTICLES = ("the", "a", "an")
 
@@ -386,6 +386,13 @@ def render(cmd: Command) -> str:
     if type(cmd) in _TABLES:
         return _fill(_TABLES[type(cmd)][cmd.form], cmd)
     raise ValueError(f"render: not a command: {cmd!r}")
+
+
+def place_group(skill: str, form: int) -> str:
+    """Which preposition a place form uses ("on", "in" or "side"); "" for other skills."""
+    if skill != "place":
+        return ""
+    return "side" if form >= PLACE_SIDE_FIRST else "in" if form >= PLACE_IN_FIRST else "on"
 
 
 def forms_for(cls: type, **fields) -> list[int]:

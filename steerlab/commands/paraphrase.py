@@ -19,7 +19,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from .grammar import MOTION_VERBS, PLACE_IN_FIRST, Command, Motion, Subtask, Task, forms_for, render, style_of
+from .grammar import MOTION_VERBS, Command, Motion, Subtask, Task, forms_for, place_group, render, style_of
 from .lexer import CommandSyntaxError
 from .parser import parse
 
@@ -40,10 +40,8 @@ def surface_variants(cmd: Command) -> list[Command]:
         terse = (False, True) if cmd.gripper else (False,)
         out = [replace(cmd, form=f, terse=t) for f in verbs for t in terse]
     elif isinstance(cmd, Subtask):
-        forms = forms_for(Subtask, skill=cmd.skill, obj=cmd.obj, target=cmd.target)
-        if cmd.skill == "place":
-            forms = [f for f in forms if (f >= PLACE_IN_FIRST) == (cmd.form >= PLACE_IN_FIRST)]
-        out = [replace(cmd, form=f) for f in forms]
+        forms = forms_for(Subtask, skill=cmd.skill, obj=cmd.obj, target=cmd.target, side=cmd.side)
+        out = [replace(cmd, form=f) for f in forms if place_group(cmd.skill, f) == place_group(cmd.skill, cmd.form)]
     else:
         slots = {k: getattr(cmd, k) for k in ("start", "verb", "obj", "target", "point", "points", "goal")
                  if hasattr(cmd, k)}

@@ -19,7 +19,7 @@ from .features import IN_TARGETS, EpisodeFeatures, Segment
 
 _DONE = {  # past-tense phrase of a finished segment
     "reach": "reached the {obj}", "grasp": "grasped the {obj}", "lift": "lifted the {obj}",
-    "move": "carried the {obj} above the {target}", "place": "lowered the {obj} {prep} the {target}",
+    "move": "carried the {obj} {over}", "place": "lowered the {obj} {onto}",
     "release": "released the {obj}", "retreat": "moved away",
 }
 _WHY = {
@@ -29,16 +29,25 @@ _WHY = {
               "With the fingers around the {obj}, the next step is to close them on it."),
     "lift": ("The {obj} is held; raising it clear of the table lets it be carried without dragging.",
              "Now that the gripper holds the {obj}, lifting it keeps it from bumping into the {others} on the way."),
-    "move": ("The {obj} is lifted and the {target} lies {rel} of the gripper, so the robot carries it there.",
-             "To {task}, the lifted {obj} must go above the {target}, which is {rel} of it."),
-    "place": ("The {obj} is above the {target}; lowering it {prep} the {target} is what the task asks for.",
-              "With the {obj} over the {target}, the robot brings it down {prep} it."),
-    "release": ("The {obj} rests {prep} the {target}; opening the gripper lets go of it.",
-                "The {obj} is in place {prep} the {target}, so the gripper opens to release it."),
-    "retreat": ("The {obj} is {prep} the {target} and the gripper is open, so the task is done; moving away "
+    "move": ("The {obj} is lifted and the {target} lies {rel} of the gripper, so the robot carries it {over}.",
+             "To {task}, the lifted {obj} must now travel {over}; the {target} is {rel} of the gripper."),
+    "place": ("The {obj} is {over}; lowering it {onto} is what the task asks for.",
+              "With the {obj} held {over}, the robot brings it down {onto}."),
+    "release": ("The {obj} rests {onto}; opening the gripper lets go of it.",
+                "The {obj} is in place {onto}, so the gripper opens to release it."),
+    "retreat": ("The {obj} is {onto} and the gripper is open, so the task is done; moving away "
                 "avoids knocking it over.",
-                "Nothing is left to do but back off, leaving the {obj} {prep} the {target}."),
+                "Nothing is left to do but back off, leaving the {obj} {onto}."),
 }
+
+
+def _where(seg: Segment) -> dict[str, str]:
+    """Where a segment's object goes: ``over`` while carried, ``onto`` once put down."""
+    target = seg.target or "target"
+    if seg.side:
+        beside = f"to the {seg.side} of the {target}"
+        return {"over": beside, "onto": beside}
+    return {"over": f"above the {target}", "onto": f"{'in' if target in IN_TARGETS else 'on'} the {target}"}
 
 
 def relation(delta_xy: np.ndarray, min_dist: float = 0.02) -> str:
@@ -65,7 +74,7 @@ def _progress(segments: list[Segment], values: dict) -> str:
         obj = "it" if s.obj == last_obj else f"the {s.obj or values['obj']}"
         last_obj = s.obj
         phrase = _DONE[s.skill].replace("the {obj}", obj)
-        done.append(phrase.format(**{**values, "target": s.target or values["target"]}))
+        done.append(phrase.format(**_where(s)))
     if not done:
         return ""
     return "So far the robot has " + (done[0] if len(done) == 1 else ", ".join(done[:-1]) + " and " + done[-1]) + "."
@@ -87,8 +96,8 @@ def rationale(features: EpisodeFeatures, k: int, rng: np.random.Generator,
         i = features.object_index(focus)
         rel = relation(features.object_pos[seg.start, i, :2] - features.states[seg.start, :2])
     others = _others(features, segments, hide)
-    values = dict(obj=obj, target=target, rel=rel, prep="in" if seg.target in IN_TARGETS else "on",
-                  task=features.instruction.lower().rstrip("."), others=" and the ".join(others) or "other objects")
+    values = dict(obj=obj, target=target, rel=rel, task=features.instruction.lower().rstrip("."),
+                  others=" and the ".join(others) or "other objects", **_where(seg))
     why = str(rng.choice(_WHY[seg.skill])).format(**values)
     progress = _progress(segments[:k], values)
     if progress:

@@ -1,4 +1,7 @@
-"""High-level control: who steers the policy, and how (in-context prompts and the VLM client so far)."""
+"""High-level control: who steers the policy, and how: the hierarchical loop, high levels, prompts and the VLM client."""
+
+from steerlab.control.factory import make_high_level, register
+from steerlab.control.loop import FixedCommand, HighLevel, Query, Rollout, run_hierarchical
 
 from steerlab.control.prompts import (
     HISTORY_LIMIT,

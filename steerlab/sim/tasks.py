@@ -220,7 +220,7 @@ def _layout_once(task: TaskSpec, rng: np.random.Generator) -> Layout:
         on_plate = movable[1:]
         ang = rng.uniform(0, 2 * math.pi)
         for k, name in enumerate(on_plate):
-            r = 0.0 if len(on_plate) == 1 else 0.03
+            r = 0.0 if len(on_plate) == 1 else 0.035
             a = ang + math.pi * k
             hz = insts[name].half_extents[2]
             poses[name] = (plate[0] + r * math.cos(a), plate[1] + r * math.sin(a), surface + hz + 0.002, float(rng.uniform(-math.pi, math.pi)))

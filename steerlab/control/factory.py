@@ -1,0 +1,30 @@
+"""High levels by name, so evaluation workers and the CLI can build them from a string.
+
+Names: ``task`` (the task instruction, once), ``fixed:<command text>`` (one command for
+the whole episode). Later high levels register themselves with `register`.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+from steerlab.control.loop import FixedCommand, HighLevel
+
+#: prefix -> builder(argument after the colon or "", seed) -> HighLevel
+_BUILDERS: dict[str, Callable[[str, int], HighLevel]] = {
+    "task": lambda arg, seed: FixedCommand(None),
+    "fixed": lambda arg, seed: FixedCommand(arg),
+}
+
+
+def register(prefix: str, builder: Callable[[str, int], HighLevel]) -> None:
+    """Make ``make_high_level(f"{prefix}:arg")`` call ``builder(arg, seed)``."""
+    _BUILDERS[prefix] = builder
+
+
+def make_high_level(name: str, seed: int = 0) -> HighLevel:
+    """Build a high level from its name (see the module docstring); unknown names list the known ones."""
+    prefix, _, arg = name.partition(":")
+    if prefix not in _BUILDERS:
+        raise ValueError(f"unknown high level {name!r}; known: {sorted(_BUILDERS)}")
+    return _BUILDERS[prefix](arg, seed)
