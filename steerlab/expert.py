@@ -69,7 +69,7 @@ class ScriptedExpert:
 
     @property
     def subtask(self) -> dict:
-        """The current subtask: ``{"name", "object", "target"}``."""
+        """``{"name", "object", "target"}`` of the action `act` returned last."""
         return dict(self._subtask)
 
     def reset(self, env) -> None:
@@ -166,15 +166,18 @@ class ScriptedExpert:
         rot = _quat_mat(q)
         grasp = priv["object_pos"][i] + rot @ np.asarray(spec.grasp_point)
         yaw = self._grasp_yaw(env, i, grasp)
-        if sg.dest[0] == "reach":
-            z = grasp[2] + self.rng.uniform(0.008, 0.02)
-            yield from self._goto(env, [grasp[0], grasp[1], z + self.style["hover"]], yaw, 1.0, self.style["speed"])
-            yield from self._goto(env, [grasp[0], grasp[1], z], yaw, 1.0, self.style["fine"])
+        if sg.dest[0] == "reach":  # end just above the object's centre, the point the predicate reads
+            centre = priv["object_pos"][i]
+            z = max(centre[2], MIN_TOOL_Z) + self.rng.uniform(0.008, 0.02)
+            yield from self._clear_path(env, i, [centre[0], centre[1], z + self.style["hover"]], yaw)
+            yield from self._goto(env, [centre[0], centre[1], z + self.style["hover"]], yaw, 1.0, self.style["speed"])
+            yield from self._goto(env, [centre[0], centre[1], z], yaw, 1.0, self.style["fine"])
             yield from self._settle(env, 1.0)
             return
         z = max(grasp[2] + self.style["grasp_dz"], MIN_TOOL_Z)
         ax, ay = self.style["approach"]
         hover = [grasp[0] + ax, grasp[1] + ay, z + self.style["hover"]]
+        yield from self._clear_path(env, i, hover, yaw)
         yield from self._goto(env, hover, yaw, 1.0, self.style["speed"])
         yield from self._pause(env, 1.0)
         yield from self._goto(env, [grasp[0], grasp[1], z], yaw, 1.0, self.style["fine"])
@@ -204,6 +207,27 @@ class ScriptedExpert:
 
         score = [min(clearance(y), 0.03) - 0.01 * abs(_wrap(y - rpy[2])) for y in candidates]
         return float(candidates[int(np.argmax(score))] + self.style["yaw_noise"])
+
+    def _clear_path(self, env, i: int, goal, yaw):
+        """If the straight line to ``goal`` would sweep the fingers through something tall
+        (a raised target, a container wall), go up first and travel above it."""
+        priv = env.privileged()
+        start, _ = env.target_pose
+        a, b = start[:2], np.asarray(goal[:2])
+        seg = b - a
+        high = 0.0
+        for k, inst in enumerate(env.instances):
+            if k == i:
+                continue
+            c = priv["object_pos"][k, :2]
+            t = np.clip(np.dot(c - a, seg) / max(np.dot(seg, seg), 1e-12), 0.0, 1.0)
+            if np.linalg.norm(a + t * seg - c) < inst.spec.radius + 0.05:
+                high = max(high, priv["object_bottom"][k] + 2 * inst.spec.half_extents[2])
+        safe = high + 0.045  # fingertips hang 12 mm below the tool point
+        if safe > min(start[2], goal[2]):
+            up = max(safe, start[2])
+            yield from self._goto(env, [start[0], start[1], up], yaw, 1.0, self.style["speed"])
+            yield from self._goto(env, [goal[0], goal[1], max(up, goal[2])], yaw, 1.0, self.style["speed"])
 
     def _carry_z(self, env, obj: str) -> float:
         """Tool height that keeps the carried object 3 cm above everything else."""

@@ -116,6 +116,10 @@ def test_points_use_the_nearest_visible_frame_and_traces_dedupe():
     obj = f.objects[0]
     f.object_visible[:10, 0] = False
     assert f.object_point(obj, 0) == tuple(int(v) for v in f.object_pixels[10, 0])
+    boxes = f.visible_boxes(5)
+    assert obj not in boxes and set(boxes) == set(f.objects[1:])
+    x0, y0, x1, y1 = boxes[f.objects[1]]
+    assert x0 <= f.object_pixels[5, 1, 0] <= x1 and y0 <= f.object_pixels[5, 1, 1] <= y1
     trace = f.gripper_trace(0, 20, 5)
     assert 2 <= len(trace) <= 5 and all(a != b for a, b in zip(trace, trace[1:]))
     assert all(0 <= v <= 255 for p in trace for v in p)

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from commands_synthetic import make_episode
 
-from steerlab.commands import (LABELS_FILE, STYLES, HeldOutFilter, TemplateParaphraser, compute_stats,
+from steerlab.commands import (LABELS_FILE, STYLES, HeldOutFilter, Segment, TemplateParaphraser, compute_stats,
                                extract_features, format_stats, frame_commands, label_dataset, label_episodes, parse,
-                               read_labels, render, segment_pool, style_of)
+                               rationale, read_labels, render, segment_pool, style_of)
 from steerlab.commands.generate import TASK_FORMS
 from steerlab.commands.grammar import COMBINATION_FORMS, MOTION_VERBS, POINT_FORMS, SUBTASK_FORMS, TRACE_FORMS
 from steerlab.sim.catalog import HELD_OUT_NAMES
@@ -71,8 +71,8 @@ def test_statistics_count_what_was_written(labelled):
     commands = [c for segs in labels.values() for s in segs for c in s["commands"]]
     assert stats.episodes == 8 and stats.subtasks == 56 and stats.commands == len(commands)
     assert stats.unique_commands == len(set(commands)) and sum(stats.per_style.values()) == len(commands)
-    assert stats.vocabulary == len({w for c in set(commands) for w in c.replace(",", " ").split() if w.isalpha()
-                                    or "'" in w or "-" in w} - {w for w in []})
+    words = {w for c in commands for w in c.replace(",", " ").split() if not w.strip("[]").isdigit()}
+    assert stats.vocabulary == len(words)
     assert stats == compute_stats(labels)
     text = format_stats(stats)
     assert "8 episodes -> 56 subtasks" in text and "combination" in text
@@ -152,3 +152,19 @@ def test_frame_commands_draw_from_the_segment_pools():
     assert drawn[3:5] == ["task", "task"] and drawn[5:] == ["c"] * 3 and set(drawn[:3]) <= {"a", "b"}
     many = frame_commands([{"start": 0, "end": 2000, "commands": ["a", "b"]}], 2000, "t", np.random.default_rng(1))
     assert 900 < many.count("a") < 1100
+
+
+def test_rationales_follow_the_progress_across_cycles(episodes):
+    f = extract_features(episodes[0])
+    obj, target = f.segments[0].obj, f.segments[3].target
+    other = next(o for o in f.objects if o not in (obj, target))
+    cycle = lambda o, start: [Segment(skill, o, target, start + i, start + i + 1)  # noqa: E731
+                              for i, skill in enumerate(("reach", "grasp", "lift", "move", "place", "release", "retreat"))]
+    rng = np.random.default_rng(0)
+    retry = cycle(obj, 0) + cycle(obj, 7)
+    why = rationale(f, 9, rng, segments=retry)  # the lift of the second attempt
+    assert "attempt" in why and f"reached the {obj} and grasped it" in why
+    two_objects = cycle(obj, 0) + cycle(other, 7)
+    why = rationale(f, 8, rng, segments=two_objects)
+    assert f"put the {obj}" in why and f"reached the {other}" in why and "attempt" not in why
+    assert "So far" not in rationale(f, 0, rng, segments=two_objects)

@@ -20,11 +20,22 @@ from .parser import parse
 from .rationales import rationale
 from .stats import LabelStats, compute_stats, format_stats
 
+
+
+def __getattr__(name: str):
+    """`export_lerobot` is imported on first use: it pulls in pandas and pyarrow."""
+    if name == "export_lerobot":
+        from .lerobot_export import export_lerobot
+
+        return export_lerobot
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
 __all__ = [
     "Combination", "Command", "CommandSyntaxError", "DIRECTIONS", "EpisodeFeatures", "HeldOutFilter",
     "LABELS_FILE", "LabelStats", "Motion", "MotionThresholds", "POINT_VERBS", "Paraphraser", "Point", "SKILLS",
     "STYLES", "Segment", "Subtask", "TASK_VERBS", "Task", "TemplateParaphraser", "Trace", "compute_stats",
-    "diff_distribution", "extract_features", "format_stats", "frame_commands", "label_dataset", "label_episode",
+    "diff_distribution", "export_lerobot", "extract_features", "format_stats", "frame_commands", "label_dataset", "label_episode",
     "label_episodes", "meaning", "motion_labels", "net_motion", "paraphrase_pool", "parse", "rationale",
     "read_labels", "render", "segment_pool", "segment_subtasks", "style_of", "surface_variants", "window_diffs",
 ]

@@ -102,6 +102,11 @@ class EpisodeFeatures:
         x, y = self.object_pixels[t, i]
         return int(x), int(y)
 
+    def visible_boxes(self, t: int) -> dict[str, tuple[int, int, int, int]]:
+        """``{object phrase: (x0, y0, x1, y1)}`` of the objects visible at observation ``t`` (ECoT's VISIBLE OBJECTS)."""
+        return {name: tuple(int(v) for v in self.object_boxes[t, i])
+                for i, name in enumerate(self.objects) if self.object_visible[t, i]}
+
     def gripper_trace(self, start: int, end: int, k: int) -> tuple[tuple[int, int], ...]:
         """Up to ``k`` gripper pixels evenly spaced over observations ``start..end``, consecutive repeats dropped."""
         idx = np.unique(np.linspace(start, end, k).round().astype(int))
@@ -223,14 +228,15 @@ def _expert_segments(ep: Episode, objects: list[str]) -> list[Segment]:
     return segs
 
 
-def _event(segs: list[Segment], k: int, ep: Episode, objects: list[str]) -> int | None:
+def _event(segs: list[Segment], k: int, start: int, ep: Episode, objects: list[str]) -> int | None:
     """The step where the boundary between ``segs[k]`` and ``segs[k + 1]`` really is, if an event pins it.
 
-    Events are transitions searched from the start of the segment before ``segs[k]`` to
-    the end of ``segs[k + 1]``, so a boundary the expert placed a few steps late is found too.
+    Events are transitions searched from ``start`` (the refined start of ``segs[k]``, so
+    events stay in order even when contacts flicker) to the end of ``segs[k + 1]``; a
+    boundary the expert placed a few steps early or late is found either way.
     """
     prev, nxt = segs[k], segs[k + 1]
-    lo, hi = segs[max(k - 1, 0)].start, nxt.end
+    lo, hi = start, nxt.end
     cmd = np.asarray(ep["actions"][:, 6])
     steps = np.arange(max(lo, 1), hi)
     i = objects.index(prev.obj) if prev.obj in objects else None
@@ -252,16 +258,18 @@ def _event(segs: list[Segment], k: int, ep: Episode, objects: list[str]) -> int 
 
 
 def segment_subtasks(ep: Episode) -> list[Segment]:
-    """Subtask segments: the expert's, boundaries moved to the events, empty segments skipped (warned)."""
+    """Subtask segments: the expert's, boundaries moved to the events, empty segments skipped (warned).
+
+    Segments are taken as contiguous: segment k ends where segment k + 1 starts.
+    """
     objects = [object_phrase(n, f"episode {ep.name!r}: meta['object_names']") for n in ep.meta["object_names"]]
     segs = _expert_segments(ep, objects)
     bounds = [s.start for s in segs] + [segs[-1].end] if segs else []
     for k in range(len(segs) - 1):
-        at = _event(segs, k, ep, objects)
-        if at is not None:
-            bounds[k + 1] = at
-    for k in range(1, len(bounds)):
-        bounds[k] = max(bounds[k], bounds[k - 1])
+        at = _event(segs, k, bounds[k], ep, objects)
+        bounds[k + 1] = max(bounds[k], bounds[k + 1] if at is None else at)
+    if segs:
+        bounds[-1] = max(bounds[-1], bounds[-2])
     out = []
     for k, s in enumerate(segs):
         if bounds[k + 1] <= bounds[k]:

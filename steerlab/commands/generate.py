@@ -41,6 +41,8 @@ POINT_VERBS_BY_SKILL: dict[str, tuple[str, ...]] = {
     "place/beside": ("put it next to", "place it next to"),
     "release/beside": ("release it next to",),
 }
+#: skills in which the gripper heads toward the focus object
+TOWARD_FOCUS = ("reach", "grasp", "move", "place")
 #: gripper action that ends a skill's point and trace commands
 SKILL_GRIPPER = {"grasp": "close", "release": "open"}
 
@@ -152,11 +154,11 @@ def _trace(features: EpisodeFeatures, seg: Segment, n: int) -> tuple[tuple[int, 
 
 
 def trace_commands(features: EpisodeFeatures, seg: Segment, rng: np.random.Generator, k: int = 2) -> list[Trace]:
-    """``k`` traces of the gripper over the segment, with and without the goal object."""
+    """``k`` traces of the gripper from the segment's start, the first toward the goal object if it has one."""
     goal = getattr(seg, TRACE_GOAL[seg.skill]) if seg.skill in TRACE_GOAL else None
     grip = SKILL_GRIPPER.get(seg.skill)
     out = []
-    for with_goal in ([True, False] if goal else [False])[:k] + [False] * max(0, k - 2):
+    for with_goal in [bool(goal) and i == 0 for i in range(k)]:
         n = int(rng.integers(TRACE_POINTS[0], TRACE_POINTS[1] + 1))
         pts = _trace(features, seg, n)
         form = int(rng.choice(forms_for(Trace, points=True, goal=with_goal)))
@@ -189,9 +191,10 @@ def combination_commands(features: EpisodeFeatures, seg: Segment, rng: np.random
     options = [dict(start=True, point=True), dict(points=True)]
     if obj:
         pool.update(obj=obj, verb=verb, point=features.object_point(obj, seg.start))
-        options = [dict(start=True, obj=True, point=True), dict(start=True, verb=True, obj=True, point=True),
-                   dict(obj=True, point=True), dict(verb=True, obj=True, point=True), dict(verb=True, obj=True),
-                   dict(points=True)]
+        options = [dict(start=True, verb=True, obj=True, point=True), dict(verb=True, obj=True, point=True),
+                   dict(verb=True, obj=True), dict(points=True)]
+        if seg.skill in TOWARD_FOCUS:  # "move left from [..] to the carrot at [..]": the gripper heads there
+            options += [dict(start=True, obj=True, point=True), dict(obj=True, point=True)]
         if seg.skill in ("move", "place") and seg.obj and seg.target and not seg.side:
             options.append(dict(start=True, obj=True, target=True, point=True))
     out = []
@@ -208,7 +211,10 @@ def combination_commands(features: EpisodeFeatures, seg: Segment, rng: np.random
 
 def segment_pool(features: EpisodeFeatures, seg: Segment, task: dict,
                  rng: np.random.Generator) -> list[tuple[str, str]]:
-    """``[(text, style), ...]`` for one segment, deduplicated; every style is present."""
+    """``[(text, style), ...]`` for one segment, deduplicated (the first style of a repeated text wins).
+
+    Every style is present when the segment names an object (points need one).
+    """
     typed: list[Command] = [*subtask_commands(seg, rng), *motion_commands(features, seg, rng),
                             *trace_commands(features, seg, rng), *point_commands(features, seg, rng),
                             *combination_commands(features, seg, rng)]

@@ -1,4 +1,4 @@
-"""The steering-command language: six typed command styles, their templates and `render`.
+"""The steering-command language: six typed command styles and `render` (their words: `templates`).
 
 Every command is a frozen dataclass. Fields that carry meaning (skill, objects, points,
 directions, gripper) are separated from the *surface* fields ``form`` (which template of
@@ -23,113 +23,15 @@ from dataclasses import dataclass
 from typing import Union
 
 from .lexer import COORD_MAX, format_point
-
-STYLES = ("task", "subtask", "motion", "trace", "point", "combination")
-SKILLS = ("reach", "grasp", "lift", "move", "place", "release", "retreat")
-DIRECTIONS = ("forward", "backward", "left", "right", "up", "down")
-ROTATIONS = ("rotate clockwise", "rotate counterclockwise", "tilt up", "tilt down")
-GRIPPER_ACTIONS = ("open", "close")
-#: sides of a target ("to the left of the towel"); also the adjective of a target's twin ("the left plate")
-SIDES = ("left", "right")
-OPPOSITE = {"forward": "backward", "left": "right", "up": "down",
-            "rotate clockwise": "rotate counterclockwise", "tilt up": "tilt down"}
-OPPOSITE.update({v: k for k, v in list(OPPOSITE.items())})
-
-#: first words a task-level instruction may start with (the closed verb list)
-TASK_VERBS = (
-    "arrange", "bring", "clean", "close", "collect", "cover", "drop", "empty", "fill", "flip",
-    "fold", "gather", "get", "give", "grab", "grasp", "hand", "knock", "lift", "move", "open",
-    "pick", "place", "pull", "push", "put", "reach", "release", "remove", "retreat", "set",
-    "slide", "sort", "stack", "swap", "take", "transfer", "turn", "uncover", "wipe", "clear", "leave",
-    "separate", "pile",
-)
-MOTION_VERBS = ("move", "go", "shift", "head", "move the gripper", "slide")
-STOP_PHRASES = ("stop", "stay still", "hold still", "hold position", "stay put")
-#: verb phrases of point and combination commands (the object phrase follows)
-POINT_VERBS = (
-    "reach for", "move to", "go to", "grasp", "grab", "pick up", "lift", "raise", "move above",
-    "move over", "carry it over", "bring it above", "put it on", "put it in", "place it on",
-    "place it in", "lower it onto", "lower it into", "release it over", "release it on",
-    "release it in", "drop it on", "drop it in", "move away from", "retreat from", "move next to",
-    "put it next to", "place it next to", "release it next to",
-)
-ARTICLES = ("the", "a", "an")
-
-SUBTASK_FORMS: dict[str, tuple[str, ...]] = {
-    "reach": ("reach for {obj}", "approach {obj}", "go to {obj}", "move toward {obj}",
-              "move the gripper to {obj}", "reach toward {obj}", "get close to {obj}"),
-    "grasp": ("grasp {obj}", "grab {obj}", "pick up {obj}", "close the gripper on {obj}",
-              "take hold of {obj}", "firmly grasp {obj}", "grip {obj}"),
-    "lift": ("lift {obj}", "lift {obj} up", "raise {obj}", "lift up {obj}",
-             "raise {obj} off the table", "lift {obj} off the table"),
-    "move": ("move {obj} above {target}", "carry {obj} over {target}", "bring {obj} above {target}",
-             "move {obj} over {target}", "hold {obj} above {target}", "transport {obj} to {target}",
-             "carry {obj} toward {target}",
-             "move {obj} to the {side} of {target}", "carry {obj} to the {side} of {target}",
-             "bring {obj} to the {side} of {target}", "take {obj} over to the {side} of {target}",
-             "move {obj} next to {target}, on its {side}"),
-    "place": ("put {obj} on {target}", "place {obj} on {target}", "set {obj} down on {target}",
-              "lower {obj} onto {target}", "put {obj} down on {target}", "drop {obj} onto {target}",
-              "put {obj} in {target}", "place {obj} in {target}", "set {obj} down in {target}",
-              "lower {obj} into {target}", "put {obj} down in {target}", "drop {obj} into {target}",
-              "put {obj} down to the {side} of {target}", "set {obj} down to the {side} of {target}",
-              "place {obj} to the {side} of {target}", "lower {obj} to the {side} of {target}",
-              "put {obj} down next to {target}, on its {side}"),
-    "release": ("release {obj}", "let go of {obj}", "open the gripper to release {obj}",
-                "drop {obj}", "let {obj} go", "ungrasp {obj}"),
-    "retreat": ("retreat", "move away", "back away", "withdraw the gripper", "retreat from {obj}",
-                "move away from {obj}", "back away from {obj}", "pull the gripper away from {obj}"),
-}
-#: first form of the place skill saying "in"/"into" (earlier ones say "on"/"onto"), and first with a side
-PLACE_IN_FIRST, PLACE_SIDE_FIRST = 6, 12
-TRACE_FORMS = (
-    "move along {points}", "move along {points} toward {goal}", "follow {points}",
-    "follow the path {points} to {goal}", "move the gripper through {points}",
-    "move through {points} toward {goal}", "trace the path {points}",
-    "go through {points} to reach {goal}", "follow the trajectory {points}",
-    "move along {points} to {goal}", "follow {points} toward {goal}",
-)
-POINT_FORMS = (
-    "{verb} {obj} at {point}", "{verb} {obj} located at {point}", "{verb} {obj}, which is at {point}",
-    "at {point}, {verb} {obj}", "{verb} {obj} found at {point}", "{verb} {obj} positioned at {point}",
-    "{verb} {obj} at pixel {point}",
-)
-COMBINATION_FORMS = (
-    "move {directions} from {start} to {obj} at {point}",
-    "move {directions} from {start} to {verb} {obj} at {point}",
-    "move {directions} toward {obj} at {point}",
-    "move {directions} from {start} to {point}",
-    "move {directions} along {points}",
-    "{verb} {obj} at {point} by moving {directions}",
-    "move {directions}, then {verb} {obj} at {point}",
-    "go {directions} from {start} to {obj} at {point}",
-    "{verb} {obj} by moving {directions}",
-    "head {directions} toward {obj} at {point}",
-    "move {directions} from {start} to put {obj} on {target} at {point}",
-    "move {directions} from {start} to put {obj} in {target} at {point}",
+from .templates import (  # noqa: F401  (re-exported: the grammar's vocabulary)
+    STYLES, SKILLS, DIRECTIONS, ROTATIONS, GRIPPER_ACTIONS, SIDES, OPPOSITE, TASK_VERBS,
+    MOTION_VERBS, STOP_PHRASES, POINT_VERBS, ARTICLES, SUBTASK_FORMS, PLACE_IN_FIRST, PLACE_SIDE_FIRST,
+    TRACE_FORMS, POINT_FORMS, COMBINATION_FORMS, DIRECTION_ALIASES, ROTATION_ALIASES, RESERVED,
 )
 
 Pixel = tuple[int, int]
 _SLOT_RE = re.compile(r"\{(\w+)\}")
 _WORD_RE = re.compile(r"[a-z][a-z'-]*")
-
-
-def _template_words(*tables) -> set[str]:
-    words: set[str] = set()
-    for table in tables:
-        for text in table:
-            words.update(w for w in re.split(r"[\s,]+", _SLOT_RE.sub(" ", text)) if w)
-    return words
-
-
-#: words that may not appear in an object phrase (they delimit the grammar's slots)
-RESERVED = frozenset(
-    _template_words(*SUBTASK_FORMS.values(), TRACE_FORMS, POINT_FORMS, COMBINATION_FORMS,
-                    MOTION_VERBS, STOP_PHRASES, POINT_VERBS, ROTATIONS, DIRECTIONS)
-    | {"and", "then", "gripper", "open", "close", "counter-clockwise", "anticlockwise", "back",
-       "forwards", "backwards", "upward", "upwards", "downward", "downwards", "leftward",
-       "rightward", *ARTICLES}
-)
 
 
 def check_phrase(phrase: object, where: str) -> str:

@@ -76,21 +76,26 @@ def label_episode(ep: Episode, rng: np.random.Generator, paraphraser: Paraphrase
     except CommandSyntaxError as exc:
         raise EpisodeError(f"episode {ep.name!r}: meta['task']['instruction'] is not a command: {exc}") from None
     counters = {"dropped_paraphrases": 0, "dropped_held_out": 0, "skipped_segments": 0}
+    pool_rng, why_rng, paraphrase_rng = rng.spawn(3)  # a paraphraser does not shift the pools' draws
     out = []
     for k, seg in enumerate(features.segments):
-        pool = segment_pool(features, seg, ep.meta["task"], rng)
+        label = render(seg.label())
+        if held_out(label):  # a segment about a held-out object: nothing of it may be written
+            counters["dropped_held_out"] += 1
+            continue
+        pool = segment_pool(features, seg, ep.meta["task"], pool_rng)
         if paraphraser is not None:
-            pool, dropped = paraphrase_pool(pool, paraphraser, rng)
+            pool, dropped = paraphrase_pool(pool, paraphraser, paraphrase_rng)
             counters["dropped_paraphrases"] += dropped
         kept = [(text, style) for text, style in pool if not held_out(text)]
         counters["dropped_held_out"] += len(pool) - len(kept)
-        why = rationale(features, k, rng, hide=held_out)
+        why = rationale(features, k, why_rng, hide=held_out)
         if held_out(why):
             counters["dropped_held_out"] += 1
             why = ""
-        out.append({"subtask": render(seg.label()), "start": seg.start, "end": seg.end,
+        out.append({"subtask": label, "start": seg.start, "end": seg.end,
                     "commands": [t for t, _ in kept], "styles": [s for _, s in kept], "rationale": why})
-    counters["skipped_segments"] = len(ep.meta["subtasks"]) - len(out)
+    counters["skipped_segments"] = len(ep.meta["subtasks"]) - len(features.segments)
     return out, counters
 
 

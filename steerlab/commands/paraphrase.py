@@ -69,7 +69,8 @@ def paraphrase_pool(pool: list[tuple[str, str]], paraphraser: Paraphraser,
     """Add the paraphraser's rewrites of every ``(text, style)`` entry; return the pool and how many did not parse.
 
     Rewrites are stored as the grammar renders them; one that repeats an entry is merged.
-    A rewrite keeps the style "task" of a task source, otherwise takes the style it parses as.
+    A rewrite takes the style it parses as, except that a task-level or subtask-like
+    rewrite of a task entry stays "task".
     """
     seen = {text for text, _ in pool}
     out, unparsable = list(pool), 0
@@ -83,7 +84,9 @@ def paraphrase_pool(pool: list[tuple[str, str]], paraphraser: Paraphraser,
             canonical = render(parsed)
             if canonical not in seen:
                 seen.add(canonical)
-                out.append((canonical, "task" if style == "task" else style_of(parsed)))
+                parsed_style = style_of(parsed)
+                keep_task = style == "task" and parsed_style in ("task", "subtask")
+                out.append((canonical, "task" if keep_task else parsed_style))
     return out, unparsable
 
 

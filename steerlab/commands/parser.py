@@ -26,14 +26,7 @@ from functools import lru_cache
 from . import grammar as g
 from .lexer import CommandSyntaxError, Token, tokenize
 
-_DIR_ALIASES = {d: d for d in g.DIRECTIONS} | {
-    "forwards": "forward", "backwards": "backward", "back": "backward", "upward": "up",
-    "upwards": "up", "downward": "down", "downwards": "down", "leftward": "left", "rightward": "right",
-}
-_ROT_ALIASES = {("rotate", "clockwise"): "rotate clockwise", ("rotate", "counterclockwise"): "rotate counterclockwise",
-                ("rotate", "counter-clockwise"): "rotate counterclockwise",
-                ("rotate", "anticlockwise"): "rotate counterclockwise",
-                ("tilt", "up"): "tilt up", ("tilt", "down"): "tilt down"}
+_DIR_ALIASES, _ROT_ALIASES = g.DIRECTION_ALIASES, g.ROTATION_ALIASES
 _SEPARATORS = ((",", "then"), (",", "and"), ("and", "then"), (",",), ("and",), ("then",))
 _DANGLING = frozenset("at to from on in onto into above over toward towards along through by with of "
                       "and then the a an for".split())
@@ -167,7 +160,7 @@ _POINT_VERBS_LONGEST_FIRST = sorted(g.POINT_VERBS, key=lambda v: -len(v.split())
 
 
 @lru_cache(maxsize=None)
-def _compiled() -> tuple[dict[str, list], list]:
+def _compiled() -> dict[str, list]:
     """Templates as ``(cls, fixed fields, parts)``, indexed by the first word they can start with."""
     entries = [(g.Subtask, {"skill": s, "form": f}, t) for s, ts in g.SUBTASK_FORMS.items() for f, t in enumerate(ts)]
     for cls, table in ((g.Point, g.POINT_FORMS), (g.Trace, g.TRACE_FORMS), (g.Combination, g.COMBINATION_FORMS)):
@@ -179,7 +172,7 @@ def _compiled() -> tuple[dict[str, list], list]:
         starts = {v.split()[0] for v in g.POINT_VERBS} if first == "{verb}" else {first}
         for word in starts:
             index.setdefault(word, []).append((cls, fixed, tuple(parts)))
-    return index, entries
+    return index
 
 
 def _match(parts, k, toks, i, values, fail, cls):
@@ -272,8 +265,7 @@ def _match_task(toks, fail) -> g.Task | None:
 @lru_cache(maxsize=1)
 def known_first_words() -> frozenset[str]:
     """Every word a command may start with."""
-    index, _ = _compiled()
-    return frozenset(index) | set(g.TASK_VERBS) | {v.split()[0] for v in g.MOTION_VERBS + g.STOP_PHRASES} | {
+    return frozenset(_compiled()) | set(g.TASK_VERBS) | {v.split()[0] for v in g.MOTION_VERBS + g.STOP_PHRASES} | {
         "rotate", "tilt", *g.GRIPPER_ACTIONS}
 
 
@@ -288,8 +280,7 @@ def parse(text: str) -> g.Command:
             f"unknown verb {first.text!r} at column {first.col}; a command starts with one of: "
             + ", ".join(sorted(known_first_words())), first.col)
     fail = _Failure()
-    index, _ = _compiled()
-    for cls, fixed, parts in index.get(first.text, ()):
+    for cls, fixed, parts in _compiled().get(first.text, ()):
         values = _match(parts, 0, toks, 0, {}, fail, cls)
         if values is not None:
             try:

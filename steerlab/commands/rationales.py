@@ -23,14 +23,14 @@ _DONE = {  # past-tense phrase of a finished segment
     "release": "released the {obj}", "retreat": "moved away",
 }
 _WHY = {
-    "reach": ("The gripper is empty and the {obj} lies {rel} of it, so the robot first moves to the {obj}.",
-              "Nothing is held yet; to {task}, the gripper must get to the {obj}, which is {rel} of it."),
+    "reach": ("The gripper is empty and the {obj} lies {rel_it}, so the robot first moves to the {obj}.",
+              "Nothing is held yet; to {task}, the gripper must get to the {obj}, which is {rel_it}."),
     "grasp": ("The gripper is at the {obj} but not holding it; closing it secures the {obj} so it can be carried.",
               "With the fingers around the {obj}, the next step is to close them on it."),
     "lift": ("The {obj} is held; raising it clear of the table lets it be carried without dragging.",
              "Now that the gripper holds the {obj}, lifting it keeps it from bumping into the {others} on the way."),
-    "move": ("The {obj} is lifted and the {target} lies {rel} of the gripper, so the robot carries it {over}.",
-             "To {task}, the lifted {obj} must now travel {over}; the {target} is {rel} of the gripper."),
+    "move": ("The {obj} is lifted and the {target} lies {rel_gripper}, so the robot carries it {over}.",
+             "To {task}, the lifted {obj} must now travel {over}; the {target} is {rel_gripper}."),
     "place": ("The {obj} is {over}; lowering it {onto} is what the task asks for.",
               "With the {obj} held {over}, the robot brings it down {onto}."),
     "release": ("The {obj} rests {onto}; opening the gripper lets go of it.",
@@ -67,17 +67,43 @@ def _others(features: EpisodeFeatures, segments: list[Segment], hide) -> list[st
     return [o for o in features.objects if o not in used and not hide(o)]
 
 
-def _progress(segments: list[Segment], values: dict) -> str:
-    """"So far the robot has reached the carrot, grasped it and lifted it." ('' before the first)."""
+def _steps(segments: list[Segment]) -> list[str]:
+    """Past-tense phrases of consecutive segments, "it" for an object just named."""
     done, last_obj = [], None
     for s in segments:
-        obj = "it" if s.obj == last_obj else f"the {s.obj or values['obj']}"
+        obj = "it" if s.obj == last_obj else f"the {s.obj or 'object'}"
         last_obj = s.obj
-        phrase = _DONE[s.skill].replace("the {obj}", obj)
-        done.append(phrase.format(**_where(s)))
-    if not done:
-        return ""
-    return "So far the robot has " + (done[0] if len(done) == 1 else ", ".join(done[:-1]) + " and " + done[-1]) + "."
+        done.append(_DONE[s.skill].replace("the {obj}", obj).format(**_where(s)))
+    return done
+
+
+def _join(items: list[str]) -> str:
+    return items[0] if len(items) == 1 else ", ".join(items[:-1]) + " and " + items[-1]
+
+
+def _progress(segments: list[Segment]) -> str:
+    """What the segments before this one did: finished pick-and-place cycles in one phrase each
+    (a repeated object means the earlier attempt did not finish), the current cycle step by step."""
+    cycles, current = [], []
+    for s in segments:
+        current.append(s)
+        if s.skill == "retreat":
+            cycles.append(current)
+            current = []
+    now_obj = segments[-1].obj if segments else None
+    parts = []
+    for cycle in cycles:
+        obj = cycle[0].obj or "object"
+        place = [s for s in cycle if s.skill == "place"]
+        if obj == now_obj or any(c[0].obj == obj for c in cycles[cycles.index(cycle) + 1:]):
+            parts.append(f"made one attempt with the {obj} that did not finish the job")
+        elif place:
+            parts.append(f"put the {obj} {_where(place[0])['onto']}")
+    text = f"So far the robot has {_join(parts)}." if parts else ""
+    if current:
+        steps = _join(_steps(current))
+        text += f" {'It has now' if parts else 'So far the robot has'} {steps}."
+    return text.strip()
 
 
 def rationale(features: EpisodeFeatures, k: int, rng: np.random.Generator,
@@ -91,15 +117,17 @@ def rationale(features: EpisodeFeatures, k: int, rng: np.random.Generator,
     obj = seg.obj or "object"
     target = seg.target or "target"
     focus = seg.target if seg.skill == "move" and seg.target else seg.obj
-    rel = "nearby"
+    rel = "right below"
     if focus in features.objects:
         i = features.object_index(focus)
         rel = relation(features.object_pos[seg.start, i, :2] - features.states[seg.start, :2])
     others = _others(features, segments, hide)
-    values = dict(obj=obj, target=target, rel=rel, task=features.instruction.lower().rstrip("."),
-                  others=" and the ".join(others) or "other objects", **_where(seg))
+    values = dict(obj=obj, target=target, task=features.instruction.lower().rstrip("."),
+                  others=" and the ".join(others) or "other objects", **_where(seg),
+                  rel_it=f"{rel} it" if rel == "right below" else f"{rel} of it",
+                  rel_gripper=f"{rel} the gripper" if rel == "right below" else f"{rel} of the gripper")
     why = str(rng.choice(_WHY[seg.skill])).format(**values)
-    progress = _progress(segments[:k], values)
+    progress = _progress(segments[:k])
     if progress:
         why = f"{progress} {why}"
     elif others and rng.random() < 0.5:

@@ -10,7 +10,7 @@ says where everything starts; `place_on_table` samples non-overlapping poses.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import mujoco
@@ -57,7 +57,6 @@ class Layout:
     poses: dict[str, tuple[float, float, float, float]]
     pedestal: tuple[float, float] | None = None
     start: tuple[float, float, float] = START_EE
-    notes: dict = field(default_factory=dict)
 
 
 def _part_xml(name: str, p: Part, mass: float) -> str:
@@ -118,7 +117,7 @@ def scene_xml(instances: list[Instance], pedestal: bool = False) -> str:
   </visual>
   <default>
     <default class="obj">
-      <geom contype="1" conaffinity="3" condim="4" friction="1 0.01 0.0002" solref="0.01 1"/>
+      <geom contype="1" conaffinity="3" condim="6" friction="1 0.01 0.0005" solref="0.01 1"/>
     </default>
   </default>
   <worldbody>

@@ -322,11 +322,13 @@ def evaluate(task: TaskSpec, world: WorldState) -> dict:
     flags = goals(task, world)
     need = movers(task)
     moved = {n: float(np.linalg.norm(world.pos[world.index(n), :2] - world.start_pos[world.index(n), :2])) > MOVED for n in task.objects}
-    required_moved = all(moved[n] for n in need) if task.family != "reach" else True
-    others_still = not any(moved[n] for n in task.objects if n not in need)
+    if task.family == "reach":  # reaching moves nothing
+        moved_correct = not any(moved.values())
+    else:
+        moved_correct = all(moved[n] for n in need) and not any(moved[n] for n in task.objects if n not in need)
     return {
         "success": bool(all(flags)),
         "partial": bool(any(world.ever_grasped[world.index(n)] for n in need)),
-        "moved_correct": bool(required_moved and others_still and (task.family != "reach" or not any(moved.values()))),
+        "moved_correct": bool(moved_correct),
         "progress": float(np.mean(flags)),
     }
