@@ -28,6 +28,24 @@ def cmd_collect(args) -> dict:
     return collect(args.out, episodes=args.episodes, workers=args.workers, families=args.families, seed=args.seed)
 
 
+def cmd_label(args) -> dict:
+    from steerlab.commands import format_stats, label_dataset
+
+    stats = label_dataset(args.data, seed=args.seed)
+    if args.json:
+        return stats.to_dict()
+    print(format_stats(stats))
+    return {}
+
+
+def cmd_export_lerobot(args) -> dict:
+    from steerlab.commands import export_lerobot
+
+    out = export_lerobot(args.data, args.out, seed=args.seed)
+    info = json.loads((out / "meta" / "info.json").read_text())
+    return {"out": str(out), "episodes": info["total_episodes"], "frames": info["total_frames"], "tasks": info["total_tasks"]}
+
+
 def cmd_bench(args) -> dict:
     if args.what == "env":
         from steerlab.sim import bench_env
@@ -71,6 +89,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--out", required=True)
     p.add_argument("--families", nargs="+", default=None, help="task families (default: the in-distribution ones)")
+    p.add_argument("--seed", type=int, default=0)
+
+    p = add("label", cmd_label, "write steering-command pools and rationales beside the episodes (labels.json)")
+    p.add_argument("data", help="a dataset folder from `steerlab collect`")
+    p.add_argument("--seed", type=int, default=0)
+
+    p = add("export-lerobot", cmd_export_lerobot, "export a labelled dataset in the LeRobot v3.0 layout")
+    p.add_argument("data")
+    p.add_argument("out")
     p.add_argument("--seed", type=int, default=0)
 
     p = add("bench", cmd_bench, "speed measurements (ours vs the raw ceiling, side by side)")

@@ -56,8 +56,8 @@ class ModelConfig:
     text_dim: int = 128
     text_layers: int = 2
     text_heads: int = 4
-    channels: tuple[int, ...] = (32, 32, 64, 64, 128)
-    strides: tuple[int, ...] = (1, 2, 1, 1)
+    channels: tuple[int, ...] = (32, 64, 64, 128)
+    strides: tuple[int, ...] = (2, 1, 1)
     keypoints: int = 32
     hidden: int = 512
     dropout: float = 0.1
@@ -125,21 +125,25 @@ def command_points(tokens: torch.Tensor, max_points: int) -> tuple[torch.Tensor,
     return out[:, :, :P].transpose(1, 2), valid
 
 
+@torch.no_grad()
 def coordinate_channels(tokens: torch.Tensor, size: int, max_points: int, sigma: float) -> torch.Tensor:
     """``(B, 4, size, size)``: CoordConv x, y, then the command-point and point-order channels."""
     points, valid = command_points(tokens, max_points)
+    used = int(valid.sum(1).max()) if valid.numel() else 0
+    points, valid = points[:, :used], valid[:, :used]  # only as many points as the batch holds
     grid = (torch.arange(size, device=tokens.device, dtype=torch.float32) + 0.5) / size * 2.0 - 1.0
-    gx = torch.exp(-((grid[None, None] - points[..., :1]) ** 2) / (2 * sigma**2))  # (B, P, S)
-    gy = torch.exp(-((grid[None, None] - points[..., 1:]) ** 2) / (2 * sigma**2))
-    bumps = gy[..., :, None] * gx[..., None, :] * valid[..., None, None]  # (B, P, S, S)
-    count = valid.sum(1, keepdim=True).clamp(min=1)
-    order = (torch.arange(1, max_points + 1, device=tokens.device)[None] / count).clamp(max=1.0)
-    heat = bumps.amax(1)
-    ordered = (bumps * order[..., None, None]).amax(1)
     B = tokens.shape[0]
-    xs = grid[None, None, :].expand(B, size, size)
-    ys = grid[None, :, None].expand(B, size, size)
-    return torch.stack([xs, ys, heat, ordered], dim=1)
+    out = torch.zeros(B, 4, size, size, device=tokens.device)
+    out[:, 0] = grid[None, None, :]
+    out[:, 1] = grid[None, :, None]
+    if used:
+        gx = torch.exp(-((grid - points[..., :1]) ** 2) / (2 * sigma**2)) * valid[..., None]  # (B, P, S)
+        gy = torch.exp(-((grid - points[..., 1:]) ** 2) / (2 * sigma**2))
+        bumps = gy[..., :, None] * gx[..., None, :]  # (B, P, S, S)
+        order = torch.arange(1, used + 1, device=tokens.device) / valid.sum(1, keepdim=True).clamp(min=1)
+        out[:, 2] = bumps.amax(1)
+        out[:, 3] = bumps.mul_(order.clamp_(max=1.0)[..., None, None]).amax(1)
+    return out
 
 
 class CommandEncoder(nn.Module):
@@ -186,7 +190,7 @@ class FiLMBlock(nn.Module):
 
     def forward(self, x: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
         gamma, beta = self.film(cond)[..., None, None].chunk(2, dim=1)
-        return F.relu(self.norm(self.conv(x)) * (1.0 + gamma) + beta)
+        return F.relu(torch.addcmul(beta, self.norm(self.conv(x)), 1.0 + gamma))
 
 
 class SpatialSoftmax(nn.Module):

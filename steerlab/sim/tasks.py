@@ -205,7 +205,10 @@ def _layout_once(task: TaskSpec, rng: np.random.Generator) -> Layout:
             poses.update(place_on_table([(name, insts[name])], rng, occupied, region=(WORKSPACE_X, ys)))
             occupied.append(footprint_box(insts[name], poses[name]))
     else:
-        poses.update(place_on_table([(n, insts[n]) for n in targets], rng, occupied))
+        region = (WORKSPACE_X, WORKSPACE_Y)
+        if task.family == "move_near":  # leave room on the commanded side of the target
+            region = (WORKSPACE_X, (WORKSPACE_Y[0], 0.08) if task.side == "left" else (-0.03, WORKSPACE_Y[1]))
+        poses.update(place_on_table([(n, insts[n]) for n in targets], rng, occupied, region=region))
         occupied += [footprint_box(insts[n], poses[n]) for n in targets]
     if task.raised:
         name = target_instance(task)
