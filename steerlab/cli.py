@@ -56,14 +56,24 @@ def cmd_bench(args) -> dict:
 
 def cmd_tour(args) -> dict:
     """Run every stage once, small: scene, demonstrations, and what later stages add."""
+    from steerlab.commands import format_stats, label_dataset
     from steerlab.data import collect
 
     out = Path(args.out)
     summary: dict = {}
     t0 = time.perf_counter()
-    print("== 1/1 collecting scripted demonstrations", flush=True)
-    data = collect(out / "data", episodes=args.episodes, workers=args.workers, seed=args.seed)
-    summary["collect"] = data
+    stages = 2
+
+    def stage(i, text):
+        print(f"== {i}/{stages} {text}  [{time.perf_counter() - t0:.0f} s]", flush=True)
+
+    stage(1, "collecting scripted demonstrations")
+    summary["collect"] = collect(out / "data", episodes=args.episodes, workers=args.workers, seed=args.seed)
+    print(f"   {summary['collect']['episodes']} episodes, success by family {summary['collect']['success_rate']}")
+    stage(2, "labelling: subtasks, steering-command pools, rationales")
+    stats = label_dataset(out / "data", seed=args.seed)
+    print("   " + format_stats(stats).replace("\n", "\n   "))
+    summary["label"] = stats.to_dict()
     summary["seconds"] = round(time.perf_counter() - t0, 1)
     return summary
 
