@@ -1,20 +1,25 @@
-"""Evaluation: seeded suites over the four splits, a parallel runner, and statistics.
+"""Evaluation: seeded suites over the four splits, a parallel episode runner, statistics, the oracle experiment.
 
 A *suite* is a list of `EpisodeSpec` (family, split, seed); a *controller* is a
 JSON-able dict naming the low-level checkpoint and the high level (see
 `steerlab.control.make_high_level`). `run_suite` runs episodes in spawned worker
-processes, appends each finished episode to a JSONL file at once (an interrupted run
-keeps what it finished and resumes where it stopped), then summarises mean ± standard
-error per split. Taught in notebook 04_steering_by_hand.
+processes (or, with ``backend="ray"``, as Ray tasks on a local instance or a cluster),
+appends each finished episode to a JSONL file at once (an interrupted run keeps what it
+finished and resumes where it stopped), then summarises mean ± standard error per split.
+`oracle_experiment` is the paper's first experiment on top of it: the same suite under
+the all-styles scripted oracle, under each single style and under the task command alone.
+Taught in notebook 04_steering_by_hand.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
 import subprocess
 import time
+from collections import Counter
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -28,6 +33,7 @@ SUITE_FAMILIES = {
     "semantic": ("put",),
 }
 SPLIT_NAMES = tuple(SUITE_FAMILIES)
+BACKENDS = ("process", "ray")
 
 
 @dataclass(frozen=True)
@@ -40,18 +46,28 @@ class EpisodeSpec:
 
 
 def make_suite(splits=SPLIT_NAMES, episodes_per_task: int = 24, seed: int = 10_000, families=None) -> list[EpisodeSpec]:
-    """Seeded episode specs; seeds start far from the training seeds (0..) on purpose."""
+    """Seeded episode specs, ``episodes_per_task`` per (split, family); seeds start far from
+    the training seeds (0..) on purpose, and every split reuses the same seeds."""
+    if isinstance(splits, str):
+        splits = (splits,)
+    if not isinstance(episodes_per_task, int) or episodes_per_task < 1:
+        raise ValueError(f"make_suite: episodes_per_task must be a positive int, got {episodes_per_task!r}")
     specs = []
     for split in splits:
         if split not in SUITE_FAMILIES:
-            raise ValueError(f"unknown split {split!r}; splits: {list(SUITE_FAMILIES)}")
+            raise ValueError(f"make_suite: unknown split {split!r}; splits: {list(SUITE_FAMILIES)}")
+        from steerlab.sim import SPLIT_FAMILIES
+
         for family in families or SUITE_FAMILIES[split]:
+            if family not in SPLIT_FAMILIES[split]:
+                raise ValueError(f"make_suite: family {family!r} is not defined on split {split!r}; "
+                                 f"defined: {SPLIT_FAMILIES[split]}")
             specs += [EpisodeSpec(family, split, seed + i) for i in range(episodes_per_task)]
     return specs
 
 
 def mean_sem(values) -> tuple[float, float]:
-    """Mean and standard error of the mean (0 for fewer than two values)."""
+    """Mean and standard error of the mean (0 for fewer than two values, nan for none)."""
     x = np.asarray(values, dtype=float)
     if x.size == 0:
         return float("nan"), float("nan")
@@ -60,16 +76,27 @@ def mean_sem(values) -> tuple[float, float]:
 
 
 def code_version() -> str:
-    """The git commit of the steerlab checkout, or the package version outside git."""
+    """The git commit of the steerlab checkout (``+dirty`` with local edits), or the package version."""
     try:
-        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=Path(__file__).parent,
-                             capture_output=True, text=True, timeout=5)
+        here = Path(__file__).parent
+        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=here, capture_output=True, text=True, timeout=5)
         if out.returncode == 0:
-            return out.stdout.strip()
-    except OSError:
+            dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=here,
+                                   capture_output=True, text=True, timeout=5).stdout.strip()
+            return out.stdout.strip() + ("+dirty" if dirty else "")
+    except (OSError, subprocess.SubprocessError):
         pass
     from steerlab import __version__
     return __version__
+
+
+def file_digest(path: str | os.PathLike) -> str:
+    """First 12 hex digits of the SHA-256 of a file (names a checkpoint in results)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()[:12]
 
 
 # --------------------------------------------------------------------- workers
@@ -88,11 +115,18 @@ def _policy(path: str):
     return _POLICIES[path]
 
 
+def _style(text: str) -> str:
+    from steerlab.commands import parse, style_of
+
+    return style_of(parse(text))
+
+
 def run_episode(spec: EpisodeSpec, controller: dict) -> dict:
-    """Run one evaluation episode; returns its JSON-able result row."""
+    """Run one evaluation episode; returns its JSON-able result row (timeline included)."""
     from steerlab.control import make_high_level, run_hierarchical
     from steerlab.sim import SteerEnv, sample_task
 
+    t0 = time.perf_counter()
     rng = np.random.default_rng(spec.seed)
     task, layout = sample_task(spec.family, rng, split=spec.split)
     env = SteerEnv(task)
@@ -102,6 +136,7 @@ def run_episode(spec: EpisodeSpec, controller: dict) -> dict:
                                    query_every=int(controller.get("query_every", 10)))
     finally:
         env.close()
+    said = [q.text for q in rollout.queries if q.text is not None and q.valid]
     return {
         **asdict(spec),
         "controller": controller_key(controller),
@@ -112,7 +147,9 @@ def run_episode(spec: EpisodeSpec, controller: dict) -> dict:
         "steps": rollout.steps,
         "refused": rollout.refused,
         "unstable": rollout.unstable,
+        "styles": dict(Counter(_style(t) for t in said)),
         "timeline": rollout.timeline(),
+        "seconds": round(time.perf_counter() - t0, 2),
     }
 
 
@@ -124,6 +161,15 @@ def _run_job(job):
 def controller_key(controller: dict) -> str:
     """A stable name for a controller, used to resume and to group results."""
     return json.dumps(controller, sort_keys=True)
+
+
+def pin_checkpoint(controller: dict) -> dict:
+    """``controller`` with ``"checkpoint"``: the policy file's digest, so results of a
+    retrained checkpoint at the same path are never mixed with older ones."""
+    path = controller.get("policy")
+    if not path or not Path(path).is_file():
+        raise FileNotFoundError(f"policy checkpoint {path!r} does not exist")
+    return {**controller, "checkpoint": file_digest(path)}
 
 
 def read_results(path: str | os.PathLike) -> list[dict]:
@@ -140,25 +186,32 @@ def read_results(path: str | os.PathLike) -> list[dict]:
     return rows
 
 
-def run_suite(specs: list[EpisodeSpec], controller: dict, results: str | os.PathLike, workers: int = 2,
-              progress: bool = True) -> dict:
-    """Run every spec not yet in ``results`` (JSONL), appending rows as episodes finish.
+def _key(row_or_spec, controller_str: str) -> tuple:
+    if isinstance(row_or_spec, dict):
+        return row_or_spec["controller"], row_or_spec["family"], row_or_spec["split"], row_or_spec["seed"]
+    return controller_str, row_or_spec.family, row_or_spec.split, row_or_spec.seed
 
-    Returns `summarize` of all rows for this controller. Workers are spawned processes.
+
+def run_jobs(jobs: list[tuple[EpisodeSpec, dict]], results: str | os.PathLike, workers: int = 2,
+             backend: str = "process", ray_address: str | None = None, progress: bool = True) -> int:
+    """Run every ``(spec, controller)`` not yet in ``results`` (JSONL), appending rows as they finish.
+
+    backend: ``"process"`` (spawned worker processes; ``workers=1`` runs in this process)
+    or ``"ray"`` (Ray tasks, one CPU each, on a local instance with ``workers`` CPUs or on
+    the cluster at ``ray_address``; needs ``pip install 'steerlab[ray]'``).
+    Returns the number of episodes run now.
     """
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-
     from tqdm.auto import tqdm
 
-    if not Path(controller["policy"]).exists():
-        raise FileNotFoundError(f"policy checkpoint {controller['policy']!r} does not exist")
+    if backend not in BACKENDS:
+        raise ValueError(f"run_jobs: backend must be one of {BACKENDS}, got {backend!r}")
+    if not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"run_jobs: workers must be a positive int, got {workers!r}")
     results = Path(results)
     results.parent.mkdir(parents=True, exist_ok=True)
-    key = controller_key(controller)
-    done = {(r["family"], r["split"], r["seed"]) for r in read_results(results) if r["controller"] == key}
-    todo = [s for s in specs if (s.family, s.split, s.seed) not in done]
-    t0 = time.perf_counter()
+    done = {_key(r, "") for r in read_results(results)}
+    todo = [(s, c) for s, c in jobs if _key(s, controller_key(c)) not in done]
+    todo = list({_key(s, controller_key(c)): (s, c) for s, c in todo}.values())  # each episode once
     bar = tqdm(total=len(todo), desc="evaluating", unit="ep", disable=not progress)
     with open(results, "a") as sink:
         def keep(row):
@@ -166,26 +219,76 @@ def run_suite(specs: list[EpisodeSpec], controller: dict, results: str | os.Path
             sink.flush()
             bar.update()
 
-        if workers == 1:
-            for spec in todo:
-                keep(run_episode(spec, controller))
+        if backend == "ray":
+            _run_ray(todo, keep, workers, ray_address)
+        elif workers == 1 or len(todo) <= 1:
+            for job in todo:
+                keep(_run_job(job))
         else:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor, as_completed
+
             with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
-                futures = [pool.submit(_run_job, (spec, controller)) for spec in todo]
-                for future in as_completed(futures):
-                    keep(future.result())
+                futures = [pool.submit(_run_job, job) for job in todo]
+                try:
+                    for future in as_completed(futures):
+                        keep(future.result())
+                except BaseException:
+                    for f in futures:
+                        f.cancel()
+                    raise
     bar.close()
-    wanted = {(s.family, s.split, s.seed) for s in specs}
-    rows = [r for r in read_results(results) if r["controller"] == key and (r["family"], r["split"], r["seed"]) in wanted]
-    summary = summarize(rows)
-    summary["seconds"] = round(time.perf_counter() - t0, 1)
-    summary["code_version"] = code_version()
-    summary["controller"] = controller
+    return len(todo)
+
+
+def _run_ray(todo, keep, workers: int, address: str | None) -> None:
+    """Fan ``todo`` out as Ray tasks; rows are kept in the order they finish."""
+    try:
+        import ray
+    except ImportError:
+        raise ImportError("backend='ray' needs Ray: pip install 'steerlab[ray]'") from None
+    started = not ray.is_initialized()
+    if started:
+        kwargs = {"address": address} if address else {"num_cpus": workers, "include_dashboard": False}
+        ray.init(log_to_driver=False, runtime_env={"env_vars": {"MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}},
+                 **kwargs)
+    try:
+        task = ray.remote(num_cpus=1)(_run_job)
+        pending = [task.remote(job) for job in todo]
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            keep(ray.get(ready[0]))
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def run_suite(specs: list[EpisodeSpec], controller: dict, results: str | os.PathLike, workers: int = 2,
+              progress: bool = True, backend: str = "process", ray_address: str | None = None) -> dict:
+    """Run ``specs`` under one controller (see `run_jobs`); returns `summarize` of its rows for
+    ``specs``, with the code version, the controller and the wall time of this call."""
+    controller = pin_checkpoint(controller)
+    t0 = time.perf_counter()
+    run_jobs([(s, controller) for s in specs], results, workers, backend, ray_address, progress)
+    summary = summarize(select(read_results(results), specs, controller))
+    summary.update(seconds=round(time.perf_counter() - t0, 1), code_version=code_version(), controller=controller)
     return summary
 
 
+def select(rows: list[dict], specs: list[EpisodeSpec], controller: dict) -> list[dict]:
+    """The rows of ``controller`` for ``specs``, one per episode (the first if repeated)."""
+    key = controller_key(controller)
+    wanted = {_key(s, key) for s in specs}
+    out: dict = {}
+    for r in rows:
+        k = _key(r, key)
+        if k in wanted and k not in out:
+            out[k] = r
+    return list(out.values())
+
+
 def summarize(rows: list[dict]) -> dict:
-    """Success and partial success, mean ± s.e., per split and overall."""
+    """Success and partial success, mean ± s.e., per split (and per family in it) and overall."""
     out = {"episodes": len(rows), "splits": {}}
     for split in sorted({r["split"] for r in rows}):
         sel = [r for r in rows if r["split"] == split]
@@ -193,7 +296,100 @@ def summarize(rows: list[dict]) -> dict:
             "episodes": len(sel),
             "success": mean_sem([r["success"] for r in sel]),
             "partial": mean_sem([r["partial"] for r in sel]),
-            "seeds": sorted(r["seed"] for r in sel),
+            "seeds": sorted({r["seed"] for r in sel}),
+            "families": {f: {"episodes": sum(r["family"] == f for r in sel),
+                             "success": mean_sem([r["success"] for r in sel if r["family"] == f])}
+                         for f in sorted({r["family"] for r in sel})},
         }
     out["success"] = mean_sem([r["success"] for r in rows])
+    out["partial"] = mean_sem([r["partial"] for r in rows])
+    styles: Counter = Counter()
+    for r in rows:
+        styles.update(r.get("styles", {}))
+    out["styles"] = dict(sorted(styles.items()))
     return out
+
+
+# --------------------------------------------------------------------- the oracle experiment
+
+#: bar label -> high level, in the order of the paper's figure (task-level language first)
+ORACLE_METHODS = {
+    "task": "task",
+    "subtask": "oracle:subtask",
+    "motion": "oracle:motion",
+    "trace/point": "oracle:trace_point",
+    "combination": "oracle:combination",
+    "all styles": "oracle:any",
+}
+
+
+def oracle_experiment(policy_ckpt: str | os.PathLike, splits=SPLIT_NAMES, episodes_per_task: int = 24,
+                      workers: int = 2, results_dir: str | os.PathLike = "runs/oracle", methods=None,
+                      seed: int = 10_000, query_every: int = 10, backend: str = "process",
+                      ray_address: str | None = None, progress: bool = True) -> dict:
+    """Success per split of the scripted oracle with any style, with each style alone, and of the
+    task command alone, all on the same seeded episodes (paper Fig. "command-type results").
+
+    Episodes go to ``results_dir/episodes.jsonl`` (resumable); the returned dict is also
+    written to ``results_dir/oracle.json``. ``methods``: labels of `ORACLE_METHODS` to run.
+    """
+    methods = list(ORACLE_METHODS) if methods is None else [methods] if isinstance(methods, str) else list(methods)
+    unknown = [m for m in methods if m not in ORACLE_METHODS]
+    if unknown:
+        raise ValueError(f"oracle_experiment: unknown methods {unknown}; methods: {list(ORACLE_METHODS)}")
+    specs = make_suite(splits, episodes_per_task, seed)
+    base = pin_checkpoint({"policy": str(policy_ckpt), "query_every": int(query_every)})
+    controllers = {m: {**base, "high_level": ORACLE_METHODS[m]} for m in methods}
+    results_dir = Path(results_dir)
+    episodes = results_dir / "episodes.jsonl"
+    t0 = time.perf_counter()
+    # interleave methods so that every method has results early on, whatever stops the run
+    jobs = [(s, controllers[m]) for s in specs for m in methods]
+    ran = run_jobs(jobs, episodes, workers, backend, ray_address, progress)
+    rows = read_results(episodes)
+    out = {
+        "experiment": "oracle",
+        "code_version": code_version(),
+        "checkpoints": {"policy": {"path": str(policy_ckpt), "sha256_12": base["checkpoint"]}},
+        "suite": {"splits": list(dict.fromkeys([splits] if isinstance(splits, str) else splits)),
+                  "episodes_per_task": episodes_per_task, "seed": seed,
+                  "families": {s: list(SUITE_FAMILIES[s]) for s in SUITE_FAMILIES}, "query_every": int(query_every)},
+        "run": {"workers": workers, "backend": backend, "episodes_run": ran, "cpu_count": os.cpu_count(),
+                "seconds": round(time.perf_counter() - t0, 1), "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")},
+        "methods": {m: {"high_level": ORACLE_METHODS[m], **summarize(select(rows, specs, controllers[m]))}
+                    for m in methods},
+    }
+    from steerlab.data import write_json
+
+    write_json(results_dir / "oracle.json", out)
+    return out
+
+
+def load_results(path: str | os.PathLike) -> dict:
+    """An experiment's results JSON (e.g. ``data_samples/results/oracle.json``); clear errors if not one."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"results file {str(path)!r} does not exist")
+    try:
+        doc = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{str(path)!r} is not valid JSON: {exc}") from None
+    if not isinstance(doc, dict) or not isinstance(doc.get("methods"), dict):
+        raise ValueError(f"{str(path)!r}: want an object with a 'methods' object (written by oracle_experiment)")
+    return doc
+
+
+def bar_data(experiment: dict, metric: str = "success") -> dict:
+    """``{method: {split: (mean, sem)}}`` of an experiment, for `steerlab.viz.bar_chart_with_errors`."""
+    if metric not in ("success", "partial"):
+        raise ValueError(f"bar_data: metric must be 'success' or 'partial', got {metric!r}")
+    return {m: {s: tuple(v[metric]) for s, v in r["splits"].items()} for m, r in experiment["methods"].items()}
+
+
+def plot_experiment(experiment: dict, metric: str = "success", title: str | None = None, ax=None):
+    """The paper-style grouped bar chart (±1 s.e.) of an experiment; returns a `PlotFigure`."""
+    from steerlab.viz import bar_chart_with_errors
+
+    n = experiment.get("suite", {}).get("episodes_per_task", "?")
+    title = title or f"oracle steering: {metric} ({n} episodes per task)"
+    return bar_chart_with_errors(bar_data(experiment, metric), title=title, ax=ax, ylabel=f"{metric} rate")

@@ -2,6 +2,7 @@
 
 from steerlab.control.factory import make_high_level, register
 from steerlab.control.loop import FixedCommand, HighLevel, Query, Rollout, run_hierarchical
+from steerlab.control.oracle import ORACLE_STYLES, Oracle, Phase
 
 from steerlab.control.prompts import (
     HISTORY_LIMIT,
@@ -18,3 +19,6 @@ from steerlab.control.prompts import (
     parse_point,
 )
 from steerlab.control.vlm import AskResult, VLMClient, VLMError, VLMResponseError, VLMStats, VLMTransportError
+
+from steerlab.control.scene_parse import Scene, SceneObject, parse_scene, resolve_placeholders, resolve_point, scene_from_env
+from steerlab.control.planner import PLANNER_MODES, Decision, Goal, InContextPlanner

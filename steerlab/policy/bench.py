@@ -107,14 +107,14 @@ def bench_train(data: str | None = None, steps: int = 15, rounds: int = 3, threa
 
         stream = batches()
         for _ in range(3):  # warm-up of both paths
-            training_step(model, optimizer, next(stream), cfg.grad_clip, device)
-            training_step(model, optimizer, raw, cfg.grad_clip, device)
+            training_step(model, optimizer, next(stream), cfg, device)
+            training_step(model, optimizer, raw, cfg, device)
         pipe_s = raw_s = 0.0
         for _ in range(rounds * steps):  # alternate single steps, so CPU contention hits both alike
             t0 = time.perf_counter()
-            training_step(model, optimizer, next(stream), cfg.grad_clip, device)
+            training_step(model, optimizer, next(stream), cfg, device)
             t1 = time.perf_counter()
-            training_step(model, optimizer, raw, cfg.grad_clip, device)
+            training_step(model, optimizer, raw, cfg, device)
             pipe_s, raw_s = pipe_s + t1 - t0, raw_s + time.perf_counter() - t1
     samples = rounds * steps * cfg.batch_size
     pipeline, ceiling = samples / pipe_s, samples / raw_s

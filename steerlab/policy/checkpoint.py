@@ -3,7 +3,8 @@
 The file is a plain dict loadable with ``torch.load(weights_only=True)`` (no pickled
 code): ``format_version``, ``kind``, ``model_config``, ``train_config``,
 ``command_tokenizer``, ``action_tokenizer`` (JSON-able states), ``state_dict``,
-``history`` (``{"train": [[step, loss], ...], "val": [[step, loss], ...]}``) and
+``history`` (``{"train": [[step, loss], ...], "val": [[step, loss], ...], "val_metrics":
+[[step, {"loss", "xyz_error_mm", "gripper_accuracy"}], ...]}``) and
 ``info`` (timings, sample counts, versions).
 
 Taught in notebook 03_training_a_steerable_policy.

@@ -2,7 +2,7 @@
 
 A flat square world seen from above: a dark "gripper" square moves in x/y toward one of
 two coloured blocks and closes on it. Episodes follow `steerlab.data` (every array field,
-all meta fields) and a ``labels.json`` in the command pipeline's format is written beside
+all meta fields; those a flat world has no use for are zeros) and a ``labels.json`` in the command pipeline's format is written beside
 them, with pools that mix the task, the subtask, a motion and a point command whose
 coordinates are the target's pixel. The images depend on the state and the actions on
 the commanded target, so a policy can actually learn it.
@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..data import FORMAT_VERSION, Episode, write_json
+from ..data import ARRAY_FIELDS, FORMAT_VERSION, Episode, write_json
 from .frames import LABELS_FILE, LABELS_FORMAT_VERSION
 
 COLOURS = {"red": (220, 40, 40), "green": (40, 200, 60)}
@@ -78,6 +78,10 @@ def synthetic_episode(seed: int, steps: int = 12, image_size: int = 32) -> tuple
         "grasped": np.zeros((T1, N), bool),
         "subtask_index": np.where(np.arange(steps) < reach_end, 0, 1).astype(np.int16),
     }
+    sizes = {"T": T1, "A": steps, "N": N}
+    for key, (kind, shape) in ARRAY_FIELDS.items():  # fields a flat world has no use for (qpos): zeros
+        if key not in arrays:
+            arrays[key] = np.zeros([sizes.get(d, 1) if isinstance(d, str) else d for d in shape], dtype=kind)
     name = names[target]
     task = {"family": "reach", "objects": names, "target": name, "instruction": f"reach the {name} block", "split": "train"}
     subtasks = [

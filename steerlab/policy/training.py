@@ -31,7 +31,7 @@ from ..data import load_episodes
 from .checkpoint import save_checkpoint
 from .frames import LABELS_FILE, Augment, FrameDataset, collate_batch, collect_frames, load_labels
 from .model import ModelConfig, SteerablePolicyNet
-from .tokens import ActionTokenizer, CommandTokenizer, split_command
+from .tokens import NUM_BINS, ActionTokenizer, CommandTokenizer, split_command
 
 
 @dataclass
@@ -46,6 +46,8 @@ class TrainConfig:
     steps: optimiser steps. batch_size: frames per step over all processes.
     lr, weight_decay: AdamW; the rate warms up linearly for ``warmup_steps``, then
         follows a cosine down to ``lr * final_lr_fraction``. grad_clip: max grad norm.
+    label_sigma: std (in bins) of the Gaussian targets of the arm dimensions (`bin_loss`);
+        0 gives plain one-hot cross-entropy.
     seed: seeds the split, initialisation, command draws and augmentation.
     val_fraction: share of episodes held out (at least one when there are two or more).
     val_every: steps between validation passes (one always runs at the end);
@@ -71,6 +73,7 @@ class TrainConfig:
     warmup_steps: int = 100
     final_lr_fraction: float = 0.1
     grad_clip: float = 1.0
+    label_sigma: float = 2.0
     seed: int = 0
     val_fraction: float = 0.1
     val_every: int = 250
@@ -127,18 +130,30 @@ def _resolve_device(name: str, local_rank: int) -> torch.device:
     return device
 
 
-def bin_loss(logits: torch.Tensor, bins: torch.Tensor) -> torch.Tensor:
-    """Mean cross-entropy of ``(B, 7, 256)`` logits against ``(B, 7)`` target bins."""
-    return F.cross_entropy(logits.flatten(0, 1).float(), bins.flatten())
+def bin_loss(logits: torch.Tensor, bins: torch.Tensor, sigma: float = 0.0) -> torch.Tensor:
+    """Mean cross-entropy of ``(B, 7, 256)`` logits against ``(B, 7)`` target bins.
+
+    With ``sigma > 0`` the six arm dimensions' targets are Gaussians of std ``sigma`` bins
+    around the target bin (a histogram loss: neighbouring bins share the credit, so
+    noisy demonstrations teach a smooth, unimodal distribution); the gripper stays one-hot.
+    """
+    logp = logits.float().log_softmax(-1)
+    if sigma <= 0:
+        return F.nll_loss(logp.flatten(0, 1), bins.flatten())
+    k = torch.arange(NUM_BINS, device=logits.device, dtype=torch.float32)
+    soft = torch.exp(-((k - bins[:, :6, None].float()) ** 2) / (2 * sigma**2))
+    arm = -(soft / soft.sum(-1, keepdim=True) * logp[:, :6]).sum(-1)
+    grip = F.nll_loss(logp[:, 6], bins[:, 6], reduction="none")
+    return torch.cat([arm, grip[:, None]], dim=1).mean()
 
 
-def training_step(net, optimizer, batch: dict[str, torch.Tensor], grad_clip: float, device) -> float:
+def training_step(net, optimizer, batch: dict[str, torch.Tensor], cfg: "TrainConfig", device) -> float:
     """One optimiser step on a `FrameDataset` batch; returns the loss."""
     batch = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
-    loss = bin_loss(net(batch["images"], batch["tokens"], batch["states"]), batch["bins"])
+    loss = bin_loss(net(batch["images"], batch["tokens"], batch["states"]), batch["bins"], cfg.label_sigma)
     optimizer.zero_grad(set_to_none=True)
     loss.backward()
-    torch.nn.utils.clip_grad_norm_(net.parameters(), grad_clip)
+    torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.grad_clip)
     optimizer.step()
     return loss.item()
 
@@ -174,22 +189,30 @@ class _Run:
             dist.destroy_process_group()
 
 
-def _validate(model, val_set: FrameDataset, run: _Run, cfg: TrainConfig) -> float:
-    """Mean bin loss over this rank's share of the first ``val_frames`` validation frames, summed over ranks."""
+def _validate(model, setup: "TrainingSetup", run: _Run, cfg: TrainConfig) -> dict:
+    """Hard-target bin loss, arm error (mm, greedy bins) and gripper accuracy on the validation frames.
+
+    Each rank takes a share of the first ``val_frames`` frames; sums go over ranks.
+    """
+    val_set = setup.val_set
     val_set.generator.manual_seed(cfg.seed)  # same command draws at every pass
     model.eval()
-    total, count = 0.0, 0
+    sums = np.zeros(4)  # loss * n, xyz abs error (m) summed over dims, gripper hits, n
     indices = list(range(min(len(val_set), cfg.val_frames)))[run.rank :: run.world]
     with torch.no_grad():
         for start in range(0, len(indices), 256):
             batch = val_set.__getitems__(indices[start : start + 256])
             batch = {k: v.to(run.device) for k, v in batch.items()}
             logits = model(batch["images"], batch["tokens"], batch["states"])
-            total += bin_loss(logits, batch["bins"]).item() * len(batch["bins"])
-            count += len(batch["bins"])
+            n = len(batch["bins"])
+            pred = setup.action_tokenizer.decode(logits.argmax(-1).cpu().numpy())
+            true = setup.action_tokenizer.decode(batch["bins"].cpu().numpy())
+            sums += [bin_loss(logits, batch["bins"]).item() * n, np.abs(pred[:, :3] - true[:, :3]).mean(1).sum(),
+                     (pred[:, 6] == true[:, 6]).sum(), n]
     model.train()
-    total, count = run.sum(total, count)
-    return total / max(count, 1)
+    loss, err, hits, n = run.sum(*sums)
+    n = max(n, 1)
+    return {"loss": loss / n, "xyz_error_mm": 1000 * err / n, "gripper_accuracy": hits / n}
 
 
 def train(config: TrainConfig) -> Path:
@@ -275,14 +298,14 @@ def _train(cfg: TrainConfig, run: _Run) -> Path:
     net = DistributedDataParallel(model) if run.world > 1 else model
     optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: _lr_factor(s, cfg))
-    history: dict[str, list] = {"train": [], "val": []}
+    history: dict[str, list] = {"train": [], "val": [], "val_metrics": []}
     bar = tqdm(total=cfg.steps, desc="baseline" if cfg.baseline else "steerable", disable=not cfg.progress or run.rank)
     step, epoch, window, window_n = 0, 0, 0.0, 0
     train_started = time.perf_counter()
     while step < cfg.steps:
         setup.sampler.set_epoch(epoch)
         for batch in setup.loader:
-            loss = training_step(net, optimizer, batch, cfg.grad_clip, run.device)
+            loss = training_step(net, optimizer, batch, cfg, run.device)
             scheduler.step()
             window, window_n = window + loss, window_n + 1
             step += 1
@@ -292,7 +315,9 @@ def _train(cfg: TrainConfig, run: _Run) -> Path:
                 bar.set_postfix(loss=f"{total / n:.3f}")
                 window, window_n = 0.0, 0
             if setup.val_set is not None and (step % cfg.val_every == 0 or step == cfg.steps):
-                history["val"].append([step, _validate(model, setup.val_set, run, cfg)])
+                metrics = _validate(model, setup, run, cfg)
+                history["val"].append([step, metrics["loss"]])
+                history["val_metrics"].append([step, metrics])
             bar.update(1)
             if step >= cfg.steps:
                 break

@@ -35,7 +35,7 @@ class Part:
     yaw: float = 0.0
 
     def half_extents(self) -> tuple[float, float, float]:
-        """Axis-aligned half-extents of this part in the body frame (before ``yaw``, then bounded)."""
+        """Half-extents (m) of this part's axis-aligned bounding box in the body frame."""
         if self.kind == "box":
             h = list(self.size)
         elif self.kind == "sphere":

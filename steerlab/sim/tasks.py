@@ -158,7 +158,10 @@ def sample_task(family: str, rng: np.random.Generator, split: str = "in_distribu
     if split not in SPLITS or family not in SPLIT_FAMILIES.get(split, ()):
         raise ValueError(f"split {split!r} is not defined for family {family!r}; splits: {SPLIT_FAMILIES}")
     train = list(TRAIN_OBJECT_NAMES)
-    pick = lambda pool, k: [str(x) for x in rng.choice(pool, size=k, replace=False)]  # noqa: E731
+
+    def pick(pool, k):
+        return [str(x) for x in rng.choice(pool, size=k, replace=False)]
+
     main = pick(list(HELD_OUT_NAMES), 1)[0] if split == "semantic" else pick(train, 1)[0]
     others = [n for n in train if n != main]
     side = str(rng.choice(SIDES))

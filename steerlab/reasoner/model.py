@@ -1,0 +1,185 @@
+"""The tiny embodied reasoner: a causal transformer decoder over reasoner tokens, conditioned on image and task.
+
+Architecture (`ReasonerNetConfig` holds every size):
+
+* **Task encoder.** The policy's `CommandEncoder` (token + coordinate embeddings, a small
+  transformer) over the task text.
+* **Image encoder.** The policy's FiLM CNN blocks (modulated by the pooled task, with
+  CoordConv channels), ending in a ``G x G`` feature map; each cell becomes one memory
+  token with a learned 2-D position embedding.
+* **Decoder.** Pre-norm blocks of causal self-attention (with a key/value cache for
+  decoding), cross-attention to [image cells, task tokens] and an MLP. Coordinate tokens
+  also get Fourier features of their value and an x/y role embedding, as in the policy.
+* **Head.** Logits over the whole `ReasonerVocab`.
+
+Taught in notebook 05_embodied_reasoner.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from steerlab.policy import ModelConfig
+from steerlab.policy.model import CommandEncoder, FiLMBlock, coordinate_channels
+from steerlab.policy.tokens import COORD_OFFSET, NUM_COORDS
+
+
+@dataclass
+class ReasonerNetConfig:
+    """Sizes of `ReasonerNet`.
+
+    vocab_size, max_len: from the `ReasonerVocab` (max_len = longest target, tokens).
+    task_len: task tokens kept. image_size: square input side in pixels.
+    dim, heads: model width and attention heads. task_layers, layers: task-encoder and
+    decoder depth. channels, strides: CNN widths (the first a stride-2 5x5 stem) and the
+    strides of the 3x3 blocks after it. dropout: in every block.
+    """
+
+    vocab_size: int
+    max_len: int
+    task_len: int = 24
+    image_size: int = 64
+    dim: int = 128
+    heads: int = 4
+    task_layers: int = 1
+    layers: int = 2
+    channels: tuple[int, ...] = (32, 64, 96)
+    strides: tuple[int, ...] = (2, 1)
+    dropout: float = 0.1
+
+    def __post_init__(self):
+        self.channels = tuple(int(c) for c in self.channels)
+        self.strides = tuple(int(s) for s in self.strides)
+        if len(self.strides) != len(self.channels) - 1:
+            raise ValueError(f"ReasonerNetConfig: {len(self.channels)} channels need {len(self.channels) - 1} strides")
+        if self.dim % self.heads:
+            raise ValueError(f"ReasonerNetConfig: dim {self.dim} is not divisible by heads {self.heads}")
+        if self.vocab_size <= COORD_OFFSET + NUM_COORDS or min(self.max_len, self.task_len) < 1 or self.image_size < 16:
+            raise ValueError(f"ReasonerNetConfig: bad sizes vocab_size={self.vocab_size} max_len={self.max_len} "
+                             f"task_len={self.task_len} image_size={self.image_size}")
+
+    @property
+    def grid(self) -> int:
+        """Side of the image feature map (memory cells per row)."""
+        side = math.ceil(self.image_size / 2)
+        for s in self.strides:
+            side = math.ceil(side / s)
+        return side
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["channels"], d["strides"] = list(self.channels), list(self.strides)
+        return d
+
+
+def _heads(x: torch.Tensor, heads: int) -> torch.Tensor:
+    B, T, D = x.shape
+    return x.view(B, T, heads, D // heads).transpose(1, 2)
+
+
+class DecoderBlock(nn.Module):
+    """Causal self-attention (optionally cached) -> cross-attention to memory -> MLP, all pre-norm."""
+
+    def __init__(self, dim: int, heads: int, dropout: float):
+        super().__init__()
+        self.heads = heads
+        self.norm1, self.norm2, self.norm3 = nn.LayerNorm(dim), nn.LayerNorm(dim), nn.LayerNorm(dim)
+        self.qkv, self.self_out = nn.Linear(dim, 3 * dim), nn.Linear(dim, dim)
+        self.q, self.kv, self.cross_out = nn.Linear(dim, dim), nn.Linear(dim, 2 * dim), nn.Linear(dim, dim)
+        self.mlp = nn.Sequential(nn.Linear(dim, 4 * dim), nn.GELU(), nn.Linear(4 * dim, dim))
+        self.drop = nn.Dropout(dropout)
+
+    def memory(self, memory: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Cross-attention keys and values ``(B, H, M, D/H)`` of the memory, computed once per query."""
+        k, v = self.kv(memory).chunk(2, dim=-1)
+        return _heads(k, self.heads), _heads(v, self.heads)
+
+    def forward(self, x, memory_kv, memory_mask, cache: dict | None = None) -> torch.Tensor:
+        """x ``(B, T, D)``; memory_mask ``(B, 1, 1, M)`` bool (True = attend); ``cache`` grows by T."""
+        q, k, v = (_heads(t, self.heads) for t in self.qkv(self.norm1(x)).chunk(3, dim=-1))
+        causal = True
+        if cache is not None:
+            if "k" in cache:
+                if x.shape[1] != 1:
+                    raise ValueError("DecoderBlock: a warm cache takes one new token at a time")
+                k, v, causal = torch.cat([cache["k"], k], 2), torch.cat([cache["v"], v], 2), False
+            cache["k"], cache["v"] = k, v
+        p = self.drop.p if self.training else 0.0
+        h = F.scaled_dot_product_attention(q, k, v, dropout_p=p, is_causal=causal and x.shape[1] > 1)
+        x = x + self.drop(self.self_out(h.transpose(1, 2).flatten(2)))
+        q = _heads(self.q(self.norm2(x)), self.heads)
+        h = F.scaled_dot_product_attention(q, *memory_kv, attn_mask=memory_mask, dropout_p=p)
+        x = x + self.drop(self.cross_out(h.transpose(1, 2).flatten(2)))
+        return x + self.drop(self.mlp(self.norm3(x)))
+
+
+class ReasonerNet(nn.Module):
+    """``(images (B,3,S,S) float in [0,1], tasks (B,Lt), tokens (B,T)) -> logits (B, T, V)``."""
+
+    def __init__(self, cfg: ReasonerNetConfig, fourier: int = 16):
+        super().__init__()
+        self.cfg = cfg
+        d, ch = cfg.dim, cfg.channels
+        text_cfg = ModelConfig(vocab_size=cfg.vocab_size, max_len=cfg.task_len, image_size=cfg.image_size, text_dim=d,
+                               text_layers=cfg.task_layers, text_heads=cfg.heads, dropout=cfg.dropout)
+        self.task = CommandEncoder(text_cfg)
+        self.stem = FiLMBlock(3 + 4, ch[0], 5, 2, d)
+        self.blocks = nn.ModuleList(FiLMBlock(a, b, 3, s, d) for a, b, s in zip(ch[:-1], ch[1:], cfg.strides))
+        self.cell = nn.Linear(ch[-1], d)
+        self.cell_pos = nn.Parameter(torch.randn(cfg.grid * cfg.grid, d) * 0.02)
+        self.kind = nn.Embedding(2, d)  # 0 image cell, 1 task token
+        self.embed = nn.Embedding(cfg.vocab_size, d, padding_idx=0)
+        self.pos = nn.Parameter(torch.randn(cfg.max_len, d) * 0.02)
+        self.register_buffer("freqs", math.pi * 2.0 ** torch.linspace(0, 6, fourier), persistent=False)
+        self.coord_proj = nn.Linear(2 * fourier, d)
+        self.role = nn.Embedding(2, d)
+        self.layers = nn.ModuleList(DecoderBlock(d, cfg.heads, cfg.dropout) for _ in range(cfg.layers))
+        self.norm = nn.LayerNorm(d)
+        self.head = nn.Linear(d, cfg.vocab_size)
+
+    def num_parameters(self) -> int:
+        return sum(p.numel() for p in self.parameters())
+
+    def encode(self, images: torch.Tensor, tasks: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Memory ``(B, G*G + Lt, D)`` and its mask ``(B, 1, 1, G*G + Lt)`` (True = attend)."""
+        cfg = self.cfg
+        if images.ndim != 4 or images.shape[1:] != (3, cfg.image_size, cfg.image_size):
+            raise ValueError(f"images must be (B, 3, {cfg.image_size}, {cfg.image_size}), got {tuple(images.shape)}")
+        if tasks.ndim != 2 or tasks.shape[0] != images.shape[0] or tasks.shape[1] > cfg.task_len:
+            raise ValueError(f"tasks must be (B, <= {cfg.task_len}) matching images, got {tuple(tasks.shape)}")
+        task_tokens, pooled = self.task(tasks)
+        coords = coordinate_channels(tasks, cfg.image_size, 1, 0.06)
+        x = self.stem(torch.cat([images - 0.5, coords], dim=1), pooled)
+        for block in self.blocks:
+            x = block(x, pooled)
+        cells = self.cell(x.flatten(2).transpose(1, 2)) + self.cell_pos + self.kind.weight[0]
+        memory = torch.cat([cells, task_tokens + self.kind.weight[1]], dim=1)
+        keep = torch.cat([torch.ones(cells.shape[:2], dtype=torch.bool, device=tasks.device), tasks != 0], dim=1)
+        return memory, keep[:, None, None, :]
+
+    def embed_tokens(self, tokens: torch.Tensor) -> torch.Tensor:
+        """``(B, T)`` ids -> ``(B, T, D)`` input embeddings (positions count from 0)."""
+        if tokens.shape[1] > self.cfg.max_len:
+            raise ValueError(f"tokens: {tokens.shape[1]} > max_len {self.cfg.max_len}")
+        is_coord = (tokens >= COORD_OFFSET) & (tokens < COORD_OFFSET + NUM_COORDS)
+        value = (tokens - COORD_OFFSET).clamp(0, NUM_COORDS - 1).float() / (NUM_COORDS - 1)
+        angles = value[..., None] * self.freqs
+        coord = self.coord_proj(torch.cat([angles.sin(), angles.cos()], -1))
+        role = self.role(((torch.cumsum(is_coord.long(), 1) - 1) % 2).clamp(min=0))
+        return self.embed(tokens) + self.pos[: tokens.shape[1]] + (coord + role) * is_coord[..., None]
+
+    def decode(self, x: torch.Tensor, memory_kv: list, memory_mask: torch.Tensor, caches: list | None = None):
+        """Run the decoder blocks on embeddings ``x (B, T, D)`` -> logits ``(B, T, V)``."""
+        for i, layer in enumerate(self.layers):
+            x = layer(x, memory_kv[i], memory_mask, None if caches is None else caches[i])
+        return self.head(self.norm(x))
+
+    def forward(self, images: torch.Tensor, tasks: torch.Tensor, tokens: torch.Tensor) -> torch.Tensor:
+        memory, mask = self.encode(images, tasks)
+        kv = [layer.memory(memory) for layer in self.layers]
+        return self.decode(self.embed_tokens(tokens), kv, mask)

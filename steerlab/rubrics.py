@@ -1,0 +1,411 @@
+"""The multi-step suite of the in-context experiment: five tasks, each scored by a rubric (paper Table II).
+
+Tasks (two prompts each, trials split equally between them): ``long_horizon_1`` (make X
+the only object on the plate), ``long_horizon_2`` (sort food and toys into two
+containers), ``motion`` (stack the two blocks on a plate or towel: the second block goes
+higher than anything in training), ``spatial`` (the left or right one of two identical
+targets) and ``semantic`` (a held-out object). A `Rubric` is a list of steps, each scored
+success/fail from the sim state at every high-level query and at the end; credit is
+revoked when progress is undone, except for first interactions and pick-ups, which keep
+it. Once every step holds, the score is frozen (the paper stops the episode there). Task
+progress is the mean of the final credits. 20 high-level steps (25 for long horizon 2) of
+20 control steps each. `run_rubric_suite` runs episodes in spawned processes and appends
+each to a JSONL file; `incontext_experiment` runs the four controllers of Table II.
+
+Taught in notebook 06_in_context_steering.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import json
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from steerlab.evaluate import code_version, controller_key, mean_sem, read_results
+from steerlab.sim.tasks import FOOD, TOYS, TaskSpec, WorldState, is_on, make_task, sample_layout
+
+QUERY_EVERY = 20  # control steps per high-level query
+INTERACT = 0.02   # m: an object moved this far from its start has been interacted with
+
+
+@dataclass(frozen=True)
+class RubricItem:
+    """One rubric step: its text, its check on the world, and whether its credit is kept once earned."""
+
+    text: str
+    check: Callable[[WorldState], bool]
+    keep: bool = False  # first interaction / pick-up: never revoked
+
+
+class RubricTracker:
+    """Scores a rubric at each query: ``credits`` now, ``history`` one row per update, ``done`` once all hold."""
+
+    def __init__(self, items: list[RubricItem]):
+        if not items:
+            raise ValueError("RubricTracker: a rubric needs at least one item")
+        self.items = list(items)
+        self.credits = [False] * len(items)
+        self.history: list[list[bool]] = []
+        self.done = False
+
+    def update(self, world: WorldState) -> list[bool]:
+        """Score ``world``; kept items OR their earlier credit; frozen after the first full score."""
+        if not self.done:
+            now = [bool(item.check(world)) for item in self.items]
+            self.credits = [(c or n) if item.keep else n for item, c, n in zip(self.items, self.credits, now)]
+            self.done = all(self.credits)
+        self.history.append(list(self.credits))
+        return list(self.credits)
+
+    @property
+    def progress(self) -> float:
+        """Task progress: the share of rubric steps credited, 0..1."""
+        return float(np.mean(self.credits))
+
+
+# ------------------------------------------------------------------ rubric steps
+
+
+def _label(name: str) -> str:
+    return name.replace("_", " ")
+
+
+def picked(name: str) -> RubricItem:
+    return RubricItem(f"pick up the {_label(name)}", lambda w: bool(w.ever_grasped[w.index(name)]), keep=True)
+
+
+def interacted(name: str) -> RubricItem:
+    def check(w: WorldState) -> bool:
+        i = w.index(name)
+        return bool(w.ever_grasped[i] or np.linalg.norm(w.pos[i] - w.start_pos[i]) > INTERACT)
+
+    return RubricItem(f"interact with the {_label(name)}", check, keep=True)
+
+
+def placed(name: str, target: str, text: str | None = None) -> RubricItem:
+    return RubricItem(text or f"the {_label(name)} on the {_label(target)}", lambda w: is_on(w, name, target))
+
+
+def removed(name: str, target: str) -> RubricItem:
+    return RubricItem(f"the {_label(name)} no longer on the {_label(target)}", lambda w: not is_on(w, name, target))
+
+
+def picked_count(names: list[str], k: int) -> RubricItem:
+    what = "a first" if k == 1 else "a second"
+    return RubricItem(f"pick up {what} block", lambda w: sum(bool(w.ever_grasped[w.index(n)]) for n in names) >= k, keep=True)
+
+
+def stacked(names: list[str], target: str, levels: int) -> RubricItem:
+    """``levels`` = 1: some block on ``target``; 2: one block on another that is on ``target``."""
+    def check(w: WorldState) -> bool:
+        if levels == 1:
+            return any(is_on(w, n, target) for n in names)
+        return any(is_on(w, a, target) and is_on(w, b, a) for a, b in itertools.permutations(names, 2))
+
+    return RubricItem(f"stack {levels} complete", check)
+
+
+# ------------------------------------------------------------------ the suite
+
+SUITE_TASKS = ("long_horizon_1", "long_horizon_2", "motion", "spatial", "semantic")
+HIGH_LEVEL_STEPS = {"long_horizon_1": 20, "long_horizon_2": 25, "motion": 20, "spatial": 20, "semantic": 20}
+BLOCKS = ("yellow_block", "green_block")  # bottom first: the larger block carries the smaller
+
+
+@dataclass(frozen=True)
+class RubricSpec:
+    """One suite episode: which task, which of its two prompts, which seed."""
+
+    task: str
+    prompt: int
+    seed: int
+
+
+def make_rubric_suite(episodes_per_task: int = 10, seed: int = 20_000, tasks=SUITE_TASKS) -> list[RubricSpec]:
+    """Seeded specs; episodes alternate between a task's two prompts (seeds far from training's)."""
+    out = []
+    for task in tasks:
+        if task not in SUITE_TASKS:
+            raise ValueError(f"make_rubric_suite: unknown task {task!r}; tasks: {', '.join(SUITE_TASKS)}")
+        out += [RubricSpec(task, i % 2, seed + i) for i in range(int(episodes_per_task))]
+    return out
+
+
+def suite_task(spec: RubricSpec) -> tuple[TaskSpec, list[RubricItem]]:
+    """The `TaskSpec` (drawn from ``spec.seed``) and rubric of one suite episode."""
+    if spec.task not in SUITE_TASKS or spec.prompt not in (0, 1):
+        raise ValueError(f"suite_task: no task {spec.task!r} prompt {spec.prompt!r}; tasks {SUITE_TASKS}, prompts 0, 1")
+    rng = np.random.default_rng(spec.seed)
+    pick = lambda pool: str(rng.choice(sorted(pool)))  # noqa: E731
+    if spec.task == "long_horizon_1":
+        main = ("mushroom", "green_block")[spec.prompt]
+        other = pick({"mushroom", "green_block", "yellow_block", "eggplant"} - {main})
+        task = make_task("only_on_plate", [main, other], "plate")
+        # "make" is not a task verb of the command grammar; "leave" is
+        task = dataclasses.replace(task, instruction=f"leave only the {_label(main)} on the plate")
+        rubric = [interacted(other), removed(other, "plate"), picked(main),
+                  placed(main, "plate", f"put the {_label(main)} down on the plate")]
+    elif spec.task == "long_horizon_2":
+        first, second = (("bowl", "pot"), ("pot", "bowl"))[spec.prompt]
+        n_food = int(rng.integers(1, 3))
+        food = [str(x) for x in rng.choice(sorted(FOOD), size=n_food, replace=False)]
+        toys = [str(x) for x in rng.choice(sorted(TOYS), size=3 - n_food, replace=False)]
+        objects = [str(x) for x in rng.permutation(food + toys)]
+        task = make_task("sort", objects, first, second)
+        rubric = []
+        for name in objects:
+            rubric += [picked(name), placed(name, first if name in FOOD else second)]
+    elif spec.task == "motion":
+        target = ("plate", "towel")[spec.prompt]
+        task = TaskSpec("put", BLOCKS, target, None, f"stack the blocks on the {target}")
+        rubric = [picked_count(list(BLOCKS), 1), stacked(list(BLOCKS), target, 1),
+                  picked_count(list(BLOCKS), 2), stacked(list(BLOCKS), target, 2)]
+    elif spec.task == "spatial":
+        main, target = (("banana", "plate"), ("corn", "bowl"))[spec.prompt]
+        side = ("left", "right")[(spec.seed // 2) % 2]
+        task = make_task("put", [main, pick({"carrot", "spoon", "green_block"})], target, split="spatial", side=side)
+        rubric = [picked(main), placed(main, f"{target}_{side}", f"put the {_label(main)} on the {side} {target}")]
+    else:  # semantic
+        main, target = (("hammer", "towel"), ("screw", "plate"))[spec.prompt]
+        task = make_task("put", [main, pick({"carrot", "mushroom", "yellow_block"})], target, split="semantic")
+        rubric = [picked(main), placed(main, target, f"put the {_label(main)} on the {target}")]
+    return task, rubric
+
+
+class ScoredHighLevel:
+    """Wraps a high level: before each of its queries the rubric is scored on the sim state."""
+
+    def __init__(self, inner, rubric: list[RubricItem]):
+        self.inner = inner
+        self.rubric = rubric
+        self.tracker = RubricTracker(rubric)
+        self._env = None
+
+    def reset(self, env) -> None:
+        self._env = env
+        self.tracker = RubricTracker(self.rubric)
+        self.inner.reset(env)
+
+    def command(self, obs, history):
+        self.tracker.update(self._env.world_state())
+        return self.inner.command(obs, history)
+
+
+# ------------------------------------------------------------------ running
+
+
+_POLICIES: dict = {}
+
+
+def _load(path: str):
+    """One loaded policy per worker process and checkpoint."""
+    if path not in _POLICIES:
+        import torch
+
+        from steerlab.policy import load_policy
+
+        torch.set_num_threads(1)
+        _POLICIES[path] = load_policy(path)
+    return _POLICIES[path]
+
+
+def run_rubric_episode(spec: RubricSpec, controller: dict, keep_images: bool = False, policy=None) -> dict:
+    """One scored episode; returns its JSON-able row (and, with ``keep_images``, ``frames`` and the high level).
+
+    ``controller``: ``{"policy": checkpoint, "high_level": name}`` (see
+    `steerlab.control.make_high_level`); ``policy`` overrides the checkpoint with a loaded one.
+    """
+    from steerlab.commands import parse, style_of
+    from steerlab.control import make_high_level, run_hierarchical
+    from steerlab.sim import SteerEnv
+
+    task, rubric = suite_task(spec)
+    layout = sample_layout(task, np.random.default_rng([spec.seed, 1]))
+    env = SteerEnv(task, max_steps=HIGH_LEVEL_STEPS[spec.task] * QUERY_EVERY)
+    high = ScoredHighLevel(make_high_level(controller.get("high_level", "task"), seed=spec.seed), rubric)
+    try:
+        rollout = run_hierarchical(env, policy or _load(controller["policy"]), high, seed=spec.seed, layout=layout,
+                                   query_every=QUERY_EVERY, keep_images=keep_images)
+        high.tracker.update(env.world_state())  # the final state
+    finally:
+        env.close()
+    styles: dict[str, int] = {}
+    for q in rollout.queries:
+        if q.text is not None and q.valid:
+            style = style_of(parse(q.text))
+            styles[style] = styles.get(style, 0) + 1
+    row = {
+        **dataclasses.asdict(spec),
+        "controller": controller_key(controller),
+        "instruction": task.instruction,
+        "rubric": [item.text for item in rubric],
+        "credits": high.tracker.credits,
+        "scores": high.tracker.history,
+        "progress": high.tracker.progress,
+        "complete": high.tracker.done,
+        "styles": styles,
+        "refused": rollout.refused,
+        "unstable": rollout.unstable,
+        "steps": rollout.steps,
+        "timeline": rollout.timeline(),
+    }
+    if keep_images:
+        row["frames"] = [q.image for q in rollout.queries]
+        row["high_level"] = high.inner
+    return row
+
+
+def _run_job(job):
+    return run_rubric_episode(*job)
+
+
+def run_rubric_suite(specs: list[RubricSpec], controller: dict, results: str | os.PathLike, workers: int = 2,
+                     progress: bool = True) -> dict:
+    """Run every spec not yet in ``results`` (JSONL) in ``workers`` spawned processes; `summarize_rubrics` of them."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    from tqdm.auto import tqdm
+
+    if not Path(controller["policy"]).exists():
+        raise FileNotFoundError(f"policy checkpoint {controller['policy']!r} does not exist")
+    results = Path(results)
+    results.parent.mkdir(parents=True, exist_ok=True)
+    key = controller_key(controller)
+    name = lambda r: (r["task"], r["prompt"], r["seed"])  # noqa: E731
+    done = {name(r) for r in read_results(results) if r.get("controller") == key and "progress" in r}
+    todo = [s for s in specs if (s.task, s.prompt, s.seed) not in done]
+    t0 = time.perf_counter()
+    bar = tqdm(total=len(todo), desc=controller.get("high_level", "task"), unit="ep", disable=not progress)
+    with open(results, "a") as sink:
+        def keep(row):
+            sink.write(json.dumps(row) + "\n")
+            sink.flush()
+            bar.update()
+
+        if workers <= 1:
+            for spec in todo:
+                keep(run_rubric_episode(spec, controller))
+        else:
+            with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+                for future in as_completed([pool.submit(_run_job, (s, controller)) for s in todo]):
+                    keep(future.result())
+    bar.close()
+    wanted = {(s.task, s.prompt, s.seed) for s in specs}
+    rows = [r for r in read_results(results) if r.get("controller") == key and name(r) in wanted]
+    summary = summarize_rubrics(rows)
+    summary.update(seconds=round(time.perf_counter() - t0, 1), code_version=code_version(), controller=controller)
+    return summary
+
+
+def summarize_rubrics(rows: list[dict]) -> dict:
+    """Task progress in percent, mean ± s.e., per (task, prompt), per task and over all episodes; styles used."""
+    pct = lambda sel: [100.0 * r["progress"] for r in sel]  # noqa: E731
+    out = {"episodes": len(rows), "tasks": {}, "prompts": {}, "styles": {}}
+    for task in SUITE_TASKS:
+        sel = [r for r in rows if r["task"] == task]
+        if sel:
+            out["tasks"][task] = {"episodes": len(sel), "progress": mean_sem(pct(sel)),
+                                  "complete": mean_sem([100.0 * r["complete"] for r in sel])}
+        for p in (0, 1):
+            part = [r for r in sel if r["prompt"] == p]
+            if part:
+                out["prompts"][f"{task}/{p}"] = {"episodes": len(part), "instruction": part[0]["instruction"],
+                                                 "progress": mean_sem(pct(part))}
+    for r in rows:
+        for style, n in r.get("styles", {}).items():
+            out["styles"][style] = out["styles"].get(style, 0) + n
+    out["progress"] = mean_sem(pct(rows))
+    return out
+
+
+# ------------------------------------------------------------------ Table II
+
+#: the four controllers of Table II: name -> (checkpoint role, high level)
+CONTROLLERS = {
+    "full": ("steerable", "incontext:offline"),
+    "no_reasoning": ("steerable", "incontext:no-reasoning"),
+    "saycan": ("steerable", "incontext:saycan"),
+    "task_only": ("baseline", "task"),
+}
+#: the paper's Table II, task progress (%) per (task, prompt) and aggregate (mean, s.e.)
+PAPER_TABLE2 = {
+    "long_horizon_1/0": {"task_only": 35.0, "saycan": 70.0, "no_reasoning": 80.0, "full": 100.0},
+    "long_horizon_1/1": {"task_only": 30.0, "saycan": 65.0, "no_reasoning": 90.0, "full": 80.0},
+    "long_horizon_2/0": {"task_only": 50.0, "saycan": 36.7, "no_reasoning": 53.3, "full": 66.7},
+    "long_horizon_2/1": {"task_only": 43.3, "saycan": 63.3, "no_reasoning": 80.0, "full": 76.7},
+    "motion/0": {"task_only": 45.0, "saycan": 85.0, "no_reasoning": 55.0, "full": 95.0},
+    "motion/1": {"task_only": 40.0, "saycan": 60.0, "no_reasoning": 90.0, "full": 65.0},
+    "spatial/0": {"task_only": 60.0, "saycan": 80.0, "no_reasoning": 90.0, "full": 100.0},
+    "spatial/1": {"task_only": 80.0, "saycan": 90.0, "no_reasoning": 100.0, "full": 100.0},
+    "semantic/0": {"task_only": 40.0, "saycan": 60.0, "no_reasoning": 70.0, "full": 80.0},
+    "semantic/1": {"task_only": 60.0, "saycan": 30.0, "no_reasoning": 70.0, "full": 80.0},
+    "aggregate": {"task_only": (48.0, 5.1), "saycan": (64.0, 5.5), "no_reasoning": (78.0, 4.0), "full": (84.0, 3.7)},
+}
+
+
+def table2(summaries: dict[str, dict]) -> list[dict]:
+    """Rows like the paper's Table II: per (task, prompt) and aggregate, ours (mean, s.e.) beside the paper's."""
+    rows = []
+    for key in PAPER_TABLE2:
+        row = {"row": key}
+        for name in CONTROLLERS:
+            s = summaries.get(name)
+            ours = None
+            if s is not None:
+                ours = s["progress"] if key == "aggregate" else s["prompts"].get(key, {}).get("progress")
+                if key != "aggregate" and key in s["prompts"]:
+                    row["instruction"] = s["prompts"][key]["instruction"]
+            row[name] = ours
+            row[f"paper_{name}"] = PAPER_TABLE2[key][name]
+        rows.append(row)
+    return rows
+
+
+def format_table2(rows: list[dict]) -> str:
+    """`table2` rows as a fixed-width text table: ours / paper per controller."""
+    def cell(v):
+        if v is None:
+            return "-"
+        if isinstance(v, (tuple, list)):
+            return f"{v[0]:.0f}±{v[1]:.0f}" if not np.isnan(v[0]) else "-"
+        return f"{v:.0f}"
+
+    head = f"{'row':<18}" + "".join(f"{n + ' ours/paper':>26}" for n in CONTROLLERS)
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        lines.append(f"{r['row']:<18}" + "".join(f"{cell(r[n]) + ' / ' + cell(r['paper_' + n]):>26}" for n in CONTROLLERS))
+    return "\n".join(lines)
+
+
+def incontext_experiment(steerable_ckpt, baseline_ckpt, episodes: int = 10, workers: int = 2,
+                         results_dir="runs/incontext", controllers=tuple(CONTROLLERS), progress: bool = True) -> dict:
+    """Run the multi-step suite for the Table II controllers; writes ``incontext.jsonl`` and ``incontext.json``.
+
+    ``episodes`` per task (split between its two prompts). Returns ``{"summaries",
+    "table", "seconds", "episodes_per_task", "code_version"}``; an interrupted run resumes.
+    """
+    ckpt = {"steerable": str(steerable_ckpt), "baseline": str(baseline_ckpt)}
+    results_dir = Path(results_dir)
+    specs = make_rubric_suite(episodes)
+    t0 = time.perf_counter()
+    summaries = {}
+    for name in controllers:
+        if name not in CONTROLLERS:
+            raise ValueError(f"incontext_experiment: unknown controller {name!r}; known: {', '.join(CONTROLLERS)}")
+        role, high = CONTROLLERS[name]
+        controller = {"policy": ckpt[role], "high_level": high, "query_every": QUERY_EVERY}
+        summaries[name] = run_rubric_suite(specs, controller, results_dir / "incontext.jsonl", workers, progress)
+    out = {"summaries": summaries, "table": table2(summaries), "seconds": round(time.perf_counter() - t0, 1),
+           "episodes_per_task": int(episodes), "code_version": code_version()}
+    tmp = results_dir / "incontext.json.tmp"
+    tmp.write_text(json.dumps(out, indent=1))
+    tmp.replace(results_dir / "incontext.json")
+    return out
