@@ -3,7 +3,8 @@
 Run: MUJOCO_GL=egl python benchmarks/expert_success.py [--episodes 50] [--split in_distribution]
      [--families put stack ...] [--render]
 Episode k of a family uses seed k for both the task/layout and the expert. Prints one
-JSON line per family, then a summary line {family: success_rate}.
+JSON line per family (on the challenge split also the success rate per kind of
+look-alike scene), then a summary line {family: success_rate}.
 """
 
 import argparse
@@ -33,7 +34,8 @@ def run(family: str, seed: int, split: str, render: bool) -> dict:
         if terminated or truncated or expert.done:
             break
     env.close()
-    return {**info["success"], "steps": steps, "unstable": info["unstable"], "instruction": task.instruction}
+    return {**info["success"], "steps": steps, "unstable": info["unstable"], "instruction": task.instruction,
+            "challenge": task.challenge}
 
 
 def main() -> None:
@@ -49,6 +51,8 @@ def main() -> None:
         results = [run(family, seed, args.split, args.render) for seed in range(args.episodes)]
         rate = float(np.mean([r["success"] for r in results]))
         summary[family] = rate
+        kinds = sorted({r["challenge"] for r in results if r["challenge"]})
+        by_kind = {k: float(np.mean([r["success"] for r in results if r["challenge"] == k])) for k in kinds}
         print(json.dumps({
             "family": family,
             "split": args.split,
@@ -57,7 +61,9 @@ def main() -> None:
             "partial_rate": float(np.mean([r["partial"] for r in results])),
             "mean_steps": float(np.mean([r["steps"] for r in results])),
             "unstable": int(sum(r["unstable"] for r in results)),
+            "moved_correct_rate": float(np.mean([r["moved_correct"] for r in results])),
             "failed_seeds": [k for k, r in enumerate(results) if not r["success"]],
+            **({"by_challenge": by_kind} if by_kind else {}),
             "seconds": round(time.perf_counter() - t0, 1),
         }), flush=True)
     print(json.dumps({"split": args.split, "episodes": args.episodes, "success_rate": summary}))

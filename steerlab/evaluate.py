@@ -132,7 +132,9 @@ def run_episode(spec: EpisodeSpec, controller: dict) -> dict:
     env = SteerEnv(task)
     try:
         high = make_high_level(controller.get("high_level", "task"), seed=spec.seed)
-        rollout = run_hierarchical(env, _policy(controller["policy"]), high, seed=spec.seed, layout=layout,
+        policy = _policy(controller["policy"])
+        # the gate is the policy's own encoder: the grammar, then the tokenizer's length limit
+        rollout = run_hierarchical(env, policy, high, seed=spec.seed, layout=layout, parse=policy.encode_command,
                                    query_every=int(controller.get("query_every", 10)))
     finally:
         env.close()
@@ -214,6 +216,9 @@ def run_jobs(jobs: list[tuple[EpisodeSpec, dict]], results: str | os.PathLike, w
     todo = list({_key(s, controller_key(c)): (s, c) for s, c in todo}.values())  # each episode once
     bar = tqdm(total=len(todo), desc="evaluating", unit="ep", disable=not progress)
     with open(results, "a") as sink:
+        if sink.tell() and results.read_bytes()[-1:] != b"\n":
+            sink.write("\n")  # end a line torn by a crash, so the next row starts clean
+
         def keep(row):
             sink.write(json.dumps(row) + "\n")
             sink.flush()

@@ -220,7 +220,8 @@ def run_rubric_episode(spec: RubricSpec, controller: dict, keep_images: bool = F
     """One scored episode; returns its JSON-able row (and, with ``keep_images``, ``frames`` and the high level).
 
     ``controller``: ``{"policy": checkpoint, "high_level": name}`` (see
-    `steerlab.control.make_high_level`); ``policy`` overrides the checkpoint with a loaded one.
+    `steerlab.control.make_high_level`), optionally ``"queries"``: high-level steps instead
+    of the task's (for quick runs); ``policy`` overrides the checkpoint with a loaded one.
     """
     from steerlab.commands import parse, style_of
     from steerlab.control import make_high_level, run_hierarchical
@@ -228,7 +229,7 @@ def run_rubric_episode(spec: RubricSpec, controller: dict, keep_images: bool = F
 
     task, rubric = suite_task(spec)
     layout = sample_layout(task, np.random.default_rng([spec.seed, 1]))
-    env = SteerEnv(task, max_steps=HIGH_LEVEL_STEPS[spec.task] * QUERY_EVERY)
+    env = SteerEnv(task, max_steps=int(controller.get("queries", HIGH_LEVEL_STEPS[spec.task])) * QUERY_EVERY)
     high = ScoredHighLevel(make_high_level(controller.get("high_level", "task"), seed=spec.seed), rubric)
     try:
         rollout = run_hierarchical(env, policy or _load(controller["policy"]), high, seed=spec.seed, layout=layout,
@@ -386,15 +387,18 @@ def format_table2(rows: list[dict]) -> str:
 
 
 def incontext_experiment(steerable_ckpt, baseline_ckpt, episodes: int = 10, workers: int = 2,
-                         results_dir="runs/incontext", controllers=tuple(CONTROLLERS), progress: bool = True) -> dict:
+                         results_dir="runs/incontext", controllers=tuple(CONTROLLERS), tasks=SUITE_TASKS,
+                         queries: int | None = None, progress: bool = True) -> dict:
     """Run the multi-step suite for the Table II controllers; writes ``incontext.jsonl`` and ``incontext.json``.
 
-    ``episodes`` per task (split between its two prompts). Returns ``{"summaries",
-    "table", "seconds", "episodes_per_task", "code_version"}``; an interrupted run resumes.
+    ``episodes`` per task (split between its two prompts); ``tasks`` and ``queries``
+    (high-level steps per episode instead of the paper's 20/25) shrink quick runs. Returns
+    ``{"summaries", "table", "seconds", "episodes_per_task", "code_version"}``; an
+    interrupted run resumes from the JSONL file.
     """
     ckpt = {"steerable": str(steerable_ckpt), "baseline": str(baseline_ckpt)}
     results_dir = Path(results_dir)
-    specs = make_rubric_suite(episodes)
+    specs = make_rubric_suite(episodes, tasks=tasks)
     t0 = time.perf_counter()
     summaries = {}
     for name in controllers:
@@ -402,9 +406,12 @@ def incontext_experiment(steerable_ckpt, baseline_ckpt, episodes: int = 10, work
             raise ValueError(f"incontext_experiment: unknown controller {name!r}; known: {', '.join(CONTROLLERS)}")
         role, high = CONTROLLERS[name]
         controller = {"policy": ckpt[role], "high_level": high, "query_every": QUERY_EVERY}
+        if queries is not None:
+            controller["queries"] = int(queries)
         summaries[name] = run_rubric_suite(specs, controller, results_dir / "incontext.jsonl", workers, progress)
     out = {"summaries": summaries, "table": table2(summaries), "seconds": round(time.perf_counter() - t0, 1),
            "episodes_per_task": int(episodes), "code_version": code_version()}
+    results_dir.mkdir(parents=True, exist_ok=True)
     tmp = results_dir / "incontext.json.tmp"
     tmp.write_text(json.dumps(out, indent=1))
     tmp.replace(results_dir / "incontext.json")

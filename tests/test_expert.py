@@ -38,7 +38,7 @@ def test_expert_succeeds_on_a_small_sample(family):
         assert all(r["partial"] for r in results)
 
 
-@pytest.mark.parametrize("split", ["motion", "spatial", "semantic"])
+@pytest.mark.parametrize("split", ["motion", "spatial", "semantic", "challenge"])
 def test_expert_handles_the_generalisation_splits(split):
     for family in SPLIT_FAMILIES[split]:
         wins = [rollout(family, seed, split)[2]["success"]["success"] for seed in range(2)]

@@ -2,7 +2,17 @@
 
 import pytest
 
-from steerlab.sim.catalog import HELD_OUT_OBJECTS, TARGETS, TRAIN_OBJECTS, get_spec
+from steerlab.sim.catalog import (
+    COLOURS,
+    HELD_OUT_OBJECTS,
+    TARGETS,
+    TRAIN_OBJECT_NAMES,
+    TRAIN_OBJECTS,
+    colour_of,
+    get_spec,
+    recolour,
+    variant_base,
+)
 from steerlab.sim.kinematics import GAP_RANGE
 
 
@@ -27,3 +37,29 @@ def test_unknown_name_lists_valid_ones():
     with pytest.raises(ValueError, match="rubber_duck.*carrot.*plate"):
         get_spec("rubber_duck")
     assert get_spec("green_block").label == "green block"
+
+
+def test_colour_variants_keep_the_shape_and_change_the_paint():
+    base, green = get_spec("spoon"), get_spec("green_spoon")
+    assert green.name == "green_spoon" and green.label == "green spoon"
+    assert green.rgba == COLOURS["green"] != base.rgba
+    assert (green.shape, green.sizes, green.mass, green.category) == (base.shape, base.sizes, base.mass, base.category)
+    assert green.half_extents == base.half_extents
+    carrot = get_spec("yellow_carrot")  # the leaves turn a darker yellow
+    assert carrot.accent is not None and carrot.accent[:3] == tuple(0.6 * c for c in COLOURS["yellow"][:3])
+    assert recolour(base, "yellow").name == "spoon" and recolour(base, "yellow").rgba == COLOURS["yellow"]
+    assert colour_of("green_block") == "green" and colour_of("spoon") is None and colour_of("green") is None
+    assert variant_base("green_spoon") == "spoon" and variant_base("green_block") is None and variant_base("spoon") is None
+
+
+@pytest.mark.parametrize("name", ["green_plate", "yellow_green_block", "purple_spoon", "green_rubber_duck"])
+def test_bad_colour_variants_raise(name):
+    with pytest.raises(ValueError, match="unknown object"):
+        get_spec(name)
+
+
+def test_colour_words_are_already_training_words():
+    words = {w for n in TRAIN_OBJECT_NAMES for w in n.split("_")}
+    assert set(COLOURS) <= words
+    with pytest.raises(ValueError, match="colour"):
+        recolour(get_spec("spoon"), "red")

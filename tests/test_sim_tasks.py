@@ -7,9 +7,9 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np
 import pytest
 
-from steerlab.sim.catalog import HELD_OUT_NAMES, get_spec
+from steerlab.sim.catalog import COLOURS, HELD_OUT_NAMES, colour_of, get_spec
 from steerlab.sim.env import SteerEnv
-from steerlab.sim.tasks import FAMILIES, SPLIT_FAMILIES, TaskSpec, evaluate, make_task, sample_task
+from steerlab.sim.tasks import CHALLENGES, FAMILIES, SPLIT_FAMILIES, TaskSpec, evaluate, make_task, sample_task
 
 
 def _settled(env, name, xy, z_above_surface_of=None, yaw=0.0):
@@ -134,3 +134,87 @@ def test_bad_task_specs_raise():
         sample_task("sort", np.random.default_rng(0), "motion")
     with pytest.raises(ValueError, match="lowercase"):
         TaskSpec("reach", ("carrot",), None, None, "Reach for the carrot")
+
+
+def _object_rgba(env, name):
+    """The rgba of every geom of body ``name`` (k, 4)."""
+    return env.model.geom_rgba[env.model.geom_bodyid == env.model.body(name).id]
+
+
+def test_challenge_sampling_draws_both_kinds_of_look_alike_scene():
+    kinds = set()
+    for seed in range(24):
+        task, layout = sample_task("put", np.random.default_rng(seed), "challenge")
+        again, layout2 = sample_task("put", np.random.default_rng(seed), "challenge")
+        assert task == again and layout.poses == layout2.poses
+        kinds.add(task.challenge)
+        main = task.objects[0]
+        if task.challenge == "same_colour":
+            assert len(task.objects) == 3 and task.instruction.startswith(f"put the {main.replace('_', ' ')} ")
+            assert all(colour_of(n) in (None, task.tint) for n in task.objects)  # no "green block" painted yellow
+        else:
+            colour, base = main.split("_", 1)
+            twin = f"{({*COLOURS} - {colour}).pop()}_{base}"
+            assert task.tint is None and twin in task.objects[1:]
+            assert f"put the {colour} {base.replace('_', ' ')} " in task.instruction
+        words = set(task.instruction.split())
+        assert not words & set(HELD_OUT_NAMES)
+    assert kinds == set(CHALLENGES)
+    assert all(sample_task(f, np.random.default_rng(s))[0].challenge is None for f in FAMILIES for s in range(6))
+
+
+def test_same_colour_scene_paints_every_graspable_object_and_no_target():
+    task = make_task("put", ["carrot", "spoon", "green_block"], "towel", split="challenge", tint="green")
+    assert task.instruction == "put the carrot on the towel" and task.challenge == "same_colour"
+    env = SteerEnv(task, image_size=64)
+    obs, _ = env.reset(seed=0)
+    shade = np.array([*(0.6 * c for c in COLOURS["green"][:3]), 1.0])
+    for name in task.objects:
+        rgba = _object_rgba(env, name)
+        assert all(np.allclose(r, COLOURS["green"], atol=1e-6) or np.allclose(r, shade, atol=1e-6) for r in rgba), name
+    towel = get_spec("towel")
+    assert np.allclose(_object_rgba(env, "towel"), towel.rgba)
+    seg = env.segmentation()
+    for k, name in enumerate(task.objects):  # the rendered pixels are green too
+        r, g, b = obs["image"][seg == k].mean(0)
+        assert g > r + 20 and g > b + 20, (name, r, g, b)
+    env.close()
+
+
+def test_twin_scene_renders_two_colours_and_success_needs_the_named_twin():
+    task = make_task("put", ["green_spoon", "yellow_spoon"], "plate", split="challenge")
+    assert task.instruction == "put the green spoon on the plate" and task.challenge == "twin"
+    env = SteerEnv(task, image_size=64)
+    obs, _ = env.reset(seed=3)
+    seg = env.segmentation()
+    green, yellow = (obs["image"][seg == k].mean(0) for k in (0, 1))
+    assert yellow[0] > green[0] + 60  # yellow has red in it, green does not
+    p = env.data.xpos[env.model.body("plate").id].copy()
+    _settled(env, "yellow_spoon", p[:2], z_above_surface_of="plate")
+    env.step(np.r_[np.zeros(6), 1.0])
+    wrong = evaluate(task, env.world_state())
+    assert not wrong["success"] and not wrong["moved_correct"]
+    _settled(env, "yellow_spoon", [0.22, -0.14])
+    _settled(env, "green_spoon", p[:2], z_above_surface_of="plate")
+    env.step(np.r_[np.zeros(6), 1.0])
+    assert evaluate(task, env.world_state())["success"]
+    env.close()
+
+
+def test_bad_challenge_specs_raise():
+    with pytest.raises(ValueError, match="challenge task needs"):
+        make_task("put", ["carrot", "spoon"], "plate", split="challenge")
+    with pytest.raises(ValueError, match="challenge task needs"):  # one coloured spoon is no twin
+        make_task("put", ["green_spoon", "carrot"], "plate", split="challenge")
+    with pytest.raises(ValueError, match="belongs to the challenge split"):
+        make_task("put", ["carrot"], "plate", tint="green")
+    with pytest.raises(ValueError, match="belongs to the challenge split"):
+        make_task("put", ["green_spoon", "yellow_spoon"], "plate")
+    with pytest.raises(ValueError, match="challenge task needs"):  # the catalogue's blocks are no colour variants
+        make_task("put", ["green_block", "yellow_block"], "plate", split="challenge")
+    with pytest.raises(ValueError, match="tint must be"):
+        make_task("put", ["carrot"], "plate", split="challenge", tint="red")
+    with pytest.raises(ValueError, match="other than the tint"):
+        make_task("put", ["yellow_block", "carrot"], "plate", split="challenge", tint="green")
+    with pytest.raises(ValueError, match="split 'challenge'"):
+        sample_task("stack", np.random.default_rng(0), "challenge")

@@ -3,6 +3,7 @@
 from steerlab.control.factory import make_high_level, register
 from steerlab.control.loop import FixedCommand, HighLevel, Query, Rollout, run_hierarchical
 from steerlab.control.oracle import ORACLE_STYLES, Oracle, Phase
+from steerlab.control.console_logic import ConsoleSession, click_to_pixel, fill_next
 
 from steerlab.control.prompts import (
     HISTORY_LIMIT,
@@ -22,3 +23,13 @@ from steerlab.control.vlm import AskResult, VLMClient, VLMError, VLMResponseErro
 
 from steerlab.control.scene_parse import Scene, SceneObject, parse_scene, resolve_placeholders, resolve_point, scene_from_env
 from steerlab.control.planner import PLANNER_MODES, Decision, Goal, InContextPlanner
+
+
+def __getattr__(name: str):
+    """`SteeringConsole` is imported on first use: it pulls in ipywidgets and ipyevents."""
+    if name == "SteeringConsole":
+        from steerlab.control.console import SteeringConsole
+
+        return SteeringConsole
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+from steerlab.control.vlm_planner import VLMPlanner, VLMTurn

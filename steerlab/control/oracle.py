@@ -37,7 +37,7 @@ SKILL_ORDER = ("reach", "grasp", "lift", "move", "place", "release", "retreat")
 GRASP_TOL = 0.015  # m: tool this close (xy and z) to the grasp point counts as "at the object"
 OVER_TOL = 0.025  # m: held object this close (xy) to its destination counts as "above it"
 PLACED_GAP = 0.015  # m: held object's bottom this close above the surface: time to release
-RETREAT_RISE = 0.04  # m above the released object's top after which the oracle falls silent
+RETREAT_RISE = 0.02  # m: tool this far above the released object's top: the oracle falls silent
 MIN_PROGRESS = 0.01  # m of path the policy must cover between queries, else it is "stalled"
 CLOSED = 0.5  # gripper state below this is closed
 

@@ -4,8 +4,8 @@ A plan step is a `Step`: a *phase* (reach, grasp, move, place, drop) of moving
 one object to a `Dest`. `candidates` writes that step as a typed command in every style
 the phase allows (subtask, point, motion, combination), from what the `Scene` shows:
 points come from the offline pointing step (`resolve_point`), motion directions from the
-image displacement between the gripper and where it should go, turned into the robot's
-frame with the camera's view of the base axes (`ViewAxes`). Commands are built as typed
+camera's known view of the table (`ViewAxes`): where the gripper is (its pixel and the
+height the robot reports) and where it should go. Commands are built as typed
 values and rendered, so every one parses.
 
 Taught in notebook 06_in_context_steering.
@@ -24,8 +24,8 @@ from steerlab.control.scene_parse import Scene, SceneObject, resolve_point
 PHASES = ("reach", "grasp", "move", "place", "drop")
 STYLE_ORDER = ("subtask", "point", "motion", "combination")
 CONTAINERS = ("bowl", "pot")
-DEAD_ZONE = 0.012  # m on the table plane: smaller displacements need no motion
-NEAR = 22          # px: the gripper this close to a point is "at" it
+DEAD_ZONE = 0.02  # m on the table plane: smaller displacements need no motion
+NEAR = 0.035      # m: the gripper this close (sideways) to a point is over it
 BESIDE_GAP = 34    # px beyond a target's box where an object set down beside it goes
 
 
@@ -55,24 +55,37 @@ class Step:
 
 
 class ViewAxes:
-    """How the base frame's forward (+x) and left (+y) axes look in the image, from the camera model.
+    """The camera's known view of the table: a pixel and a height give a place in the robot's frame.
 
-    ``to_robot(d)``: an image displacement (px) -> (forward, left) metres on the table plane.
+    Objects are taken to lie on the table (`TABLE_Z`); the gripper at the height the
+    robot's state reports (`GRIPPER_Z` if unknown).
     """
 
-    def __init__(self, env, centre=(0.31, 0.02, 0.02)):
-        c = np.asarray(centre, dtype=np.float64)
-        uv = env.project(np.stack([c, c + [0.05, 0, 0], c + [0, 0.05, 0]]))
-        self.matrix = np.stack([uv[1] - uv[0], uv[2] - uv[0]], axis=1) / 0.05  # px per metre, columns fwd, left
-        self._inverse = np.linalg.inv(self.matrix)
+    def __init__(self, env):
+        self._unproject = env.unproject
 
-    def to_robot(self, d) -> np.ndarray:
-        return self._inverse @ np.asarray(d, dtype=np.float64)
+    def ground(self, pixel, z: float) -> np.ndarray:
+        """The base-frame (x, y) in metres seen at ``pixel`` on the horizontal plane at height ``z``."""
+        uv = np.asarray(pixel, dtype=np.float64).reshape(1, 2) + 0.5
+        return self._unproject(uv, z=z)[0, :2]
+
+    def offset(self, scene: Scene, goal) -> np.ndarray:
+        """(forward, left, up) metres from the gripper to the table point seen at pixel ``goal``."""
+        z = scene.height if scene.height is not None else GRIPPER_Z
+        return np.append(self.ground(goal, TABLE_Z) - self.ground(scene.gripper, z), TABLE_Z - z)
+
+    def distance(self, scene: Scene, goal, horizontal: bool = False) -> float:
+        """Metres from the gripper to the table point at pixel ``goal`` (``horizontal``: ignoring height)."""
+        d = self.offset(scene, goal)
+        return float(np.linalg.norm(d[:2] if horizontal else d))
 
 
-def directions(start, goal, axes: ViewAxes) -> tuple[str, ...]:
-    """Motion words from pixel ``start`` toward pixel ``goal`` ("forward", "left", ...), dead zone applied."""
-    fwd, left = axes.to_robot(np.subtract(goal, start))
+GRIPPER_Z, TABLE_Z = 0.10, 0.02  # m: default gripper height, height of things on the table
+
+
+def directions(scene: Scene, goal, axes: ViewAxes) -> tuple[str, ...]:
+    """Motion words ("forward", "left", ...) that take the gripper toward the table point at pixel ``goal``."""
+    fwd, left, _ = axes.offset(scene, goal)
     out = []
     if abs(fwd) > DEAD_ZONE:
         out.append("forward" if fwd > 0 else "backward")
@@ -105,7 +118,7 @@ def candidates(step: Step, scene: Scene, axes: ViewAxes, subtask_form: int = 0) 
     if step.phase in ("reach", "grasp"):
         verb = "reach for" if step.phase == "reach" else "grasp"
         p = resolve_point(f"the {step.obj}", scene)
-        dirs = directions(grip, p, axes)
+        dirs = directions(scene, p, axes) if scene.gripper else ()
         out["subtask"] = Subtask(step.phase, obj=step.obj, form=_form(step.phase, subtask_form))
         out["point"] = Point(verb, step.obj, p)
         out["motion"] = Motion(dirs or ("down",), gripper=None if step.phase == "reach" else "close")
@@ -113,8 +126,7 @@ def candidates(step: Step, scene: Scene, axes: ViewAxes, subtask_form: int = 0) 
     elif step.phase in ("move", "place"):
         d = step.dest
         p = dest_point(d, scene)
-        held = obj.point if obj is not None else grip
-        dirs = directions(held, p, axes)
+        dirs = directions(scene, p, axes) if scene.gripper else ()
         out["subtask"] = _dest_subtask(step, subtask_form)
         if step.phase == "move":
             out["point"] = Point("move next to" if d.beside else "move above", d.phrase(), p)
@@ -152,10 +164,6 @@ def _dest_subtask(step: Step, k: int) -> Subtask:
     return Subtask(step.phase, obj=step.obj, target=d.phrase(), form=forms[k % len(forms)])
 
 
-def near(scene: Scene, point, what: SceneObject | None = None) -> bool:
-    """Whether the gripper is at ``point`` (within `NEAR` px) or over ``what``'s box."""
-    if scene.gripper is None:
-        return False
-    if what is not None and what.contains(scene.gripper):
-        return True
-    return float(np.hypot(*np.subtract(scene.gripper, point))) <= NEAR
+def near(scene: Scene, point, axes: ViewAxes, reach: float = NEAR) -> bool:
+    """Whether the gripper is over the table point at pixel ``point``, within ``reach`` metres sideways."""
+    return scene.gripper is not None and axes.distance(scene, point, horizontal=True) <= reach

@@ -33,7 +33,8 @@ from steerlab.control.scene_parse import HOLD_OPENING, Scene, scene_from_env
 from steerlab.sim.catalog import get_spec
 
 PLANNER_MODES = ("full", "saycan", "no-reasoning")
-PROGRESS_PX = 8  # px closer that count as progress within a step
+PROGRESS_CM = 1.5  # cm closer that count as progress within a step
+PLACE_REACH = 0.045  # m: a held object this close (sideways) to its place is over it
 _RANK = {"drop": -1, "reach": 0, "grasp": 1, "move": 2, "place": 3}
 _ONLY = re.compile(r"^(?:make|leave) (?:only )?the (?P<obj>.+?) (?:the only object )?on the (?P<dest>.+)$")
 _SORT = re.compile(r"^sort the food and the toys into the (?P<a>.+) and the (?P<b>.+)$")
@@ -63,7 +64,7 @@ class Decision:
     satisfied: frozenset[int]
     goal: int | None                 # index of the goal worked on (None: all done / task not understood)
     phase: str
-    metric: float                    # px still to go within the step
+    metric: float                    # cm still to go within the step
     judgement: str                   # "progress" | "no progress" | "undone" | "" (first query, or not judged)
     why: str                         # what the judgement is based on
     style: str
@@ -203,19 +204,19 @@ class InContextPlanner:
         return dest.contains(obj.point, margin=3 if is_graspable(goal.dest.label) else -2)
 
     def _step(self, goal: Goal, scene: Scene) -> tuple[Step, float]:
-        """The phase the goal is in, and the pixels still to go within it."""
+        """The phase the goal is in, and the centimetres still to go within it."""
         obj = scene.find(goal.obj)
         held = scene.by_index(scene.holding) if scene.holding is not None else None
-        grip = scene.gripper or obj.point
         if held is not None and held.label != goal.obj:
             return Step("drop", held.label), 0.0
+        if scene.gripper is None:  # the gripper is out of view: start from the top
+            return Step("reach", goal.obj, goal.dest), 0.0
         if held is not None:
             p = dest_point(goal.dest, scene)
-            dest = None if goal.dest.beside else scene.find(goal.dest.label, goal.dest.side)
-            phase = "place" if near(scene, p, dest) else "move"
-            return Step(phase, goal.obj, goal.dest), float(np.hypot(*np.subtract(held.point, p)))
-        phase = "grasp" if near(scene, obj.point, obj) else "reach"
-        return Step(phase, goal.obj, goal.dest), float(np.hypot(*np.subtract(grip, obj.point)))
+            phase = "place" if near(scene, p, self._axes, PLACE_REACH) else "move"
+            return Step(phase, goal.obj, goal.dest), 100 * self._axes.distance(scene, p, horizontal=True)
+        phase = "grasp" if near(scene, obj.point, self._axes) else "reach"
+        return Step(phase, goal.obj, goal.dest), 100 * self._axes.distance(scene, obj.point)
 
     # ---------------------------------------------------------------- history
     def _judge(self, scene, goals, sat, gi, step, metric) -> tuple[str, str]:
@@ -235,9 +236,9 @@ class InContextPlanner:
             return "progress", f"{goals[max(sat - prev.satisfied)].text()} now"
         if prev.goal == gi and _RANK[step.phase] > _RANK.get(prev.phase, -2):
             return "progress", f"the {step.obj} moved on from {prev.phase} to {step.phase}"
-        if prev.goal == gi and prev.phase == step.phase and metric < prev.metric - PROGRESS_PX:
-            return "progress", f"{prev.metric - metric:.0f} px closer than before"
-        return "no progress", f"the {step.phase} step did not get visibly closer ({metric:.0f} px to go)"
+        if prev.goal == gi and prev.phase == step.phase and metric < prev.metric - PROGRESS_CM:
+            return "progress", f"the gripper got {prev.metric - metric:.0f} cm closer"
+        return "no progress", f"the {step.phase} step did not get visibly closer ({metric:.0f} cm to go)"
 
     def _learn(self, judgement: str) -> None:
         """Credit or blame the previous command's style (and remember where it failed)."""

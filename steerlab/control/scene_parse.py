@@ -5,8 +5,8 @@ segmentation image stands in for that (as SAM 2 masks stand in for it in the pap
 labelling, DESIGN.md). `parse_scene` turns an ``(H, W)`` map of body indices plus the
 bodies' visible names into a `Scene`: per visible object a point on the object and a
 box, in the 0..255 pixel frame of every command. The gripper's pixel (the stand-in for a
-gripper detector: the tool point projected into the camera) and its finger opening
-complete the picture. No 3-D object pose is read anywhere. `resolve_point` and
+gripper detector: the tool point projected into the camera), its finger opening and its
+height (the robot's own state) complete the picture. No object pose is read anywhere. `resolve_point` and
 `resolve_placeholders` are the offline pointing step: ``<the carrot on the left>`` ->
 ``[x, y]``.
 
@@ -59,6 +59,7 @@ class Scene:
     gripper: tuple[int, int] | None
     opening: float | None            # 0 closed .. 1 open
     holding: int | None              # index of the object held, if any
+    height: float | None = None      # the gripper's height above the table (m), from the robot's own state
 
     def find(self, label: str, side: str | None = None) -> SceneObject | None:
         """The visible object named ``label``; with twins, ``side`` ("left"/"right") picks by image column."""
@@ -83,12 +84,13 @@ class Scene:
         return "; ".join(lines)
 
 
-def parse_scene(segmentation, labels, gripper=None, opening=None, min_pixels: int = 2) -> Scene:
+def parse_scene(segmentation, labels, gripper=None, opening=None, height=None, min_pixels: int = 2) -> Scene:
     """A `Scene` from a segmentation image.
 
     segmentation: (H, W) int, body index per pixel (-1 = background or robot).
     labels: visible name of each body index ("plate" for both twins of a spatial task).
-    gripper: the gripper's [x, y] in 0..255 or None; opening: finger opening 0..1 or None.
+    gripper: the gripper's [x, y] in 0..255 or None; opening: finger opening 0..1 or None;
+    height: the gripper's height (m) from the robot's state, or None.
     Bodies with fewer than ``min_pixels`` pixels are not visible.
     """
     seg = np.asarray(segmentation)
@@ -118,21 +120,23 @@ def parse_scene(segmentation, labels, gripper=None, opening=None, min_pixels: in
         small = [o for o in objects if o.distance(gripper) <= HOLD_REACH]
         if small:  # the smallest nearby object: a held block, not the plate under it
             holding = min(small, key=lambda o: (o.area, o.distance(gripper))).index
-    return Scene(tuple(objects), gripper, None if opening is None else float(opening), holding)
+    return Scene(tuple(objects), gripper, None if opening is None else float(opening), holding,
+                 None if height is None else float(height))
 
 
 def scene_from_env(env, obs: dict | None = None) -> Scene:
     """The `Scene` of a `steerlab.sim.SteerEnv` now: its segmentation render, visible names, gripper.
 
     Names are the catalogue labels (twins share one: "plate"); the gripper pixel is the
-    tool point projected into the camera; the opening is ``obs["state"][6]``.
+    tool point projected into the camera; opening and height are ``obs["state"][6]`` and
+    ``[2]``: the robot's own state, never an object's pose.
     """
     labels = [inst.spec.label for inst in env.instances]
     tool = np.asarray(env.tool_pose()[0], dtype=np.float64)[None]
     uv = env.project(tool)[0]
     gripper = None if not np.isfinite(uv).all() else (int(np.clip(uv[0], 0, FRAME - 1)), int(np.clip(uv[1], 0, FRAME - 1)))
     state = obs["state"] if obs is not None else env.state()
-    return parse_scene(env.segmentation(), labels, gripper, float(np.clip(state[6], 0.0, 1.0)))
+    return parse_scene(env.segmentation(), labels, gripper, float(np.clip(state[6], 0.0, 1.0)), float(state[2]))
 
 
 def resolve_point(description: str, scene: Scene) -> tuple[int, int]:

@@ -38,12 +38,11 @@ def _threads(n: int):
 
 
 def _stand_in_policy(seed: int) -> Policy:
-    """A default-sized untrained policy with a pool-sized vocabulary (speed does not depend on weights)."""
+    """An untrained default-size policy with a pool-sized vocabulary and length (speed does not depend on weights)."""
     torch.manual_seed(seed)
-    words = [f"word{i}" for i in range(400)]
-    tok = CommandTokenizer.from_texts([BENCH_COMMAND, " ".join(words[:40])])
+    tok = CommandTokenizer.from_texts([BENCH_COMMAND, *(f"word{i}" for i in range(100))], max_len=48)
     actions = np.random.default_rng(seed).uniform(-0.05, 0.05, size=(256, 7))
-    model = SteerablePolicyNet(ModelConfig(vocab_size=tok.vocab_size + len(words), max_len=tok.max_len))
+    model = SteerablePolicyNet(ModelConfig(vocab_size=tok.vocab_size, max_len=tok.max_len))
     return Policy(model, tok, ActionTokenizer.fit(actions), parse=lambda text: text)
 
 

@@ -1,0 +1,26 @@
+"""The learned embodied reasoner: (image, task) -> ``RATIONALE: … COMMAND: …``, its ablation and the Table-I experiment.
+
+Importing this package registers the high level ``"reasoner:<checkpoint>"`` with
+`steerlab.control.make_high_level`.
+
+Taught in notebook 05_embodied_reasoner.
+"""
+
+from steerlab.control import register as _register
+
+from .checkpoint import load_reasoner_checkpoint, save_reasoner
+from .data import ReasonerDataset, ReasonerFrames, collect_reasoner_frames
+from .decode import CommandTrie, Decoded, command_templates, generate
+from .high_level import STAT_KEYS, Reasoner, ReasonerHighLevel, build_reasoner_high_level
+from .model import ReasonerNet, ReasonerNetConfig
+from .text import ReasonerOutputError, ReasonerVocab, detokenize, format_output, split_output
+from .training import ReasonerConfig, token_loss, train_reasoner
+
+_register("reasoner", build_reasoner_high_level)
+
+__all__ = [
+    "CommandTrie", "Decoded", "Reasoner", "ReasonerConfig", "ReasonerDataset", "ReasonerFrames", "ReasonerHighLevel",
+    "ReasonerNet", "ReasonerNetConfig", "ReasonerOutputError", "ReasonerVocab", "STAT_KEYS",
+    "build_reasoner_high_level", "collect_reasoner_frames", "command_templates", "detokenize", "format_output",
+    "generate", "load_reasoner_checkpoint", "save_reasoner", "split_output", "token_loss", "train_reasoner",
+]

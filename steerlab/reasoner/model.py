@@ -37,7 +37,8 @@ class ReasonerNetConfig:
     task_len: task tokens kept. image_size: square input side in pixels.
     dim, heads: model width and attention heads. task_layers, layers: task-encoder and
     decoder depth. channels, strides: CNN widths (the first a stride-2 5x5 stem) and the
-    strides of the 3x3 blocks after it. dropout: in every block.
+    strides of the 3x3 blocks after it. dropout: on each block's residual branches
+    (not inside attention, which would force PyTorch's slow reference kernel on CPU).
     """
 
     vocab_size: int
@@ -109,11 +110,10 @@ class DecoderBlock(nn.Module):
                     raise ValueError("DecoderBlock: a warm cache takes one new token at a time")
                 k, v, causal = torch.cat([cache["k"], k], 2), torch.cat([cache["v"], v], 2), False
             cache["k"], cache["v"] = k, v
-        p = self.drop.p if self.training else 0.0
-        h = F.scaled_dot_product_attention(q, k, v, dropout_p=p, is_causal=causal and x.shape[1] > 1)
+        h = F.scaled_dot_product_attention(q, k, v, is_causal=causal and x.shape[1] > 1)
         x = x + self.drop(self.self_out(h.transpose(1, 2).flatten(2)))
         q = _heads(self.q(self.norm2(x)), self.heads)
-        h = F.scaled_dot_product_attention(q, *memory_kv, attn_mask=memory_mask, dropout_p=p)
+        h = F.scaled_dot_product_attention(q, *memory_kv, attn_mask=memory_mask)
         x = x + self.drop(self.cross_out(h.transpose(1, 2).flatten(2)))
         return x + self.drop(self.mlp(self.norm3(x)))
 

@@ -4,6 +4,7 @@ from steerlab.sim.bench import bench_env
 from steerlab.sim.camera import FRAME, Camera, to_pixels
 from steerlab.sim.catalog import (
     ALL_SPECS,
+    COLOURS,
     HELD_OUT_NAMES,
     HELD_OUT_OBJECTS,
     TARGET_NAMES,
@@ -11,12 +12,16 @@ from steerlab.sim.catalog import (
     TRAIN_OBJECT_NAMES,
     TRAIN_OBJECTS,
     ObjectSpec,
+    colour_of,
     get_spec,
+    recolour,
+    variant_base,
 )
 from steerlab.sim.env import SteerEnv, check_action
 from steerlab.sim.kinematics import ArmKinematics, euler_to_mat, mat_to_euler, tool_mat, tool_rpy
 from steerlab.sim.scene import Instance, Layout, build_model
 from steerlab.sim.tasks import (
+    CHALLENGES,
     FAMILIES,
     FOOD,
     HORIZON,
@@ -36,11 +41,11 @@ from steerlab.sim.tasks import (
 __all__ = [
     "bench_env",
     "FRAME", "Camera", "to_pixels",
-    "ALL_SPECS", "HELD_OUT_NAMES", "HELD_OUT_OBJECTS", "TARGET_NAMES", "TARGETS", "TRAIN_OBJECT_NAMES",
-    "TRAIN_OBJECTS", "ObjectSpec", "get_spec",
+    "ALL_SPECS", "COLOURS", "HELD_OUT_NAMES", "HELD_OUT_OBJECTS", "TARGET_NAMES", "TARGETS", "TRAIN_OBJECT_NAMES",
+    "TRAIN_OBJECTS", "ObjectSpec", "colour_of", "get_spec", "recolour", "variant_base",
     "SteerEnv", "check_action",
     "ArmKinematics", "euler_to_mat", "mat_to_euler", "tool_mat", "tool_rpy",
     "Instance", "Layout", "build_model",
-    "FAMILIES", "FOOD", "HORIZON", "SPLIT_FAMILIES", "SPLITS", "TOYS", "TaskSpec", "WorldState", "evaluate",
+    "CHALLENGES", "FAMILIES", "FOOD", "HORIZON", "SPLIT_FAMILIES", "SPLITS", "TOYS", "TaskSpec", "WorldState", "evaluate",
     "make_task", "sample_layout", "sample_task", "scene_instances", "target_instance",
 ]

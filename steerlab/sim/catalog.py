@@ -6,15 +6,21 @@ bounding box; the long axis is local x and the grip closes across local y, so a
 gripper yaw equal to the object's yaw (mod pi) grasps it. Graspable objects are
 34–50 mm across the grip (the WidowX fingers open 30–74 mm). Targets carry a
 ``footprint`` (disc radius or box half-extents) and a ``surface`` height (where things
-rest, relative to the body origin) used by the success predicates.
+rest, relative to the body origin) used by the success predicates. A *colour variant*
+("green_spoon") is a graspable entry painted one of `COLOURS`, for the challenge split.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 Rgba = tuple[float, float, float, float]
+
+#: colour words a scene may paint objects with: only those that already name training
+#: objects ("green block", "yellow block"), so no instruction needs a word training lacks
+COLOURS: dict[str, Rgba] = {"green": (0.1, 0.75, 0.2, 1.0), "yellow": (1.0, 0.88, 0.0, 1.0)}
+ACCENT_SHADE = 0.6  # an accent part (leaves, a spoon's bowl) is the colour darkened by this factor
 
 
 @dataclass(frozen=True)
@@ -239,8 +245,8 @@ TRAIN_OBJECTS: tuple[ObjectSpec, ...] = (
     ObjectSpec("eggplant", "object", "rod", (0.021, 0.026, 0.012), (0.38, 0.1, 0.5, 1), 0.050, category="food", accent=_GREEN_LEAF),
     ObjectSpec("corn", "object", "rod", (0.019, 0.030, 0.016), (0.96, 0.74, 0.12, 1), 0.045, category="food", accent=(0.6, 0.8, 0.4, 1)),
     ObjectSpec("banana", "object", "banana", (0.017, 0.016, 0.35), (0.98, 0.95, 0.45, 1), 0.040, category="food"),
-    ObjectSpec("green_block", "object", "block", (0.018, 0.018, 0.018), (0.1, 0.75, 0.2, 1), 0.040, category="toy"),
-    ObjectSpec("yellow_block", "object", "block", (0.020, 0.020, 0.020), (1.0, 0.88, 0.0, 1), 0.050, category="toy"),
+    ObjectSpec("green_block", "object", "block", (0.018, 0.018, 0.018), COLOURS["green"], 0.040, category="toy"),
+    ObjectSpec("yellow_block", "object", "block", (0.020, 0.020, 0.020), COLOURS["yellow"], 0.050, category="toy"),
 )
 
 TARGETS: tuple[ObjectSpec, ...] = (
@@ -265,9 +271,41 @@ TARGET_NAMES: tuple[str, ...] = tuple(s.name for s in TARGETS)
 HELD_OUT_NAMES: tuple[str, ...] = tuple(s.name for s in HELD_OUT_OBJECTS)
 
 
+def colour_of(name: str) -> str | None:
+    """The colour word a name starts with ("green_block" -> "green"), or None."""
+    head = name.split("_", 1)[0]
+    return head if head in COLOURS and "_" in name else None
+
+
+def recolour(spec: ObjectSpec, colour: str, name: str | None = None) -> ObjectSpec:
+    """``spec`` painted ``colour`` (its accent a darker shade), same shape; renamed if ``name``."""
+    if colour not in COLOURS:
+        raise ValueError(f"recolour: unknown colour {colour!r}; valid: {', '.join(COLOURS)}")
+    rgba = COLOURS[colour]
+    accent = None if spec.accent is None else (*(ACCENT_SHADE * c for c in rgba[:3]), 1.0)
+    return replace(spec, name=name or spec.name, rgba=rgba, accent=accent)
+
+
+def variant_base(name: str) -> str | None:
+    """The entry a colour variant paints ("green_spoon" -> "spoon"): a graspable entry whose
+    name holds no colour. None for every other name, catalogue entries included."""
+    if not isinstance(name, str) or name in _BY_NAME or colour_of(name) is None:
+        return None
+    base = _BY_NAME.get(name.split("_", 1)[1])
+    return base.name if base is not None and base.role == "object" and colour_of(base.name) is None else None
+
+
 def get_spec(name: str) -> ObjectSpec:
-    """The catalogue entry called ``name``; a `ValueError` lists the valid names otherwise."""
+    """The catalogue entry called ``name``, or the colour variant ``<colour>_<object>`` (see
+    `variant_base`); a `ValueError` lists the valid names otherwise."""
     try:
         return _BY_NAME[name]
     except (KeyError, TypeError):
-        raise ValueError(f"unknown object or target {name!r}; valid names: {', '.join(sorted(_BY_NAME))}") from None
+        pass
+    base = variant_base(name)
+    if base is not None:
+        return recolour(_BY_NAME[base], colour_of(name), name=name)
+    raise ValueError(
+        f"unknown object or target {name!r}; valid names: {', '.join(sorted(_BY_NAME))}, or "
+        f"<colour>_<object> with a colour in {', '.join(COLOURS)} for an object whose name holds no colour"
+    )

@@ -5,7 +5,10 @@ Families: ``put`` X in/on Y, ``move_near`` X to the left/right of Y, ``reach`` f
 plate) and ``sort`` (food into the first container, toys into the second). Splits:
 ``in_distribution``; ``motion`` (the target on a pedestal, higher than any training
 surface); ``spatial`` (two identical targets, the instruction names the left or right
-one); ``semantic`` (a held-out object). Success is read at the final step.
+one); ``semantic`` (a held-out object); ``challenge`` (familiar tasks among look-alikes:
+either every graspable object painted one colour, the instruction naming the object by
+its name, or two copies of one object in different colours, the instruction naming the
+colour: "put the green spoon on the plate"). Success is read at the final step.
 """
 
 from __future__ import annotations
@@ -15,7 +18,17 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from steerlab.sim.catalog import TARGET_NAMES, HELD_OUT_NAMES, TRAIN_OBJECT_NAMES, ObjectSpec, get_spec
+from steerlab.sim.catalog import (
+    COLOURS,
+    HELD_OUT_NAMES,
+    TARGET_NAMES,
+    TRAIN_OBJECT_NAMES,
+    ObjectSpec,
+    colour_of,
+    get_spec,
+    recolour,
+    variant_base,
+)
 from steerlab.sim.scene import (
     PEDESTAL_HALF,
     PEDESTAL_HEIGHT,
@@ -29,13 +42,15 @@ from steerlab.sim.scene import (
 )
 
 FAMILIES = ("put", "move_near", "reach", "stack", "only_on_plate", "sort")
-SPLITS = ("in_distribution", "motion", "spatial", "semantic")
+SPLITS = ("in_distribution", "motion", "spatial", "semantic", "challenge")
 SPLIT_FAMILIES = {
     "in_distribution": FAMILIES,
     "motion": ("put",),
     "spatial": ("put",),
     "semantic": ("put", "move_near", "reach"),
+    "challenge": ("put", "move_near"),
 }
+CHALLENGES = ("same_colour", "twin")  # the two kinds of challenge-split scene
 HORIZON = {"put": 60, "move_near": 60, "reach": 30, "stack": 60, "only_on_plate": 160, "sort": 160}
 SIDES = ("left", "right")  # left = +y in the base frame (also left in the camera image)
 FOOD = ("carrot", "corn", "eggplant", "mushroom", "banana")
@@ -54,7 +69,8 @@ class TaskSpec:
     """What to do. ``objects`` are the graspable objects in the scene, the ones the task
     names first (then distractors); ``target``/``second_target`` are catalogue names.
     ``side``: move_near's side of the target, or (spatial split) which of the two
-    identical targets is meant. ``raised``: the target stands on a pedestal."""
+    identical targets is meant. ``raised``: the target stands on a pedestal. ``tint``: a
+    colour of `COLOURS` every graspable object is painted (challenge split only)."""
 
     family: str
     objects: tuple[str, ...]
@@ -64,6 +80,7 @@ class TaskSpec:
     split: str = "in_distribution"
     side: str | None = None
     raised: bool = False
+    tint: str | None = None
 
     def __post_init__(self):
         if self.family not in FAMILIES:
@@ -83,6 +100,19 @@ class TaskSpec:
             raise ValueError(f"TaskSpec: side must be one of {SIDES} or None, got {self.side!r}")
         if self.instruction != self.instruction.lower():
             raise ValueError(f"TaskSpec: instruction must be lowercase, got {self.instruction!r}")
+        if self.split != "challenge" and (self.tint is not None or any(map(variant_base, self.objects))):
+            raise ValueError(f"TaskSpec: a tint or a colour variant ({self.objects}) belongs to the challenge split, not {self.split!r}")
+        if self.tint is not None:
+            if self.tint not in COLOURS:
+                raise ValueError(f"TaskSpec: tint must be one of {tuple(COLOURS)} or None, got {self.tint!r}")
+            clash = [n for n in self.objects if colour_of(n) not in (None, self.tint)]
+            if clash:
+                raise ValueError(f"TaskSpec: objects {clash} are named for a colour other than the tint {self.tint!r}")
+        if self.split == "challenge" and self.challenge is None:
+            raise ValueError(
+                "TaskSpec: a challenge task needs a tint or two colour variants of one object "
+                f"(e.g. green_spoon and yellow_spoon), got objects {self.objects} and no tint"
+            )
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -99,10 +129,20 @@ class TaskSpec:
     def horizon(self) -> int:
         return HORIZON[self.family]
 
+    @property
+    def challenge(self) -> str | None:
+        """"same_colour" (a tint), "twin" (the named object is a colour variant with a copy in
+        another colour) or None."""
+        if self.tint is not None:
+            return "same_colour"
+        base = variant_base(self.objects[0])
+        return "twin" if base is not None and any(variant_base(n) == base for n in self.objects[1:]) else None
+
 
 def scene_instances(task: TaskSpec) -> list[Instance]:
-    """The bodies a task's scene holds: its objects, then its targets (spatial: two)."""
-    out = [Instance(n, get_spec(n)) for n in task.objects]
+    """The bodies a task's scene holds: its objects (painted the tint, if any), then its
+    targets (spatial: two)."""
+    out = [Instance(n, get_spec(n) if task.tint is None else recolour(get_spec(n), task.tint)) for n in task.objects]
     names = set(task.objects)
     if task.split == "spatial":
         out += [Instance(f"{task.target}_{s}", get_spec(task.target)) for s in SIDES]
@@ -129,7 +169,7 @@ def _label(name: str) -> str:
     return name.replace("_", " ")
 
 
-def make_task(family: str, objects, target=None, second_target=None, split="in_distribution", side=None) -> TaskSpec:
+def make_task(family: str, objects, target=None, second_target=None, split="in_distribution", side=None, tint=None) -> TaskSpec:
     """Build a TaskSpec with its instruction text from the family's template."""
     objects = tuple(objects)
     o, t = _label(objects[0]), _label(target) if target else None
@@ -148,7 +188,8 @@ def make_task(family: str, objects, target=None, second_target=None, split="in_d
         text = f"sort the food and the toys into the {t} and the {_label(second_target)}"
     else:
         raise ValueError(f"unknown family {family!r}; valid: {', '.join(FAMILIES)}")
-    return TaskSpec(family, objects, target, second_target, text, split, side if family == "move_near" or split == "spatial" else None, split == "motion")
+    side = side if family == "move_near" or split == "spatial" else None
+    return TaskSpec(family, objects, target, second_target, text, split, side, split == "motion", tint)
 
 
 def sample_task(family: str, rng: np.random.Generator, split: str = "in_distribution") -> tuple[TaskSpec, Layout]:
@@ -162,6 +203,8 @@ def sample_task(family: str, rng: np.random.Generator, split: str = "in_distribu
     def pick(pool, k):
         return [str(x) for x in rng.choice(pool, size=k, replace=False)]
 
+    if split == "challenge":
+        return _sample_challenge(family, rng)
     main = pick(list(HELD_OUT_NAMES), 1)[0] if split == "semantic" else pick(train, 1)[0]
     others = [n for n in train if n != main]
     side = str(rng.choice(SIDES))
@@ -183,6 +226,24 @@ def sample_task(family: str, rng: np.random.Generator, split: str = "in_distribu
         n_food, n_toy = [(1, 1), (2, 1), (1, 2)][int(rng.integers(0, 3))]
         first, second = pick(["bowl", "pot"], 2)
         task = make_task(family, [*pick(list(FOOD), n_food), *pick(list(TOYS), n_toy)], first, second)
+    return task, sample_layout(task, rng)
+
+
+def _sample_challenge(family: str, rng: np.random.Generator) -> tuple[TaskSpec, Layout]:
+    """A put / move_near task among look-alikes: a same-colour scene or a coloured twin."""
+    kind = str(rng.choice(CHALLENGES))
+    target, side = str(rng.choice(TARGET_NAMES)), str(rng.choice(SIDES))
+    if kind == "same_colour":
+        tint = str(rng.choice(list(COLOURS)))
+        pool = [n for n in TRAIN_OBJECT_NAMES if colour_of(n) in (None, tint)]
+        objects = [str(x) for x in rng.choice(pool, size=3, replace=False)]
+    else:
+        tint = None
+        base = str(rng.choice([n for n in TRAIN_OBJECT_NAMES if colour_of(n) is None]))
+        colours = [str(c) for c in rng.choice(list(COLOURS), size=2, replace=False)]
+        rest = [n for n in TRAIN_OBJECT_NAMES if n != base]
+        objects = [f"{c}_{base}" for c in colours] + [str(x) for x in rng.choice(rest, size=int(rng.integers(0, 2)), replace=False)]
+    task = make_task(family, objects, target, split="challenge", side=side, tint=tint)
     return task, sample_layout(task, rng)
 
 

@@ -1,0 +1,66 @@
+"""The VLM planner: a high level that asks a real VLM for each command, with the paper's prompt and history.
+
+Each query builds the chat messages with `build_prompt` (the task, the steering styles,
+up to `HISTORY_LIMIT` past (image, command) pairs and the current image), sends them
+with `VLMClient.ask_command` (``<description>`` placeholders are resolved by pointing
+queries, the answer must parse as a steering command, a bad answer is asked again once,
+then the last valid command is kept), and returns the command. Network trouble never
+stops an episode: `VLMClient` counts it and falls back. Re-queried every 20 steps by the
+in-context suite. The answer text of each query is kept in ``trace`` for the notebook.
+
+Taught in notebook 06_in_context_steering.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from steerlab.commands import parse
+from steerlab.control.prompts import HISTORY_LIMIT, MODES, HistoryItem, build_prompt
+from steerlab.control.vlm import AskResult, VLMClient
+
+
+@dataclass
+class VLMTurn:
+    """One query: the command used and how the VLM produced it."""
+
+    query: int
+    command: str
+    result: AskResult
+
+
+class VLMPlanner:
+    """A `HighLevel` backed by ``client``; ``mode`` is a prompt mode (`MODES`: full, no_reasoning, saycan)."""
+
+    def __init__(self, client: VLMClient, mode: str = "full", history_limit: int = HISTORY_LIMIT):
+        if mode not in MODES:
+            raise ValueError(f"VLMPlanner: unknown mode {mode!r}; modes: {', '.join(MODES)}")
+        if not isinstance(history_limit, int) or not 0 <= history_limit <= HISTORY_LIMIT:
+            raise ValueError(f"VLMPlanner: history_limit must be an int in 0..{HISTORY_LIMIT}, got {history_limit!r}")
+        self.client = client
+        self.mode = mode
+        self.history_limit = history_limit
+        self.trace: list[VLMTurn] = []
+
+    @classmethod
+    def from_env(cls, mode: str = "full", seed: int = 0) -> "VLMPlanner":
+        """A planner whose client reads ``STEERLAB_VLM_BASE_URL``, ``STEERLAB_VLM_MODEL`` and the key from the environment."""
+        return cls(VLMClient(seed=seed), mode=mode)
+
+    def reset(self, env) -> None:
+        self.task = env.task.instruction
+        self._history: list[HistoryItem] = []
+        self._last_valid = self.task
+        self.trace = []
+
+    def command(self, obs: dict, history: list) -> str:
+        image = np.ascontiguousarray(obs["image"])
+        recent = self._history[-self.history_limit:] if self.history_limit else []
+        messages = build_prompt(self.task, recent, self.mode, image)
+        result = self.client.ask_command(messages, validate=parse, fallback=self._last_valid, image=image)
+        self._last_valid = result.command
+        self._history.append(HistoryItem(image, result.command))
+        self.trace.append(VLMTurn(len(self.trace), result.command, result))
+        return result.command

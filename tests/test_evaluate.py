@@ -1,0 +1,138 @@
+"""Evaluation: suites, statistics, the JSONL runner (append, resume, workers), the oracle experiment's JSON."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+
+import steerlab.evaluate as ev
+from steerlab.evaluate import (EpisodeSpec, bar_data, make_suite, mean_sem, oracle_experiment, read_results,
+                               run_suite, summarize)
+from steerlab.policy import ActionTokenizer, CommandTokenizer, ModelConfig, SteerablePolicyNet, save_checkpoint
+
+
+@pytest.fixture(scope="module")
+def ckpt(tmp_path_factory):
+    """An untrained tiny policy: the mechanics under test do not need a good one."""
+    torch.manual_seed(0)
+    long = "move left and down from [1, 2] along [1, 2], [3, 4], [5, 6], [7, 8], [9, 10] toward the carrot at [1, 2]"
+    tok = CommandTokenizer.from_texts(["reach for the carrot", "put the carrot on the plate", long + " " + long])
+    model = SteerablePolicyNet(ModelConfig(vocab_size=tok.vocab_size, max_len=tok.max_len, image_size=32))
+    actions = np.random.default_rng(0).uniform(-0.05, 0.05, size=(64, 7))
+    actions[:, 6] = np.random.default_rng(1).integers(0, 2, 64)
+    return save_checkpoint(tmp_path_factory.mktemp("ckpt") / "p.pt", model, tok, ActionTokenizer.fit(actions),
+                           {"steps": 1}, {"train": []}, {})
+
+
+REACH = dict(splits=["in_distribution"], families=["reach"])  # 30-step episodes: quick
+
+
+def test_make_suite_counts_seeds_and_refuses_bad_input():
+    specs = make_suite()
+    assert len(specs) == 24 * (3 + 1 + 1 + 1)
+    assert {s.seed for s in specs if s.split == "spatial"} == set(range(10_000, 10_024))
+    assert make_suite("semantic", 2) == [EpisodeSpec("put", "semantic", 10_000), EpisodeSpec("put", "semantic", 10_001)]
+    with pytest.raises(ValueError, match="unknown split 'moon'"):
+        make_suite(["moon"])
+    with pytest.raises(ValueError, match="family 'stack' is not defined on split 'spatial'"):
+        make_suite(["spatial"], families=["stack"])
+    with pytest.raises(ValueError, match="episodes_per_task"):
+        make_suite(episodes_per_task=0)
+
+
+def test_mean_sem_and_summarize():
+    m, s = mean_sem([1, 0, 1, 0])
+    assert m == 0.5 and math.isclose(s, np.std([1, 0, 1, 0], ddof=1) / 2)
+    assert mean_sem([1]) == (1.0, 0.0) and all(math.isnan(v) for v in mean_sem([]))
+    rows = [dict(family="put", split="spatial", seed=i, success=i % 2 == 0, partial=True, styles={"motion": 2})
+            for i in range(4)]
+    out = summarize(rows)
+    assert out["splits"]["spatial"]["success"] == mean_sem([1, 0, 1, 0])
+    assert out["splits"]["spatial"]["partial"] == (1.0, 0.0)
+    assert out["splits"]["spatial"]["families"]["put"]["episodes"] == 4
+    assert out["styles"] == {"motion": 8} and out["episodes"] == 4
+
+
+def test_run_suite_appends_rows_and_resumes_after_an_interruption(ckpt, tmp_path, monkeypatch):
+    specs = make_suite(episodes_per_task=3, **REACH)
+    controller = {"policy": str(ckpt), "high_level": "oracle:point"}
+    results = tmp_path / "r.jsonl"
+    real, calls = ev.run_episode, []
+
+    def dies_on_the_second(spec, ctrl):
+        calls.append(spec.seed)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(spec, ctrl)
+
+    monkeypatch.setattr(ev, "run_episode", dies_on_the_second)
+    with pytest.raises(KeyboardInterrupt):
+        run_suite(specs, controller, results, workers=1, progress=False)
+    assert [r["seed"] for r in read_results(results)] == [10_000]  # the finished episode was kept
+    with open(results, "a") as f:
+        f.write('{"torn": ')  # a crash mid-append
+    monkeypatch.setattr(ev, "run_episode", real)
+    summary = run_suite(specs, controller, results, workers=1, progress=False)
+    rows = read_results(results)
+    assert sorted(r["seed"] for r in rows) == [10_000, 10_001, 10_002]  # only the missing ones ran
+    assert summary["episodes"] == 3 and summary["splits"]["in_distribution"]["seeds"] == [10_000, 10_001, 10_002]
+    row = rows[0]
+    assert set(row) >= {"family", "split", "seed", "controller", "instruction", "success", "partial", "steps",
+                        "refused", "timeline", "styles", "seconds"}
+    assert json.loads(row["controller"])["checkpoint"] == summary["controller"]["checkpoint"]
+    assert set(row["styles"]) == {"point"} and row["timeline"][0]["step"] == 0
+    assert summary["code_version"]
+
+
+def test_spawned_workers_give_the_same_rows_as_one_process(ckpt, tmp_path):
+    specs = make_suite(episodes_per_task=2, **REACH)
+    controller = {"policy": str(ckpt), "high_level": "oracle:any"}
+    one = run_suite(specs, controller, tmp_path / "a.jsonl", workers=1, progress=False)
+    two = run_suite(specs, controller, tmp_path / "b.jsonl", workers=2, progress=False)
+    strip = lambda rows: sorted((r["seed"], r["success"], json.dumps(r["timeline"])) for r in rows)  # noqa: E731
+    assert strip(read_results(tmp_path / "a.jsonl")) == strip(read_results(tmp_path / "b.jsonl"))
+    assert one["splits"] == two["splits"]
+
+
+def test_run_suite_refuses_a_missing_checkpoint_and_a_bad_backend(ckpt, tmp_path):
+    with pytest.raises(FileNotFoundError, match="nope.pt"):
+        run_suite(make_suite(episodes_per_task=1, **REACH), {"policy": "nope.pt"}, tmp_path / "r.jsonl")
+    with pytest.raises(ValueError, match="backend"):
+        run_suite(make_suite(episodes_per_task=1, **REACH), {"policy": str(ckpt)}, tmp_path / "r.jsonl", backend="mpi")
+
+
+def test_oracle_experiment_writes_its_json(ckpt, tmp_path, monkeypatch):
+    monkeypatch.setitem(ev.SUITE_FAMILIES, "in_distribution", ("reach",))
+    out = oracle_experiment(ckpt, splits=["in_distribution"], episodes_per_task=1, workers=1, results_dir=tmp_path,
+                            methods=["task", "all styles"], progress=False)
+    doc = ev.load_results(tmp_path / "oracle.json")
+    assert doc == json.loads(json.dumps(out))
+    assert set(doc["methods"]) == {"task", "all styles"}
+    assert doc["methods"]["all styles"]["high_level"] == "oracle:any"
+    assert doc["checkpoints"]["policy"]["sha256_12"] == ev.file_digest(ckpt)
+    assert doc["suite"]["episodes_per_task"] == 1 and doc["code_version"] and doc["run"]["seconds"] > 0
+    bars = bar_data(doc)
+    assert set(bars["task"]) == {"in_distribution"} and len(bars["task"]["in_distribution"]) == 2
+    assert len(ev.plot_experiment(doc).axes[0].patches) == 2  # one bar per method
+    with pytest.raises(ValueError, match="unknown methods"):
+        oracle_experiment(ckpt, methods=["telepathy"], results_dir=tmp_path)
+
+
+def test_load_results_names_the_problem(tmp_path):
+    with pytest.raises(FileNotFoundError, match="missing.json"):
+        ev.load_results(tmp_path / "missing.json")
+    (tmp_path / "bad.json").write_text("{}")
+    with pytest.raises(ValueError, match="'methods'"):
+        ev.load_results(tmp_path / "bad.json")
+
+
+@pytest.mark.slow
+def test_ray_backend_on_a_local_instance(ckpt, tmp_path):
+    pytest.importorskip("ray", reason="Ray is optional: pip install 'steerlab[ray]'")
+    specs = make_suite(episodes_per_task=2, **REACH)
+    controller = {"policy": str(ckpt), "high_level": "oracle:subtask"}
+    out = run_suite(specs, controller, tmp_path / "ray.jsonl", workers=2, backend="ray", progress=False)
+    local = run_suite(specs, controller, tmp_path / "local.jsonl", workers=1, progress=False)
+    assert out["episodes"] == 2 and out["splits"] == local["splits"]
