@@ -83,6 +83,12 @@ def test_clicking_the_image_fills_the_command_and_run_steps(lab):
         try:
             page = browser.new_page(viewport={"width": 1280, "height": 900})
             page.goto(f"{lab}/lab/tree/console.ipynb", timeout=90_000)
+            accept = page.locator(".jp-Dialog .jp-mod-accept")  # "Select Kernel", shown on a fresh profile
+            try:
+                accept.wait_for(timeout=15_000)
+                accept.click()
+            except sync_api.TimeoutError:
+                pass
             page.wait_for_selector(".jp-Notebook-ExecutionIndicator[data-status='idle']", timeout=90_000)
             page.locator(".lm-MenuBar-itemLabel", has_text="Run").first.click()
             page.locator(".lm-Menu-itemLabel", has_text="Run All Cells").first.click()
@@ -95,13 +101,14 @@ def test_clicking_the_image_fills_the_command_and_run_steps(lab):
             command = page.locator(".steerlab-command input")
             page.wait_for_function("el => el.value.includes('[')", arg=command.element_handle(), timeout=30_000)
             assert command.input_value() == "go to the carrot at [64, 192]"
-            page.locator("button", has_text="send").click()
+            button = lambda name: page.get_by_role("button", name=name, exact=True)  # noqa: E731
+            button("send").click()
             status = page.locator(".steerlab-status")
             page.wait_for_function("el => el.textContent.includes('[64, 192]')", arg=status.element_handle(),
                                    timeout=30_000)
-            page.locator("button", has_text="run").first.click()  # the Play timer drives bursts in the kernel
+            button("run").click()  # the Play timer drives bursts in the kernel
             page.wait_for_function("el => /step ([3-9]|[1-9][0-9])\\//.test(el.textContent)",
                                    arg=status.element_handle(), timeout=60_000)
-            page.locator("button", has_text="pause").click()
+            button("pause").click()
         finally:
             browser.close()

@@ -61,7 +61,8 @@ def test_episode_with_pointing_garbage_errors_and_history(server):
         "grasp the carrot at [64, 160]", "grasp the carrot at [64, 160]", "grasp the carrot at [64, 160]",
         "move left and close the gripper"]
     assert all(q.valid for q in rollout.queries) and rollout.refused == 0 and rollout.steps == 80
-    assert policy.seen[0] == policy.seen[59] == "grasp the carrot at [64, 160]" and policy.seen[60] == "move left and close the gripper"
+    assert policy.seen[0] == policy.seen[59] == "grasp the carrot at [64, 160]"
+    assert policy.seen[60] == "move left and close the gripper"
     assert [t.result.fallback_used for t in planner.trace] == [False, True, True, False]
     stats = planner.client.stats
     assert stats.fallbacks == 2 and stats.bad_answers == 2 and stats.http_errors == 2 and stats.bad_bodies == 1

@@ -19,7 +19,7 @@ import numpy as np
 
 from steerlab.commands import Combination, Motion, Point, Subtask, render
 from steerlab.commands.templates import PLACE_IN_FIRST, PLACE_SIDE_FIRST, SUBTASK_FORMS
-from steerlab.control.scene_parse import Scene, SceneObject, resolve_point
+from steerlab.control.scene_parse import Scene, resolve_point
 
 PHASES = ("reach", "grasp", "move", "place", "drop")
 STYLE_ORDER = ("subtask", "point", "motion", "combination")
@@ -107,6 +107,7 @@ def dest_point(dest: Dest, scene: Scene) -> tuple[int, int]:
 def candidates(step: Step, scene: Scene, axes: ViewAxes, subtask_form: int = 0) -> dict[str, str]:
     """``{style: command text}`` for ``step`` in every style its phase allows (`STYLE_ORDER` order).
 
+    Motions and combinations need the gripper's place: they are left out while it is out of view.
     ``subtask_form`` picks the subtask's wording (cycled over its forms): a new wording is
     all a subtask-only planner can change. Raises ValueError if the object is not visible.
     """
@@ -140,6 +141,8 @@ def candidates(step: Step, scene: Scene, axes: ViewAxes, subtask_form: int = 0) 
     else:  # drop: let go of the wrong object
         out["subtask"] = Subtask("release", obj=step.obj, form=_form("release", subtask_form))
         out["motion"] = Motion(("up",), gripper="open")
+    if scene.gripper is None:  # directions need to know where the gripper is
+        out = {k: v for k, v in out.items() if k not in ("motion", "combination")}
     return {style: render(out[style]) for style in STYLE_ORDER if style in out}
 
 

@@ -21,10 +21,9 @@ Taught in notebook 06_in_context_steering.
 
 from __future__ import annotations
 
+import dataclasses
 import re
 from dataclasses import dataclass, field
-
-import numpy as np
 
 from steerlab.commands import Subtask, render
 from steerlab.control.factory import register
@@ -39,7 +38,8 @@ _RANK = {"drop": -1, "reach": 0, "grasp": 1, "move": 2, "place": 3}
 _ONLY = re.compile(r"^(?:make|leave) (?:only )?the (?P<obj>.+?) (?:the only object )?on the (?P<dest>.+)$")
 _SORT = re.compile(r"^sort the food and the toys into the (?P<a>.+) and the (?P<b>.+)$")
 _STACK_ALL = re.compile(r"^stack the blocks on the (?P<dest>.+)$")
-_PUT = re.compile(r"^(?:put|place|move|stack) the (?P<obj>.+?) (?:on|in|into|onto|to) the (?:(?P<side>left|right) )?(?P<dest>.+)$")
+_PUT = re.compile(r"^(?:put|place|move|stack) the (?P<obj>.+?) (?:on|in|into|onto|to) the "
+                  r"(?:(?P<side>left|right) )?(?P<dest>.+)$")
 
 
 @dataclass(frozen=True)
@@ -103,7 +103,7 @@ class InContextPlanner:
         self.task = env.task.instruction
         self._axes = ViewAxes(env)
         self._plan: list[Goal] | None = None
-        self._seen: dict[str, object] = {}
+        self._seen: dict[int, object] = {}  # body index -> where it was last seen
         self._failed: dict[tuple, list[str]] = {}
         self._score = {s: 0 for s in STYLE_ORDER}
         self.trace = []
@@ -123,7 +123,8 @@ class InContextPlanner:
         if scene.find(goals[gi].obj) is None:  # never seen: the name alone is all there is
             return self._decide(scene, goals, sat, None, "task", 0.0, {"task": self.task}, "task", "", "")
         step, metric = self._step(goals[gi], scene)
-        judgement, why = ("", "") if self.mode == "no-reasoning" or not self.trace else self._judge(scene, goals, sat, gi, step, metric)
+        judged = self.mode != "no-reasoning" and self.trace
+        judgement, why = self._judge(scene, goals, sat, gi, step, metric) if judged else ("", "")
         self._learn(judgement)
         key = (goals[gi], step.phase)
         form = len(self._failed.get(key, [])) if self.mode == "saycan" else 0
@@ -139,10 +140,10 @@ class InContextPlanner:
 
         An object held at the last query and hidden now, with the fingers still stopped, is still held.
         """
-        visible = {o.label for o in scene.objects}
+        visible = {o.index for o in scene.objects}
         for o in scene.objects:
-            self._seen[o.label] = o
-        hidden = tuple(o for label, o in self._seen.items() if label not in visible)
+            self._seen[o.index] = o
+        hidden = tuple(o for index, o in sorted(self._seen.items()) if index not in visible)
         if not hidden:
             return scene
         holding = scene.holding
@@ -150,7 +151,7 @@ class InContextPlanner:
         if holding is None and prev is not None and prev.holding is not None and scene.opening is not None \
                 and HOLD_OPENING[0] < scene.opening < HOLD_OPENING[1] and any(o.index == prev.holding for o in hidden):
             holding = prev.holding
-        return Scene(scene.objects + hidden, scene.gripper, scene.opening, holding)
+        return dataclasses.replace(scene, objects=scene.objects + hidden, holding=holding)
 
     def _goals(self, scene: Scene) -> list[Goal] | None:
         """The task's goals, read from its text and (first query) the scene; None if the text is not understood."""
@@ -209,8 +210,8 @@ class InContextPlanner:
         held = scene.by_index(scene.holding) if scene.holding is not None else None
         if held is not None and held.label != goal.obj:
             return Step("drop", held.label), 0.0
-        if scene.gripper is None:  # the gripper is out of view: start from the top
-            return Step("reach", goal.obj, goal.dest), 0.0
+        if scene.gripper is None:  # out of view: nothing to measure
+            return Step("reach", goal.obj, goal.dest), float("inf")
         if held is not None:
             p = dest_point(goal.dest, scene)
             phase = "place" if near(scene, p, self._axes, PLACE_REACH) else "move"
@@ -222,22 +223,28 @@ class InContextPlanner:
     def _judge(self, scene, goals, sat, gi, step, metric) -> tuple[str, str]:
         """Compare with the previous query: progress, no progress, or undone (and why)."""
         prev = self.trace[-1]
-        lost = [goals[i] for i in prev.satisfied if i < len(goals) and i not in sat]
+        done_before = {prev.goals[i] for i in prev.satisfied}
+        done_now = {goals[i] for i in sat}
+        lost = [g for g in goals if g in done_before and g not in done_now]
         if lost:
             return "undone", f"{lost[0].text()} is no longer true"
+        same = prev.goal is not None and prev.goals[prev.goal] == goals[gi]
         held_before = prev.scene.by_index(prev.scene.holding) if prev.scene.holding is not None else None
         held_now = scene.by_index(scene.holding) if scene.holding is not None else None
-        if held_before is not None and prev.goal is not None and held_before.label == goals[prev.goal].obj \
-                and held_now is None and prev.goal not in sat:
+        if same and held_before is not None and held_before.label == goals[gi].obj and held_now is None:
             return "undone", f"the {held_before.label} slipped out of the gripper"
         if step.phase == "drop" and (held_before is None or held_before.label != held_now.label):
             return "undone", f"the gripper picked up the {held_now.label} instead of the {goals[gi].obj}"
-        if len(sat) > len(prev.satisfied):
-            return "progress", f"{goals[max(sat - prev.satisfied)].text()} now"
-        if prev.goal == gi and _RANK[step.phase] > _RANK.get(prev.phase, -2):
+        gained = [g for g in goals if g in done_now and g not in done_before]
+        if gained:
+            return "progress", f"{gained[0].text()} now"
+        if same and _RANK[step.phase] > _RANK[prev.phase]:
             return "progress", f"the {step.obj} moved on from {prev.phase} to {step.phase}"
-        if prev.goal == gi and prev.phase == step.phase and metric < prev.metric - PROGRESS_CM:
-            return "progress", f"the gripper got {prev.metric - metric:.0f} cm closer"
+        if scene.gripper is None:
+            return "no progress", "the gripper is out of view"
+        if same and prev.phase == step.phase and metric < prev.metric - PROGRESS_CM:
+            gain = "it is back in view" if prev.metric == float("inf") else f"it got {prev.metric - metric:.0f} cm closer"
+            return "progress", f"the gripper {gain}"
         return "no progress", f"the {step.phase} step did not get visibly closer ({metric:.0f} cm to go)"
 
     def _learn(self, judgement: str) -> None:
@@ -286,11 +293,14 @@ class InContextPlanner:
         if self.mode == "no-reasoning":
             return f"COMMAND: {d.command}"
         prev = self.trace[-1] if self.trace else None
-        history = "no commands yet." if prev is None else f"'{prev.command}' ({prev.style}): {d.judgement or 'not judged'}, {d.why or 'nothing to compare'}."
+        history = "no commands yet." if prev is None else \
+            f"'{prev.command}' ({prev.style}): {d.judgement or 'not judged'}, {d.why or 'nothing to compare'}."
         if d.goal is None:
             nxt = "the task is done: move away." if d.goals else "I cannot split this task into steps: give the task itself."
         else:
-            nxt = f"{d.phase} the {d.goals[d.goal].obj}, for {d.goals[d.goal].text()} (goal {d.goal + 1} of {len(d.goals)})."
+            verb = {"reach": "reach for", "place": "put down", "drop": "let go of"}.get(d.phase, d.phase)
+            what = d.goals[d.goal].obj if d.phase != "drop" else "wrong object"
+            nxt = f"{verb} the {what}, for {d.goals[d.goal].text()} (goal {d.goal + 1} of {len(d.goals)})."
         cands = " | ".join(f"{s}: {c}" for s, c in d.candidates.items())
         failed = self._failed.get((d.goals[d.goal], d.phase), []) if d.goal is not None else []
         if prev is not None and d.judgement == "progress" and d.style == prev.style:
@@ -310,13 +320,14 @@ class InContextPlanner:
 def _build(arg: str, seed: int):
     """``incontext:offline|saycan|no-reasoning`` (offline planners) or ``incontext:vlm[-saycan|-no-reasoning]``."""
     offline = {"": "full", "offline": "full", "full": "full", "saycan": "saycan", "no-reasoning": "no-reasoning"}
+    vlm = {"vlm": "full", "vlm-saycan": "saycan", "vlm-no-reasoning": "no_reasoning"}
     if arg in offline:
         return InContextPlanner(offline[arg], seed=seed)
-    if arg in ("vlm", "vlm-saycan", "vlm-no-reasoning"):
+    if arg in vlm:
         from steerlab.control.vlm_planner import VLMPlanner
 
-        return VLMPlanner.from_env(mode={"vlm": "full", "vlm-saycan": "saycan", "vlm-no-reasoning": "no_reasoning"}[arg], seed=seed)
-    raise ValueError(f"unknown in-context planner {arg!r}; known: offline, saycan, no-reasoning, vlm, vlm-saycan, vlm-no-reasoning")
+        return VLMPlanner.from_env(mode=vlm[arg], seed=seed)
+    raise ValueError(f"unknown in-context planner {arg!r}; known: {', '.join([*list(offline)[1:], *vlm])}")
 
 
 register("incontext", _build)

@@ -134,7 +134,8 @@ def scene_from_env(env, obs: dict | None = None) -> Scene:
     labels = [inst.spec.label for inst in env.instances]
     tool = np.asarray(env.tool_pose()[0], dtype=np.float64)[None]
     uv = env.project(tool)[0]
-    gripper = None if not np.isfinite(uv).all() else (int(np.clip(uv[0], 0, FRAME - 1)), int(np.clip(uv[1], 0, FRAME - 1)))
+    seen = np.isfinite(uv).all() and (0 <= uv).all() and (uv < FRAME).all()
+    gripper = (int(uv[0]), int(uv[1])) if seen else None  # out of the picture: not seen
     state = obs["state"] if obs is not None else env.state()
     return parse_scene(env.segmentation(), labels, gripper, float(np.clip(state[6], 0.0, 1.0)), float(state[2]))
 

@@ -44,7 +44,8 @@ class ModelConfig:
     text_dim, text_layers, text_heads: command transformer width, depth, heads.
     channels: CNN widths; the first is a stride-2 5x5 stem, then 3x3 blocks whose
         ``strides`` give their strides.
-    keypoints: spatial-softmax maps. hidden: head MLP width. dropout: in text and head.
+    keypoints: spatial-softmax maps. hidden: head MLP width. dropout: in the head (the
+        command transformer has none: its random masks cost ~6 % of a CPU training step).
     max_points: command points drawn into the point channels (extra ones are ignored).
     point_sigma: Gaussian radius of a drawn point in normalised image units ([-1, 1] wide).
     use_state: feed the normalised 7-D state to the head.
@@ -158,7 +159,7 @@ class CommandEncoder(nn.Module):
         self.role = nn.Embedding(2, d)
         self.pos = nn.Parameter(torch.randn(cfg.max_len, d) * 0.02)
         layer = nn.TransformerEncoderLayer(
-            d, cfg.text_heads, 2 * d, cfg.dropout, activation="gelu", batch_first=True, norm_first=True
+            d, cfg.text_heads, 2 * d, 0.0, activation="gelu", batch_first=True, norm_first=True
         )
         self.encoder = nn.TransformerEncoder(layer, cfg.text_layers, enable_nested_tensor=False)
         self.norm = nn.LayerNorm(d)

@@ -13,13 +13,26 @@ from .data import ReasonerDataset, ReasonerFrames, collect_reasoner_frames
 from .decode import CommandTrie, Decoded, command_templates, generate
 from .high_level import STAT_KEYS, Reasoner, ReasonerHighLevel, build_reasoner_high_level
 from .model import ReasonerNet, ReasonerNetConfig
+from .show import answers_figure, command_marks
 from .text import ReasonerOutputError, ReasonerVocab, detokenize, format_output, split_output
 from .training import ReasonerConfig, token_loss, train_reasoner
 
 _register("reasoner", build_reasoner_high_level)
 
+_EXPERIMENT = ("CONTROLLER_LABELS", "PAPER_AGGREGATE", "available_splits", "controllers", "format_table", "reasoner_experiment")
+
+
+def __getattr__(name: str):
+    """The experiment's names load on first use, so ``python -m steerlab.reasoner.experiment`` runs cleanly."""
+    if name in _EXPERIMENT:
+        from . import experiment
+
+        return getattr(experiment, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 __all__ = [
-    "CommandTrie", "Decoded", "Reasoner", "ReasonerConfig", "ReasonerDataset", "ReasonerFrames", "ReasonerHighLevel",
+    "CONTROLLER_LABELS", "PAPER_AGGREGATE", "answers_figure", "available_splits", "command_marks", "controllers", "format_table",
+    "reasoner_experiment", "CommandTrie", "Decoded", "Reasoner", "ReasonerConfig", "ReasonerDataset", "ReasonerFrames", "ReasonerHighLevel",
     "ReasonerNet", "ReasonerNetConfig", "ReasonerOutputError", "ReasonerVocab", "STAT_KEYS",
     "build_reasoner_high_level", "collect_reasoner_frames", "command_templates", "detokenize", "format_output",
     "generate", "load_reasoner_checkpoint", "save_reasoner", "split_output", "token_loss", "train_reasoner",

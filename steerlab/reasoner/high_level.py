@@ -84,7 +84,7 @@ class ReasonerHighLevel:
         self._task, self.log = env.task.instruction, []
         self._generator.manual_seed(self.seed)
 
-    def _check(self, text: str) -> str | None:
+    def check(self, text: str) -> str | None:
         """The command of ``text`` if it has a COMMAND line the grammar accepts, else None (counted)."""
         try:
             _, command = split_output(text)
@@ -105,7 +105,7 @@ class ReasonerHighLevel:
         for k, generator in enumerate(tries):
             answer = self.reasoner.answer(image, self._task, generator, self.temperature, self.constrained)
             self.stats["forced"] += answer.forced
-            command = self._check(answer.text)
+            command = self.check(answer.text)
             if command is not None:
                 source = "greedy" if k == 0 else "sampled"
                 break
@@ -122,8 +122,14 @@ class ReasonerHighLevel:
         return row["command"]
 
 
+_LOADED: dict[str, Reasoner] = {}
+
+
 def build_reasoner_high_level(arg: str, seed: int) -> ReasonerHighLevel:
-    """Factory builder for ``"reasoner:<checkpoint path>"``."""
+    """Factory builder for ``"reasoner:<checkpoint path>"``; one loaded `Reasoner` per process and path."""
     if not arg:
         raise ValueError("high level 'reasoner' needs a checkpoint: 'reasoner:<path to reasoner .pt>'")
-    return ReasonerHighLevel.load(Path(arg), seed=seed)
+    key = str(Path(arg).resolve())
+    if key not in _LOADED:
+        _LOADED[key] = Reasoner.load(arg)
+    return ReasonerHighLevel(_LOADED[key], seed=seed)

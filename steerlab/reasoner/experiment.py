@@ -1,0 +1,176 @@
+"""The Table-I experiment: the steerable policy steered by the reasoner, against its ablation and task-only baselines.
+
+Four controllers on an ECoT-Lite-like suite, the families of each split chosen after
+paper Table I (`TABLE_FAMILIES`: pick-and-place everywhere, plus reaching for a held-out
+object; a split runs when the sim offers it):
+
+* ``reasoner``: steerable policy + embodied reasoner, re-queried every N = 5 steps;
+* ``no_reasoning``: steerable policy + the non-reasoning ablation, every 5 steps;
+* ``standard``: the task-only policy given the task instruction (the paper's OpenVLA);
+* ``steerable_task``: the steerable policy given the task instruction alone.
+
+Each controller's episodes go to ``results_dir/<name>.jsonl`` (resumable, see
+`steerlab.evaluate.run_suite`); the summary, the per-split table and the paper's
+aggregate numbers beside ours go to one JSON file. Run it as::
+
+    python -m steerlab.reasoner.experiment --steerable S.pt --baseline B.pt --reasoner R.pt \\
+        --noreason N.pt --episodes-per-task 24 --workers 2 --out data_samples/results/reasoner.json
+
+Taught in notebook 05_embodied_reasoner.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from collections import Counter
+from pathlib import Path
+
+from steerlab.data import write_json
+
+#: split -> task families, after paper Table I (its in-distribution challenge: look-alike objects)
+TABLE_FAMILIES = {"in_distribution": ("put",), "challenge": ("put",), "motion": ("put",), "spatial": ("put",),
+                  "semantic": ("put", "reach")}
+#: paper Table I aggregate success, % ± s.e. (OpenVLA-based; the task-only steerable run is ours alone)
+PAPER_AGGREGATE = {"reasoner": (84.6, 3.4), "no_reasoning": (66.7, 4.5), "standard": (50.5, 4.7), "steerable_task": None}
+CONTROLLER_LABELS = {"reasoner": "steerable + reasoner", "no_reasoning": "steerable + non-reasoning",
+          "standard": "standard (task-only policy)", "steerable_task": "steerable + task text"}
+QUERY_EVERY = 5
+
+
+def available_splits() -> tuple[list[str], list[str]]:
+    """``(splits we can run, Table-I splits missing)``: a split runs when the sim has it for its families."""
+    from steerlab.sim import SPLIT_FAMILIES
+
+    have = [s for s, fams in TABLE_FAMILIES.items() if set(fams) <= set(SPLIT_FAMILIES.get(s, ()))]
+    return have, [s for s in TABLE_FAMILIES if s not in have]
+
+
+def make_table_suite(splits: list[str], episodes_per_task: int, seed: int = 10_000) -> list:
+    """`steerlab.evaluate.EpisodeSpec` list: ``episodes_per_task`` seeds per (split, family) of `TABLE_FAMILIES`."""
+    from steerlab.evaluate import EpisodeSpec
+
+    return [EpisodeSpec(family, split, seed + i) for split in splits for family in TABLE_FAMILIES[split]
+            for i in range(episodes_per_task)]
+
+
+def controllers(steerable_ckpt, baseline_ckpt, reasoner_ckpt, noreason_ckpt) -> dict[str, dict]:
+    """The four JSON-able controllers of the experiment, by name."""
+    s, b = str(steerable_ckpt), str(baseline_ckpt)
+    return {
+        "reasoner": {"policy": s, "high_level": f"reasoner:{reasoner_ckpt}", "query_every": QUERY_EVERY},
+        "no_reasoning": {"policy": s, "high_level": f"reasoner:{noreason_ckpt}", "query_every": QUERY_EVERY},
+        "standard": {"policy": b, "high_level": "task"},
+        "steerable_task": {"policy": s, "high_level": "task"},
+    }
+
+
+def command_styles(rows: list[dict]) -> dict[str, int]:
+    """How often each command style was issued over the episodes' timelines (refused ones as ``refused``)."""
+    from steerlab.commands import parse, style_of
+
+    counts: Counter = Counter()
+    for row in rows:
+        for q in row.get("timeline", []):
+            if q["command"] is not None:
+                counts[style_of(parse(q["command"])) if q["valid"] else "refused"] += 1
+    return dict(sorted(counts.items()))
+
+
+def reasoner_experiment(steerable_ckpt, baseline_ckpt, reasoner_ckpt, noreason_ckpt, episodes_per_task: int = 24,
+                        workers: int = 2, results_dir: str | os.PathLike = "runs/reasoner",
+                        out: str | os.PathLike | None = None, seed: int = 10_000, splits: list[str] | None = None,
+                        progress: bool = True) -> dict:
+    """Run (or resume) all four controllers on the suite; returns and writes the result dict.
+
+    The result holds ``splits`` run, ``missing_splits``, ``episodes_per_task``, per
+    controller the `steerlab.evaluate.summarize` output plus ``styles`` (command styles
+    issued) and ``high_level_stats`` (reasoner fallbacks, when the rows carry them),
+    ``table`` (rows for `format_table`) and ``paper`` (Table I aggregates).
+    ``out`` defaults to ``results_dir/reasoner.json``; ``splits`` picks a subset of
+    `available_splits` (for quick runs). The reasoner high levels are built in the
+    worker processes by name (``"reasoner:<ckpt>"``), which needs ``steerlab.reasoner``
+    registered there: run this module with ``python -m``, or ``workers=1``.
+    """
+    from steerlab.evaluate import controller_key, read_results, run_suite
+
+    for name, path in (("steerable", steerable_ckpt), ("baseline", baseline_ckpt), ("reasoner", reasoner_ckpt),
+                       ("noreason", noreason_ckpt)):
+        if not Path(path).is_file():
+            raise FileNotFoundError(f"reasoner_experiment: {name} checkpoint {str(path)!r} does not exist")
+    if episodes_per_task < 1:
+        raise ValueError(f"reasoner_experiment: episodes_per_task must be >= 1, got {episodes_per_task}")
+    have, missing = available_splits()
+    unknown = sorted(set(splits or []) - set(have))
+    if unknown:
+        raise ValueError(f"reasoner_experiment: splits {unknown} are not available; available: {have}")
+    splits = [s for s in have if s in splits] if splits else have
+    specs = make_table_suite(splits, episodes_per_task, seed)
+    results_dir = Path(results_dir)
+    result = {"splits": splits, "missing_splits": missing, "episodes_per_task": episodes_per_task,
+              "query_every": QUERY_EVERY, "controllers": {}, "paper": PAPER_AGGREGATE}
+    for name, controller in controllers(steerable_ckpt, baseline_ckpt, reasoner_ckpt, noreason_ckpt).items():
+        path = results_dir / f"{name}.jsonl"
+        summary = run_suite(specs, controller, path, workers=workers, progress=progress)
+        rows = [r for r in read_results(path) if r["controller"] == controller_key(controller)]
+        summary["styles"] = command_styles(rows)
+        stats = Counter()
+        for r in rows:
+            stats.update(r.get("high_level_stats") or {})
+        summary["high_level_stats"] = dict(stats)
+        summary["results"] = str(path)
+        result["controllers"][name] = summary
+    result["table"] = table_rows(result)
+    write_json(out or results_dir / "reasoner.json", result)
+    return result
+
+
+def table_rows(result: dict) -> list[dict]:
+    """One row per split plus ``aggregate``: success % and s.e. % per controller, paper aggregates beside."""
+    rows = []
+    for split in [*result["splits"], "aggregate"]:
+        row = {"split": split}
+        for name, summary in result["controllers"].items():
+            mean, sem = summary["success"] if split == "aggregate" else summary["splits"][split]["success"]
+            row[name] = [round(100 * mean, 1), round(100 * sem, 1)]
+            if split == "aggregate":
+                row[f"paper_{name}"] = list(PAPER_AGGREGATE[name]) if PAPER_AGGREGATE.get(name) else None
+        rows.append(row)
+    return rows
+
+
+def format_table(result: dict) -> str:
+    """A Markdown table like paper Table I: success % ± s.e. per split, the paper's aggregates in brackets."""
+    names = list(result["controllers"])
+    lines = ["| split | " + " | ".join(CONTROLLER_LABELS[n] for n in names) + " |", "|---" * (len(names) + 1) + "|"]
+    for row in result["table"]:
+        cells = []
+        for n in names:
+            cell = f"{row[n][0]:.1f} ± {row[n][1]:.1f}"
+            paper = row.get(f"paper_{n}")
+            cells.append(cell + (f" (paper {paper[0]:.1f} ± {paper[1]:.1f})" if paper else ""))
+        lines.append(f"| {row['split']} | " + " | ".join(cells) + " |")
+    if result["missing_splits"]:
+        lines.append(f"\nnot run (the sim lacks the split or its families): {', '.join(result['missing_splits'])}")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    p = argparse.ArgumentParser(description="Paper Table I in miniature: reasoner vs ablation vs task-only policies.")
+    p.add_argument("--steerable", required=True, help="steerable policy checkpoint")
+    p.add_argument("--baseline", required=True, help="task-only (standard) policy checkpoint")
+    p.add_argument("--reasoner", required=True, help="reasoner checkpoint")
+    p.add_argument("--noreason", required=True, help="non-reasoning ablation checkpoint")
+    p.add_argument("--episodes-per-task", type=int, default=24)
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--results-dir", default="runs/reasoner")
+    p.add_argument("--out", help="summary JSON (default RESULTS_DIR/reasoner.json)")
+    args = p.parse_args(argv)
+    result = reasoner_experiment(args.steerable, args.baseline, args.reasoner, args.noreason, args.episodes_per_task,
+                                 args.workers, args.results_dir, args.out)
+    print(format_table(result))
+    return result
+
+
+if __name__ == "__main__":
+    main()
