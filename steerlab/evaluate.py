@@ -176,11 +176,8 @@ def pin_checkpoint(controller: dict) -> dict:
 
 def read_results(path: str | os.PathLike) -> list[dict]:
     """Rows of a results JSONL file; a torn last line (a crash mid-append) is ignored."""
-    path = Path(path)
-    if not path.exists():
-        return []
     rows = []
-    for line in path.read_text().splitlines():
+    for line in Path(path).read_text().splitlines() if Path(path).exists() else []:
         try:
             rows.append(json.loads(line))
         except json.JSONDecodeError:
@@ -188,10 +185,9 @@ def read_results(path: str | os.PathLike) -> list[dict]:
     return rows
 
 
-def _key(row_or_spec, controller_str: str) -> tuple:
-    if isinstance(row_or_spec, dict):
-        return row_or_spec["controller"], row_or_spec["family"], row_or_spec["split"], row_or_spec["seed"]
-    return controller_str, row_or_spec.family, row_or_spec.split, row_or_spec.seed
+def _key(row_or_spec, controller_str: str = "") -> tuple:
+    r = row_or_spec if isinstance(row_or_spec, dict) else {**asdict(row_or_spec), "controller": controller_str}
+    return r["controller"], r["family"], r["split"], r["seed"]
 
 
 def run_jobs(jobs: list[tuple[EpisodeSpec, dict]], results: str | os.PathLike, workers: int = 2,
@@ -211,7 +207,7 @@ def run_jobs(jobs: list[tuple[EpisodeSpec, dict]], results: str | os.PathLike, w
         raise ValueError(f"run_jobs: workers must be a positive int, got {workers!r}")
     results = Path(results)
     results.parent.mkdir(parents=True, exist_ok=True)
-    done = {_key(r, "") for r in read_results(results)}
+    done = {_key(r) for r in read_results(results)}
     todo = [(s, c) for s, c in jobs if _key(s, controller_key(c)) not in done]
     todo = list({_key(s, controller_key(c)): (s, c) for s, c in todo}.values())  # each episode once
     bar = tqdm(total=len(todo), desc="evaluating", unit="ep", disable=not progress)
@@ -238,10 +234,8 @@ def run_jobs(jobs: list[tuple[EpisodeSpec, dict]], results: str | os.PathLike, w
                 try:
                     for future in as_completed(futures):
                         keep(future.result())
-                except BaseException:
-                    for f in futures:
-                        f.cancel()
-                    raise
+                finally:  # interrupted: drop what has not started, keep what finished
+                    pool.shutdown(cancel_futures=True)
     bar.close()
     return len(todo)
 
@@ -282,13 +276,11 @@ def run_suite(specs: list[EpisodeSpec], controller: dict, results: str | os.Path
 
 def select(rows: list[dict], specs: list[EpisodeSpec], controller: dict) -> list[dict]:
     """The rows of ``controller`` for ``specs``, one per episode (the first if repeated)."""
-    key = controller_key(controller)
-    wanted = {_key(s, key) for s in specs}
+    wanted = {_key(s, controller_key(controller)) for s in specs}
     out: dict = {}
     for r in rows:
-        k = _key(r, key)
-        if k in wanted and k not in out:
-            out[k] = r
+        if _key(r) in wanted:
+            out.setdefault(_key(r), r)
     return list(out.values())
 
 
@@ -398,3 +390,21 @@ def plot_experiment(experiment: dict, metric: str = "success", title: str | None
     n = experiment.get("suite", {}).get("episodes_per_task", "?")
     title = title or f"oracle steering: {metric} ({n} episodes per task)"
     return bar_chart_with_errors(bar_data(experiment, metric), title=title, ax=ax, ylabel=f"{metric} rate")
+
+
+def oracle_trend(bars: dict) -> dict[str, bool]:
+    """The paper's reported trend, claim by claim, checked on `bar_data` of an oracle experiment."""
+    singles = [m for m in ("subtask", "motion", "trace/point", "combination") if m in bars]
+    splits = sorted(set.intersection(*(set(v) for v in bars.values()))) if bars else []
+    at = lambda method, split: bars[method][split][0]  # noqa: E731
+    out = {}
+    if "all styles" in bars:
+        out["all styles nearly saturate (>= 0.8 on every split)"] = all(at("all styles", s) >= 0.8 for s in splits)
+        out["all styles >= every single style, on every split"] = all(
+            at("all styles", s) >= at(m, s) for m in singles for s in splits)
+    if "task" in bars and singles:
+        out["every single style beats the task command alone"] = all(at(m, s) > at("task", s) for m in singles for s in splits)
+    for style, split in (("trace/point", "semantic"), ("motion", "spatial")):
+        if style in bars and split in splits:
+            out[f"{style} leads the single styles on {split}"] = at(style, split) >= max(at(m, split) for m in singles)
+    return out

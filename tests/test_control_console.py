@@ -1,5 +1,7 @@
 """The steering console without a browser: pixel mapping, placeholders, bad commands, the 2 s rule, widgets."""
 
+import asyncio
+
 import numpy as np
 import pytest
 
@@ -110,8 +112,9 @@ def test_widget_console_wires_clicks_buttons_and_status(session):
     console.text.value = "move [300, 2]"
     console.buttons["send"].click()
     assert "unclosed" in console.message.value or "outside" in console.message.value
-    console.timer.value += 1  # a timer tick runs one burst
-    assert console.session.steps == 11
+    console.burst, console.interval = 3, 0.0
+    asyncio.run(asyncio.wait_for(console.play(), timeout=60))  # "run" plays bursts until the episode ends
+    assert console.session.done and "episode over" in console.message.value
     console.buttons["reset"].click()
     assert console.session.steps == 0 and console.image.value[:4] == b"\x89PNG"
     console.close()

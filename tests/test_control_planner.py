@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from steerlab.commands import parse, style_of
-from steerlab.control import (InContextPlanner, make_high_level, parse_scene, resolve_placeholders, resolve_point,
-                              run_hierarchical, scene_from_env)
+from steerlab.control import (InContextPlanner, Scene, SceneObject, make_high_level, parse_scene, resolve_placeholders,
+                              resolve_point, run_hierarchical, scene_from_env)
 from steerlab.control.phrasebook import PHASES, Dest, Step, ViewAxes, candidates, directions
 from steerlab.expert import ScriptedExpert
 from steerlab.sim import SteerEnv, make_task, sample_layout
@@ -215,3 +215,40 @@ def test_planner_is_deterministic_and_built_by_name():
         make_high_level("incontext:gpt")
     with pytest.raises(ValueError, match="unknown mode"):
         InContextPlanner("greedy")
+
+
+def test_wrong_grasp_and_slip_are_judged_undone(monkeypatch):
+    """Scripted scenes (as the segmentation would show them): wrong object in hand, then the right one slips."""
+    from steerlab.control import planner as planner_module
+
+    env, _ = put_env()
+    try:
+        px = lambda p: tuple(int(v) for v in env.project(np.array([p]))[0])  # noqa: E731
+        carrot, corn, plate = px([0.30, 0.12, 0.02]), px([0.36, -0.05, 0.02]), px([0.25, -0.10, 0.01])
+
+        def box(p, r=6):
+            return (p[0] - r, p[1] - r, p[0] + r, p[1] + r)
+
+        def scene(grip, height, holding=None, carrot_at=carrot, corn_at=corn):
+            objs = (SceneObject(0, "carrot", carrot_at, box(carrot_at), 0.001),
+                    SceneObject(1, "corn", corn_at, box(corn_at), 0.001),
+                    SceneObject(2, "plate", plate, box(plate, 30), 0.02))
+            return Scene(objs, px(grip), 0.2 if holding is not None else 1.0, holding, height)
+
+        above_corn = [0.36, -0.05, 0.06]
+        script = iter([scene([0.30, 0.0, 0.15], 0.15),                                        # reach for the carrot
+                       scene(above_corn, 0.06, holding=1, corn_at=px(above_corn)),             # ... grasped the corn
+                       scene([0.30, 0.12, 0.08], 0.08, holding=0, carrot_at=px([0.30, 0.12, 0.08])),  # carrot in hand
+                       scene([0.28, 0.0, 0.10], 0.10)])                                        # ... and dropped
+        monkeypatch.setattr(planner_module, "scene_from_env", lambda env, obs: next(script))
+        planner = InContextPlanner("full")
+        planner.reset(env)
+        for _ in range(4):
+            parse(planner.command({}, []))
+    finally:
+        env.close()
+    phases = [(d.phase, d.judgement) for d in planner.trace]
+    assert phases == [("reach", ""), ("drop", "undone"), ("move", "progress"), ("reach", "undone")]
+    assert "picked up the corn instead of the carrot" in planner.trace[1].why
+    assert planner.trace[1].command in ("release the corn", "move up and open the gripper")
+    assert "slipped out" in planner.trace[3].why and planner.trace[3].style != planner.trace[2].style

@@ -136,3 +136,15 @@ def test_ray_backend_on_a_local_instance(ckpt, tmp_path):
     out = run_suite(specs, controller, tmp_path / "ray.jsonl", workers=2, backend="ray", progress=False)
     local = run_suite(specs, controller, tmp_path / "local.jsonl", workers=1, progress=False)
     assert out["episodes"] == 2 and out["splits"] == local["splits"]
+
+
+def test_oracle_trend_checks_each_claim():
+    bars = {"task": {"semantic": (0.1, 0), "spatial": (0.2, 0)},
+            "motion": {"semantic": (0.3, 0), "spatial": (0.7, 0)},
+            "trace/point": {"semantic": (0.6, 0), "spatial": (0.5, 0)},
+            "all styles": {"semantic": (0.9, 0), "spatial": (0.85, 0)}}
+    assert all(ev.oracle_trend(bars).values()) and len(ev.oracle_trend(bars)) == 5
+    bars["motion"]["spatial"] = (0.1, 0)
+    trend = ev.oracle_trend(bars)
+    assert not trend["motion leads the single styles on spatial"]
+    assert not trend["every single style beats the task command alone"]

@@ -2,16 +2,19 @@
 
 A thin ipywidgets + ipyevents front end on `ConsoleSession` (all logic lives there).
 The image is shown upscaled; ipyevents reports clicks in natural-image pixels, turned
-into the 0..255 command frame. Running is driven by an ``ipywidgets.Play`` timer: each
-tick the kernel runs a short burst of steps on its main thread (EGL contexts are
-thread-bound), so the kernel never blocks and a notebook run without a browser (nbval)
-simply never ticks. A meshcat 3-D view can sit beside the image.
+into the 0..255 command frame. "run" starts a coroutine on the kernel's own event loop
+that runs a short burst of steps, then sleeps: stepping and rendering stay on the
+kernel's main thread (EGL contexts are thread-bound) and the kernel keeps answering
+clicks and buttons between bursts. (An ``ipywidgets.Play`` timer looked simpler, but its
+ticks are throttled by the front end and reached the kernel in bunches.) A meshcat 3-D
+view can sit beside the image.
 
 Taught in notebook 04_steering_by_hand.
 """
 
 from __future__ import annotations
 
+import asyncio
 import io
 
 import ipywidgets as widgets
@@ -32,8 +35,9 @@ def png_bytes(image: np.ndarray, size: int) -> bytes:
 class SteeringConsole:
     """Steer ``policy`` in ``env`` by hand; ``console.widget`` is what a notebook displays.
 
-    size: side of the shown image (px). burst: control steps per timer tick; interval_ms:
-    time between ticks (200 ms = real time at 5 Hz). meshcat: add a live 3-D view.
+    size: side of the shown image (px). burst: control steps per burst while running;
+    interval_ms: pause after each burst (with ``burst=1``, 200 ms is about real time at
+    5 Hz). meshcat: add a live 3-D view.
     """
 
     def __init__(self, env, policy, seed: int = 0, layout=None, size: int = 384, min_gap: int = 10,
@@ -41,7 +45,8 @@ class SteeringConsole:
         if int(size) < 64:
             raise ValueError(f"SteeringConsole: size must be at least 64 px, got {size}")
         self.session = ConsoleSession(env, policy, seed=seed, layout=layout, min_gap=min_gap)
-        self.size, self.burst = int(size), int(burst)
+        self.size, self.burst, self.interval = int(size), int(burst), int(interval_ms) / 1000
+        self._runner: asyncio.Task | None = None
         self.image = widgets.Image(format="png", width=self.size, height=self.size)
         self.image.add_class("steerlab-camera")
         self.clicks = Event(source=self.image, watched_events=["click"])
@@ -57,9 +62,6 @@ class SteeringConsole:
         self.buttons["pause"].on_click(lambda _: self.pause())
         self.buttons["step 2 s"].on_click(lambda _: self.advance(self.session.min_gap))
         self.buttons["reset"].on_click(lambda _: self.reset())
-        self.timer = widgets.Play(value=0, min=0, max=10**9, step=1, interval=int(interval_ms), show_repeat=False,
-                                  layout=widgets.Layout(width="150px"))
-        self.timer.observe(lambda change: self.advance(self.burst), "value")
         self.status = widgets.Label()
         self.status.add_class("steerlab-status")
         self.message = widgets.Label()
@@ -77,7 +79,7 @@ class SteeringConsole:
             with view:
                 display(self.viewer.show(height=self.size))
             side = [view]
-        controls = widgets.HBox([*self.buttons.values(), self.timer])
+        controls = widgets.HBox(list(self.buttons.values()))
         self.widget = widgets.VBox([widgets.HBox([self.image, *side]), self.text, controls, self.status, self.message])
         self.refresh()
 
@@ -99,21 +101,34 @@ class SteeringConsole:
         return ok
 
     def advance(self, n: int) -> int:
-        """Run ``n`` control steps now (the timer calls this with ``burst``)."""
+        """Run ``n`` control steps now."""
         ran = self.session.step(n)
-        if self.session.done:
-            self.timer.playing = False
         self.refresh()
         return ran
 
-    def run(self) -> None:
-        self.timer.playing = True
+    @property
+    def running(self) -> bool:
+        return self._runner is not None and not self._runner.done()
+
+    def run(self) -> asyncio.Task:
+        """Step in bursts on the kernel's event loop until paused or the episode ends."""
+        if not self.running:
+            self._runner = asyncio.get_event_loop().create_task(self.play())
+        return self._runner
+
+    async def play(self) -> None:
+        """The running loop: a burst, then a pause in which the kernel handles clicks."""
+        while not self.session.done:
+            self.advance(self.burst)
+            await asyncio.sleep(self.interval)
 
     def pause(self) -> None:
-        self.timer.playing = False
+        if self.running:
+            self._runner.cancel()
+        self._runner = None
 
     def reset(self) -> None:
-        self.timer.playing = False
+        self.pause()
         self.session.reset()
         self.text.value = ""
         self.refresh()
@@ -128,8 +143,8 @@ class SteeringConsole:
         self.message.value = s.message
 
     def close(self) -> None:
-        """Stop the timer and the meshcat server."""
-        self.timer.playing = False
+        """Stop running and the meshcat server."""
+        self.pause()
         if self.viewer is not None:
             self.viewer.close()
             self.viewer = None

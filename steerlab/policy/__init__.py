@@ -1,9 +1,10 @@
-"""The tiny steerable policy: tokenizers, network, training frames, training, checkpoints, inference.
+"""The tiny steerable policy: tokenizers, network, training frames, training, checkpoints, inference, checks.
 
 Taught in notebook 03_training_a_steerable_policy.
 """
 
 from .checkpoint import CheckpointError, load_checkpoint, load_policy, save_checkpoint
+from .closed_loop import motion_agreement, point_reaching
 from .frames import Augment, FrameDataset, FrameTable, LabelsError, collect_frames, frame_pools, load_labels
 from .inference import Policy
 from .model import ModelConfig, SteerablePolicyNet, prepare_images
@@ -28,7 +29,9 @@ __all__ = [
     "load_checkpoint",
     "load_labels",
     "load_policy",
+    "motion_agreement",
     "normalize_command",
+    "point_reaching",
     "prepare_images",
     "save_checkpoint",
     "split_command",
