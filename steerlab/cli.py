@@ -46,12 +46,51 @@ def cmd_export_lerobot(args) -> dict:
     return {"out": str(out), "episodes": info["total_episodes"], "frames": info["total_frames"], "tasks": info["total_tasks"]}
 
 
+def cmd_train(args) -> dict:
+    import torch
+
+    from steerlab.policy.train import main as train_main
+
+    argv = ["--data", args.data, "--out", args.out, "--steps", str(args.steps), "--device", args.device, "--seed", str(args.seed)]
+    argv += ["--baseline"] if args.baseline else []
+    t0 = time.perf_counter()
+    path = train_main(argv)
+    history = torch.load(path, map_location="cpu", weights_only=True).get("history", {})
+    val = history.get("val") or [[None, None]]
+    return {"checkpoint": str(path), "baseline": args.baseline, "steps": args.steps, "val_loss": val[-1][1],
+            "minutes": round((time.perf_counter() - t0) / 60, 2)}
+
+
+def cmd_eval_policy(args) -> dict:
+    """Task success of a policy given the task command, and its steerability."""
+    from steerlab.evaluate import make_suite, run_suite
+    from steerlab.policy import load_policy
+    from steerlab.policy.closed_loop import motion_agreement, point_reaching
+
+    specs = make_suite(["in_distribution"], episodes_per_task=args.episodes, families=args.families)
+    out = {"checkpoint": args.policy}
+    suite = run_suite(specs, {"policy": args.policy, "high_level": "task"}, Path(args.results), workers=args.workers)
+    out["task_success"] = suite["success"]
+    if args.steerability:
+        policy = load_policy(args.policy)
+        seeds = range(10_000, 10_000 + args.steer_seeds)
+        motion = motion_agreement(policy, seeds)
+        point = point_reaching(policy, seeds)
+        out["motion_agreement"] = [motion["agreement"], motion["agreement_se"]]
+        out["point_reaching"] = [point["reached"], point["reached_se"]]
+    return out
+
+
 def cmd_bench(args) -> dict:
     if args.what == "env":
         from steerlab.sim import bench_env
 
         return bench_env(seconds=args.seconds)
-    raise SystemExit(f"steerlab bench: unknown target {args.what!r}")
+    from steerlab.policy import bench
+
+    if args.what == "infer":
+        return bench.bench_infer(checkpoint=args.checkpoint)
+    return bench.bench_train(data=args.data)
 
 
 def cmd_tour(args) -> dict:
@@ -110,9 +149,28 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("out")
     p.add_argument("--seed", type=int, default=0)
 
+    p = add("train", cmd_train, "train the steerable policy (or the task-only baseline)")
+    p.add_argument("--data", required=True, help="a labelled dataset folder")
+    p.add_argument("--out", required=True, help="checkpoint to write (.pt)")
+    p.add_argument("--baseline", action="store_true", help="train on the task instruction only")
+    p.add_argument("--steps", type=int, default=1500)
+    p.add_argument("--device", default="auto", help="cpu, cuda or auto")
+    p.add_argument("--seed", type=int, default=0)
+
+    p = add("eval-policy", cmd_eval_policy, "closed-loop task success and steerability of a policy")
+    p.add_argument("--policy", required=True, help="checkpoint")
+    p.add_argument("--episodes", type=int, default=24, help="episodes per task family")
+    p.add_argument("--families", nargs="+", default=None)
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--results", default="runs/eval_policy.jsonl", help="JSONL file results are appended to")
+    p.add_argument("--no-steerability", dest="steerability", action="store_false")
+    p.add_argument("--steer-seeds", type=int, default=12)
+
     p = add("bench", cmd_bench, "speed measurements (ours vs the raw ceiling, side by side)")
-    p.add_argument("what", choices=["env"])
-    p.add_argument("--seconds", type=float, default=3.0)
+    p.add_argument("what", choices=["env", "infer", "train"])
+    p.add_argument("--seconds", type=float, default=3.0, help="env: seconds per measurement")
+    p.add_argument("--checkpoint", default=None, help="infer: a checkpoint (default: a fresh model)")
+    p.add_argument("--data", default=None, help="train: a labelled dataset (default: synthetic)")
     return parser
 
 

@@ -300,24 +300,15 @@ def summarize(rows: list[dict]) -> dict:
         }
     out["success"] = mean_sem([r["success"] for r in rows])
     out["partial"] = mean_sem([r["partial"] for r in rows])
-    styles: Counter = Counter()
-    for r in rows:
-        styles.update(r.get("styles", {}))
-    out["styles"] = dict(sorted(styles.items()))
+    out["styles"] = dict(sorted(sum((Counter(r.get("styles", {})) for r in rows), Counter()).items()))
     return out
 
 
 # --------------------------------------------------------------------- the oracle experiment
 
 #: bar label -> high level, in the order of the paper's figure (task-level language first)
-ORACLE_METHODS = {
-    "task": "task",
-    "subtask": "oracle:subtask",
-    "motion": "oracle:motion",
-    "trace/point": "oracle:trace_point",
-    "combination": "oracle:combination",
-    "all styles": "oracle:any",
-}
+ORACLE_METHODS = {"task": "task", "subtask": "oracle:subtask", "motion": "oracle:motion",
+                  "trace/point": "oracle:trace_point", "combination": "oracle:combination", "all styles": "oracle:any"}
 
 
 def oracle_experiment(policy_ckpt: str | os.PathLike, splits=SPLIT_NAMES, episodes_per_task: int = 24,

@@ -117,7 +117,7 @@ class ReasonerDataset:
     """Tokenised reasoner frames served in batches; each draw picks a fresh pool command.
 
     ``batch(indices)`` returns ``images (B, 3, S, S)`` float in [0, 1], ``tasks (B, Lt)``
-    and ``targets (B, L)`` int64. ``with_rationale=False`` gives the non-reasoning
+    and ``targets (B, L)`` int64, ``L`` the longest target of the batch. ``with_rationale=False`` gives the non-reasoning
     ablation's targets. ``seed`` drives the draws and the colour jitter.
     """
 
@@ -142,8 +142,10 @@ class ReasonerDataset:
         idx = torch.as_tensor(indices, dtype=torch.long)
         pick = (torch.rand(len(idx), generator=self.generator) * self.pool_size[idx]).long()
         images = self.frames.images[idx]
+        targets = self.targets[self.pool_start[idx] + pick]
+        length = int((targets != 0).sum(1).max())  # padded to the batch's longest target only
         return {
             "images": self.augment(images, self.generator) if self.augment else images.float() / 255.0,
             "tasks": self.task_tokens[self.task_of_frame[idx]],
-            "targets": self.targets[self.pool_start[idx] + pick],
+            "targets": targets[:, :length],
         }

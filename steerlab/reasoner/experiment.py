@@ -22,6 +22,7 @@ Taught in notebook 05_embodied_reasoner.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import os
 from collections import Counter
 from pathlib import Path
@@ -86,7 +87,8 @@ def reasoner_experiment(steerable_ckpt, baseline_ckpt, reasoner_ckpt, noreason_c
     The result holds ``splits`` run, ``missing_splits``, ``episodes_per_task``, per
     controller the `steerlab.evaluate.summarize` output plus ``styles`` (command styles
     issued) and ``high_level_stats`` (reasoner fallbacks, when the rows carry them),
-    ``table`` (rows for `format_table`) and ``paper`` (Table I aggregates).
+    ``table`` (rows for `format_table`), ``paper`` (Table I aggregates) and
+    ``checkpoints`` (path and SHA-256 prefix of each checkpoint used).
     ``out`` defaults to ``results_dir/reasoner.json``; ``splits`` picks a subset of
     `available_splits` (for quick runs). The reasoner high levels are built in the
     worker processes by name (``"reasoner:<ckpt>"``), which needs ``steerlab.reasoner``
@@ -94,8 +96,8 @@ def reasoner_experiment(steerable_ckpt, baseline_ckpt, reasoner_ckpt, noreason_c
     """
     from steerlab.evaluate import controller_key, read_results, run_suite
 
-    for name, path in (("steerable", steerable_ckpt), ("baseline", baseline_ckpt), ("reasoner", reasoner_ckpt),
-                       ("noreason", noreason_ckpt)):
+    for name, path in {"steerable": steerable_ckpt, "baseline": baseline_ckpt, "reasoner": reasoner_ckpt,
+                       "noreason": noreason_ckpt}.items():
         if not Path(path).is_file():
             raise FileNotFoundError(f"reasoner_experiment: {name} checkpoint {str(path)!r} does not exist")
     if episodes_per_task < 1:
@@ -107,8 +109,10 @@ def reasoner_experiment(steerable_ckpt, baseline_ckpt, reasoner_ckpt, noreason_c
     splits = [s for s in have if s in splits] if splits else have
     specs = make_table_suite(splits, episodes_per_task, seed)
     results_dir = Path(results_dir)
+    paths = {"steerable": steerable_ckpt, "baseline": baseline_ckpt, "reasoner": reasoner_ckpt, "noreason": noreason_ckpt}
     result = {"splits": splits, "missing_splits": missing, "episodes_per_task": episodes_per_task,
-              "query_every": QUERY_EVERY, "controllers": {}, "paper": PAPER_AGGREGATE}
+              "query_every": QUERY_EVERY, "controllers": {}, "paper": PAPER_AGGREGATE,
+              "checkpoints": {k: {"path": str(v), "sha256_12": _sha(v)} for k, v in paths.items()}}
     for name, controller in controllers(steerable_ckpt, baseline_ckpt, reasoner_ckpt, noreason_ckpt).items():
         path = results_dir / f"{name}.jsonl"
         summary = run_suite(specs, controller, path, workers=workers, progress=progress)
@@ -123,6 +127,10 @@ def reasoner_experiment(steerable_ckpt, baseline_ckpt, reasoner_ckpt, noreason_c
     result["table"] = table_rows(result)
     write_json(out or results_dir / "reasoner.json", result)
     return result
+
+
+def _sha(path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:12]
 
 
 def table_rows(result: dict) -> list[dict]:

@@ -59,7 +59,7 @@ class ReasonerConfig:
     data: str
     out: str
     with_rationale: bool = True
-    steps: int = 1200
+    steps: int = 600
     batch_size: int = 32
     lr: float = 1e-3
     weight_decay: float = 0.01
