@@ -26,6 +26,7 @@ def bench_train(threads: int, steps: int, seed: int = 0) -> dict:
     cfg = ReasonerConfig(data="-", out="-")
     torch.manual_seed(seed)
     net = ReasonerNet(ReasonerNetConfig(vocab_size=430, max_len=112, task_len=14, image_size=cfg.image_size))
+    states = torch.rand(cfg.batch_size, 7, generator=torch.Generator().manual_seed(seed))
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr)
     g = torch.Generator().manual_seed(seed)
     B = cfg.batch_size
@@ -35,7 +36,7 @@ def bench_train(threads: int, steps: int, seed: int = 0) -> dict:
     times = []
     for _ in range(steps + 2):
         t0 = time.perf_counter()
-        loss = token_loss(net(images, tasks, targets), targets, cfg.coord_sigma)
+        loss = token_loss(net(images, tasks, targets, states), targets, cfg.coord_sigma)
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -50,10 +51,11 @@ def bench_answer(checkpoint: str, threads: int, repeats: int = 5) -> dict:
     torch.set_num_threads(threads)
     thinker = Reasoner.load(checkpoint)
     image = np.random.default_rng(0).integers(0, 255, (128, 128, 3), dtype=np.uint8)
-    thinker.answer(image, "put the carrot on the plate")
+    state = np.array([0.3, 0.0, 0.15, 0, 0, 0, 1.0], np.float32)
+    thinker.answer(image, "put the carrot on the plate", state)
     t0 = time.perf_counter()
     for _ in range(repeats):
-        answer = thinker.answer(image, "put the carrot on the plate")
+        answer = thinker.answer(image, "put the carrot on the plate", state)
     return {"ms_per_answer": round(1000 * (time.perf_counter() - t0) / repeats, 1), "tokens": len(answer.tokens)}
 
 

@@ -368,10 +368,14 @@ def load_results(path: str | os.PathLike) -> dict:
 
 
 def bar_data(experiment: dict, metric: str = "success") -> dict:
-    """``{method: {split: (mean, sem)}}`` of an experiment, for `steerlab.viz.bar_chart_with_errors`."""
+    """``{method: {split: (mean, sem)}}`` of an experiment, for `steerlab.viz.bar_chart_with_errors`,
+    in the paper's order (methods as in `ORACLE_METHODS`, splits as in `SPLIT_NAMES`)."""
     if metric not in ("success", "partial"):
         raise ValueError(f"bar_data: metric must be 'success' or 'partial', got {metric!r}")
-    return {m: {s: tuple(v[metric]) for s, v in r["splits"].items()} for m, r in experiment["methods"].items()}
+    rank = lambda order: lambda k: (order.index(k) if k in order else len(order), k)  # noqa: E731  (JSON sorts keys)
+    methods = sorted(experiment["methods"], key=rank(list(ORACLE_METHODS)))
+    return {m: {s: tuple(experiment["methods"][m]["splits"][s][metric])
+                for s in sorted(experiment["methods"][m]["splits"], key=rank(list(SPLIT_NAMES)))} for m in methods}
 
 
 def plot_experiment(experiment: dict, metric: str = "success", title: str | None = None, ax=None):

@@ -18,6 +18,7 @@ Taught in notebook 06_in_context_steering.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import itertools
 import json
 import os
@@ -393,7 +394,7 @@ def incontext_experiment(steerable_ckpt, baseline_ckpt, episodes: int = 10, work
 
     ``episodes`` per task (split between its two prompts); ``tasks`` and ``queries``
     (high-level steps per episode instead of the paper's 20/25) shrink quick runs. Returns
-    ``{"summaries", "table", "seconds", "episodes_per_task", "code_version"}``; an
+    ``{"summaries", "table", "seconds", "episodes_per_task", "code_version", "checkpoints"}``; an
     interrupted run resumes from the JSONL file.
     """
     ckpt = {"steerable": str(steerable_ckpt), "baseline": str(baseline_ckpt)}
@@ -409,8 +410,10 @@ def incontext_experiment(steerable_ckpt, baseline_ckpt, episodes: int = 10, work
         if queries is not None:
             controller["queries"] = int(queries)
         summaries[name] = run_rubric_suite(specs, controller, results_dir / "incontext.jsonl", workers, progress)
+    digest = lambda p: hashlib.sha256(Path(p).read_bytes()).hexdigest()[:16]  # noqa: E731
     out = {"summaries": summaries, "table": table2(summaries), "seconds": round(time.perf_counter() - t0, 1),
-           "episodes_per_task": int(episodes), "code_version": code_version()}
+           "episodes_per_task": int(episodes), "code_version": code_version(),
+           "checkpoints": {role: {"path": p, "sha256": digest(p)} for role, p in ckpt.items() if Path(p).exists()}}
     results_dir.mkdir(parents=True, exist_ok=True)
     tmp = results_dir / "incontext.json.tmp"
     tmp.write_text(json.dumps(out, indent=1))

@@ -114,6 +114,7 @@ def test_oracle_experiment_writes_its_json(ckpt, tmp_path, monkeypatch):
     assert doc["checkpoints"]["policy"]["sha256_12"] == ev.file_digest(ckpt)
     assert doc["suite"]["episodes_per_task"] == 1 and doc["code_version"] and doc["run"]["seconds"] > 0
     bars = bar_data(doc)
+    assert list(bars) == ["task", "all styles"]  # the paper's order, though JSON sorted the keys
     assert set(bars["task"]) == {"in_distribution"} and len(bars["task"]["in_distribution"]) == 2
     assert len(ev.plot_experiment(doc).axes[0].patches) == 2  # one bar per method
     with pytest.raises(ValueError, match="unknown methods"):

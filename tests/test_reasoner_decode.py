@@ -22,7 +22,7 @@ def reasoners(tmp_path_factory):
 @pytest.fixture(scope="module")
 def frame():
     episode, _ = synthetic_episode(seed=12345, steps=8, image_size=32)
-    return episode["images"][0], episode.instruction
+    return episode["images"][0], episode.instruction, episode["states"][0]
 
 
 def test_templates_make_coordinates_wildcards():
@@ -43,11 +43,11 @@ def test_templates_make_coordinates_wildcards():
 
 
 def test_constrained_answers_always_parse(reasoners, frame):
-    image, task = frame
+    image, task, state = frame
     for reasoner in reasoners:
         generator = torch.Generator().manual_seed(0)
         for k in range(12):
-            answer = reasoner.answer(image, task, None if k == 0 else generator, temperature=2.0)
+            answer = reasoner.answer(image, task, state, None if k == 0 else generator, temperature=2.0)
             rationale, command = split_output(answer.text)
             assert command == answer.command
             parse(command)
@@ -55,20 +55,20 @@ def test_constrained_answers_always_parse(reasoners, frame):
 
 
 def test_greedy_is_deterministic_and_sampling_is_seeded(reasoners, frame):
-    image, task = frame
+    image, task, state = frame
     reasoner = reasoners[0]
-    assert reasoner.answer(image, task).text == reasoner.answer(image, task).text
-    draw = lambda seed: [reasoner.answer(image, task, g, 2.0).text for g in [torch.Generator().manual_seed(seed)] for _ in range(4)]  # noqa: E731
+    assert reasoner.answer(image, task, state).text == reasoner.answer(image, task, state).text
+    draw = lambda seed: [reasoner.answer(image, task, state, g, 2.0).text for g in [torch.Generator().manual_seed(seed)] for _ in range(4)]  # noqa: E731
     assert draw(3) == draw(3)
 
 
 def test_free_decoding_is_not_guaranteed_to_parse(reasoners, frame):
     """Without the constraint a hot sample soon writes text the grammar (or the format) refuses."""
-    image, task = frame
+    image, task, state = frame
     generator = torch.Generator().manual_seed(0)
     bad = 0
     for _ in range(10):
-        answer = reasoners[0].answer(image, task, generator, temperature=5.0, constrained=False)
+        answer = reasoners[0].answer(image, task, state, generator, temperature=5.0, constrained=False)
         try:
             parse(split_output(answer.text)[1])
         except ValueError:
@@ -77,10 +77,13 @@ def test_free_decoding_is_not_guaranteed_to_parse(reasoners, frame):
 
 
 def test_bad_inputs_raise(reasoners, frame):
-    image, task = frame
+    image, task, state = frame
     with pytest.raises(ValueError, match="image"):
-        reasoners[0].answer(image[0], task)
+        reasoners[0].answer(image[0], task, state)
     with pytest.raises(ValueError, match="temperature"):
-        reasoners[0].answer(image, task, torch.Generator(), temperature=0.0)
+        reasoners[0].answer(image, task, state, torch.Generator(), temperature=0.0)
     with pytest.raises(ValueError, match="uint8"):
-        reasoners[0].answer(image.astype(np.float32), task)
+        reasoners[0].answer(image.astype(np.float32), task, state)
+    assert reasoners[0].uses_state
+    with pytest.raises(ValueError, match="7-D state"):
+        reasoners[0].answer(image, task)

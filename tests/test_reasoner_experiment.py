@@ -4,7 +4,7 @@ import pytest
 
 from steerlab import sim
 from steerlab.reasoner import PAPER_AGGREGATE, available_splits, controllers, format_table, reasoner_experiment
-from steerlab.reasoner.experiment import TABLE_FAMILIES, command_styles, make_table_suite, table_rows
+from steerlab.reasoner.experiment import TABLE_FAMILIES, make_table_suite, table_rows
 
 
 def test_splits_follow_the_sim_and_report_what_is_missing():
@@ -21,7 +21,7 @@ def test_splits_follow_the_sim_and_report_what_is_missing():
 def test_four_controllers_share_the_steerable_policy():
     c = controllers("s.pt", "b.pt", "r.pt", "n.pt")
     assert list(c) == ["reasoner", "no_reasoning", "standard", "steerable_task"]
-    assert c["reasoner"] == {"policy": "s.pt", "high_level": "reasoner:r.pt", "query_every": 5}
+    assert c["reasoner"] == {"policy": "s.pt", "high_level": "reasoner:r.pt", "query_every": 5, "reasoner_checkpoint": None}
     assert c["no_reasoning"]["high_level"] == "reasoner:n.pt" and c["standard"] == {"policy": "b.pt", "high_level": "task"}
 
 
@@ -34,12 +34,6 @@ def test_table_puts_the_paper_aggregates_beside_ours():
     assert result["table"][1]["paper_reasoner"] == [84.6, 3.4] and result["table"][1]["paper_steerable_task"] is None
     text = format_table(result)
     assert "50.0 ± 10.0 (paper 84.6 ± 3.4)" in text and "(paper 50.5 ± 4.7)" in text and "challenge" in text
-
-
-def test_command_styles_count_the_timeline():
-    rows = [{"timeline": [{"command": "move left", "valid": True}, {"command": "grasp the carrot at [1, 2]", "valid": True},
-                          {"command": "move [300", "valid": False}, {"command": None, "valid": True}]}]
-    assert command_styles(rows) == {"motion": 1, "point": 1, "refused": 1}
 
 
 def test_bad_arguments_raise(tmp_path):

@@ -18,7 +18,7 @@ class Scripted:
     def __init__(self, texts):
         self.texts, self.i = texts, 0
 
-    def answer(self, image, task, generator=None, temperature=1.0, constrained=True):
+    def answer(self, image, task, state=None, generator=None, temperature=1.0, constrained=True):
         text = self.texts[self.i % len(self.texts)]
         self.i += 1
         return Decoded(command="", rationale=None, text=text)

@@ -154,3 +154,19 @@ def test_summary_and_table_put_ours_beside_the_papers():
     assert spatial["full"] == pytest.approx((75.0, 25.0)) and spatial["saycan"] is None and spatial["paper_saycan"] == 80.0
     text = format_table2(table)
     assert "84±4" in text and "75±25 / 100" in text
+
+
+def test_incontext_experiment_writes_the_table(tmp_path, monkeypatch):
+    paths = {}
+    for role in ("steerable", "baseline"):
+        paths[role] = tmp_path / f"{role}.pt"
+        paths[role].write_bytes(role.encode())
+        monkeypatch.setitem(rubrics._POLICIES, str(paths[role]), StillPolicy())
+    out = rubrics.incontext_experiment(paths["steerable"], paths["baseline"], episodes=2, workers=1,
+                                       results_dir=tmp_path / "ic", tasks=["semantic"], queries=1, progress=False)
+    assert set(out["summaries"]) == set(rubrics.CONTROLLERS) and out["episodes_per_task"] == 2
+    assert out["checkpoints"]["baseline"]["path"] == str(paths["baseline"])
+    saved = json.loads((tmp_path / "ic" / "incontext.json").read_text())
+    assert saved["table"][-1]["row"] == "aggregate" and len((tmp_path / "ic" / "incontext.jsonl").read_text().splitlines()) == 8
+    with pytest.raises(ValueError, match="unknown controller 'oracle'"):
+        rubrics.incontext_experiment(paths["steerable"], paths["baseline"], results_dir=tmp_path, controllers=["oracle"])

@@ -6,6 +6,7 @@ the whole episode). Later high levels register themselves with `register`.
 
 from __future__ import annotations
 
+import importlib
 from typing import Callable
 
 from steerlab.control.loop import FixedCommand, HighLevel
@@ -17,6 +18,10 @@ _BUILDERS: dict[str, Callable[[str, int], HighLevel]] = {
 }
 
 
+#: prefix -> the module that registers it on import (packages outside steerlab.control)
+_PROVIDERS = {"reasoner": "steerlab.reasoner"}
+
+
 def register(prefix: str, builder: Callable[[str, int], HighLevel]) -> None:
     """Make ``make_high_level(f"{prefix}:arg")`` call ``builder(arg, seed)``."""
     _BUILDERS[prefix] = builder
@@ -25,6 +30,8 @@ def register(prefix: str, builder: Callable[[str, int], HighLevel]) -> None:
 def make_high_level(name: str, seed: int = 0) -> HighLevel:
     """Build a high level from its name (see the module docstring); unknown names list the known ones."""
     prefix, _, arg = name.partition(":")
+    if prefix not in _BUILDERS and prefix in _PROVIDERS:
+        importlib.import_module(_PROVIDERS[prefix])  # e.g. in a fresh evaluation worker
     if prefix not in _BUILDERS:
         raise ValueError(f"unknown high level {name!r}; known: {sorted(_BUILDERS)}")
     return _BUILDERS[prefix](arg, seed)

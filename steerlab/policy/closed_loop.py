@@ -18,15 +18,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from steerlab.evaluate import mean_sem
+
 #: unit vector of each motion word in the robot base frame (x forward, y left, z up)
 AXES = {"forward": (1, 0, 0), "backward": (-1, 0, 0), "left": (0, 1, 0), "right": (0, -1, 0),
         "up": (0, 0, 1), "down": (0, 0, -1)}
-
-
-def _mean_se(values) -> tuple[float, float]:
-    v = np.asarray(values, dtype=float)
-    se = float(v.std(ddof=1) / np.sqrt(len(v))) if len(v) > 1 else float("nan")
-    return float(v.mean()), se
 
 
 def _run(env, policy, command: str, steps: int, seed: int, layout) -> np.ndarray:
@@ -59,7 +55,7 @@ def motion_agreement(policy, seeds, family: str = "reach", directions=tuple(AXES
                 paths[(seed, d)] = path
         finally:
             env.close()
-    rate, se = _mean_se([r["agrees"] for r in rows])
+    rate, se = mean_sem([r["agrees"] for r in rows])
     return {"agreement": rate, "agreement_se": se, "rows": rows, "paths": paths}
 
 
@@ -91,5 +87,5 @@ def point_reaching(policy, seeds, family: str = "put", steps: int = 15, toleranc
             paths[seed] = path
         finally:
             env.close()
-    rate, se = _mean_se([r["reached"] for r in rows])
+    rate, se = mean_sem([r["reached"] for r in rows])
     return {"reached": rate, "reached_se": se, "rows": rows, "paths": paths}

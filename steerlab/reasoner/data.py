@@ -28,12 +28,13 @@ from .text import ReasonerVocab, check_round_trip
 class ReasonerFrames:
     """Untokenised reasoner frames of some episodes.
 
-    images (N, 3, S, S) uint8; task_of_frame (N,) into ``tasks``; pool_of_frame (N,) into
+    images (N, 3, S, S) uint8; states (N, 7) float32; task_of_frame (N,) into ``tasks``; pool_of_frame (N,) into
     ``pools`` and ``rationales`` (one per segment); episode_of_frame (N,) into
     ``episode_names``; step_of_frame (N,) the action step; dropped: pool commands left out.
     """
 
     images: torch.Tensor
+    states: np.ndarray
     task_of_frame: np.ndarray
     pool_of_frame: np.ndarray
     tasks: list[str]
@@ -67,7 +68,7 @@ def collect_reasoner_frames(episodes: list[Episode], labels: dict[str, list[dict
         from steerlab.commands import parse
     if not episodes:
         raise ValueError("collect_reasoner_frames: no episodes given")
-    images, task_idx, pool_idx, ep_idx, steps = [], [], [], [], []
+    images, states, task_idx, pool_idx, ep_idx, steps = [], [], [], [], [], []
     tasks, pools, rationales, dropped = [], [], [], 0
     for e, ep in enumerate(episodes):
         if ep.name not in labels:
@@ -99,6 +100,7 @@ def collect_reasoner_frames(episodes: list[Episode], labels: dict[str, list[dict
         if not len(keep):
             continue
         images.append(prepare_images(np.asarray(ep["images"])[keep], image_size))
+        states.append(np.asarray(ep["states"], dtype=np.float32)[keep])
         tasks.append(ep.instruction)
         task_idx.append(np.full(len(keep), len(tasks) - 1, dtype=np.int64))
         pool_idx.append(frames[keep])
@@ -107,7 +109,7 @@ def collect_reasoner_frames(episodes: list[Episode], labels: dict[str, list[dict
     if not images:
         raise LabelsError("collect_reasoner_frames: no episode has a labelled segment with a usable command")
     return ReasonerFrames(
-        images=torch.cat(images), task_of_frame=np.concatenate(task_idx), pool_of_frame=np.concatenate(pool_idx),
+        images=torch.cat(images), states=np.concatenate(states), task_of_frame=np.concatenate(task_idx), pool_of_frame=np.concatenate(pool_idx),
         tasks=tasks, pools=pools, rationales=rationales, episode_of_frame=np.concatenate(ep_idx),
         step_of_frame=np.concatenate(steps), episode_names=[ep.name for ep in episodes], dropped=dropped,
     )
@@ -117,7 +119,7 @@ class ReasonerDataset:
     """Tokenised reasoner frames served in batches; each draw picks a fresh pool command.
 
     ``batch(indices)`` returns ``images (B, 3, S, S)`` float in [0, 1], ``tasks (B, Lt)``
-    and ``targets (B, L)`` int64, ``L`` the longest target of the batch. ``with_rationale=False`` gives the non-reasoning
+    ``states (B, 7)`` float32 and ``targets (B, L)`` int64, ``L`` the longest target of the batch. ``with_rationale=False`` gives the non-reasoning
     ablation's targets. ``seed`` drives the draws and the colour jitter.
     """
 
@@ -134,6 +136,7 @@ class ReasonerDataset:
         self.pool_start = torch.as_tensor(starts[frames.pool_of_frame])
         self.pool_size = torch.as_tensor(sizes[frames.pool_of_frame])
         self.task_of_frame = torch.as_tensor(frames.task_of_frame)
+        self.states = torch.as_tensor(frames.states)
 
     def __len__(self) -> int:
         return len(self.frames)
@@ -147,5 +150,6 @@ class ReasonerDataset:
         return {
             "images": self.augment(images, self.generator) if self.augment else images.float() / 255.0,
             "tasks": self.task_tokens[self.task_of_frame[idx]],
+            "states": self.states[idx],
             "targets": targets[:, :length],
         }

@@ -100,9 +100,10 @@ def _pick(logits: torch.Tensor, allowed: list[int] | None, temperature: float, g
 
 @torch.inference_mode()
 def generate(net: ReasonerNet, vocab: ReasonerVocab, trie: CommandTrie, image: np.ndarray, task: str,
-             with_rationale: bool = True, generator: torch.Generator | None = None, temperature: float = 1.0,
-             constrained: bool = True) -> Decoded:
-    """Decode one answer for one ``(H, W, 3)`` uint8 camera image and the task text.
+             state: np.ndarray | None = None, with_rationale: bool = True, generator: torch.Generator | None = None,
+             temperature: float = 1.0, constrained: bool = True) -> Decoded:
+    """Decode one answer for one ``(H, W, 3)`` uint8 camera image, the task text and (if the
+    network uses it) the ``(7,)`` robot state.
 
     ``generator=None`` decodes greedily; a `torch.Generator` samples at ``temperature``.
     """
@@ -114,14 +115,15 @@ def generate(net: ReasonerNet, vocab: ReasonerVocab, trie: CommandTrie, image: n
     cfg = net.cfg
     x = prepare_images(image, cfg.image_size).float().div_(255.0)
     tasks = torch.as_tensor(vocab.encode_task(task, cfg.task_len))[None]
-    memory, mask = net.encode(x, tasks)
+    states = None if state is None else torch.as_tensor(np.asarray(state, dtype=np.float32).reshape(1, -1))
+    memory, mask, cond = net.encode(x, tasks, states)
     kv = [layer.memory(memory) for layer in net.layers]
     caches = [{} for _ in net.layers]
     tokens = [vocab.bos, vocab.rationale if with_rationale else vocab.command]
     in_command, node, forced = not with_rationale, trie.root, False
     budget = cfg.max_len - trie.depth - 1
     rationale_ids = [vocab.tokenizer.token_id(w) for w in vocab.rationale_words] + [vocab.command]
-    logits = net.decode(net.embed_tokens(torch.tensor([tokens])), kv, mask, caches)[0, -1]
+    logits = net.decode(net.embed_tokens(torch.tensor([tokens])), kv, mask, cond, caches)[0, -1]
     while len(tokens) < cfg.max_len:
         if not constrained:
             allowed = None
@@ -140,7 +142,7 @@ def generate(net: ReasonerNet, vocab: ReasonerVocab, trie: CommandTrie, image: n
         if token == vocab.command and not in_command:
             in_command = True
         ids = torch.tensor([tokens])
-        logits = net.decode(net.embed_tokens(ids)[:, -1:], kv, mask, caches)[0, -1]
+        logits = net.decode(net.embed_tokens(ids)[:, -1:], kv, mask, cond, caches)[0, -1]
     marker = tokens.index(vocab.command) if vocab.command in tokens else len(tokens)
     rationale = vocab.text(tokens[2:marker]) if with_rationale else None
     command = vocab.text(tokens[marker + 1:]) if marker < len(tokens) else ""

@@ -22,7 +22,6 @@ Taught in notebook 05_embodied_reasoner.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import os
 from collections import Counter
 from pathlib import Path
@@ -56,26 +55,26 @@ def make_table_suite(splits: list[str], episodes_per_task: int, seed: int = 10_0
 
 
 def controllers(steerable_ckpt, baseline_ckpt, reasoner_ckpt, noreason_ckpt) -> dict[str, dict]:
-    """The four JSON-able controllers of the experiment, by name."""
+    """The four JSON-able controllers of the experiment, by name.
+
+    A reasoner controller carries its checkpoint's digest (``reasoner_checkpoint``), so
+    results of a retrained reasoner at the same path are never mixed with older ones
+    (`steerlab.evaluate.run_suite` pins the policy's the same way).
+    """
+    from steerlab.evaluate import file_digest
+
     s, b = str(steerable_ckpt), str(baseline_ckpt)
+
+    def steered(path):
+        digest = file_digest(path) if Path(path).is_file() else None
+        return {"policy": s, "high_level": f"reasoner:{path}", "query_every": QUERY_EVERY, "reasoner_checkpoint": digest}
+
     return {
-        "reasoner": {"policy": s, "high_level": f"reasoner:{reasoner_ckpt}", "query_every": QUERY_EVERY},
-        "no_reasoning": {"policy": s, "high_level": f"reasoner:{noreason_ckpt}", "query_every": QUERY_EVERY},
+        "reasoner": steered(reasoner_ckpt),
+        "no_reasoning": steered(noreason_ckpt),
         "standard": {"policy": b, "high_level": "task"},
         "steerable_task": {"policy": s, "high_level": "task"},
     }
-
-
-def command_styles(rows: list[dict]) -> dict[str, int]:
-    """How often each command style was issued over the episodes' timelines (refused ones as ``refused``)."""
-    from steerlab.commands import parse, style_of
-
-    counts: Counter = Counter()
-    for row in rows:
-        for q in row.get("timeline", []):
-            if q["command"] is not None:
-                counts[style_of(parse(q["command"])) if q["valid"] else "refused"] += 1
-    return dict(sorted(counts.items()))
 
 
 def reasoner_experiment(steerable_ckpt, baseline_ckpt, reasoner_ckpt, noreason_ckpt, episodes_per_task: int = 24,
@@ -85,8 +84,9 @@ def reasoner_experiment(steerable_ckpt, baseline_ckpt, reasoner_ckpt, noreason_c
     """Run (or resume) all four controllers on the suite; returns and writes the result dict.
 
     The result holds ``splits`` run, ``missing_splits``, ``episodes_per_task``, per
-    controller the `steerlab.evaluate.summarize` output plus ``styles`` (command styles
-    issued) and ``high_level_stats`` (reasoner fallbacks, when the rows carry them),
+    controller the `steerlab.evaluate.run_suite` summary (``styles``: command styles that
+    reached the policy) plus ``refused`` (commands the loop's gate refused) and
+    ``high_level_stats`` (reasoner fallbacks, when the rows carry them),
     ``table`` (rows for `format_table`), ``paper`` (Table I aggregates) and
     ``checkpoints`` (path and SHA-256 prefix of each checkpoint used).
     ``out`` defaults to ``results_dir/reasoner.json``; ``splits`` picks a subset of
@@ -94,7 +94,7 @@ def reasoner_experiment(steerable_ckpt, baseline_ckpt, reasoner_ckpt, noreason_c
     worker processes by name (``"reasoner:<ckpt>"``), which needs ``steerlab.reasoner``
     registered there: run this module with ``python -m``, or ``workers=1``.
     """
-    from steerlab.evaluate import controller_key, read_results, run_suite
+    from steerlab.evaluate import read_results, run_suite, select
 
     for name, path in {"steerable": steerable_ckpt, "baseline": baseline_ckpt, "reasoner": reasoner_ckpt,
                        "noreason": noreason_ckpt}.items():
@@ -109,15 +109,17 @@ def reasoner_experiment(steerable_ckpt, baseline_ckpt, reasoner_ckpt, noreason_c
     splits = [s for s in have if s in splits] if splits else have
     specs = make_table_suite(splits, episodes_per_task, seed)
     results_dir = Path(results_dir)
+    from steerlab.evaluate import file_digest
+
     paths = {"steerable": steerable_ckpt, "baseline": baseline_ckpt, "reasoner": reasoner_ckpt, "noreason": noreason_ckpt}
     result = {"splits": splits, "missing_splits": missing, "episodes_per_task": episodes_per_task,
               "query_every": QUERY_EVERY, "controllers": {}, "paper": PAPER_AGGREGATE,
-              "checkpoints": {k: {"path": str(v), "sha256_12": _sha(v)} for k, v in paths.items()}}
+              "checkpoints": {k: {"path": str(v), "digest": file_digest(v)} for k, v in paths.items()}}
     for name, controller in controllers(steerable_ckpt, baseline_ckpt, reasoner_ckpt, noreason_ckpt).items():
         path = results_dir / f"{name}.jsonl"
         summary = run_suite(specs, controller, path, workers=workers, progress=progress)
-        rows = [r for r in read_results(path) if r["controller"] == controller_key(controller)]
-        summary["styles"] = command_styles(rows)
+        rows = select(read_results(path), specs, summary["controller"])
+        summary["refused"] = sum(r["refused"] for r in rows)
         stats = Counter()
         for r in rows:
             stats.update(r.get("high_level_stats") or {})
@@ -129,16 +131,13 @@ def reasoner_experiment(steerable_ckpt, baseline_ckpt, reasoner_ckpt, noreason_c
     return result
 
 
-def _sha(path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:12]
-
-
 def table_rows(result: dict) -> list[dict]:
     """One row per split plus ``aggregate``: success % and s.e. % per controller, paper aggregates beside."""
     rows = []
     for split in [*result["splits"], "aggregate"]:
         row = {"split": split}
-        for name, summary in result["controllers"].items():
+        for name in [n for n in CONTROLLER_LABELS if n in result["controllers"]]:
+            summary = result["controllers"][name]
             mean, sem = summary["success"] if split == "aggregate" else summary["splits"][split]["success"]
             row[name] = [round(100 * mean, 1), round(100 * sem, 1)]
             if split == "aggregate":
@@ -149,7 +148,7 @@ def table_rows(result: dict) -> list[dict]:
 
 def format_table(result: dict) -> str:
     """A Markdown table like paper Table I: success % ± s.e. per split, the paper's aggregates in brackets."""
-    names = list(result["controllers"])
+    names = [n for n in CONTROLLER_LABELS if n in result["controllers"]]
     lines = ["| split | " + " | ".join(CONTROLLER_LABELS[n] for n in names) + " |", "|---" * (len(names) + 1) + "|"]
     for row in result["table"]:
         cells = []

@@ -46,11 +46,15 @@ class Reasoner:
         ckpt, net, vocab = load_reasoner_checkpoint(path)
         return cls(net, vocab, CommandTrie(ckpt["templates"], vocab.eos), bool(ckpt["with_rationale"]), str(path))
 
-    def answer(self, image: np.ndarray, task: str, generator: torch.Generator | None = None,
-               temperature: float = 1.0, constrained: bool = True) -> Decoded:
+    @property
+    def uses_state(self) -> bool:
+        return self.net.cfg.use_state
+
+    def answer(self, image: np.ndarray, task: str, state: np.ndarray | None = None,
+               generator: torch.Generator | None = None, temperature: float = 1.0, constrained: bool = True) -> Decoded:
         """One decoded answer (greedy when ``generator`` is None); see `steerlab.reasoner.generate`."""
-        return generate(self.net, self.vocab, self.trie, image, task, self.with_rationale, generator, temperature,
-                        constrained)
+        return generate(self.net, self.vocab, self.trie, image, task, state, self.with_rationale, generator,
+                        temperature, constrained)
 
 
 class ReasonerHighLevel:
@@ -98,12 +102,12 @@ class ReasonerHighLevel:
             return None
         return command
 
-    def decide(self, image: np.ndarray) -> dict:
+    def decide(self, image: np.ndarray, state: np.ndarray | None = None) -> dict:
         """Decode, check and fall back; returns the log row (source: greedy | sampled | task_fallback)."""
         self.stats["queries"] += 1
         tries = [None] + [self._generator] * self.samples
         for k, generator in enumerate(tries):
-            answer = self.reasoner.answer(image, self._task, generator, self.temperature, self.constrained)
+            answer = self.reasoner.answer(image, self._task, state, generator, self.temperature, self.constrained)
             self.stats["forced"] += answer.forced
             command = self.check(answer.text)
             if command is not None:
@@ -117,7 +121,7 @@ class ReasonerHighLevel:
 
     def command(self, obs: dict, history: list) -> str:
         """The `HighLevel` protocol: a checked command for this observation."""
-        row = {"query": len(history), **self.decide(obs["image"])}
+        row = {"query": len(history), **self.decide(obs["image"], obs.get("state"))}
         self.log.append(row)
         return row["command"]
 

@@ -7,6 +7,9 @@ Architecture (`ReasonerNetConfig` holds every size):
 * **Image encoder.** The policy's FiLM CNN blocks (modulated by the pooled task, with
   CoordConv channels), ending in a ``G x G`` feature map; each cell becomes one memory
   token with a learned 2-D position embedding.
+* **Global condition.** The pooled image features and (``use_state``) the normalised
+  7-D robot state, projected to one vector added to every decoder input, so the scene
+  reaches each token directly and not only through attention.
 * **Decoder.** Pre-norm blocks of causal self-attention (with a key/value cache for
   decoding), cross-attention to [image cells, task tokens] and an MLP. Coordinate tokens
   also get Fourier features of their value and an x/y role embedding, as in the policy.
@@ -39,6 +42,10 @@ class ReasonerNetConfig:
     decoder depth. channels, strides: CNN widths (the first a stride-2 5x5 stem) and the
     strides of the 3x3 blocks after it. dropout: on each block's residual branches
     (not inside attention, which would force PyTorch's slow reference kernel on CPU).
+    use_state: condition on the 7-D state [x, y, z, roll, pitch, yaw, gripper] too. The
+    paper's 7B reasoner reads progress from pixels; ours, trained for minutes on 64-px
+    frames, learned to ignore the image and wrote the same rationale at every step
+    (notebook 05), while the gripper's height and opening make progress legible.
     """
 
     vocab_size: int
@@ -52,6 +59,7 @@ class ReasonerNetConfig:
     channels: tuple[int, ...] = (32, 64, 96)
     strides: tuple[int, ...] = (2, 1)
     dropout: float = 0.1
+    use_state: bool = True
 
     def __post_init__(self):
         self.channels = tuple(int(c) for c in self.channels)
@@ -119,7 +127,7 @@ class DecoderBlock(nn.Module):
 
 
 class ReasonerNet(nn.Module):
-    """``(images (B,3,S,S) float in [0,1], tasks (B,Lt), tokens (B,T)) -> logits (B, T, V)``."""
+    """``(images (B,3,S,S) float in [0,1], tasks (B,Lt), tokens (B,T)[, states (B,7)]) -> logits (B, T, V)``."""
 
     def __init__(self, cfg: ReasonerNetConfig, fourier: int = 16):
         super().__init__()
@@ -133,6 +141,9 @@ class ReasonerNet(nn.Module):
         self.cell = nn.Linear(ch[-1], d)
         self.cell_pos = nn.Parameter(torch.randn(cfg.grid * cfg.grid, d) * 0.02)
         self.kind = nn.Embedding(2, d)  # 0 image cell, 1 task token
+        self.register_buffer("state_mean", torch.zeros(7))
+        self.register_buffer("state_std", torch.ones(7))
+        self.cond = nn.Sequential(nn.Linear(ch[-1] + (7 if cfg.use_state else 0), d), nn.GELU(), nn.Linear(d, d))
         self.embed = nn.Embedding(cfg.vocab_size, d, padding_idx=0)
         self.pos = nn.Parameter(torch.randn(cfg.max_len, d) * 0.02)
         self.register_buffer("freqs", math.pi * 2.0 ** torch.linspace(0, 6, fourier), persistent=False)
@@ -145,8 +156,14 @@ class ReasonerNet(nn.Module):
     def num_parameters(self) -> int:
         return sum(p.numel() for p in self.parameters())
 
-    def encode(self, images: torch.Tensor, tasks: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Memory ``(B, G*G + Lt, D)`` and its mask ``(B, 1, 1, G*G + Lt)`` (True = attend)."""
+    def set_state_stats(self, states) -> None:
+        """Store the mean / std of ``(N, 7)`` training states used to normalise the state input."""
+        states = torch.as_tensor(states, dtype=torch.float32)
+        self.state_mean.copy_(states.mean(0))
+        self.state_std.copy_(states.std(0).clamp(min=1e-3))
+
+    def encode(self, images: torch.Tensor, tasks: torch.Tensor, states: torch.Tensor | None = None):
+        """Memory ``(B, G*G + Lt, D)``, its mask ``(B, 1, 1, G*G + Lt)`` (True = attend), condition ``(B, D)``."""
         cfg = self.cfg
         if images.ndim != 4 or images.shape[1:] != (3, cfg.image_size, cfg.image_size):
             raise ValueError(f"images must be (B, 3, {cfg.image_size}, {cfg.image_size}), got {tuple(images.shape)}")
@@ -160,7 +177,13 @@ class ReasonerNet(nn.Module):
         cells = self.cell(x.flatten(2).transpose(1, 2)) + self.cell_pos + self.kind.weight[0]
         memory = torch.cat([cells, task_tokens + self.kind.weight[1]], dim=1)
         keep = torch.cat([torch.ones(cells.shape[:2], dtype=torch.bool, device=tasks.device), tasks != 0], dim=1)
-        return memory, keep[:, None, None, :]
+        feats = [x.mean((2, 3))]
+        if cfg.use_state:
+            if states is None or states.shape != (images.shape[0], 7):
+                raise ValueError(f"this reasoner conditions on the 7-D state: pass states ({images.shape[0]}, 7), "
+                                 f"got {None if states is None else tuple(states.shape)}")
+            feats.append((states - self.state_mean) / self.state_std)
+        return memory, keep[:, None, None, :], self.cond(torch.cat(feats, dim=1))
 
     def embed_tokens(self, tokens: torch.Tensor) -> torch.Tensor:
         """``(B, T)`` ids -> ``(B, T, D)`` input embeddings (positions count from 0)."""
@@ -173,13 +196,16 @@ class ReasonerNet(nn.Module):
         role = self.role(((torch.cumsum(is_coord.long(), 1) - 1) % 2).clamp(min=0))
         return self.embed(tokens) + self.pos[: tokens.shape[1]] + (coord + role) * is_coord[..., None]
 
-    def decode(self, x: torch.Tensor, memory_kv: list, memory_mask: torch.Tensor, caches: list | None = None):
-        """Run the decoder blocks on embeddings ``x (B, T, D)`` -> logits ``(B, T, V)``."""
+    def decode(self, x: torch.Tensor, memory_kv: list, memory_mask: torch.Tensor, cond: torch.Tensor,
+               caches: list | None = None):
+        """Run the decoder blocks on embeddings ``x (B, T, D)`` plus ``cond (B, D)`` -> logits ``(B, T, V)``."""
+        x = x + cond[:, None]
         for i, layer in enumerate(self.layers):
             x = layer(x, memory_kv[i], memory_mask, None if caches is None else caches[i])
         return self.head(self.norm(x))
 
-    def forward(self, images: torch.Tensor, tasks: torch.Tensor, tokens: torch.Tensor) -> torch.Tensor:
-        memory, mask = self.encode(images, tasks)
+    def forward(self, images: torch.Tensor, tasks: torch.Tensor, tokens: torch.Tensor,
+                states: torch.Tensor | None = None) -> torch.Tensor:
+        memory, mask, cond = self.encode(images, tasks, states)
         kv = [layer.memory(memory) for layer in self.layers]
-        return self.decode(self.embed_tokens(tokens), kv, mask)
+        return self.decode(self.embed_tokens(tokens), kv, mask, cond)

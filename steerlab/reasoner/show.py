@@ -25,16 +25,15 @@ def command_marks(command: str) -> dict:
 
 def answers_figure(images: list[np.ndarray], answers: list, titles: list[str] | None = None, ncols: int = 3,
                    width: int = 38, size: int = 256):
-    """A matplotlib figure: per answer (any object with ``command`` and ``rationale``) the marked frame,
+    """A `steerlab.viz.PlotFigure`: per answer (any object with ``command`` and ``rationale``) the marked frame,
     the command in bold and the wrapped rationale. ``images`` are ``(H, W, 3)`` uint8 camera frames."""
-    import matplotlib.pyplot as plt
-
-    from steerlab.viz import annotate
+    from steerlab.viz import PlotFigure, annotate
 
     if len(images) != len(answers) or not answers:
         raise ValueError(f"answers_figure: {len(images)} images for {len(answers)} answers (want the same, >= 1)")
     rows = -(-len(answers) // ncols)
-    fig, axes = plt.subplots(rows, ncols, figsize=(3.4 * ncols, 5.2 * rows), squeeze=False)
+    fig = PlotFigure(figsize=(3.4 * ncols, 5.2 * rows), layout="constrained")
+    axes = fig.subplots(rows, ncols, squeeze=False)
     for k, ax in enumerate(axes.flat):
         ax.axis("off")
         if k >= len(answers):
@@ -45,5 +44,4 @@ def answers_figure(images: list[np.ndarray], answers: list, titles: list[str] | 
         ax.set_title(head + "\n".join(textwrap.wrap(answer.command, width)), fontsize=8, fontweight="bold")
         if answer.rationale:
             ax.text(0, 1.02 * size, "\n".join(textwrap.wrap(answer.rationale, width + 8)), fontsize=7, va="top")
-    fig.tight_layout()
     return fig

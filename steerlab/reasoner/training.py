@@ -124,7 +124,8 @@ def _validate(net: ReasonerNet, val_set: ReasonerDataset, cfg: ReasonerConfig) -
     with torch.no_grad():
         for start in range(0, len(indices), 128):
             b = val_set.batch(indices[start:start + 128])
-            total += token_loss(net(b["images"], b["tasks"], b["targets"]), b["targets"], cfg.coord_sigma).item() * len(b["targets"])
+            logits = net(b["images"], b["tasks"], b["targets"], b["states"])
+            total += token_loss(logits, b["targets"], cfg.coord_sigma).item() * len(b["targets"])
             count += len(b["targets"])
     net.train()
     return total / max(count, 1)
@@ -156,6 +157,7 @@ def train_reasoner(config: ReasonerConfig) -> Path:
     torch.manual_seed(cfg.seed)
     net = ReasonerNet(ReasonerNetConfig(vocab_size=vocab.size, max_len=vocab.max_len, task_len=task_len,
                                         image_size=cfg.image_size, **cfg.net))
+    net.set_state_stats(train_frames.states)
     augment = None if cfg.augment is None else Augment(**cfg.augment)
     train_set = ReasonerDataset(train_frames, vocab, task_len, cfg.seed + 7919, cfg.with_rationale, augment)
     val_set = ReasonerDataset(val_frames, vocab, task_len, cfg.seed, cfg.with_rationale) if val_frames else None
@@ -174,7 +176,7 @@ def train_reasoner(config: ReasonerConfig) -> Path:
             order, cursor = order_rng.permutation(len(train_set)), 0
         b = train_set.batch(order[cursor:cursor + cfg.batch_size])
         cursor += cfg.batch_size
-        loss = token_loss(net(b["images"], b["tasks"], b["targets"]), b["targets"], cfg.coord_sigma)
+        loss = token_loss(net(b["images"], b["tasks"], b["targets"], b["states"]), b["targets"], cfg.coord_sigma)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.grad_clip)
