@@ -401,5 +401,6 @@ def oracle_trend(bars: dict) -> dict[str, bool]:
         out["every single style beats the task command alone"] = all(at(m, s) > at("task", s) for m in singles for s in splits)
     for style, split in (("trace/point", "semantic"), ("motion", "spatial")):
         if style in bars and split in splits:
-            out[f"{style} leads the single styles on {split}"] = at(style, split) >= max(at(m, split) for m in singles)
+            others = [at(m, split) for m in singles if m != style]
+            out[f"{style} leads the single styles on {split}"] = at(style, split) > max(others, default=-1.0)
     return out

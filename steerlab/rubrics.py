@@ -18,7 +18,6 @@ Taught in notebook 06_in_context_steering.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import itertools
 import json
 import os
@@ -29,7 +28,7 @@ from typing import Callable
 
 import numpy as np
 
-from steerlab.evaluate import code_version, controller_key, mean_sem, read_results
+from steerlab.evaluate import code_version, controller_key, file_digest, mean_sem, pin_checkpoint, read_results
 from steerlab.sim.tasks import FOOD, TOYS, TaskSpec, WorldState, is_on, make_task, sample_layout
 
 QUERY_EVERY = 20  # control steps per high-level query
@@ -276,8 +275,7 @@ def run_rubric_suite(specs: list[RubricSpec], controller: dict, results: str | o
 
     from tqdm.auto import tqdm
 
-    if not Path(controller["policy"]).exists():
-        raise FileNotFoundError(f"policy checkpoint {controller['policy']!r} does not exist")
+    controller = pin_checkpoint(controller)  # raises if missing; a retrained checkpoint never resumes old rows
     results = Path(results)
     results.parent.mkdir(parents=True, exist_ok=True)
     key = controller_key(controller)
@@ -410,10 +408,9 @@ def incontext_experiment(steerable_ckpt, baseline_ckpt, episodes: int = 10, work
         if queries is not None:
             controller["queries"] = int(queries)
         summaries[name] = run_rubric_suite(specs, controller, results_dir / "incontext.jsonl", workers, progress)
-    digest = lambda p: hashlib.sha256(Path(p).read_bytes()).hexdigest()[:16]  # noqa: E731
     out = {"summaries": summaries, "table": table2(summaries), "seconds": round(time.perf_counter() - t0, 1),
            "episodes_per_task": int(episodes), "code_version": code_version(),
-           "checkpoints": {role: {"path": p, "sha256": digest(p)} for role, p in ckpt.items() if Path(p).exists()}}
+           "checkpoints": {role: {"path": p, "sha256": file_digest(p)} for role, p in ckpt.items() if Path(p).exists()}}
     results_dir.mkdir(parents=True, exist_ok=True)
     tmp = results_dir / "incontext.json.tmp"
     tmp.write_text(json.dumps(out, indent=1))

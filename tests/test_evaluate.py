@@ -145,6 +145,8 @@ def test_oracle_trend_checks_each_claim():
             "trace/point": {"semantic": (0.6, 0), "spatial": (0.5, 0)},
             "all styles": {"semantic": (0.9, 0), "spatial": (0.85, 0)}}
     assert all(ev.oracle_trend(bars).values()) and len(ev.oracle_trend(bars)) == 5
+    bars["trace/point"]["semantic"] = (0.3, 0)  # a tie does not lead
+    assert not ev.oracle_trend(bars)["trace/point leads the single styles on semantic"]
     bars["motion"]["spatial"] = (0.1, 0)
     trend = ev.oracle_trend(bars)
     assert not trend["motion leads the single styles on spatial"]

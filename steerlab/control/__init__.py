@@ -23,6 +23,7 @@ from steerlab.control.vlm import AskResult, VLMClient, VLMError, VLMResponseErro
 
 from steerlab.control.scene_parse import Scene, SceneObject, parse_scene, resolve_placeholders, resolve_point, scene_from_env
 from steerlab.control.planner import PLANNER_MODES, Decision, Goal, InContextPlanner
+from steerlab.control.vlm_planner import VLMPlanner, VLMTurn
 
 
 def __getattr__(name: str):
@@ -32,4 +33,3 @@ def __getattr__(name: str):
 
         return SteeringConsole
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-from steerlab.control.vlm_planner import VLMPlanner, VLMTurn

@@ -88,6 +88,12 @@ def is_food(label: str) -> bool:
         return False
 
 
+def _held(scene: Scene):
+    """The graspable object in the gripper, if any (fingers pressed on a towel hold nothing)."""
+    held = scene.by_index(scene.holding) if scene.holding is not None else None
+    return held if held is not None and is_graspable(held.label) else None
+
+
 class InContextPlanner:
     """The offline in-context high level (see the module docstring); ``mode`` is one of `PLANNER_MODES`."""
 
@@ -198,7 +204,7 @@ class InContextPlanner:
     @staticmethod
     def _satisfied(goal: Goal, scene: Scene) -> bool:
         obj, dest = scene.find(goal.obj), scene.find(goal.dest.label, goal.dest.side)
-        if obj is None or dest is None or scene.holding == obj.index:
+        if obj is None or dest is None or _held(scene) == obj:
             return False
         if goal.dest.beside:
             return not dest.contains(obj.point, margin=4)
@@ -207,7 +213,7 @@ class InContextPlanner:
     def _step(self, goal: Goal, scene: Scene) -> tuple[Step, float]:
         """The phase the goal is in, and the centimetres still to go within it."""
         obj = scene.find(goal.obj)
-        held = scene.by_index(scene.holding) if scene.holding is not None else None
+        held = _held(scene)
         if held is not None and held.label != goal.obj:
             return Step("drop", held.label), 0.0
         if scene.gripper is None:  # out of view: nothing to measure
@@ -229,8 +235,7 @@ class InContextPlanner:
         if lost:
             return "undone", f"{lost[0].text()} is no longer true"
         same = prev.goal is not None and prev.goals[prev.goal] == goals[gi]
-        held_before = prev.scene.by_index(prev.scene.holding) if prev.scene.holding is not None else None
-        held_now = scene.by_index(scene.holding) if scene.holding is not None else None
+        held_before, held_now = _held(prev.scene), _held(scene)
         if same and held_before is not None and held_before.label == goals[gi].obj and held_now is None:
             return "undone", f"the {held_before.label} slipped out of the gripper"
         if step.phase == "drop" and (held_before is None or held_before.label != held_now.label):
@@ -243,7 +248,7 @@ class InContextPlanner:
         if scene.gripper is None:
             return "no progress", "the gripper is out of view"
         if same and prev.phase == step.phase and metric < prev.metric - PROGRESS_CM:
-            gain = "it is back in view" if prev.metric == float("inf") else f"it got {prev.metric - metric:.0f} cm closer"
+            gain = "is back in view" if prev.metric == float("inf") else f"got {prev.metric - metric:.0f} cm closer"
             return "progress", f"the gripper {gain}"
         return "no progress", f"the {step.phase} step did not get visibly closer ({metric:.0f} cm to go)"
 
