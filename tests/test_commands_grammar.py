@@ -182,3 +182,16 @@ def test_commands_validate_their_fields():
         Motion(("up", "down"))
     with pytest.raises(ValueError, match="TASK_VERBS"):
         Task("fly to the moon")
+
+
+def test_every_task_family_instruction_parses():
+    """The task text of every family and split is a command the grammar (and so the policy) accepts."""
+    import numpy as np
+
+    from steerlab import sim
+
+    for split, families in sim.SPLIT_FAMILIES.items():
+        for family in families:
+            for seed in range(3):
+                task, _ = sim.sample_task(family, np.random.default_rng(seed), split=split)
+                parse(task.instruction)

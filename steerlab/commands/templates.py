@@ -28,7 +28,7 @@ TASK_VERBS = (
     "fold", "gather", "get", "give", "grab", "grasp", "hand", "knock", "lift", "move", "open",
     "pick", "place", "pull", "push", "put", "reach", "release", "remove", "retreat", "set",
     "slide", "sort", "stack", "swap", "take", "transfer", "turn", "uncover", "wipe", "clear", "leave",
-    "separate", "pile",
+    "separate", "pile", "make",
 )
 MOTION_VERBS = ("move", "go", "shift", "head", "move the gripper", "slide")
 STOP_PHRASES = ("stop", "stay still", "hold still", "hold position", "stay put")
