@@ -148,8 +148,6 @@ def suite_task(spec: RubricSpec) -> tuple[TaskSpec, list[RubricItem]]:
         main = ("mushroom", "green_block")[spec.prompt]
         other = pick({"mushroom", "green_block", "yellow_block", "eggplant"} - {main})
         task = make_task("only_on_plate", [main, other], "plate")
-        # "make" is not a task verb of the command grammar; "leave" is
-        task = dataclasses.replace(task, instruction=f"leave only the {_label(main)} on the plate")
         rubric = [interacted(other), removed(other, "plate"), picked(main),
                   placed(main, "plate", f"put the {_label(main)} down on the plate")]
     elif spec.task == "long_horizon_2":
