@@ -104,7 +104,7 @@ def file_digest(path: str | os.PathLike) -> str:
 _POLICIES: dict = {}
 
 
-def _policy(path: str):
+def cached_policy(path: str):
     """One loaded policy per worker process and checkpoint."""
     if path not in _POLICIES:
         import torch
@@ -132,7 +132,7 @@ def run_episode(spec: EpisodeSpec, controller: dict) -> dict:
     env = SteerEnv(task)
     try:
         high = make_high_level(controller.get("high_level", "task"), seed=spec.seed)
-        policy = _policy(controller["policy"])
+        policy = cached_policy(controller["policy"])
         # the gate is the policy's own encoder: the grammar, then the tokenizer's length limit
         rollout = run_hierarchical(env, policy, high, seed=spec.seed, layout=layout, parse=policy.encode_command,
                                    query_every=int(controller.get("query_every", 10)))

@@ -28,7 +28,7 @@ from typing import Callable
 
 import numpy as np
 
-from steerlab.evaluate import code_version, controller_key, file_digest, mean_sem, pin_checkpoint, read_results
+from steerlab.evaluate import cached_policy, code_version, controller_key, file_digest, mean_sem, pin_checkpoint, read_results
 from steerlab.sim.tasks import FOOD, TOYS, TaskSpec, WorldState, is_on, make_task, sample_layout
 
 QUERY_EVERY = 20  # control steps per high-level query
@@ -199,19 +199,6 @@ class ScoredHighLevel:
 # ------------------------------------------------------------------ running
 
 
-_POLICIES: dict = {}
-
-
-def _load(path: str):
-    """One loaded policy per worker process and checkpoint."""
-    if path not in _POLICIES:
-        import torch
-
-        from steerlab.policy import load_policy
-
-        torch.set_num_threads(1)
-        _POLICIES[path] = load_policy(path)
-    return _POLICIES[path]
 
 
 def run_rubric_episode(spec: RubricSpec, controller: dict, keep_images: bool = False, policy=None) -> dict:
@@ -230,7 +217,7 @@ def run_rubric_episode(spec: RubricSpec, controller: dict, keep_images: bool = F
     env = SteerEnv(task, max_steps=int(controller.get("queries", HIGH_LEVEL_STEPS[spec.task])) * QUERY_EVERY)
     high = ScoredHighLevel(make_high_level(controller.get("high_level", "task"), seed=spec.seed), rubric)
     try:
-        rollout = run_hierarchical(env, policy or _load(controller["policy"]), high, seed=spec.seed, layout=layout,
+        rollout = run_hierarchical(env, policy or cached_policy(controller["policy"]), high, seed=spec.seed, layout=layout,
                                    query_every=QUERY_EVERY, keep_images=keep_images)
         high.tracker.update(env.world_state())  # the final state
     finally:
