@@ -1,4 +1,4 @@
-"""The ``steerlab`` command: the tour, data collection, labelling, training and benchmarks.
+"""The ``steerlab`` command: the tour, data collection, labelling, training, evaluation and benchmarks.
 
 Every subcommand takes ``--json`` and then prints a one-line JSON summary as its last line.
 """
@@ -12,6 +12,14 @@ import time
 from pathlib import Path
 
 from steerlab import runtime  # noqa: F401  (sets MUJOCO_GL before mujoco loads)
+
+
+def positive_int(text: str) -> int:
+    """An argparse type: an int >= 1."""
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
 
 
 def _emit(summary: dict, as_json: bool) -> None:
@@ -93,28 +101,214 @@ def cmd_bench(args) -> dict:
     return bench.bench_train(data=args.data)
 
 
+def cmd_train_reasoner(args) -> dict:
+    """The embodied reasoner (or its non-reasoning ablation), via `steerlab.reasoner.train`."""
+    import torch
+
+    from steerlab.reasoner.train import main as train_main
+
+    argv = ["--data", args.data, "--out", args.out, "--seed", str(args.seed)]
+    argv += (["--steps", str(args.steps)] if args.steps else []) + (["--no-reasoning"] if args.no_reasoning else [])
+    t0 = time.perf_counter()
+    path = train_main(argv)
+    ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    val = ckpt["history"].get("val") or [[None, None]]
+    return {"checkpoint": str(path), "with_rationale": ckpt["with_rationale"], "steps": ckpt["train_config"]["steps"],
+            "val_loss": val[-1][1], "minutes": round((time.perf_counter() - t0) / 60, 2)}
+
+
+# ------------------------------------------------------------------ eval: the three experiments' suites
+
+#: the shipped checkpoints (`data_samples/checkpoints/` of the checkout)
+CHECKPOINTS = Path(__file__).resolve().parents[1] / "data_samples" / "checkpoints"
+#: flag -> the suites it applies to (others refuse it)
+SUITE_FLAGS = {"style": ("oracle",), "split": ("oracle", "reasoner"), "planner": ("incontext",),
+               "task": ("incontext",), "queries": ("incontext",), "baseline": ("reasoner", "incontext"),
+               "reasoner": ("reasoner",), "noreason": ("reasoner",)}
+
+
+def _pct(mean_sem, scale: float = 100.0) -> list[float]:
+    return [round(scale * float(v), 1) for v in mean_sem]
+
+
+def _given(**kwargs) -> dict:
+    """The keyword arguments that are not None: the runner's own defaults stand for the rest."""
+    return {k: v for k, v in kwargs.items() if v is not None}
+
+
+def eval_oracle(policy, out: Path, workers: int, episodes=None, styles=None, splits=None) -> dict:
+    """`steerlab.evaluate.oracle_experiment`; ``scores``: success % ± s.e. per (method, split)."""
+    from steerlab.evaluate import bar_data, oracle_experiment
+
+    methods = [oracle_style_names()[s] for s in styles] if styles else None
+    doc = oracle_experiment(policy, workers=workers, results_dir=out.parent, out=out,
+                            **_given(episodes_per_task=episodes, methods=methods, splits=splits))
+    return {"metric": "success %", "episodes": sum(m["episodes"] for m in doc["methods"].values()),
+            "scores": {m: {s: _pct(v) for s, v in row.items()} for m, row in bar_data(doc).items()}, "doc": doc}
+
+
+def eval_reasoner(policy, baseline, reasoner, noreason, out: Path, workers: int, episodes=None, splits=None) -> dict:
+    """`steerlab.reasoner.experiment.reasoner_experiment`; ``scores``: success % ± s.e. per (controller, split)."""
+    from steerlab.reasoner.experiment import reasoner_experiment
+
+    doc = reasoner_experiment(policy, baseline, reasoner, noreason, workers=workers, results_dir=out.parent, out=out,
+                              **_given(episodes_per_task=episodes, splits=splits))
+    scores = {name: {row["split"]: row[name] for row in doc["table"]} for name in doc["controllers"]}
+    return {"metric": "success %", "episodes": sum(c["episodes"] for c in doc["controllers"].values()),
+            "scores": scores, "doc": doc}
+
+
+def eval_incontext(policy, baseline, out: Path, workers: int, episodes=None, planner=None, tasks=None,
+                   queries=None) -> dict:
+    """`steerlab.rubrics.incontext_experiment` (one planner, or Table II's four controllers);
+    ``scores``: task progress % ± s.e. per (controller, task)."""
+    from steerlab.rubrics import PLANNERS, incontext_experiment
+
+    if planner == "vlm":
+        from steerlab.control import VLMClient
+
+        VLMClient()  # a missing endpoint or model fails here, not in every worker
+    doc = incontext_experiment(policy, baseline, workers=workers, results_dir=out.parent, queries=queries, out=out,
+                               **_given(episodes=episodes, tasks=tasks, controllers=planner and [PLANNERS[planner]]))
+    scores = {name: {**{t: _pct(v["progress"], 1) for t, v in s["tasks"].items()}, "aggregate": _pct(s["progress"], 1)}
+              for name, s in doc["summaries"].items()}
+    return {"metric": "progress %", "episodes": sum(s["episodes"] for s in doc["summaries"].values()),
+            "scores": scores, "doc": doc}
+
+
+def oracle_style_names() -> dict[str, str]:
+    """``--style`` name -> `steerlab.evaluate.ORACLE_METHODS` label: each label, or its oracle style (``any``...)."""
+    from steerlab.evaluate import ORACLE_METHODS
+
+    return {**{m: m for m in ORACLE_METHODS}, **{hl.partition(":")[2] or hl: m for m, hl in ORACLE_METHODS.items()}}
+
+
+def format_scores(scores: dict, metric: str) -> str:
+    """``{row: {column: [mean, se]}}`` as a fixed-width text table."""
+    columns = list(dict.fromkeys(c for row in scores.values() for c in row))
+    cell = lambda v: "-" if v is None else f"{v[0]:.0f} ± {v[1]:.0f}"  # noqa: E731
+    width = max([len(metric), *map(len, scores)]) + 2
+    lines = [f"{metric:<{width}}" + "".join(f"{c:>18}" for c in columns)]
+    lines += [f"{name:<{width}}" + "".join(f"{cell(row.get(c)):>18}" for c in columns) for name, row in scores.items()]
+    return "\n".join(lines)
+
+
+def cmd_eval(args) -> dict:
+    """One experiment's suite: the oracle (paper Fig. "command-type results"), the reasoner (paper Table I)
+    or in-context steering (paper Table II), each run by its library runner; see ``steerlab eval --help``."""
+    for flag, suites in SUITE_FLAGS.items():
+        if getattr(args, flag) is not None and args.suite not in suites:
+            raise ValueError(f"--{flag} is for --suite {' or '.join(suites)}, not --suite {args.suite}")
+    out = Path(args.out or f"runs/{args.suite}/{args.suite}.json")
+    baseline = args.baseline or str(CHECKPOINTS / "baseline.pt")
+    t0 = time.perf_counter()
+    if args.suite == "oracle":
+        result = eval_oracle(args.policy, out, args.workers, args.episodes, args.style, args.split)
+    elif args.suite == "reasoner":
+        result = eval_reasoner(args.policy, baseline, args.reasoner or str(CHECKPOINTS / "reasoner.pt"),
+                               args.noreason or str(CHECKPOINTS / "reasoner_noreason.pt"), out, args.workers,
+                               args.episodes, args.split)
+    else:
+        result = eval_incontext(args.policy, baseline, out, args.workers, args.episodes, args.planner, args.task,
+                                args.queries)
+    doc = result.pop("doc")
+    summary = {"suite": args.suite, "out": str(out), **result, "seconds": round(time.perf_counter() - t0, 1)}
+    if not args.json:
+        if args.suite == "reasoner":
+            from steerlab.reasoner.experiment import format_table
+
+            print(format_table(doc))
+        elif args.suite == "incontext":
+            from steerlab.rubrics import format_table2
+
+            print(format_table2(doc["table"]))
+        else:
+            print(format_scores(summary["scores"], summary["metric"]))
+        summary.pop("scores")
+    return summary
+
+
+# ------------------------------------------------------------------ the tour
+
+#: tour sizes, normal and under STEERLAB_FAST=1 (``queries``: in-context high-level steps, None: the paper's)
+TOUR_SIZES = {"episodes": (16, 4), "train_steps": (200, 10), "eval_episodes": (2, 1), "steer_seeds": (3, 1),
+              "queries": (None, 2)}
+TOUR_CHECKPOINTS = ("steerable.pt", "baseline.pt", "reasoner.pt", "reasoner_noreason.pt")
+
+
+def _tour_line(name: str, result: dict) -> str:
+    """One stage's result in a few words, for the tour's closing table."""
+    if name == "collect":
+        return f"{result['episodes']} episodes, {result['steps']} steps; expert success {result['success_rate']}"
+    if name == "label":
+        return f"{result['subtasks']} subtasks, {result['commands']} commands ({result['unique_commands']} unique)"
+    if name == "train":
+        loss = "-" if result["val_loss"] is None else f"{result['val_loss']:.3f}"
+        return f"{result['steps']} steps, validation loss {loss}"
+    if name == "eval_policy":
+        pm = lambda v: f"{100 * v[0]:.0f} ± {100 * v[1]:.0f} %"  # noqa: E731
+        return (f"task success {pm(result['task_success'])}, motion agreement {pm(result['motion_agreement'])}, "
+                f"point reaching {pm(result['point_reaching'])}")
+    column = lambda row: "aggregate" if "aggregate" in row else next(iter(row))  # noqa: E731  (the tour runs one split)
+    cells = [f"{name} {row[column(row)][0]:.0f} ± {row[column(row)][1]:.0f}" for name, row in result["scores"].items()]
+    return f"{result['metric']} ({column(next(iter(result['scores'].values())))}): " + ", ".join(cells)
+
+
 def cmd_tour(args) -> dict:
-    """Run every stage once, small: scene, demonstrations, and what later stages add."""
+    """Run every stage once, small: demonstrations, labels, a short training run and its closed-loop
+    check, then the three steering experiments on a few episodes with the shipped checkpoints."""
     from steerlab.commands import format_stats, label_dataset
     from steerlab.data import collect
 
-    out = Path(args.out)
-    summary: dict = {}
+    size = {k: v[runtime.FAST] for k, v in TOUR_SIZES.items()}
+    size.update({k: getattr(args, k) for k in ("episodes", "train_steps") if getattr(args, k) is not None})
+    out, ckpt, n, workers = Path(args.out), Path(args.checkpoints), size["eval_episodes"], args.workers
+    policy, baseline = str(ckpt / "steerable.pt"), str(ckpt / "baseline.pt")
+    missing = [str(ckpt / f) for f in TOUR_CHECKPOINTS if not (ckpt / f).is_file()]
+    if missing:
+        raise FileNotFoundError(f"the tour's steering runs need {', '.join(missing)} (see --checkpoints)")
+
+    def label():
+        stats = label_dataset(out / "data", seed=args.seed)
+        print("   " + format_stats(stats).replace("\n", "\n   "))
+        return stats.to_dict()
+
+    train = argparse.Namespace(data=str(out / "data"), out=str(out / "steerable.pt"), steps=size["train_steps"],
+                               device="auto", seed=args.seed, baseline=False)
+    check = argparse.Namespace(policy=train.out, episodes=n, families=None, workers=workers, steerability=True,
+                               results=str(out / "eval_policy.jsonl"), steer_seeds=size["steer_seeds"])
+    stages = [
+        ("collect", "collecting scripted demonstrations",
+         lambda: collect(out / "data", episodes=size["episodes"], workers=workers, seed=args.seed)),
+        ("label", "labelling: subtasks, steering-command pools, rationales", label),
+        ("train", f"training a small steerable policy ({size['train_steps']} steps)", lambda: cmd_train(train)),
+        ("eval_policy", "closed-loop check of that policy: task success, steerability", lambda: cmd_eval_policy(check)),
+        ("oracle", "oracle steering (shipped policy): task command vs all styles, spatial split",
+         lambda: eval_oracle(policy, out / "oracle" / "oracle.json", workers, n, ["task", "all styles"], ["spatial"])),
+        ("reasoner", "embodied reasoner (shipped checkpoints), in-distribution",
+         lambda: eval_reasoner(policy, baseline, ckpt / "reasoner.pt", ckpt / "reasoner_noreason.pt",
+                               out / "reasoner" / "reasoner.json", workers, n, ["in_distribution"])),
+        ("incontext", "in-context planners (shipped policies), spatial task",
+         lambda: eval_incontext(policy, baseline, out / "incontext" / "incontext.json", workers, n, tasks=["spatial"],
+                                queries=size["queries"])),
+    ]
+    summary: dict = {"fast": runtime.FAST, "out": str(out), "seconds_per_stage": {}}
     t0 = time.perf_counter()
-    stages = 2
-
-    def stage(i, text):
-        print(f"== {i}/{stages} {text}  [{time.perf_counter() - t0:.0f} s]", flush=True)
-
-    stage(1, "collecting scripted demonstrations")
-    summary["collect"] = collect(out / "data", episodes=args.episodes, workers=args.workers, seed=args.seed)
-    print(f"   {summary['collect']['episodes']} episodes, success by family {summary['collect']['success_rate']}")
-    stage(2, "labelling: subtasks, steering-command pools, rationales")
-    stats = label_dataset(out / "data", seed=args.seed)
-    print("   " + format_stats(stats).replace("\n", "\n   "))
-    summary["label"] = stats.to_dict()
+    for i, (name, text, run) in enumerate(stages, 1):
+        print(f"== {i}/{len(stages)} {text}  [{time.perf_counter() - t0:.0f} s]", flush=True)
+        lap = time.perf_counter()
+        result = run()
+        result.pop("doc", None)
+        summary[name] = result
+        summary["seconds_per_stage"][name] = round(time.perf_counter() - lap, 1)
+        print("   " + _tour_line(name, result), flush=True)
     summary["seconds"] = round(time.perf_counter() - t0, 1)
-    return summary
+    width = max(map(len, summary["seconds_per_stage"]))
+    print(f"\n{'stage':<{width}}  {'seconds':>7}  result")
+    for name, seconds in summary["seconds_per_stage"].items():
+        print(f"{name:<{width}}  {seconds:>7.0f}  {_tour_line(name, summary[name])}")
+    print(f"{'total':<{width}}  {summary['seconds']:>7.0f}  everything is under {out}")
+    return summary if args.json else {}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -129,8 +323,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = add("tour", cmd_tour, "run every stage once, small (the main job)")
     p.add_argument("--out", default="runs/tour", help="folder for everything the tour writes")
-    p.add_argument("--episodes", type=int, default=16)
-    p.add_argument("--workers", type=int, default=2)
+    for flag, what in (("episodes", "demonstrations to collect"), ("train_steps", "training steps")):
+        normal, fast = TOUR_SIZES[flag]
+        p.add_argument(f"--{flag.replace('_', '-')}", type=positive_int,
+                       help=f"{what} (default {normal}; {fast} under STEERLAB_FAST=1)")
+    p.add_argument("--checkpoints", default=str(CHECKPOINTS),
+                   help=f"folder of {', '.join(TOUR_CHECKPOINTS)} for the steering runs (default the shipped ones)")
+    p.add_argument("--workers", type=positive_int, default=2)
     p.add_argument("--seed", type=int, default=0)
 
     p = add("collect", cmd_collect, "collect scripted demonstrations")
@@ -156,6 +355,34 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=int, default=1500)
     p.add_argument("--device", default="auto", help="cpu, cuda or auto")
     p.add_argument("--seed", type=int, default=0)
+
+    p = add("train-reasoner", cmd_train_reasoner, "train the embodied reasoner (or its non-reasoning ablation)")
+    p.add_argument("--data", required=True, help="a labelled dataset folder (with rationales)")
+    p.add_argument("--out", required=True, help="checkpoint to write (.pt)")
+    p.add_argument("--no-reasoning", action="store_true", help="the ablation: emit the command alone")
+    p.add_argument("--steps", type=positive_int, help="optimiser steps (default: ReasonerConfig's)")
+    p.add_argument("--seed", type=int, default=0)
+
+    from steerlab.rubrics import PLANNERS, SUITE_TASKS
+
+    p = add("eval", cmd_eval, "an experiment's suite: the oracle, the reasoner or in-context steering")
+    p.add_argument("--suite", required=True, choices=["oracle", "reasoner", "incontext"])
+    p.add_argument("--episodes", type=positive_int,
+                   help="episodes per task (default the experiment's: 24; incontext 10)")
+    p.add_argument("--workers", type=positive_int, default=2)
+    p.add_argument("--policy", default=str(CHECKPOINTS / "steerable.pt"), help="steerable policy checkpoint")
+    p.add_argument("--out", help="results JSON, resumable JSONL files beside it (default runs/SUITE/SUITE.json)")
+    p.add_argument("--style", nargs="+", choices=list(oracle_style_names()), metavar="S",
+                   help=f"oracle: methods to run, of {', '.join(oracle_style_names())} (default all)")
+    p.add_argument("--split", nargs="+", help="oracle, reasoner: splits to run (default all)")
+    p.add_argument("--planner", choices=list(PLANNERS),
+                   help="incontext: one planner (default: Table II's four controllers)")
+    p.add_argument("--task", nargs="+", choices=SUITE_TASKS, metavar="T",
+                   help=f"incontext: tasks to run, of {', '.join(SUITE_TASKS)} (default all)")
+    p.add_argument("--queries", type=positive_int, help="incontext: high-level steps per episode (default the paper's)")
+    p.add_argument("--baseline", help="reasoner, incontext: task-only policy (default the shipped baseline.pt)")
+    p.add_argument("--reasoner", help="reasoner: reasoner checkpoint (default the shipped reasoner.pt)")
+    p.add_argument("--noreason", help="reasoner: non-reasoning ablation (default the shipped reasoner_noreason.pt)")
 
     p = add("eval-policy", cmd_eval_policy, "closed-loop task success and steerability of a policy")
     p.add_argument("--policy", required=True, help="checkpoint")

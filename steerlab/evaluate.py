@@ -6,9 +6,10 @@ JSON-able dict naming the low-level checkpoint and the high level (see
 processes (or, with ``backend="ray"``, as Ray tasks on a local instance or a cluster),
 appends each finished episode to a JSONL file at once (an interrupted run keeps what it
 finished and resumes where it stopped), then summarises mean ± standard error per split.
-`oracle_experiment` is the paper's first experiment on top of it: the same suite under
-the all-styles scripted oracle, under each single style and under the task command alone.
-Taught in notebook 04_steering_by_hand.
+Other suites (`steerlab.rubrics`) reuse the runner with their own episode function and
+summary. `oracle_experiment` is the paper's first experiment on top of it: the same suite
+under the all-styles scripted oracle, under each single style and under the task command
+alone. Taught in notebook 04_steering_by_hand.
 """
 
 from __future__ import annotations
@@ -20,18 +21,17 @@ import os
 import subprocess
 import time
 from collections import Counter
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, astuple, dataclass, fields
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
+from steerlab.data import write_json
+
 #: split -> task families evaluated on it (SimplerEnv runs >= 24 episodes per task)
-SUITE_FAMILIES = {
-    "in_distribution": ("put", "move_near", "stack"),
-    "motion": ("put",),
-    "spatial": ("put",),
-    "semantic": ("put",),
-}
+SUITE_FAMILIES = {"in_distribution": ("put", "move_near", "stack"), "motion": ("put",), "spatial": ("put",),
+                  "semantic": ("put",)}
 SPLIT_NAMES = tuple(SUITE_FAMILIES)
 BACKENDS = ("process", "ray")
 
@@ -115,10 +115,11 @@ def cached_policy(path: str):
     return _POLICIES[path]
 
 
-def _style(text: str) -> str:
+def styles_of(queries) -> dict[str, int]:
+    """``{style: count}`` of the valid commands among a rollout's `steerlab.control.Query` list."""
     from steerlab.commands import parse, style_of
 
-    return style_of(parse(text))
+    return dict(Counter(style_of(parse(q.text)) for q in queries if q.text is not None and q.valid))
 
 
 def run_episode(spec: EpisodeSpec, controller: dict) -> dict:
@@ -138,26 +139,23 @@ def run_episode(spec: EpisodeSpec, controller: dict) -> dict:
                                    query_every=int(controller.get("query_every", 10)))
     finally:
         env.close()
-    said = [q.text for q in rollout.queries if q.text is not None and q.valid]
     return {
         **asdict(spec),
         "controller": controller_key(controller),
         "instruction": task.instruction,
-        "success": bool(rollout.success["success"]),
-        "partial": bool(rollout.success["partial"]),
+        "success": bool(rollout.success["success"]), "partial": bool(rollout.success["partial"]),
         "moved_correct": bool(rollout.success.get("moved_correct", False)),
-        "steps": rollout.steps,
-        "refused": rollout.refused,
-        "unstable": rollout.unstable,
-        "styles": dict(Counter(_style(t) for t in said)),
+        "steps": rollout.steps, "refused": rollout.refused, "unstable": rollout.unstable,
+        "styles": styles_of(rollout.queries),
+        "high_level_stats": dict(getattr(high, "stats", {})),  # e.g. the reasoner's fallbacks
         "timeline": rollout.timeline(),
         "seconds": round(time.perf_counter() - t0, 2),
     }
 
 
 def _run_job(job):
-    spec, controller = job
-    return run_episode(spec, controller)
+    episode_fn, spec, controller = job
+    return (episode_fn or run_episode)(spec, controller)  # looked up late: tests patch run_episode
 
 
 def controller_key(controller: dict) -> str:
@@ -185,19 +183,25 @@ def read_results(path: str | os.PathLike) -> list[dict]:
     return rows
 
 
-def _key(row_or_spec, controller_str: str = "") -> tuple:
-    r = row_or_spec if isinstance(row_or_spec, dict) else {**asdict(row_or_spec), "controller": controller_str}
-    return r["controller"], r["family"], r["split"], r["seed"]
+def _key(spec, controller: dict) -> tuple:
+    return (controller_key(controller), type(spec).__name__, *astuple(spec))
 
 
-def run_jobs(jobs: list[tuple[EpisodeSpec, dict]], results: str | os.PathLike, workers: int = 2,
-             backend: str = "process", ray_address: str | None = None, progress: bool = True) -> int:
+def _row_key(row: dict, spec_type) -> tuple:
+    """`_key` of a result row, read as an episode of the spec dataclass ``spec_type`` (its fields are in the row)."""
+    return (row.get("controller"), spec_type.__name__, *(row.get(f.name) for f in fields(spec_type)))
+
+
+def run_jobs(jobs: list[tuple], results: str | os.PathLike, workers: int = 2, backend: str = "process",
+             ray_address: str | None = None, progress: bool = True, episode_fn: Callable | None = None) -> int:
     """Run every ``(spec, controller)`` not yet in ``results`` (JSONL), appending rows as they finish.
 
     backend: ``"process"`` (spawned worker processes; ``workers=1`` runs in this process)
     or ``"ray"`` (Ray tasks, one CPU each, on a local instance with ``workers`` CPUs or on
     the cluster at ``ray_address``; needs ``pip install 'steerlab[ray]'``).
-    Returns the number of episodes run now.
+    episode_fn: ``(spec, controller) -> row`` (default `run_episode`), a top-level function
+    so that spawned workers can import it; a row holds the spec's fields and ``"controller"``
+    (`controller_key`), which name the episode when resuming. Returns the number run now.
     """
     from tqdm.auto import tqdm
 
@@ -207,9 +211,8 @@ def run_jobs(jobs: list[tuple[EpisodeSpec, dict]], results: str | os.PathLike, w
         raise ValueError(f"run_jobs: workers must be a positive int, got {workers!r}")
     results = Path(results)
     results.parent.mkdir(parents=True, exist_ok=True)
-    done = {_key(r) for r in read_results(results)}
-    todo = [(s, c) for s, c in jobs if _key(s, controller_key(c)) not in done]
-    todo = list({_key(s, controller_key(c)): (s, c) for s, c in todo}.values())  # each episode once
+    done = {_row_key(r, t) for r in read_results(results) for t in {type(s) for s, _ in jobs}}
+    todo = list({_key(s, c): (episode_fn, s, c) for s, c in jobs if _key(s, c) not in done}.values())  # each once
     bar = tqdm(total=len(todo), desc="evaluating", unit="ep", disable=not progress)
     with open(results, "a") as sink:
         if sink.tell() and results.read_bytes()[-1:] != b"\n":
@@ -262,26 +265,27 @@ def _run_ray(todo, keep, workers: int, address: str | None) -> None:
             ray.shutdown()
 
 
-def run_suite(specs: list[EpisodeSpec], controller: dict, results: str | os.PathLike, workers: int = 2,
-              progress: bool = True, backend: str = "process", ray_address: str | None = None) -> dict:
-    """Run ``specs`` under one controller (see `run_jobs`); returns `summarize` of its rows for
-    ``specs``, with the code version, the controller and the wall time of this call."""
+def run_suite(specs: list, controller: dict, results: str | os.PathLike, workers: int = 2, progress: bool = True,
+              backend: str = "process", ray_address: str | None = None, episode_fn: Callable | None = None,
+              summary_fn: Callable[[list[dict]], dict] | None = None) -> dict:
+    """Run ``specs`` under one controller (see `run_jobs`); returns ``summary_fn`` (default
+    `summarize`) of its rows for ``specs``, with the code version, the controller and the
+    wall time of this call."""
     controller = pin_checkpoint(controller)
     t0 = time.perf_counter()
-    run_jobs([(s, controller) for s in specs], results, workers, backend, ray_address, progress)
-    summary = summarize(select(read_results(results), specs, controller))
+    run_jobs([(s, controller) for s in specs], results, workers, backend, ray_address, progress, episode_fn)
+    summary = (summary_fn or summarize)(select(read_results(results), specs, controller))
     summary.update(seconds=round(time.perf_counter() - t0, 1), code_version=code_version(), controller=controller)
     return summary
 
 
-def select(rows: list[dict], specs: list[EpisodeSpec], controller: dict) -> list[dict]:
-    """The rows of ``controller`` for ``specs``, one per episode (the first if repeated)."""
-    wanted = {_key(s, controller_key(controller)) for s in specs}
-    out: dict = {}
+def select(rows: list[dict], specs: list, controller: dict) -> list[dict]:
+    """The rows of ``controller`` for ``specs``, one per episode (the first if repeated), in ``specs`` order."""
+    found: dict = {}
     for r in rows:
-        if _key(r) in wanted:
-            out.setdefault(_key(r), r)
-    return list(out.values())
+        for t in {type(s) for s in specs}:
+            found.setdefault(_row_key(r, t), r)
+    return [found[k] for k in dict.fromkeys(_key(s, controller) for s in specs) if k in found]
 
 
 def summarize(rows: list[dict]) -> dict:
@@ -314,12 +318,13 @@ ORACLE_METHODS = {"task": "task", "subtask": "oracle:subtask", "motion": "oracle
 def oracle_experiment(policy_ckpt: str | os.PathLike, splits=SPLIT_NAMES, episodes_per_task: int = 24,
                       workers: int = 2, results_dir: str | os.PathLike = "runs/oracle", methods=None,
                       seed: int = 10_000, query_every: int = 10, backend: str = "process",
-                      ray_address: str | None = None, progress: bool = True) -> dict:
+                      ray_address: str | None = None, progress: bool = True,
+                      out: str | os.PathLike | None = None) -> dict:
     """Success per split of the scripted oracle with any style, with each style alone, and of the
     task command alone, all on the same seeded episodes (paper Fig. "command-type results").
 
     Episodes go to ``results_dir/episodes.jsonl`` (resumable); the returned dict is also
-    written to ``results_dir/oracle.json``. ``methods``: labels of `ORACLE_METHODS` to run.
+    written to ``out`` (default ``results_dir/oracle.json``). ``methods``: labels of `ORACLE_METHODS` to run.
     """
     methods = list(ORACLE_METHODS) if methods is None else [methods] if isinstance(methods, str) else list(methods)
     unknown = [m for m in methods if m not in ORACLE_METHODS]
@@ -335,7 +340,7 @@ def oracle_experiment(policy_ckpt: str | os.PathLike, splits=SPLIT_NAMES, episod
     jobs = [(s, controllers[m]) for s in specs for m in methods]
     ran = run_jobs(jobs, episodes, workers, backend, ray_address, progress)
     rows = read_results(episodes)
-    out = {
+    doc = {
         "experiment": "oracle",
         "code_version": code_version(),
         "checkpoints": {"policy": {"path": str(policy_ckpt), "sha256_12": base["checkpoint"]}},
@@ -347,10 +352,8 @@ def oracle_experiment(policy_ckpt: str | os.PathLike, splits=SPLIT_NAMES, episod
         "methods": {m: {"high_level": ORACLE_METHODS[m], **summarize(select(rows, specs, controllers[m]))}
                     for m in methods},
     }
-    from steerlab.data import write_json
-
-    write_json(results_dir / "oracle.json", out)
-    return out
+    write_json(out or results_dir / "oracle.json", doc)
+    return doc
 
 
 def load_results(path: str | os.PathLike) -> dict:

@@ -9,8 +9,9 @@ success/fail from the sim state at every high-level query and at the end; credit
 revoked when progress is undone, except for first interactions and pick-ups, which keep
 it. Once every step holds, the score is frozen (the paper stops the episode there). Task
 progress is the mean of the final credits. 20 high-level steps (25 for long horizon 2) of
-20 control steps each. `run_rubric_suite` runs episodes in spawned processes and appends
-each to a JSONL file; `incontext_experiment` runs the four controllers of Table II.
+20 control steps each. `run_rubric_suite` runs episodes with `steerlab.evaluate.run_suite`
+(spawned processes, appended to a resumable JSONL file); `incontext_experiment` runs the
+four controllers of Table II.
 
 Taught in notebook 06_in_context_steering.
 """
@@ -19,7 +20,6 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-import json
 import os
 import time
 from dataclasses import dataclass
@@ -28,7 +28,8 @@ from typing import Callable
 
 import numpy as np
 
-from steerlab.evaluate import cached_policy, code_version, controller_key, file_digest, mean_sem, pin_checkpoint, read_results
+from steerlab.data import write_json
+from steerlab.evaluate import cached_policy, code_version, controller_key, file_digest, mean_sem, run_suite, styles_of
 from steerlab.sim.tasks import FOOD, TOYS, TaskSpec, WorldState, is_on, make_task, sample_layout
 
 QUERY_EVERY = 20  # control steps per high-level query
@@ -199,8 +200,6 @@ class ScoredHighLevel:
 # ------------------------------------------------------------------ running
 
 
-
-
 def run_rubric_episode(spec: RubricSpec, controller: dict, keep_images: bool = False, policy=None) -> dict:
     """One scored episode; returns its JSON-able row (and, with ``keep_images``, ``frames`` and the high level).
 
@@ -208,7 +207,6 @@ def run_rubric_episode(spec: RubricSpec, controller: dict, keep_images: bool = F
     `steerlab.control.make_high_level`), optionally ``"queries"``: high-level steps instead
     of the task's (for quick runs); ``policy`` overrides the checkpoint with a loaded one.
     """
-    from steerlab.commands import parse, style_of
     from steerlab.control import make_high_level, run_hierarchical
     from steerlab.sim import SteerEnv
 
@@ -222,11 +220,6 @@ def run_rubric_episode(spec: RubricSpec, controller: dict, keep_images: bool = F
         high.tracker.update(env.world_state())  # the final state
     finally:
         env.close()
-    styles: dict[str, int] = {}
-    for q in rollout.queries:
-        if q.text is not None and q.valid:
-            style = style_of(parse(q.text))
-            styles[style] = styles.get(style, 0) + 1
     row = {
         **dataclasses.asdict(spec),
         "controller": controller_key(controller),
@@ -236,7 +229,7 @@ def run_rubric_episode(spec: RubricSpec, controller: dict, keep_images: bool = F
         "scores": high.tracker.history,
         "progress": high.tracker.progress,
         "complete": high.tracker.done,
-        "styles": styles,
+        "styles": styles_of(rollout.queries),
         "refused": rollout.refused,
         "unstable": rollout.unstable,
         "steps": rollout.steps,
@@ -248,46 +241,11 @@ def run_rubric_episode(spec: RubricSpec, controller: dict, keep_images: bool = F
     return row
 
 
-def _run_job(job):
-    return run_rubric_episode(*job)
-
-
 def run_rubric_suite(specs: list[RubricSpec], controller: dict, results: str | os.PathLike, workers: int = 2,
                      progress: bool = True) -> dict:
     """Run every spec not yet in ``results`` (JSONL) in ``workers`` spawned processes; `summarize_rubrics` of them."""
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-
-    from tqdm.auto import tqdm
-
-    controller = pin_checkpoint(controller)  # raises if missing; a retrained checkpoint never resumes old rows
-    results = Path(results)
-    results.parent.mkdir(parents=True, exist_ok=True)
-    key = controller_key(controller)
-    name = lambda r: (r["task"], r["prompt"], r["seed"])  # noqa: E731
-    done = {name(r) for r in read_results(results) if r.get("controller") == key and "progress" in r}
-    todo = [s for s in specs if (s.task, s.prompt, s.seed) not in done]
-    t0 = time.perf_counter()
-    bar = tqdm(total=len(todo), desc=controller.get("high_level", "task"), unit="ep", disable=not progress)
-    with open(results, "a") as sink:
-        def keep(row):
-            sink.write(json.dumps(row) + "\n")
-            sink.flush()
-            bar.update()
-
-        if workers <= 1:
-            for spec in todo:
-                keep(run_rubric_episode(spec, controller))
-        else:
-            with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
-                for future in as_completed([pool.submit(_run_job, (s, controller)) for s in todo]):
-                    keep(future.result())
-    bar.close()
-    wanted = {(s.task, s.prompt, s.seed) for s in specs}
-    rows = [r for r in read_results(results) if r.get("controller") == key and name(r) in wanted]
-    summary = summarize_rubrics(rows)
-    summary.update(seconds=round(time.perf_counter() - t0, 1), code_version=code_version(), controller=controller)
-    return summary
+    return run_suite(specs, controller, results, workers, progress, episode_fn=run_rubric_episode,
+                     summary_fn=summarize_rubrics)
 
 
 def summarize_rubrics(rows: list[dict]) -> dict:
@@ -320,6 +278,10 @@ CONTROLLERS = {
     "saycan": ("steerable", "incontext:saycan"),
     "task_only": ("baseline", "task"),
 }
+#: every controller `incontext_experiment` runs: Table II's and the real VLM (an endpoint; see `VLMClient`)
+ALL_CONTROLLERS = {**CONTROLLERS, "vlm": ("steerable", "incontext:vlm")}
+#: planner names of ``steerlab eval --suite incontext --planner`` -> controller names
+PLANNERS = {"offline": "full", "no-reasoning": "no_reasoning", "saycan": "saycan", "vlm": "vlm"}
 #: the paper's Table II, task progress (%) per (task, prompt) and aggregate (mean, s.e.)
 PAPER_TABLE2 = {
     "long_horizon_1/0": {"task_only": 35.0, "saycan": 70.0, "no_reasoning": 80.0, "full": 100.0},
@@ -372,11 +334,14 @@ def format_table2(rows: list[dict]) -> str:
 
 def incontext_experiment(steerable_ckpt, baseline_ckpt, episodes: int = 10, workers: int = 2,
                          results_dir="runs/incontext", controllers=tuple(CONTROLLERS), tasks=SUITE_TASKS,
-                         queries: int | None = None, progress: bool = True) -> dict:
-    """Run the multi-step suite for the Table II controllers; writes ``incontext.jsonl`` and ``incontext.json``.
+                         queries: int | None = None, progress: bool = True,
+                         out: str | os.PathLike | None = None) -> dict:
+    """Run the multi-step suite for the Table II controllers; writes ``results_dir/incontext.jsonl``
+    and ``out`` (default ``results_dir/incontext.json``).
 
-    ``episodes`` per task (split between its two prompts); ``tasks`` and ``queries``
-    (high-level steps per episode instead of the paper's 20/25) shrink quick runs. Returns
+    ``controllers``: names of `ALL_CONTROLLERS`; ``episodes`` per task (split between its
+    two prompts); ``tasks`` and ``queries`` (high-level steps per episode instead of the
+    paper's 20/25) shrink quick runs. Returns
     ``{"summaries", "table", "seconds", "episodes_per_task", "code_version", "checkpoints"}``; an
     interrupted run resumes from the JSONL file.
     """
@@ -386,18 +351,15 @@ def incontext_experiment(steerable_ckpt, baseline_ckpt, episodes: int = 10, work
     t0 = time.perf_counter()
     summaries = {}
     for name in controllers:
-        if name not in CONTROLLERS:
-            raise ValueError(f"incontext_experiment: unknown controller {name!r}; known: {', '.join(CONTROLLERS)}")
-        role, high = CONTROLLERS[name]
+        if name not in ALL_CONTROLLERS:
+            raise ValueError(f"incontext_experiment: unknown controller {name!r}; known: {', '.join(ALL_CONTROLLERS)}")
+        role, high = ALL_CONTROLLERS[name]
         controller = {"policy": ckpt[role], "high_level": high, "query_every": QUERY_EVERY}
         if queries is not None:
             controller["queries"] = int(queries)
         summaries[name] = run_rubric_suite(specs, controller, results_dir / "incontext.jsonl", workers, progress)
-    out = {"summaries": summaries, "table": table2(summaries), "seconds": round(time.perf_counter() - t0, 1),
+    doc = {"summaries": summaries, "table": table2(summaries), "seconds": round(time.perf_counter() - t0, 1),
            "episodes_per_task": int(episodes), "code_version": code_version(),
            "checkpoints": {role: {"path": p, "sha256": file_digest(p)} for role, p in ckpt.items() if Path(p).exists()}}
-    results_dir.mkdir(parents=True, exist_ok=True)
-    tmp = results_dir / "incontext.json.tmp"
-    tmp.write_text(json.dumps(out, indent=1))
-    tmp.replace(results_dir / "incontext.json")
-    return out
+    write_json(out or results_dir / "incontext.json", doc)
+    return doc

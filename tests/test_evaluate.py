@@ -1,5 +1,6 @@
 """Evaluation: suites, statistics, the JSONL runner (append, resume, workers), the oracle experiment's JSON."""
 
+import dataclasses
 import json
 import math
 
@@ -94,6 +95,34 @@ def test_spawned_workers_give_the_same_rows_as_one_process(ckpt, tmp_path):
     strip = lambda rows: sorted((r["seed"], r["success"], json.dumps(r["timeline"])) for r in rows)  # noqa: E731
     assert strip(read_results(tmp_path / "a.jsonl")) == strip(read_results(tmp_path / "b.jsonl"))
     assert one["splits"] == two["splits"]
+
+
+@dataclasses.dataclass(frozen=True)
+class CoinSpec:
+    """A spec of another suite: the runner only needs a dataclass whose fields its rows repeat."""
+
+    coin: str
+    seed: int
+
+
+def toss(spec, controller):
+    """An episode function (top level: spawned workers import it by name)."""
+    return {**dataclasses.asdict(spec), "controller": ev.controller_key(controller), "heads": spec.seed % 2 == 0}
+
+
+def count_heads(rows):
+    return {"episodes": len(rows), "heads": sum(r["heads"] for r in rows)}
+
+
+def test_run_suite_takes_another_suites_episode_function_and_summary(ckpt, tmp_path):
+    specs = [CoinSpec("penny", seed) for seed in range(4)]
+    results = tmp_path / "coins.jsonl"
+    kw = dict(workers=2, progress=False, episode_fn=toss, summary_fn=count_heads)
+    first = run_suite(specs[:3], {"policy": str(ckpt)}, results, **kw)  # in spawned workers
+    assert first["episodes"] == 3 and first["heads"] == 2 and first["controller"]["checkpoint"]
+    again = run_suite(specs, {"policy": str(ckpt)}, results, **kw)
+    assert again["episodes"] == 4 and again["heads"] == 2
+    assert sorted(r["seed"] for r in read_results(results)) == [0, 1, 2, 3]  # only the missing one ran
 
 
 def test_run_suite_refuses_a_missing_checkpoint_and_a_bad_backend(ckpt, tmp_path):

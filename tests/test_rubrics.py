@@ -168,5 +168,10 @@ def test_incontext_experiment_writes_the_table(tmp_path, monkeypatch):
     assert out["checkpoints"]["baseline"]["path"] == str(paths["baseline"])
     saved = json.loads((tmp_path / "ic" / "incontext.json").read_text())
     assert saved["table"][-1]["row"] == "aggregate" and len((tmp_path / "ic" / "incontext.jsonl").read_text().splitlines()) == 8
+    one = rubrics.incontext_experiment(paths["steerable"], paths["baseline"], episodes=1, workers=1, tasks=["semantic"],
+                                       queries=1, results_dir=tmp_path / "one", out=tmp_path / "one.json",
+                                       controllers=[rubrics.PLANNERS["saycan"]], progress=False)
+    assert list(one["summaries"]) == ["saycan"] and json.loads((tmp_path / "one.json").read_text())["episodes_per_task"] == 1
+    assert set(rubrics.PLANNERS.values()) <= set(rubrics.ALL_CONTROLLERS)
     with pytest.raises(ValueError, match="unknown controller 'oracle'"):
         rubrics.incontext_experiment(paths["steerable"], paths["baseline"], results_dir=tmp_path, controllers=["oracle"])

@@ -91,8 +91,8 @@ def reasoner_experiment(steerable_ckpt, baseline_ckpt, reasoner_ckpt, noreason_c
     ``checkpoints`` (path and SHA-256 prefix of each checkpoint used).
     ``out`` defaults to ``results_dir/reasoner.json``; ``splits`` picks a subset of
     `available_splits` (for quick runs). The reasoner high levels are built in the
-    worker processes by name (``"reasoner:<ckpt>"``), which needs ``steerlab.reasoner``
-    registered there: run this module with ``python -m``, or ``workers=1``.
+    worker processes by name (``"reasoner:<ckpt>"``; `steerlab.control.make_high_level`
+    imports ``steerlab.reasoner`` there). Also ``steerlab eval --suite reasoner``.
     """
     from steerlab.evaluate import read_results, run_suite, select
 

@@ -2,7 +2,7 @@
 
 ::
 
-    python -m steerlab.reasoner.train --data DIR --out CKPT [--no-rationale] [--steps N] [--threads 2]
+    python -m steerlab.reasoner.train --data DIR --out CKPT [--no-reasoning] [--steps N] [--threads 2]
 
 The library side (`ReasonerConfig`, `train_reasoner`) is `steerlab.reasoner.training`;
 this module is kept apart so that ``python -m`` runs it without the package having
@@ -22,7 +22,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description="Train the tiny embodied reasoner (or its non-reasoning ablation).")
     p.add_argument("--data", required=True, help="dataset folder with episode_*.npz and labels.json")
     p.add_argument("--out", required=True, help="checkpoint path to write (.pt)")
-    p.add_argument("--no-rationale", action="store_false", dest="with_rationale", default=None,
+    p.add_argument("--no-reasoning", "--no-rationale", action="store_false", dest="with_rationale", default=None,
                    help="the non-reasoning ablation: emit the command alone")
     p.add_argument("--steps", type=int, help=f"optimiser steps (default {ReasonerConfig.steps})")
     p.add_argument("--batch-size", type=int, help=f"frames per step (default {ReasonerConfig.batch_size})")
