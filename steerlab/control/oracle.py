@@ -14,7 +14,9 @@ Styles: ``any`` chooses per situation the way the paper reports people did (poin
 held-out objects, motions for left/right targets, traces for unusual heights, subtasks for
 familiar parts, something more specific when the policy stalls); ``task`` says the
 instruction once; ``subtask``, ``motion``, ``trace``, ``point``, ``combination`` restrict
-it to one grammar style; ``trace_point`` is the paper's "trace/point" bar.
+it to one grammar style; ``trace_point`` is the paper's "trace/point" bar. With a
+``chooser`` (a `steerlab.affordance.StyleChooser`), ``any`` asks it to rank the styles
+for what a high level can see instead of following the hand-written rules.
 
 Taught in notebook 04_steering_by_hand.
 """
@@ -61,15 +63,16 @@ class Oracle:
 
     seed: fixes every draw (wording, paraphrase, expert style); same seed, same commands.
     min_gap: fewest control steps between two commands (10 = 2 s at 5 Hz).
+    chooser: ranks the styles for ``any`` (None: the hand-written rules).
     """
 
-    def __init__(self, style: str = "any", seed: int = 0, min_gap: int = 10):
+    def __init__(self, style: str = "any", seed: int = 0, min_gap: int = 10, chooser=None):
         style = "trace_point" if style == "trace/point" else style
         if style not in ORACLE_STYLES:
             raise ValueError(f"Oracle: unknown style {style!r}; styles: {ORACLE_STYLES}")
         if int(min_gap) < 1:
             raise ValueError(f"Oracle: min_gap must be >= 1 step, got {min_gap}")
-        self.style, self.seed, self.min_gap = style, int(seed), int(min_gap)
+        self.style, self.seed, self.min_gap, self.chooser = style, int(seed), int(min_gap), chooser
         self.log: list[dict] = []
 
     # ------------------------------------------------------------------ HighLevel
@@ -281,6 +284,9 @@ class Oracle:
             return ("trace", "point") if traced else ("point", "trace")
         if self.style != "any":
             return (self.style,)
+        if self.chooser is not None:
+            last = self.log[-1]["style"] if self.log else None
+            return tuple(self.chooser.rank_for(self.env, skill, phase.obj, self._stalls, last))
         novel = phase.obj in HELD_OUT_NAMES
         if novel and skill in ("reach", "grasp", "move", "place"):
             prefs = ("point", "combination", "trace", "motion")  # the name means nothing to the policy

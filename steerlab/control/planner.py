@@ -14,7 +14,8 @@ keep it for the notebook.
 
 Variants (`PLANNER_MODES`): ``full``; ``saycan`` (subtasks only: on failure it can only
 reword); ``no-reasoning`` (no judging of the history: the scene-based default style
-every time, and no reasoning text).
+every time, and no reasoning text). With a ``chooser`` (a `steerlab.affordance.StyleChooser`)
+the style is the one it ranks first for the step, among those the phase allows.
 
 Taught in notebook 06_in_context_steering.
 """
@@ -95,12 +96,13 @@ def _held(scene: Scene):
 
 
 class InContextPlanner:
-    """The offline in-context high level (see the module docstring); ``mode`` is one of `PLANNER_MODES`."""
+    """The offline in-context high level (see the module docstring); ``mode`` is one of `PLANNER_MODES`;
+    ``chooser`` picks the style (None: the planner's own rules)."""
 
-    def __init__(self, mode: str = "full", seed: int = 0):
+    def __init__(self, mode: str = "full", seed: int = 0, chooser=None):
         if mode not in PLANNER_MODES:
             raise ValueError(f"InContextPlanner: unknown mode {mode!r}; modes: {', '.join(PLANNER_MODES)}")
-        self.mode = mode
+        self.mode, self.chooser = mode, chooser
         self.seed = seed  # the planner is deterministic; kept for the factory's signature
         self.trace: list[Decision] = []
 
@@ -264,6 +266,9 @@ class InContextPlanner:
     def _style(self, key, cands, scene: Scene, step: Step, judgement: str) -> str:
         """Keep a style that made progress; after a failure switch to an untried one, preferring styles that worked."""
         allowed = [s for s in STYLE_ORDER if s in cands]
+        if self.chooser is not None:
+            last = self.trace[-1].style if self.trace else None
+            return self.chooser.rank_for(self._env, step.phase, step.obj, len(self._failed.get(key, [])), last, allowed)[0]
         default = self._default_style(allowed, scene, step)
         if self.mode == "no-reasoning" or not self.trace:
             return default
@@ -310,6 +315,8 @@ class InContextPlanner:
         failed = self._failed.get((d.goals[d.goal], d.phase), []) if d.goal is not None else []
         if prev is not None and d.judgement == "progress" and d.style == prev.style:
             because = "it made progress last time; keep going the same way"
+        elif self.chooser is not None:
+            because = "the learned style chooser rates it best in this situation"
         elif failed:
             because = f"{', '.join(sorted(set(failed)))} made no progress at this step; change the abstraction"
         elif d.style == "point":

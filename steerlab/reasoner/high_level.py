@@ -7,7 +7,8 @@ sampled answers, then falls back to the task text, and counts what happened
 (``stats``: queries, greedy, sampled, task_fallback, forced, no_command, unparsed).
 Every decision of the episode is kept in ``log`` (query, source, rationale, command, text).
 Registered as ``make_high_level("reasoner:<checkpoint>")``; evaluation runs query it
-every N = 5 steps, as the paper does.
+every N = 5 steps, as the paper does. With a ``chooser`` (a `steerlab.affordance.StyleChooser`)
+a checked answer is rewritten in the style the chooser ranks first (`steerlab.affordance.restyle`).
 
 Taught in notebook 05_embodied_reasoner.
 """
@@ -64,16 +65,17 @@ class ReasonerHighLevel:
     temperature: of those samples. seed: seeds the sampling (reset at each `reset`).
     constrained: use the constrained decoder (False shows the fallbacks at work).
     parse: the grammar's parser (default `steerlab.commands.parse`).
+    chooser: picks the style of each command (None: whatever the reasoner writes).
     """
 
     def __init__(self, reasoner: Reasoner, samples: int = 3, temperature: float = 1.0, seed: int = 0,
-                 constrained: bool = True, parse=None):
+                 constrained: bool = True, parse=None, chooser=None):
         if samples < 0:
             raise ValueError(f"ReasonerHighLevel: samples must be >= 0, got {samples}")
         if parse is None:
             from steerlab.commands import parse
         self.reasoner, self.samples, self.temperature, self.seed = reasoner, samples, temperature, seed
-        self.constrained, self.parse = constrained, parse
+        self.constrained, self.parse, self.chooser = constrained, parse, chooser
         self.stats: Counter = Counter({k: 0 for k in STAT_KEYS})
         self.log: list[dict] = []
         self._task = ""
@@ -85,7 +87,7 @@ class ReasonerHighLevel:
 
     def reset(self, env) -> None:
         """Start an episode: remember the task, clear the log, reseed the sampler (stats accumulate)."""
-        self._task, self.log = env.task.instruction, []
+        self._env, self._task, self.log = env, env.task.instruction, []
         self._generator.manual_seed(self.seed)
 
     def check(self, text: str) -> str | None:
@@ -115,6 +117,10 @@ class ReasonerHighLevel:
                 break
         else:
             command, source = self._task, "task_fallback"
+        if self.chooser is not None and source != "task_fallback":
+            from steerlab.affordance.restyle import restyle
+
+            answer, command = restyle(self, answer, command, image, state)
         self.stats[source] += 1
         return {"source": source, "rationale": answer.rationale,
                 "command": command, "text": answer.text}
