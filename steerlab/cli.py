@@ -59,14 +59,14 @@ def cmd_train(args) -> dict:
 
     from steerlab.policy.train import main as train_main
 
-    argv = ["--data", args.data, "--out", args.out, "--steps", str(args.steps), "--device", args.device, "--seed", str(args.seed)]
-    argv += ["--baseline"] if args.baseline else []
+    argv = ["--data", args.data, "--out", args.out, "--device", args.device, "--seed", str(args.seed)]
+    argv += (["--baseline"] if args.baseline else []) + (["--steps", str(args.steps)] if args.steps else [])
     t0 = time.perf_counter()
     path = train_main(argv)
-    history = torch.load(path, map_location="cpu", weights_only=True).get("history", {})
-    val = history.get("val") or [[None, None]]
-    return {"checkpoint": str(path), "baseline": args.baseline, "steps": args.steps, "val_loss": val[-1][1],
-            "minutes": round((time.perf_counter() - t0) / 60, 2)}
+    ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    val = ckpt["history"].get("val_metrics") or [[None, {}]]
+    return {"checkpoint": str(path), "baseline": args.baseline, "steps": ckpt["train_config"]["steps"],
+            "val": {k: round(v, 3) for k, v in val[-1][1].items()}, "minutes": round((time.perf_counter() - t0) / 60, 2)}
 
 
 def cmd_eval_policy(args) -> dict:
@@ -101,6 +101,13 @@ def cmd_bench(args) -> dict:
     return bench.bench_train(data=args.data)
 
 
+def cmd_learn_affordances(args) -> dict:
+    """`steerlab.affordance.cli_main` with the arguments after the subcommand (see ``--help`` there)."""
+    from steerlab.affordance import cli_main
+
+    return cli_main(args.rest + (["--json"] if args.json else []))
+
+
 def cmd_train_reasoner(args) -> dict:
     """The embodied reasoner (or its non-reasoning ablation), via `steerlab.reasoner.train`."""
     import torch
@@ -124,7 +131,7 @@ CHECKPOINTS = Path(__file__).resolve().parents[1] / "data_samples" / "checkpoint
 #: flag -> the suites it applies to (others refuse it)
 SUITE_FLAGS = {"style": ("oracle",), "split": ("oracle", "reasoner"), "planner": ("incontext",),
                "task": ("incontext",), "queries": ("incontext",), "baseline": ("reasoner", "incontext"),
-               "reasoner": ("reasoner",), "noreason": ("reasoner",)}
+               "reasoner": ("reasoner",), "noreason": ("reasoner",), "chooser": ("oracle",)}
 
 
 def _pct(mean_sem, scale: float = 100.0) -> list[float]:
@@ -136,13 +143,15 @@ def _given(**kwargs) -> dict:
     return {k: v for k, v in kwargs.items() if v is not None}
 
 
-def eval_oracle(policy, out: Path, workers: int, episodes=None, styles=None, splits=None) -> dict:
+def eval_oracle(policy, out: Path, workers: int, episodes=None, styles=None, splits=None, chooser=None) -> dict:
     """`steerlab.evaluate.oracle_experiment`; ``scores``: success % ± s.e. per (method, split)."""
     from steerlab.evaluate import bar_data, oracle_experiment
 
     methods = [oracle_style_names()[s] for s in styles] if styles else None
+    if chooser is not None and not Path(chooser).is_file():
+        raise FileNotFoundError(f"--chooser {chooser!r}: no such file (make one with `steerlab learn-affordances`)")
     doc = oracle_experiment(policy, workers=workers, results_dir=out.parent, out=out,
-                            **_given(episodes_per_task=episodes, methods=methods, splits=splits))
+                            **_given(episodes_per_task=episodes, methods=methods, splits=splits, chooser=chooser))
     return {"metric": "success %", "episodes": sum(m["episodes"] for m in doc["methods"].values()),
             "scores": {m: {s: _pct(v) for s, v in row.items()} for m, row in bar_data(doc).items()}, "doc": doc}
 
@@ -203,7 +212,7 @@ def cmd_eval(args) -> dict:
     baseline = args.baseline or str(CHECKPOINTS / "baseline.pt")
     t0 = time.perf_counter()
     if args.suite == "oracle":
-        result = eval_oracle(args.policy, out, args.workers, args.episodes, args.style, args.split)
+        result = eval_oracle(args.policy, out, args.workers, args.episodes, args.style, args.split, args.chooser)
     elif args.suite == "reasoner":
         result = eval_reasoner(args.policy, baseline, args.reasoner or str(CHECKPOINTS / "reasoner.pt"),
                                args.noreason or str(CHECKPOINTS / "reasoner_noreason.pt"), out, args.workers,
@@ -243,8 +252,11 @@ def _tour_line(name: str, result: dict) -> str:
     if name == "label":
         return f"{result['subtasks']} subtasks, {result['commands']} commands ({result['unique_commands']} unique)"
     if name == "train":
-        loss = "-" if result["val_loss"] is None else f"{result['val_loss']:.3f}"
-        return f"{result['steps']} steps, validation loss {loss}"
+        val = result["val"]
+        if not val:
+            return f"{result['steps']} steps (no validation episodes)"
+        return (f"{result['steps']} steps; validation: loss {val['loss']:.3f}, translation error "
+                f"{val['xyz_error_mm']:.1f} mm/step, gripper {100 * val['gripper_accuracy']:.0f} %")
     if name == "eval_policy":
         pm = lambda v: f"{100 * v[0]:.0f} ± {100 * v[1]:.0f} %"  # noqa: E731
         return (f"task success {pm(result['task_success'])}, motion agreement {pm(result['motion_agreement'])}, "
@@ -332,6 +344,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=positive_int, default=2)
     p.add_argument("--seed", type=int, default=0)
 
+    p = sub.add_parser("learn-affordances", add_help=False,
+                       help="learn which steering style works when, from rollouts (`--help` lists its flags)")
+    p.set_defaults(func=cmd_learn_affordances, json=False)
+
     p = add("collect", cmd_collect, "collect scripted demonstrations")
     p.add_argument("--episodes", type=int, default=64)
     p.add_argument("--workers", type=int, default=2)
@@ -352,7 +368,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--data", required=True, help="a labelled dataset folder")
     p.add_argument("--out", required=True, help="checkpoint to write (.pt)")
     p.add_argument("--baseline", action="store_true", help="train on the task instruction only")
-    p.add_argument("--steps", type=int, default=1500)
+    p.add_argument("--steps", type=positive_int, help="optimiser steps (default: TrainConfig's)")
     p.add_argument("--device", default="auto", help="cpu, cuda or auto")
     p.add_argument("--seed", type=int, default=0)
 
@@ -375,6 +391,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--style", nargs="+", choices=list(oracle_style_names()), metavar="S",
                    help=f"oracle: methods to run, of {', '.join(oracle_style_names())} (default all)")
     p.add_argument("--split", nargs="+", help="oracle, reasoner: splits to run (default all)")
+    p.add_argument("--chooser", help="oracle: a style chooser from `steerlab learn-affordances` (its chooser.json); "
+                                     "adds the method 'learned chooser'")
     p.add_argument("--planner", choices=list(PLANNERS),
                    help="incontext: one planner (default: Table II's four controllers)")
     p.add_argument("--task", nargs="+", choices=SUITE_TASKS, metavar="T",
@@ -402,7 +420,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args, rest = parser.parse_known_args(argv)
+    if args.command == "learn-affordances":  # its own parser reads the rest (`steerlab.affordance.cli_main`)
+        args.json, args.rest = "--json" in rest, [r for r in rest if r != "--json"]
+    elif rest:
+        parser.error(f"unrecognized arguments: {' '.join(rest)}")
     try:
         summary = args.func(args)
     except (ValueError, FileNotFoundError) as exc:

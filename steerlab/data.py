@@ -233,8 +233,8 @@ def record_episode(family: str, seed: int, split: str = "in_distribution", image
 
         priv = observe(obs)
         for step in range(env.max_steps):
-            sub = dict(expert.subtask)
             action = expert.act(env)
+            sub = expert.subtask  # what the action just returned does
             if not subtasks or any(subtasks[-1][k] != sub.get(k) for k in ("name", "object", "target")):
                 subtasks.append({"name": sub["name"], "object": sub.get("object"), "target": sub.get("target"), "start": step, "end": step})
             subtasks[-1]["end"] = step + 1

@@ -313,18 +313,22 @@ def summarize(rows: list[dict]) -> dict:
 #: bar label -> high level, in the order of the paper's figure (task-level language first)
 ORACLE_METHODS = {"task": "task", "subtask": "oracle:subtask", "motion": "oracle:motion",
                   "trace/point": "oracle:trace_point", "combination": "oracle:combination", "all styles": "oracle:any"}
+#: the method `oracle_experiment` adds when given a style chooser
+LEARNED_METHOD = "learned chooser"
 
 
 def oracle_experiment(policy_ckpt: str | os.PathLike, splits=SPLIT_NAMES, episodes_per_task: int = 24,
                       workers: int = 2, results_dir: str | os.PathLike = "runs/oracle", methods=None,
                       seed: int = 10_000, query_every: int = 10, backend: str = "process",
                       ray_address: str | None = None, progress: bool = True,
-                      out: str | os.PathLike | None = None) -> dict:
+                      out: str | os.PathLike | None = None, chooser: str | os.PathLike | None = None) -> dict:
     """Success per split of the scripted oracle with any style, with each style alone, and of the
     task command alone, all on the same seeded episodes (paper Fig. "command-type results").
 
     Episodes go to ``results_dir/episodes.jsonl`` (resumable); the returned dict is also
     written to ``out`` (default ``results_dir/oracle.json``). ``methods``: labels of `ORACLE_METHODS` to run.
+    ``chooser``: a saved `steerlab.affordance.StyleChooser`; adds the method "learned chooser",
+    the any-style oracle asking it which style to use.
     """
     methods = list(ORACLE_METHODS) if methods is None else [methods] if isinstance(methods, str) else list(methods)
     unknown = [m for m in methods if m not in ORACLE_METHODS]
@@ -333,6 +337,10 @@ def oracle_experiment(policy_ckpt: str | os.PathLike, splits=SPLIT_NAMES, episod
     specs = make_suite(splits, episodes_per_task, seed)
     base = pin_checkpoint({"policy": str(policy_ckpt), "query_every": int(query_every)})
     controllers = {m: {**base, "high_level": ORACLE_METHODS[m]} for m in methods}
+    if chooser is not None:
+        controllers[LEARNED_METHOD] = {**base, "high_level": f"{ORACLE_METHODS['all styles']}:learned={chooser}",
+                                       "chooser": file_digest(chooser)}
+        methods.append(LEARNED_METHOD)
     results_dir = Path(results_dir)
     episodes = results_dir / "episodes.jsonl"
     t0 = time.perf_counter()
@@ -349,7 +357,7 @@ def oracle_experiment(policy_ckpt: str | os.PathLike, splits=SPLIT_NAMES, episod
                   "families": {s: list(SUITE_FAMILIES[s]) for s in SUITE_FAMILIES}, "query_every": int(query_every)},
         "run": {"workers": workers, "backend": backend, "episodes_run": ran, "cpu_count": os.cpu_count(),
                 "seconds": round(time.perf_counter() - t0, 1), "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")},
-        "methods": {m: {"high_level": ORACLE_METHODS[m], **summarize(select(rows, specs, controllers[m]))}
+        "methods": {m: {"high_level": controllers[m]["high_level"], **summarize(select(rows, specs, controllers[m]))}
                     for m in methods},
     }
     write_json(out or results_dir / "oracle.json", doc)

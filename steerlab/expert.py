@@ -3,10 +3,11 @@
 `ScriptedExpert` reads the env's privileged truth (it is the expert) and emits Bridge
 7-D actions one step at a time. Each task becomes a plan of pick-place subgoals; each
 subgoal runs through the subtasks ``reach`` -> ``grasp`` -> ``lift`` -> ``move`` ->
-``place`` -> ``release`` -> ``retreat`` (``reach`` alone for the reach family). Per
-episode it samples speeds, hover and carry heights, grasp-height and approach offsets,
-placement jitter, action noise and pauses, so demos differ as human ones do. A failed
-grasp is retried; a goal still unmet after the plan is re-planned once or twice.
+``place`` -> ``release`` -> ``retreat`` (``reach`` alone for the reach family); travel is
+level and descents are vertical. Per episode it samples speeds, hover and carry heights,
+grasp-height and approach offsets, placement jitter, action noise and pauses, so demos
+differ as human ones do. A failed grasp is retried; a goal still unmet after the plan is
+re-planned once or twice.
 """
 
 from __future__ import annotations
@@ -170,7 +171,7 @@ class ScriptedExpert:
             centre = priv["object_pos"][i]
             z = max(centre[2], MIN_TOOL_Z) + self.rng.uniform(0.008, 0.02)
             yield from self._clear_path(env, i, [centre[0], centre[1], z + self.style["hover"]], yaw)
-            yield from self._goto(env, [centre[0], centre[1], z + self.style["hover"]], yaw, 1.0, self.style["speed"])
+            yield from self._travel(env, [centre[0], centre[1], z + self.style["hover"]], yaw)
             yield from self._goto(env, [centre[0], centre[1], z], yaw, 1.0, self.style["fine"])
             yield from self._settle(env, 1.0)
             return
@@ -178,7 +179,7 @@ class ScriptedExpert:
         ax, ay = self.style["approach"]
         hover = [grasp[0] + ax, grasp[1] + ay, z + self.style["hover"]]
         yield from self._clear_path(env, i, hover, yaw)
-        yield from self._goto(env, hover, yaw, 1.0, self.style["speed"])
+        yield from self._travel(env, hover, yaw)
         yield from self._pause(env, 1.0)
         yield from self._goto(env, [grasp[0], grasp[1], z], yaw, 1.0, self.style["fine"])
         yield from self._settle(env, 1.0)
@@ -226,8 +227,17 @@ class ScriptedExpert:
         safe = high + 0.045  # fingertips hang 12 mm below the tool point
         if safe > min(start[2], goal[2]):
             up = max(safe, start[2])
-            yield from self._goto(env, [start[0], start[1], up], yaw, 1.0, self.style["speed"])
+            if up - start[2] > 0.002:  # straight up; the turn happens on the way over, never on the spot
+                yield from self._goto(env, [start[0], start[1], up], None, 1.0, self.style["speed"])
             yield from self._goto(env, [goal[0], goal[1], max(up, goal[2])], yaw, 1.0, self.style["speed"])
+
+    def _travel(self, env, goal, yaw):
+        """Fly level to above ``goal``, then straight down to it (never on a slant: were height and
+        distance to go to fall together, a one-frame policy could read "time to descend" off its
+        own height instead of off where the object is)."""
+        tool, _ = env.target_pose
+        yield from self._goto(env, [goal[0], goal[1], max(tool[2], goal[2])], yaw, 1.0, self.style["speed"])
+        yield from self._goto(env, goal, yaw, 1.0, self.style["speed"])
 
     def _carry_z(self, env, obj: str) -> float:
         """Tool height that keeps the carried object 3 cm above everything else."""

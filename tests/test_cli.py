@@ -94,6 +94,8 @@ def test_tour_runs_every_stage(capsys, tmp_path, checkpoints):
     (["eval", "--suite", "oracle", "--episodes", "0"], "--episodes: must be >= 1"),
     (["train-reasoner", "--data", "d"], "--out"),
     (["tour", "--workers", "two"], "--workers"),
+    (["collect", "--out", "d", "--bogus"], "unrecognized arguments: --bogus"),
+    (["learn-affordances", "--states", "many"], "--states"),
 ])
 def test_bad_flags_are_argparse_errors(capsys, argv, message):
     with pytest.raises(SystemExit) as exc:
@@ -107,6 +109,8 @@ def test_bad_flags_are_argparse_errors(capsys, argv, message):
     (["eval", "--suite", "oracle", "--split", "moon"], "unknown split 'moon'"),
     (["eval", "--suite", "oracle", "--policy", "missing.pt"], "missing.pt"),
     (["tour", "--checkpoints", "nowhere"], "nowhere/steerable.pt"),
+    (["eval", "--suite", "oracle", "--chooser", "nowhere.json"], "--chooser 'nowhere.json': no such file"),
+    (["eval", "--suite", "reasoner", "--chooser", "c.json"], "--chooser is for --suite oracle"),
 ])
 def test_bad_values_fail_with_a_clear_message(capsys, tmp_path, checkpoints, argv, message):
     argv = [*argv, "--out", str(tmp_path / "x.json" if argv[0] == "eval" else tmp_path)]

@@ -15,8 +15,10 @@ from steerlab.policy import (
     FrameDataset,
     LabelsError,
     collect_frames,
+    frame_keypoints,
     frame_pools,
     load_labels,
+    noop_steps,
     synthetic_dataset,
     synthetic_episode,
 )
@@ -65,11 +67,48 @@ def test_pools_add_task_and_subtask_and_fall_back_to_the_task():
 
 def test_collect_frames_needs_labels_for_every_episode(folder):
     episodes = load_episodes(folder)
-    table = collect_frames(episodes, load_labels(folder), image_size=16)
+    table = collect_frames(episodes, load_labels(folder), image_size=16, drop_noops=False)
     assert table.images.shape == (18, 3, 16, 16) and table.images.dtype == torch.uint8
     assert table.actions.shape == (18, 7) and table.episode_of_frame.tolist() == [0] * 6 + [1] * 6 + [2] * 6
+    assert table.points.shape == (18, 3, 2) and table.point_valid.shape == (18, 3)
     with pytest.raises(LabelsError, match="no entry for episode 'episode_0001'"):
         collect_frames(episodes, {"episode_0000": []}, image_size=16)
+
+
+def test_noops_are_dropped_but_gripper_changes_kept(folder):
+    actions = np.zeros((4, 7), np.float32)
+    actions[:, 6] = [1.0, 0.0, 0.0, 1.0]
+    actions[3, 0] = 0.01
+    states = np.zeros((4, 7), np.float32)
+    states[:, 6] = [1.0, 1.0, 0.1, 0.1]  # open, open, closed, closed
+    # still + open while open: no-op; close while open: kept; still + closed: no-op; moving: kept
+    assert noop_steps(actions, states).tolist() == [True, False, True, False]
+    episodes = load_episodes(folder)
+    kept = collect_frames(episodes, load_labels(folder), image_size=16)
+    everything = collect_frames(episodes, load_labels(folder), image_size=16, drop_noops=False)
+    assert 0 < len(kept) < len(everything)
+    assert not noop_steps(kept.actions, kept.states).any()
+
+
+def test_keypoints_follow_the_subtask_and_the_pixels(folder):
+    episode = load_episodes(folder)[0]
+    points, valid = frame_keypoints(episode)
+    name = episode.meta["subtasks"][0]["object"]
+    i = episode.meta["object_names"].index(name)
+    pixel = episode["object_pixels"][0, i].astype(np.float32)
+    np.testing.assert_allclose(points[0, 1], (pixel + 0.5) / 128 - 1)
+    np.testing.assert_allclose(points[:, 0], (episode["gripper_pixel"][:-1] + 0.5) / 128 - 1)
+    assert valid[:, :2].all() and not valid[:, 2].any()  # the synthetic reach has no target
+
+
+def test_augment_moves_points_with_the_crop():
+    images = torch.zeros((1, 3, 32, 32), dtype=torch.uint8)
+    images[0, :, 20, 8] = 255  # one bright pixel: column 8, row 20
+    point = torch.tensor([[[(8 + 0.5) / 16 - 1, (20 + 0.5) / 16 - 1]]])
+    gen = torch.Generator().manual_seed(1)
+    out, moved = Augment(crop_scale=0.5, brightness=0.0, contrast=0.0, saturation=0.0)(images, gen, point)
+    row, col = divmod(int(out[0, 0].argmax()), 32)
+    assert abs((col + 0.5) / 16 - 1 - moved[0, 0, 0]) < 0.1 and abs((row + 0.5) / 16 - 1 - moved[0, 0, 1]) < 0.1
 
 
 def _dataset(folder, baseline=False, seed=0, augment=None):
@@ -101,9 +140,9 @@ def test_baseline_frames_carry_the_task_only(folder):
 
 
 def test_batches_are_seeded(folder):
-    a = _dataset(folder, seed=3, augment=Augment())[0].__getitems__([0, 5, 7, 11])
-    b = _dataset(folder, seed=3, augment=Augment())[0].__getitems__([0, 5, 7, 11])
-    c = _dataset(folder, seed=4, augment=Augment())[0].__getitems__([0, 5, 7, 11])
+    a = _dataset(folder, seed=3, augment=Augment())[0].__getitems__([0, 3, 5, 9])
+    b = _dataset(folder, seed=3, augment=Augment())[0].__getitems__([0, 3, 5, 9])
+    c = _dataset(folder, seed=4, augment=Augment())[0].__getitems__([0, 3, 5, 9])
     for key in a:
         assert torch.equal(a[key], b[key])
     assert not torch.equal(a["images"], c["images"])

@@ -90,3 +90,11 @@ def test_the_default_gate_is_the_command_grammar():
     with pytest.raises(commands.CommandSyntaxError):
         policy.act(IMAGE, "]] fly to the moon [[")
     assert policy.act(IMAGE, "move left").shape == (7,)
+
+
+def test_keypoints_are_pixel_coordinates_of_the_three_landmarks():
+    policy = make_policy()
+    points = policy.keypoints(IMAGE, "move left")
+    assert points.shape == (3, 2) and (points >= 0).all() and (points <= 255).all()
+    with pytest.raises(Rejected):
+        policy.keypoints(IMAGE, "grasp the banana")

@@ -24,8 +24,8 @@ def test_output_shape_and_input_checks(tok):
     cfg = ModelConfig(vocab_size=tok.vocab_size, max_len=tok.max_len, image_size=32)
     model = SteerablePolicyNet(cfg)
     tokens = torch.as_tensor(tok.encode_batch(TEXTS))
-    logits = model(torch.rand(3, 3, 32, 32), tokens)
-    assert logits.shape == (3, 7, 256)
+    logits, points = model(torch.rand(3, 3, 32, 32), tokens, torch.zeros(3, 7), return_points=True)
+    assert logits.shape == (3, 7, 256) and points.shape == (3, 3, 2) and points.abs().max() <= 1
     with pytest.raises(ValueError, match=r"images must be \(B, 3, 32, 32\)"):
         model(torch.rand(3, 3, 64, 64), tokens)
     with pytest.raises(ValueError, match="tokens must be"):
@@ -66,8 +66,18 @@ def test_the_command_changes_the_output(tok):
     model = SteerablePolicyNet(ModelConfig(vocab_size=tok.vocab_size, max_len=tok.max_len, image_size=32)).eval()
     tokens = torch.as_tensor(tok.encode_batch(TEXTS))
     image = torch.rand(1, 3, 32, 32).expand(3, -1, -1, -1)
-    logits = model(image, tokens)
+    logits = model(image, tokens, torch.zeros(3, 7))
     assert not torch.allclose(logits[0], logits[2])
+
+
+def test_the_image_only_variant_needs_no_state(tok):
+    model = SteerablePolicyNet(ModelConfig(vocab_size=tok.vocab_size, max_len=tok.max_len, image_size=32, use_state=False))
+    assert model(torch.rand(1, 3, 32, 32), torch.as_tensor(tok.encode_batch(TEXTS[:1]))).shape == (1, 7, 256)
+
+
+def test_image_size_must_fit_the_strides(tok):
+    with pytest.raises(ValueError, match="not divisible by the total stride 16"):
+        ModelConfig(vocab_size=tok.vocab_size, max_len=tok.max_len, image_size=40)
 
 
 def test_state_input_is_required_when_configured(tok):
@@ -98,3 +108,21 @@ def test_prepare_images_resizes_and_checks():
         prepare_images(np.zeros((8, 8, 3), np.float32), 32)
     with pytest.raises(ValueError, match="shape"):
         prepare_images(np.zeros((8, 8), np.uint8), 32)
+
+
+def test_action_dimensions_are_decoded_one_after_another():
+    from steerlab.policy.model import ActionHead
+
+    torch.manual_seed(0)
+    head = ActionHead(features=12, hidden=16, dropout=0.0).eval()
+    feats = torch.randn(4, 12)
+    greedy = head(feats)
+    # the greedy path's logits are the teacher-forced logits of the greedy bins
+    torch.testing.assert_close(head(feats, bins=greedy.argmax(-1)), greedy)
+    # dimension d sees the bins of dimensions < d, never those after it
+    bins = torch.randint(0, 256, (4, 7))
+    changed = bins.clone()
+    changed[:, 2] = (changed[:, 2] + 100) % 256
+    a, b = head(feats, bins=bins), head(feats, bins=changed)
+    torch.testing.assert_close(a[:, :3], b[:, :3])
+    assert not torch.allclose(a[:, 3:], b[:, 3:])

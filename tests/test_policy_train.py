@@ -5,13 +5,15 @@ import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 import torch
 
-from steerlab.policy import LabelsError, TrainConfig, load_checkpoint, load_policy, split_episodes, synthetic_dataset, train
+from steerlab.data import load_episodes
+from steerlab.policy import LabelsError, TrainConfig, noop_steps, load_checkpoint, load_policy, split_episodes, synthetic_dataset, train
 from steerlab.policy.train import build_parser, config_from_args
 
-TINY_MODEL = {"text_dim": 32, "text_layers": 1, "channels": [8, 16, 16], "strides": [2, 1], "keypoints": 8, "hidden": 64}
+TINY_MODEL = {"text_dim": 32, "text_layers": 1, "channels": [8, 16, 16], "strides": [2, 2], "hidden": 64}
 
 
 @pytest.fixture(scope="module")
@@ -35,10 +37,13 @@ def test_training_lowers_the_loss_and_records_history(folder, tmp_path):
     assert train_curve[-1][1] < 0.6 * train_curve[0][1]
     assert [s for s, _ in val_curve] == [20, 40]
     info = ckpt["info"]
-    assert info["train_frames"] == 9 * 8 and info["val_episodes"] and info["world_size"] == 1
+    train_eps = [ep for ep in load_episodes(folder) if ep.name in info["train_episodes"]]
+    kept = sum(int((~noop_steps(ep["actions"], ep["states"][:-1])).sum()) for ep in train_eps)
+    assert len(train_eps) == 9 and info["train_frames"] == kept < 9 * 8  # the no-op steps are left out
+    assert info["val_episodes"] and info["world_size"] == 1
     assert set(info["train_episodes"]).isdisjoint(info["val_episodes"])
     assert ckpt["train_config"]["model"] == TINY_MODEL
-    assert load_policy(path, parse=lambda s: s).act(torch.zeros(32, 32, 3, dtype=torch.uint8).numpy(), "move left").shape == (7,)
+    assert load_policy(path, parse=lambda s: s).act(torch.zeros(32, 32, 3, dtype=torch.uint8).numpy(), "move left", np.zeros(7)).shape == (7,)
 
 
 def test_same_seed_same_weights(folder, tmp_path):

@@ -5,7 +5,18 @@ Taught in notebook 03_training_a_steerable_policy.
 
 from .checkpoint import CheckpointError, load_checkpoint, load_policy, save_checkpoint
 from .closed_loop import motion_agreement, point_reaching
-from .frames import Augment, FrameDataset, FrameTable, LabelsError, collect_frames, frame_pools, load_labels
+from .frames import (
+    KEYPOINTS,
+    Augment,
+    FrameDataset,
+    FrameTable,
+    LabelsError,
+    collect_frames,
+    frame_keypoints,
+    frame_pools,
+    load_labels,
+    noop_steps,
+)
 from .inference import Policy
 from .model import ModelConfig, SteerablePolicyNet, prepare_images
 from .synthetic import synthetic_dataset, synthetic_episode
@@ -13,6 +24,7 @@ from .tokens import ActionTokenizer, CommandTokenizer, normalize_command, split_
 from .training import TrainConfig, split_episodes, train
 
 __all__ = [
+    "KEYPOINTS",
     "ActionTokenizer",
     "Augment",
     "CheckpointError",
@@ -25,11 +37,13 @@ __all__ = [
     "SteerablePolicyNet",
     "TrainConfig",
     "collect_frames",
+    "frame_keypoints",
     "frame_pools",
     "load_checkpoint",
     "load_labels",
     "load_policy",
     "motion_agreement",
+    "noop_steps",
     "normalize_command",
     "point_reaching",
     "prepare_images",

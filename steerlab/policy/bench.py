@@ -54,11 +54,12 @@ def bench_infer(checkpoint: str | None = None, steps: int = 200, threads: int = 
     """
     policy = load_policy(checkpoint, parse=lambda text: text) if checkpoint else _stand_in_policy(seed)
     image = np.random.default_rng(seed).integers(0, 256, size=(render_size, render_size, 3), dtype=np.uint8)
+    state = np.zeros(7, dtype=np.float32)
     times = []
     with _threads(threads):
         for k in range(steps + 10):
             t0 = time.perf_counter()
-            policy.act(image, BENCH_COMMAND if not checkpoint else "move left")
+            policy.act(image, BENCH_COMMAND if not checkpoint else "move left", state)
             if k >= 10:
                 times.append(time.perf_counter() - t0)
     ms = np.array(times) * 1000

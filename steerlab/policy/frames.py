@@ -8,6 +8,12 @@ subtask label (the paper's recipe); a step outside every segment falls back to t
 instruction. The baseline uses the task instruction only. Every time a frame is drawn it
 gets a fresh, uniformly chosen command from its pool.
 
+*No-op* steps are dropped by default (`noop_steps`): the expert's pauses and holds leave
+the scene as it was, so their frames look exactly like frames where the expert moves on,
+and a single-frame policy that learns "sometimes stand still" from them stalls for ever
+(the greedy arg-max bin of a spread-out motion is easily beaten by the spike at zero).
+Bridge-trained VLAs filter these the same way.
+
 Frames are resized once and kept as uint8 tensors; a batch is gathered, augmented
 (random resized crop, colour jitter) and tokenised with a few vectorised tensor ops, so
 the model, not the data pipeline, sets the training speed.
@@ -108,13 +114,17 @@ def frame_pools(episode: Episode, segments: list[dict] | None) -> tuple[list[lis
 class FrameTable:
     """Untokenised frames of some episodes.
 
-    images (N, 3, S, S) uint8; states (N, 7) and actions (N, 7) float32; pool_of_frame
+    images (N, 3, S, S) uint8; states (N, 7) and actions (N, 7) float32; points (N, 3, 2)
+    float32, the `KEYPOINTS` in normalised image units [-1, 1], and point_valid (N, 3)
+    bool (`frame_keypoints`); pool_of_frame
     (N,) index into ``pools``; episode_of_frame (N,) index into ``episode_names``.
     """
 
     images: torch.Tensor
     states: np.ndarray
     actions: np.ndarray
+    points: np.ndarray
+    point_valid: np.ndarray
     pool_of_frame: np.ndarray
     pools: list[list[str]]
     episode_of_frame: np.ndarray
@@ -128,28 +138,78 @@ class FrameTable:
         return sorted({t for pool in self.pools for t in pool})
 
 
+def noop_steps(actions: np.ndarray, states: np.ndarray) -> np.ndarray:
+    """``(T,)`` bool: steps that neither move the arm nor change the gripper.
+
+    actions ``(T, 7)``; states ``(T, 7)`` (the observation each action was taken from).
+    A step is a no-op when its six arm deltas are zero and its gripper command (1 open,
+    0 closed) matches the gripper's measured state (open when ``state[6] >= 0.5``).
+    """
+    still = np.all(np.abs(actions[:, :6]) < 1e-6, axis=1)
+    return still & ((actions[:, 6] >= 0.5) == (states[:, 6] >= 0.5))
+
+
+#: what the auxiliary keypoint head locates in every frame (`frame_keypoints`)
+KEYPOINTS = ("gripper", "object", "target")
+
+
+def frame_keypoints(episode: Episode) -> tuple[np.ndarray, np.ndarray]:
+    """Where the gripper, the current subtask's object and its target are, per step.
+
+    Returns points ``(T, 3, 2)`` float32 in normalised image units [-1, 1] (pixel centres
+    of the 0..255 grid, x then y) and valid ``(T, 3)`` bool: a point is invalid when the
+    subtask names no such object (a reach has no target; "the table" is no point) or the
+    object is out of view.
+    """
+    T, names = episode.num_steps, episode.meta["object_names"]
+    subtasks, index = episode.meta["subtasks"], np.asarray(episode["subtask_index"][:T], dtype=np.int64)
+    pixels = np.asarray(episode["object_pixels"][:T], dtype=np.float32)  # (T, N, 2) in 0..255
+    visible = np.asarray(episode["object_visible"][:T], dtype=bool)
+    points = np.zeros((T, 3, 2), dtype=np.float32)
+    valid = np.zeros((T, 3), dtype=bool)
+    points[:, 0] = np.asarray(episode["gripper_pixel"][:T], dtype=np.float32)
+    valid[:, 0] = True
+    for slot, key in ((1, "object"), (2, "target")):
+        which = np.array([names.index(sub[key]) if sub.get(key) in names else -1 for sub in subtasks])[index]
+        has = which >= 0
+        points[has, slot] = pixels[np.flatnonzero(has), which[has]]
+        valid[has, slot] = visible[np.flatnonzero(has), which[has]]
+    return (points + 0.5) / 128.0 - 1.0, valid
+
+
 def collect_frames(
-    episodes: list[Episode], labels: dict[str, list[dict]] | None, image_size: int
+    episodes: list[Episode], labels: dict[str, list[dict]] | None, image_size: int, drop_noops: bool = True
 ) -> FrameTable:
-    """Gather the frames of ``episodes``; ``labels=None`` gives the task-only baseline."""
+    """Gather the frames of ``episodes``; ``labels=None`` gives the task-only baseline.
+
+    drop_noops: leave out the `noop_steps` (pool assignment is unaffected).
+    """
     if not episodes:
         raise ValueError("collect_frames: no episodes given")
-    images, states, actions, pool_idx, ep_idx, pools = [], [], [], [], [], []
+    images, states, actions, points, point_valid, pool_idx, ep_idx, pools = [], [], [], [], [], [], [], []
     for e, ep in enumerate(episodes):
         if labels is not None and ep.name not in labels:
             raise LabelsError(f"labels.json has no entry for episode {ep.name!r}")
         ep_pools, pool_of_step = frame_pools(ep, None if labels is None else labels[ep.name])
         T = ep.num_steps
-        images.append(prepare_images(ep["images"][:T], image_size))
-        states.append(np.asarray(ep["states"][:T], dtype=np.float32))
-        actions.append(np.asarray(ep["actions"], dtype=np.float32))
-        pool_idx.append(pool_of_step + len(pools))
-        ep_idx.append(np.full(T, e, dtype=np.int64))
+        ep_states = np.asarray(ep["states"][:T], dtype=np.float32)
+        ep_actions = np.asarray(ep["actions"], dtype=np.float32)
+        keep = ~noop_steps(ep_actions, ep_states) if drop_noops else np.ones(T, dtype=bool)
+        images.append(prepare_images(ep["images"][:T][keep], image_size))
+        states.append(ep_states[keep])
+        actions.append(ep_actions[keep])
+        ep_points, ep_valid = frame_keypoints(ep)
+        points.append(ep_points[keep])
+        point_valid.append(ep_valid[keep])
+        pool_idx.append(pool_of_step[keep] + len(pools))
+        ep_idx.append(np.full(int(keep.sum()), e, dtype=np.int64))
         pools.extend(ep_pools)
     return FrameTable(
         images=torch.cat(images),
         states=np.concatenate(states),
         actions=np.concatenate(actions),
+        points=np.concatenate(points),
+        point_valid=np.concatenate(point_valid),
         pool_of_frame=np.concatenate(pool_idx),
         pools=pools,
         episode_of_frame=np.concatenate(ep_idx),
@@ -171,8 +231,14 @@ class Augment:
     contrast: float = 0.2
     saturation: float = 0.2
 
-    def __call__(self, images: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
-        """``(B, 3, S, S)`` uint8 -> augmented ``(B, 3, S, S)`` float in [0, 1]."""
+    def __call__(
+        self, images: torch.Tensor, generator: torch.Generator, points: torch.Tensor | None = None
+    ) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
+        """``(B, 3, S, S)`` uint8 -> augmented ``(B, 3, S, S)`` float in [0, 1].
+
+        With ``points (B, K, 2)`` in normalised image units, also returns them moved with
+        the crop (``(in - offset) / side``), so keypoint targets stay on their pixels.
+        """
         x = images.float() / 255.0
         B = x.shape[0]
 
@@ -190,14 +256,18 @@ class Augment:
         mean = gray.mean((2, 3), keepdim=True)
         x = (x - mean) * uniform(1 - self.contrast, 1 + self.contrast).view(B, 1, 1, 1) + mean
         x = (x - gray) * uniform(1 - self.saturation, 1 + self.saturation).view(B, 1, 1, 1) + gray
-        return x.clamp_(0.0, 1.0)
+        x = x.clamp_(0.0, 1.0)
+        if points is None:
+            return x
+        return x, (points - torch.stack([tx, ty], -1)[:, None]) / side[:, None, None]
 
 
 class FrameDataset(Dataset):
     """Map-style dataset of tokenised frames with batched fetching (``__getitems__``).
 
     A fetched batch is a dict: ``images (B, 3, S, S)`` float in [0, 1], ``tokens (B, L)``
-    int64, ``states (B, 7)`` float32, ``bins (B, 7)`` int64. ``seed`` drives the command
+    int64, ``states (B, 7)`` float32, ``bins (B, 7)`` int64, ``points (B, 3, 2)`` float32
+    (moved with the augmentation's crop) and ``point_valid (B, 3)`` bool. ``seed`` drives the command
     draws and the augmentation; ``augment=None`` serves the plain images.
     """
 
@@ -219,6 +289,8 @@ class FrameDataset(Dataset):
         self.pool_start = torch.as_tensor(starts[table.pool_of_frame])
         self.pool_size = torch.as_tensor(sizes[table.pool_of_frame])
         self.states = torch.as_tensor(table.states)
+        self.points = torch.as_tensor(table.points)
+        self.point_valid = torch.as_tensor(table.point_valid)
         self.bins = torch.as_tensor(action_tokenizer.encode(table.actions))
 
     def __len__(self) -> int:
@@ -227,12 +299,18 @@ class FrameDataset(Dataset):
     def __getitems__(self, indices: list[int]) -> dict[str, torch.Tensor]:
         idx = torch.as_tensor(indices, dtype=torch.long)
         pick = (torch.rand(len(idx), generator=self.generator) * self.pool_size[idx]).long()
-        images = self.table.images[idx]
+        images, points = self.table.images[idx], self.points[idx]
+        if self.augment:
+            images, points = self.augment(images, self.generator, points)
+        else:
+            images = images.float() / 255.0
         return {
-            "images": self.augment(images, self.generator) if self.augment else images.float() / 255.0,
+            "images": images,
             "tokens": self.command_tokens[self.pool_start[idx] + pick],
             "states": self.states[idx],
             "bins": self.bins[idx],
+            "points": points,
+            "point_valid": self.point_valid[idx],
         }
 
     def __getitem__(self, index: int) -> dict[str, torch.Tensor]:

@@ -70,9 +70,19 @@ class Policy:
             self._tokens[key] = ids
         return ids
 
-    @torch.inference_mode()
     def logits_batch(self, images: np.ndarray, commands: Sequence[str], states: np.ndarray | None = None) -> torch.Tensor:
         """``(B, H, W, 3)`` uint8 images, B commands[, (B, 7) states] -> ``(B, 7, 256)`` logits."""
+        return self._forward(images, commands, states)[0]
+
+    def keypoints(self, image: np.ndarray, command: str, state: np.ndarray | None = None) -> np.ndarray:
+        """Where the network puts the gripper, the object and the target (`steerlab.policy.frames.KEYPOINTS`)
+        for one image and command: ``(3, 2)`` float pixel coordinates [x, y] on the 0..255 grid."""
+        states = None if state is None else np.asarray(state, dtype=np.float32)[None]
+        points = self._forward(np.asarray(image)[None], [command], states)[1][0]
+        return ((points + 1.0) * 128.0 - 0.5).clamp(0.0, 255.0).cpu().numpy()
+
+    @torch.inference_mode()
+    def _forward(self, images, commands, states) -> tuple[torch.Tensor, torch.Tensor]:
         if isinstance(commands, str):
             raise ValueError("commands must be a sequence of str, one per image; use act() for one")
         x = prepare_images(images, self.image_size).to(self.device).float().div_(255.0)
@@ -84,7 +94,7 @@ class Policy:
             if states is None:
                 raise ValueError("this policy takes the 7-D state: pass state / states")
             s = torch.as_tensor(np.asarray(states, dtype=np.float32).reshape(x.shape[0], 7)).to(self.device)
-        return self.model(x, tokens, s)
+        return self.model(x, tokens, s, return_points=True)
 
     def act_batch(self, images: np.ndarray, commands: Sequence[str], states: np.ndarray | None = None) -> np.ndarray:
         """Greedy actions ``(B, 7)`` float32 for a batch."""

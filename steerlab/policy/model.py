@@ -10,14 +10,28 @@ Architecture (``ModelConfig`` holds every size):
   its place in the image (one channel with all points, one weighted by their order so a
   trace has a direction). Points and image pixels thus share one frame before any learning.
 * **Image encoder.** A strided CNN whose blocks are FiLM-modulated by the pooled command,
-  ending in a spatial softmax (expected x, y of ``keypoints`` feature maps) plus average
-  pooling.
-* **Head.** An MLP on [keypoints, pooled image, pooled command (, state)] -> ``(7, 256)``.
+  down to a small grid (4 x 4 for a 64 x 64 input) that is *flattened*, not pooled, so the
+  head still knows where each feature is: where the gripper, the object and the pointed
+  spot lie is what the action depends on. (A spatial-softmax + average-pool trunk, the
+  first design, could not even memorise 256 frames in 300 steps; this one does in 150.)
+* **Keypoints.** A spatial softmax on the stride-4 map (16 x 16) gives the expected image
+  position of the gripper, the current subtask's object and its target
+  (`steerlab.policy.frames.KEYPOINTS`); training supervises them with the sim's pixel
+  truth (an auxiliary loss: a dense "where is it" signal that a few minutes of CPU
+  behavioural cloning alone does not find) and the head reads them.
+* **Head.** An MLP on [flattened grid, keypoints, pooled command (, state)], then the
+  seven action dimensions one after another, as OpenVLA's autoregressive action tokens
+  are (`ActionHead`): each dimension's 256 logits also see the bins picked for the
+  dimensions before it, so the picks form one action. (Seven independent arg-maxes of a
+  frame where the expert sometimes still travels and sometimes already descends give
+  "travel 0, descend 0": the arm stands still, sees the same frame, and stays.)
 
-The 7-D state is *not* fed by default (``use_state=False``), like the paper's policies:
-the gripper's pose is visible in the image, and state input lets behavioural cloning
-latch onto proprioception instead of the command and the scene. ``use_state=True``
-exists so the choice can be measured (see notebook 03).
+The normalised 7-D state (tool pose and gripper opening) is fed to the head by default
+(``use_state=True``), unlike the paper's 7B policies. Ours sees a 64 x 64 image rendered
+without shadows, where the tool's height and whether the fingers are shut are a pixel or
+two; with the state the same 1,500-step run reaches 4.5 mm validation translation error
+and 99 % gripper accuracy, against 5.6 mm and 94 % without (1,000 demonstrations;
+``use_state=False`` keeps the image-only variant, for measuring the choice).
 
 Taught in notebook 03_training_a_steerable_policy.
 """
@@ -34,6 +48,8 @@ from torch import nn
 
 from .tokens import ACTION_DIM, COORD_OFFSET, NUM_BINS, NUM_COORDS
 
+NUM_KEYPOINTS = 3  # gripper, object, target: `steerlab.policy.frames.KEYPOINTS`
+
 
 @dataclass
 class ModelConfig:
@@ -43,8 +59,9 @@ class ModelConfig:
     image_size: square input side in pixels (images are resized to it).
     text_dim, text_layers, text_heads: command transformer width, depth, heads.
     channels: CNN widths; the first is a stride-2 5x5 stem, then 3x3 blocks whose
-        ``strides`` give their strides.
-    keypoints: spatial-softmax maps. hidden: head MLP width. dropout: in the head (the
+        ``strides`` give their strides. The last map, ``image_size / (2 * prod(strides))``
+        on a side, is flattened into the head.
+    hidden: head MLP width. dropout: in the head (the
         command transformer has none: its random masks cost ~6 % of a CPU training step).
     max_points: command points drawn into the point channels (extra ones are ignored).
     point_sigma: Gaussian radius of a drawn point in normalised image units ([-1, 1] wide).
@@ -57,22 +74,26 @@ class ModelConfig:
     text_dim: int = 128
     text_layers: int = 2
     text_heads: int = 4
-    channels: tuple[int, ...] = (32, 64, 64, 128)
-    strides: tuple[int, ...] = (2, 1, 1)
-    keypoints: int = 32
+    channels: tuple[int, ...] = (32, 64, 128, 128)
+    strides: tuple[int, ...] = (2, 2, 2)
     hidden: int = 512
     dropout: float = 0.1
     max_points: int = 16
     point_sigma: float = 0.06
-    use_state: bool = False
+    use_state: bool = True
 
     def __post_init__(self):
         self.channels = tuple(int(c) for c in self.channels)
         self.strides = tuple(int(s) for s in self.strides)
+        if len(self.channels) < 2:
+            raise ValueError("ModelConfig: channels needs a stem and at least one block")
         if len(self.strides) != len(self.channels) - 1:
             raise ValueError(f"ModelConfig: {len(self.channels)} channels need {len(self.channels) - 1} strides")
         if self.image_size < 16 or self.vocab_size <= COORD_OFFSET + NUM_COORDS - 1 or self.max_len < 1:
             raise ValueError(f"ModelConfig: bad sizes image_size={self.image_size} vocab_size={self.vocab_size}")
+        if self.image_size % (2 * math.prod(self.strides)):
+            raise ValueError(f"ModelConfig: image_size {self.image_size} is not divisible by the total stride "
+                             f"{2 * math.prod(self.strides)}")
         if self.max_points < 1:
             raise ValueError("ModelConfig: max_points must be >= 1")
         if self.text_dim % self.text_heads:
@@ -195,25 +216,59 @@ class FiLMBlock(nn.Module):
 
 
 class SpatialSoftmax(nn.Module):
-    """``(B, C, H, W)`` -> ``(B, 2K)`` expected (x, y) in [-1, 1] of K learned 1x1 maps."""
+    """``(B, C, H, W)`` -> ``(B, K, 2)`` expected (x, y) in [-1, 1] of K learned 1x1 heat maps."""
 
     def __init__(self, channels: int, keypoints: int):
         super().__init__()
         self.proj = nn.Conv2d(channels, keypoints, 1)
-        self.log_temp = nn.Parameter(torch.zeros(()))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         B, _, H, W = x.shape
-        attn = torch.softmax(self.proj(x).flatten(2) / self.log_temp.exp(), dim=-1)  # (B, K, HW)
+        attn = torch.softmax(self.proj(x).flatten(2), dim=-1).view(B, -1, H, W)
         ys = (torch.arange(H, device=x.device, dtype=x.dtype) + 0.5) / H * 2 - 1
         xs = (torch.arange(W, device=x.device, dtype=x.dtype) + 0.5) / W * 2 - 1
-        ex = (attn.view(B, -1, H, W).sum(2) * xs).sum(-1)
-        ey = (attn.view(B, -1, H, W).sum(3) * ys).sum(-1)
-        return torch.cat([ex, ey], dim=1)
+        return torch.stack([(attn.sum(2) * xs).sum(-1), (attn.sum(3) * ys).sum(-1)], dim=-1)
+
+
+class ActionHead(nn.Module):
+    """Features ``(B, F)`` -> bin logits ``(B, 7, 256)``, dimension d conditioned on the bins of dimensions < d.
+
+    With ``bins (B, 7)`` (training: teacher forcing) every dimension sees the given earlier
+    bins, in one pass; without, the greedy bins are picked one dimension at a time and the
+    returned logits are those along that greedy path.
+    """
+
+    def __init__(self, features: int, hidden: int, dropout: float):
+        super().__init__()
+        self.trunk = nn.Sequential(nn.Linear(features, hidden), nn.ReLU(), nn.Dropout(dropout), nn.Linear(hidden, hidden))
+        self.previous = nn.Embedding(ACTION_DIM * NUM_BINS, hidden)  # (dimension, bin) -> context for later dims
+        self.dimension = nn.Parameter(torch.zeros(ACTION_DIM, hidden))
+        self.weight = nn.Parameter(torch.randn(ACTION_DIM, hidden, NUM_BINS) * hidden**-0.5)
+        self.bias = nn.Parameter(torch.zeros(ACTION_DIM, NUM_BINS))
+        self.register_buffer("offsets", torch.arange(ACTION_DIM) * NUM_BINS, persistent=False)
+
+    def forward(self, feats: torch.Tensor, bins: torch.Tensor | None = None) -> torch.Tensor:
+        h = self.trunk(feats)
+        if bins is not None:
+            embedded = self.previous(bins + self.offsets)  # (B, 7, H)
+            context = torch.cumsum(embedded, 1) - embedded  # sum over the earlier dimensions only
+            z = F.relu(h[:, None] + context + self.dimension)
+            return torch.einsum("bdh,dhk->bdk", z, self.weight) + self.bias
+        context, logits = torch.zeros_like(h), []
+        for d in range(ACTION_DIM):
+            logit = F.relu(h + context + self.dimension[d]) @ self.weight[d] + self.bias[d]
+            logits.append(logit)
+            context = context + self.previous(logit.argmax(-1) + self.offsets[d])
+        return torch.stack(logits, 1)
 
 
 class SteerablePolicyNet(nn.Module):
-    """``(images (B,3,S,S) float in [0,1], tokens (B,L) int64[, states (B,7)]) -> logits (B, 7, 256)``."""
+    """``(images (B,3,S,S) float in [0,1], tokens (B,L) int64[, states (B,7)]) -> logits (B, 7, 256)``.
+
+    ``bins (B, 7)``: teacher-force the action head (training); without, the logits are those
+    of the greedy action (`ActionHead`). ``return_points=True`` also returns the keypoints
+    ``(B, 3, 2)`` in [-1, 1].
+    """
 
     def __init__(self, cfg: ModelConfig):
         super().__init__()
@@ -222,18 +277,12 @@ class SteerablePolicyNet(nn.Module):
         d, ch = cfg.text_dim, cfg.channels
         self.stem = FiLMBlock(3 + 4, ch[0], 5, 2, d)
         self.blocks = nn.ModuleList(FiLMBlock(a, b, 3, s, d) for a, b, s in zip(ch[:-1], ch[1:], cfg.strides))
-        self.keypoints = SpatialSoftmax(ch[-1], cfg.keypoints)
         self.register_buffer("state_mean", torch.zeros(ACTION_DIM))
         self.register_buffer("state_std", torch.ones(ACTION_DIM))
-        head_in = 2 * cfg.keypoints + ch[-1] + d + (ACTION_DIM if cfg.use_state else 0)
-        self.head = nn.Sequential(
-            nn.Linear(head_in, cfg.hidden),
-            nn.ReLU(),
-            nn.Dropout(cfg.dropout),
-            nn.Linear(cfg.hidden, cfg.hidden),
-            nn.ReLU(),
-            nn.Linear(cfg.hidden, ACTION_DIM * NUM_BINS),
-        )
+        self.keypoints = SpatialSoftmax(ch[1], NUM_KEYPOINTS)
+        grid = cfg.image_size // (2 * math.prod(cfg.strides))
+        head_in = ch[-1] * grid * grid + 2 * NUM_KEYPOINTS + d + (ACTION_DIM if cfg.use_state else 0)
+        self.head = ActionHead(head_in, cfg.hidden, cfg.dropout)
 
     def num_parameters(self) -> int:
         return sum(p.numel() for p in self.parameters())
@@ -244,7 +293,9 @@ class SteerablePolicyNet(nn.Module):
         self.state_mean.copy_(states.mean(0))
         self.state_std.copy_(states.std(0).clamp(min=1e-3))
 
-    def forward(self, images: torch.Tensor, tokens: torch.Tensor, states: torch.Tensor | None = None) -> torch.Tensor:
+    def forward(self, images: torch.Tensor, tokens: torch.Tensor, states: torch.Tensor | None = None,
+                bins: torch.Tensor | None = None,
+                return_points: bool = False) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
         cfg = self.cfg
         if images.ndim != 4 or images.shape[1:] != (3, cfg.image_size, cfg.image_size):
             raise ValueError(f"images must be (B, 3, {cfg.image_size}, {cfg.image_size}), got {tuple(images.shape)}")
@@ -253,11 +304,15 @@ class SteerablePolicyNet(nn.Module):
         _, cond = self.text(tokens)
         coords = coordinate_channels(tokens, cfg.image_size, cfg.max_points, cfg.point_sigma)
         x = self.stem(torch.cat([images - 0.5, coords], dim=1), cond)
+        points = None
         for block in self.blocks:
             x = block(x, cond)
-        feats = [self.keypoints(x), x.mean((2, 3)), cond]
+            if points is None:
+                points = self.keypoints(x)
+        feats = [x.flatten(1), points.flatten(1), cond]
         if cfg.use_state:
             if states is None:
                 raise ValueError("this policy was trained with use_state=True: pass states (B, 7)")
             feats.append((states - self.state_mean) / self.state_std)
-        return self.head(torch.cat(feats, dim=1)).view(-1, ACTION_DIM, NUM_BINS)
+        logits = self.head(torch.cat(feats, dim=1), bins)
+        return (logits, points) if return_points else logits

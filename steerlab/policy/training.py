@@ -48,6 +48,7 @@ class TrainConfig:
         follows a cosine down to ``lr * final_lr_fraction``. grad_clip: max grad norm.
     label_sigma: std (in bins) of the Gaussian targets of the arm dimensions (`bin_loss`);
         0 gives plain one-hot cross-entropy.
+    point_weight: weight of the auxiliary keypoint loss (`point_loss`); 0 turns it off.
     seed: seeds the split, initialisation, command draws and augmentation.
     val_fraction: share of episodes held out (at least one when there are two or more).
     val_every: steps between validation passes (one always runs at the end);
@@ -57,6 +58,8 @@ class TrainConfig:
     model: `ModelConfig` overrides (e.g. ``{"use_state": True}``).
     augment: `Augment` overrides; ``None`` turns augmentation off.
     only_successful: train on successful demonstrations only.
+    drop_noops: leave out the steps that neither move the arm nor change the gripper
+        (`steerlab.policy.frames.noop_steps`).
     max_episodes: use at most this many episodes (first by name), for quick runs.
     device: "cpu", "cuda", "cuda:1" or "auto" (CUDA when available).
     num_threads: torch CPU threads per process (default: cores / local processes).
@@ -66,14 +69,15 @@ class TrainConfig:
     data: str
     out: str
     baseline: bool = False
-    steps: int = 1500
+    steps: int = 3000
     batch_size: int = 64
-    lr: float = 1e-3
+    lr: float = 3e-3
     weight_decay: float = 0.01
     warmup_steps: int = 100
     final_lr_fraction: float = 0.1
     grad_clip: float = 1.0
-    label_sigma: float = 2.0
+    label_sigma: float = 6.0
+    point_weight: float = 10.0
     seed: int = 0
     val_fraction: float = 0.1
     val_every: int = 250
@@ -83,6 +87,7 @@ class TrainConfig:
     model: dict = field(default_factory=dict)
     augment: dict | None = field(default_factory=dict)
     only_successful: bool = True
+    drop_noops: bool = True
     max_episodes: int | None = None
     device: str = "auto"
     num_threads: int | None = None
@@ -147,10 +152,25 @@ def bin_loss(logits: torch.Tensor, bins: torch.Tensor, sigma: float = 0.0) -> to
     return torch.cat([arm, grip[:, None]], dim=1).mean()
 
 
+def point_loss(points: torch.Tensor, target: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    """Mean squared distance (normalised image units) of ``(B, K, 2)`` keypoints to their valid targets."""
+    sq = ((points - target) ** 2).sum(-1)
+    return (sq * valid).sum() / valid.sum().clamp(min=1)
+
+
+def batch_loss(net, batch: dict[str, torch.Tensor], cfg: "TrainConfig") -> torch.Tensor:
+    """The training objective on one batch: action-bin loss + ``point_weight`` x keypoint loss."""
+    logits, points = net(batch["images"], batch["tokens"], batch["states"], bins=batch["bins"], return_points=True)
+    loss = bin_loss(logits, batch["bins"], cfg.label_sigma)
+    if cfg.point_weight:
+        loss = loss + cfg.point_weight * point_loss(points, batch["points"], batch["point_valid"])
+    return loss
+
+
 def training_step(net, optimizer, batch: dict[str, torch.Tensor], cfg: "TrainConfig", device) -> float:
     """One optimiser step on a `FrameDataset` batch; returns the loss."""
     batch = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
-    loss = bin_loss(net(batch["images"], batch["tokens"], batch["states"]), batch["bins"], cfg.label_sigma)
+    loss = batch_loss(net, batch, cfg)
     optimizer.zero_grad(set_to_none=True)
     loss.backward()
     torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.grad_clip)
@@ -190,29 +210,35 @@ class _Run:
 
 
 def _validate(model, setup: "TrainingSetup", run: _Run, cfg: TrainConfig) -> dict:
-    """Hard-target bin loss, arm error (mm, greedy bins) and gripper accuracy on the validation frames.
+    """Hard-target bin loss (teacher-forced), arm error (mm, greedy action), gripper accuracy and keypoint error
+    (in 0..255 pixel units) on the validation frames.
 
     Each rank takes a share of the first ``val_frames`` frames; sums go over ranks.
     """
     val_set = setup.val_set
     val_set.generator.manual_seed(cfg.seed)  # same command draws at every pass
     model.eval()
-    sums = np.zeros(4)  # loss * n, xyz abs error (m) summed over dims, gripper hits, n
+    sums = np.zeros(6)  # loss * n, xyz abs error (m) summed over dims, gripper hits, n, point error, points
     indices = list(range(min(len(val_set), cfg.val_frames)))[run.rank :: run.world]
     with torch.no_grad():
         for start in range(0, len(indices), 256):
             batch = val_set.__getitems__(indices[start : start + 256])
             batch = {k: v.to(run.device) for k, v in batch.items()}
-            logits = model(batch["images"], batch["tokens"], batch["states"])
+            logits, points = model(batch["images"], batch["tokens"], batch["states"], bins=batch["bins"],
+                                   return_points=True)
+            greedy = model(batch["images"], batch["tokens"], batch["states"]).argmax(-1)
             n = len(batch["bins"])
-            pred = setup.action_tokenizer.decode(logits.argmax(-1).cpu().numpy())
+            pred = setup.action_tokenizer.decode(greedy.cpu().numpy())
             true = setup.action_tokenizer.decode(batch["bins"].cpu().numpy())
+            dist = torch.linalg.norm(points - batch["points"], dim=-1) * 128.0  # 0..255 pixel units
+            valid = batch["point_valid"]
             sums += [bin_loss(logits, batch["bins"]).item() * n, np.abs(pred[:, :3] - true[:, :3]).mean(1).sum(),
-                     (pred[:, 6] == true[:, 6]).sum(), n]
+                     (pred[:, 6] == true[:, 6]).sum(), n, (dist * valid).sum().item(), valid.sum().item()]
     model.train()
-    loss, err, hits, n = run.sum(*sums)
+    loss, err, hits, n, point_err, n_points = run.sum(*sums)
     n = max(n, 1)
-    return {"loss": loss / n, "xyz_error_mm": 1000 * err / n, "gripper_accuracy": hits / n}
+    return {"loss": loss / n, "xyz_error_mm": 1000 * err / n, "gripper_accuracy": hits / n,
+            "point_error_px": point_err / max(n_points, 1)}
 
 
 def train(config: TrainConfig) -> Path:
@@ -256,8 +282,11 @@ def prepare_training(cfg: TrainConfig, rank: int = 0, world: int = 1) -> Trainin
         raise ValueError(f"dataset {cfg.data!r}: no episode is both usable and labelled")
     labels = None if cfg.baseline else labels
     train_idx, val_idx = split_episodes([ep.name for ep in episodes], cfg.val_fraction, cfg.seed)
-    train_table = collect_frames([episodes[i] for i in train_idx], labels, cfg.image_size)
-    val_table = collect_frames([episodes[i] for i in val_idx], labels, cfg.image_size) if val_idx else None
+    def frames(indices):
+        return collect_frames([episodes[i] for i in indices], labels, cfg.image_size, cfg.drop_noops)
+
+    train_table = frames(train_idx)
+    val_table = frames(val_idx) if val_idx else None
     texts = train_table.texts() + (val_table.texts() if val_table else [])
     longest = max(len(split_command(t)) for t in texts)
     command_tokenizer = CommandTokenizer.from_texts(train_table.texts(), max_len=longest + 8)
