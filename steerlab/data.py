@@ -180,6 +180,18 @@ def write_json(path: str | os.PathLike, obj: Any) -> Path:
     return path
 
 
+def read_json(path: str | os.PathLike, what: str, error: type[ValueError] = ValueError, hint: str = "") -> Any:
+    """The parsed JSON at ``path``: FileNotFoundError if it is absent (``hint`` appended), ``error``
+    if it is not valid JSON; both messages name ``what`` and the path."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{what} {str(path)!r} does not exist{hint}")
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise error(f"{what} {str(path)!r} is not valid JSON: {exc}") from None
+
+
 def episode_paths(folder: str | os.PathLike) -> list[Path]:
     """Episode files in ``folder``, sorted by name; raises if the folder is missing or empty."""
     folder = Path(folder)

@@ -27,7 +27,7 @@ from typing import Callable
 
 import numpy as np
 
-from steerlab.data import write_json
+from steerlab.data import read_json, write_json
 
 #: split -> task families evaluated on it (SimplerEnv runs >= 24 episodes per task)
 SUITE_FAMILIES = {"in_distribution": ("put", "move_near", "stack"), "motion": ("put",), "spatial": ("put",),
@@ -366,13 +366,7 @@ def oracle_experiment(policy_ckpt: str | os.PathLike, splits=SPLIT_NAMES, episod
 
 def load_results(path: str | os.PathLike) -> dict:
     """An experiment's results JSON (e.g. ``data_samples/results/oracle.json``); clear errors if not one."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"results file {str(path)!r} does not exist")
-    try:
-        doc = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{str(path)!r} is not valid JSON: {exc}") from None
+    doc = read_json(path, "results file")
     if not isinstance(doc, dict) or not isinstance(doc.get("methods"), dict):
         raise ValueError(f"{str(path)!r}: want an object with a 'methods' object (written by oracle_experiment)")
     return doc

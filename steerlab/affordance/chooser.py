@@ -16,7 +16,6 @@ Taught in notebook 07_learning_which_abstraction.
 
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 
@@ -177,13 +176,9 @@ class StyleChooser:
     @classmethod
     def load(cls, path: str | os.PathLike, explore: bool = False, seed: int = 0) -> "StyleChooser":
         """Read a chooser written by `save`; raises FileNotFoundError or `ChooserError` naming the file."""
-        path = Path(path)
-        if not path.is_file():
-            raise FileNotFoundError(f"style chooser {str(path)!r} does not exist")
-        try:
-            d = json.loads(path.read_text())
-        except json.JSONDecodeError as exc:
-            raise ChooserError(f"style chooser {str(path)!r} is not valid JSON: {exc}") from None
+        from steerlab.data import read_json
+
+        d = read_json(path, "style chooser", ChooserError)
         return cls.from_dict(d, explore, seed, where=f"style chooser {str(path)!r}")
 
     def copy(self, explore: bool | None = None, seed: int = 0) -> "StyleChooser":

@@ -13,7 +13,6 @@ Taught in notebook 02_steering_commands.
 
 from __future__ import annotations
 
-import json
 import os
 import re
 import warnings
@@ -23,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..data import Episode, EpisodeError, load_episodes, write_json
+from ..data import Episode, EpisodeError, load_episodes, read_json, write_json
 from .features import MotionThresholds, extract_features
 from .generate import segment_pool
 from .grammar import render
@@ -137,12 +136,7 @@ def label_dataset(folder: str | os.PathLike, seed: int = 0, paraphraser: Paraphr
 def read_labels(folder: str | os.PathLike) -> dict:
     """The labels.json document of ``folder``; raises if it is missing or of another format."""
     path = Path(folder) / LABELS_FILE
-    if not path.exists():
-        raise FileNotFoundError(f"{str(path)!r} does not exist; run label_dataset({str(folder)!r}) first")
-    try:
-        doc = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{str(path)!r} is not valid JSON: {exc}") from None
+    doc = read_json(path, "labels file", hint=f"; run label_dataset({str(folder)!r}) first")
     if not isinstance(doc, dict) or doc.get("format_version") != FORMAT_VERSION or not isinstance(doc.get("episodes"), dict):
         raise ValueError(f"{str(path)!r}: want format_version {FORMAT_VERSION} and an 'episodes' object")
     return doc
