@@ -117,3 +117,10 @@ def test_torchrun_two_processes_match_one_process_in_expectation(folder, tmp_pat
     assert abs(last_ddp - last_one) < 0.25 * max(last_ddp, last_one) + 0.1
     val_ddp, val_one = ddp["history"]["val"][-1][1], single["history"]["val"][-1][1]
     assert abs(val_ddp - val_one) < 0.25 * max(val_ddp, val_one) + 0.1
+
+
+def test_bench_train_times_the_pipeline_against_the_raw_ceiling():
+    from steerlab.policy.bench import bench_train
+
+    out = bench_train(steps=1, rounds=1, threads=1, batch_size=8, image_size=32, model=TINY_MODEL)
+    assert out["train_samples_per_s"] > 0 and out["raw_samples_per_s"] > 0 and out["pipeline_vs_raw"] > 0

@@ -96,6 +96,8 @@ def bench_train(data: str | None = None, steps: int = 15, rounds: int = 3, threa
             "tokens": first["tokens"].clone(),
             "states": torch.randn_like(first["states"]),
             "bins": torch.randint(0, 256, first["bins"].shape),
+            "points": torch.rand_like(first["points"]) * 2 - 1,
+            "point_valid": torch.ones_like(first["point_valid"]),
         }
 
         def batches():
