@@ -18,7 +18,7 @@ from .frames import (
     noop_steps,
 )
 from .inference import Policy
-from .model import ModelConfig, SteerablePolicyNet, prepare_images
+from .model import ModelConfig, SteerablePolicyNet, pixels_to_unit, prepare_images, unit_to_pixels
 from .synthetic import synthetic_dataset, synthetic_episode
 from .tokens import ActionTokenizer, CommandTokenizer, normalize_command, split_command
 from .training import TrainConfig, split_episodes, train
@@ -45,6 +45,7 @@ __all__ = [
     "motion_agreement",
     "noop_steps",
     "normalize_command",
+    "pixels_to_unit",
     "point_reaching",
     "prepare_images",
     "save_checkpoint",
@@ -53,4 +54,5 @@ __all__ = [
     "synthetic_dataset",
     "synthetic_episode",
     "train",
+    "unit_to_pixels",
 ]

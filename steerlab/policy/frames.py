@@ -34,7 +34,7 @@ import torch.nn.functional as F
 from torch.utils.data import Dataset
 
 from ..data import Episode
-from .model import prepare_images
+from .model import pixels_to_unit, prepare_images
 from .tokens import ActionTokenizer, CommandTokenizer, normalize_command
 
 LABELS_FILE = "labels.json"
@@ -174,7 +174,7 @@ def frame_keypoints(episode: Episode) -> tuple[np.ndarray, np.ndarray]:
         has = which >= 0
         points[has, slot] = pixels[np.flatnonzero(has), which[has]]
         valid[has, slot] = visible[np.flatnonzero(has), which[has]]
-    return (points + 0.5) / 128.0 - 1.0, valid
+    return pixels_to_unit(points), valid
 
 
 def collect_frames(

@@ -16,7 +16,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 import torch
 
-from .model import SteerablePolicyNet, prepare_images
+from .model import SteerablePolicyNet, prepare_images, unit_to_pixels
 from .tokens import ActionTokenizer, CommandTokenizer, normalize_command
 
 _CACHE_SIZE = 4096
@@ -79,7 +79,7 @@ class Policy:
         for one image and command: ``(3, 2)`` float pixel coordinates [x, y] on the 0..255 grid."""
         states = None if state is None else np.asarray(state, dtype=np.float32)[None]
         points = self._forward(np.asarray(image)[None], [command], states)[1][0]
-        return ((points + 1.0) * 128.0 - 0.5).clamp(0.0, 255.0).cpu().numpy()
+        return unit_to_pixels(points).clamp(0.0, 255.0).cpu().numpy()
 
     @torch.inference_mode()
     def _forward(self, images, commands, states) -> tuple[torch.Tensor, torch.Tensor]:

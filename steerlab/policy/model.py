@@ -126,6 +126,19 @@ def prepare_images(images: np.ndarray | torch.Tensor, size: int) -> torch.Tensor
     return x.round_().clamp_(0, 255).to(torch.uint8)
 
 
+def pixels_to_unit(pixels):
+    """Pixel coordinates on the 0..255 command grid -> normalised image units [-1, 1] (pixel centres).
+
+    Works on numpy arrays and torch tensors alike; `unit_to_pixels` is its inverse.
+    """
+    return (pixels + 0.5) / (NUM_COORDS / 2) - 1.0
+
+
+def unit_to_pixels(unit):
+    """Normalised image units [-1, 1] -> pixel coordinates on the 0..255 grid (inverse of `pixels_to_unit`)."""
+    return (unit + 1.0) * (NUM_COORDS / 2) - 0.5
+
+
 def command_points(tokens: torch.Tensor, max_points: int) -> tuple[torch.Tensor, torch.Tensor]:
     """Pixel points written in the commands, in order.
 
@@ -134,7 +147,7 @@ def command_points(tokens: torch.Tensor, max_points: int) -> tuple[torch.Tensor,
     ``valid (B, P)`` bool, with ``P = max_points``.
     """
     is_coord = (tokens >= COORD_OFFSET) & (tokens < COORD_OFFSET + NUM_COORDS)
-    value = ((tokens - COORD_OFFSET).clamp(0, NUM_COORDS - 1).float() + 0.5) / NUM_COORDS * 2.0 - 1.0
+    value = pixels_to_unit((tokens - COORD_OFFSET).clamp(0, NUM_COORDS - 1).float())
     rank = torch.cumsum(is_coord.long(), dim=1) - 1
     point = rank // 2
     B, P = tokens.shape[0], max_points
