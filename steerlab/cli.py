@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 from steerlab import runtime  # noqa: F401  (sets MUJOCO_GL before mujoco loads)
+from steerlab.data import DEFAULT_PERTURB
 
 
 def positive_int(text: str) -> int:
@@ -33,7 +34,8 @@ def _emit(summary: dict, as_json: bool) -> None:
 def cmd_collect(args) -> dict:
     from steerlab.data import collect
 
-    return collect(args.out, episodes=args.episodes, workers=args.workers, families=args.families, seed=args.seed)
+    return collect(args.out, episodes=args.episodes, workers=args.workers, families=args.families, seed=args.seed,
+                   perturb=args.perturb)
 
 
 def cmd_label(args) -> dict:
@@ -354,6 +356,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True)
     p.add_argument("--families", nargs="+", default=None, help="task families (default: the in-distribution ones)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--perturb", type=float, default=DEFAULT_PERTURB,
+                   help="DART noise std (m) on the executed translation; 0 records the plain expert")
 
     p = add("label", cmd_label, "write steering-command pools and rationales beside the episodes (labels.json)")
     p.add_argument("data", help="a dataset folder from `steerlab collect`")

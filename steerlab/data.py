@@ -25,7 +25,7 @@ FORMAT_VERSION = 1
 ARRAY_FIELDS: dict[str, tuple[str, tuple]] = {
     "images": ("u1", ("T", "H", "W", 3)),        # policy camera, uint8 RGB
     "states": ("f4", ("T", 7)),                   # [x, y, z, roll, pitch, yaw, gripper]
-    "actions": ("f4", ("A", 7)),                  # Bridge 7-D deltas + absolute gripper
+    "actions": ("f4", ("A", 7)),                  # Bridge 7-D deltas + absolute gripper (the expert's, unperturbed)
     "object_pos": ("f4", ("T", "N", 3)),          # base frame, metres
     "object_quat": ("f4", ("T", "N", 4)),         # wxyz
     "object_pixels": ("i2", ("T", "N", 2)),       # [x, y] in 0..255
@@ -217,12 +217,40 @@ TRAINING_FAMILIES = ("put", "move_near", "stack", "reach")
 _TRUTH_KEYS = ("object_pos", "object_quat", "object_pixels", "object_visible", "object_boxes", "gripper_pixel", "grasped")
 
 
-def record_episode(family: str, seed: int, split: str = "in_distribution", image_size: int = 128) -> Episode:
-    """Run the scripted expert once on a seeded task and record everything (see `ARRAY_FIELDS`)."""
+#: DART perturbation (`record_episode`): chance that a moving step is pushed, and the push's std (m per axis)
+PERTURB_CHANCE = 0.5
+DEFAULT_PERTURB = 0.006  # m: `collect`'s default noise std
+MIN_PERTURBED_STEP = 0.005  # m: steps shorter than this (landings, holds, grasps) are never pushed
+
+
+def perturb_action(action: np.ndarray, std: float, rng: np.random.Generator) -> np.ndarray:
+    """The action the arm executes when recording with DART noise (Laskey et al., 2017).
+
+    With chance `PERTURB_CHANCE`, a step that moves the tool by at least `MIN_PERTURBED_STEP`
+    gets Gaussian noise of ``std`` metres per axis on its translation (clipped to the
+    Bridge range); everything else runs as commanded. The expert closes the loop on where
+    the arm really is, so the recorded (clean) actions of the following steps show how to
+    recover from being off course: the states a cloned policy drifts into.
+    """
+    if std <= 0 or np.linalg.norm(action[:3]) < MIN_PERTURBED_STEP or rng.random() >= PERTURB_CHANCE:
+        return action
+    out = action.copy()
+    out[:3] = np.clip(out[:3] + rng.normal(0.0, std, size=3), -0.05, 0.05)
+    return out
+
+
+def record_episode(family: str, seed: int, split: str = "in_distribution", image_size: int = 128,
+                   perturb: float = 0.0) -> Episode:
+    """Run the scripted expert once on a seeded task and record everything (see `ARRAY_FIELDS`).
+
+    perturb: std (m) of DART noise on the executed translation (`perturb_action`); the
+    recorded actions stay the expert's own. 0 records the expert as it acts.
+    """
     from steerlab.sim import SteerEnv, sample_task
     from steerlab.expert import ScriptedExpert
 
     rng = np.random.default_rng(seed)
+    push_rng = np.random.default_rng([seed, 1])  # its own stream: the expert's draws stay the same
     task, layout = sample_task(family, rng, split=split)
     env = SteerEnv(task, image_size=image_size)
     try:
@@ -251,7 +279,7 @@ def record_episode(family: str, seed: int, split: str = "in_distribution", image
                 subtasks.append({"name": sub["name"], "object": sub.get("object"), "target": sub.get("target"), "start": step, "end": step})
             subtasks[-1]["end"] = step + 1
             subtask_index.append(len(subtasks) - 1)
-            obs, _, terminated, truncated, info = env.step(action)
+            obs, _, terminated, truncated, info = env.step(perturb_action(action, perturb, push_rng))
             actions.append(action)
             observe(obs)
             if terminated or truncated or expert.done:
@@ -278,14 +306,15 @@ def record_episode(family: str, seed: int, split: str = "in_distribution", image
         "image_size": int(image_size),
         "family": family,
         "split": split,
+        "perturb": float(perturb),
     }
     return Episode(arrays, meta, name=f"episode_{seed:05d}")
 
 
 def _record_and_save(job: tuple) -> dict:
     """Worker entry point: record one episode, save it, return its summary line."""
-    family, seed, split, image_size, path = job
-    episode = record_episode(family, seed, split=split, image_size=image_size)
+    family, seed, split, image_size, perturb, path = job
+    episode = record_episode(family, seed, split=split, image_size=image_size, perturb=perturb)
     episode.save(path)
     return {"family": family, "seed": seed, "success": episode.meta["success"]["success"], "steps": episode.num_steps}
 
@@ -298,9 +327,12 @@ def collect(
     seed: int = 0,
     split: str = "in_distribution",
     image_size: int = 128,
+    perturb: float = DEFAULT_PERTURB,
     progress: bool = True,
 ) -> dict:
     """Collect ``episodes`` expert demonstrations into ``out/episode_NNNNN.npz``.
+
+    perturb: DART noise std in metres (`record_episode`).
 
     Families are interleaved round-robin; episode ``i`` uses seed ``seed + i``. Workers
     are *spawned* processes (forked ones hang after EGL rendering). Returns a summary:
@@ -317,7 +349,8 @@ def collect(
         raise ValueError(f"episodes and workers must be ≥ 1 (got {episodes}, {workers})")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    jobs = [(families[i % len(families)], seed + i, split, image_size, out / f"episode_{seed + i:05d}.npz") for i in range(episodes)]
+    jobs = [(families[i % len(families)], seed + i, split, image_size, perturb, out / f"episode_{seed + i:05d}.npz")
+            for i in range(episodes)]
     t0 = time.perf_counter()
     bar = tqdm(total=len(jobs), desc="collecting", unit="ep", disable=not progress)
     results = []

@@ -23,6 +23,7 @@ from steerlab.sim.tasks import FOOD, evaluate, is_on, target_instance
 SUBTASKS = ("reach", "grasp", "lift", "move", "place", "release", "retreat")
 MIN_TOOL_Z = 0.014  # m: keeps the fingertips just above the table
 MAX_PHASE_STEPS = 40  # a waypoint not reached in this many steps is given up
+RELEASE_RISE = 0.01  # m the tool rises during the step that opens the gripper
 
 
 @dataclass(frozen=True)
@@ -150,11 +151,12 @@ class ScriptedExpert:
         z = max(surface + self.style["clearance"] + hang, MIN_TOOL_Z)
         yield from self._goto(env, [spot[0] + offset[0], spot[1] + offset[1], z], None, 0.0, self.style["fine"])
         yield from self._settle(env, 0.0)
+        # open while starting up: then an open hand low over an object always means "close next"
+        # (a one-frame policy cannot tell "about to grasp" from "just let go" otherwise)
         self._set("release")
-        for _ in range(2):
-            yield self._hold(env, grip=1.0)
-        self._set("retreat")
         tool, _ = env.target_pose
+        yield self._action(env, np.array([0.0, 0.0, RELEASE_RISE]), 0.0, 1.0, noise=False)
+        self._set("retreat")
         up = tool[2] + self.rng.uniform(0.04, 0.08)
         yield from self._goto(env, [tool[0], tool[1], up], None, 1.0, self.style["speed"])
 

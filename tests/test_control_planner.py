@@ -174,6 +174,22 @@ def test_spatial_twins_start_with_a_point():
     assert planner.trace[0].style == "point" and "left plate" in planner.trace[0].goals[0].text()
 
 
+@pytest.mark.parametrize("side", ["left", "right"])
+def test_move_near_is_a_goal_beside_the_target_on_its_side(side):
+    task = make_task("move_near", ["carrot", "corn"], "plate", side=side)
+    env = SteerEnv(task, max_steps=60)
+    try:
+        planner = InContextPlanner("full")
+        rollout = run_hierarchical(env, ExpertPolicy(env), planner, seed=3, layout=sample_layout(task, np.random.default_rng(3)),
+                                   query_every=6, max_steps=60)
+    finally:
+        env.close()
+    goal = planner.trace[0].goals[0]
+    assert goal.dest == Dest("plate", beside=side) and goal.text() == "the carrot beside the plate"
+    assert all(q.valid for q in rollout.queries) and "of the" not in planner.trace[0].command
+    assert rollout.success["success"] and planner.trace[-1].satisfied == frozenset({0})
+
+
 def test_progress_keeps_the_style_and_a_finished_task_retreats():
     planner, rollout = run("full", ExpertPolicy, steps=60, every=6)
     assert rollout.success["success"]

@@ -13,6 +13,7 @@ from steerlab.policy import (
     Augment,
     CommandTokenizer,
     FrameDataset,
+    REST_ACTION,
     LabelsError,
     collect_frames,
     frame_keypoints,
@@ -71,6 +72,10 @@ def test_collect_frames_needs_labels_for_every_episode(folder):
     assert table.images.shape == (18, 3, 16, 16) and table.images.dtype == torch.uint8
     assert table.actions.shape == (18, 7) and table.episode_of_frame.tolist() == [0] * 6 + [1] * 6 + [2] * 6
     assert table.points.shape == (18, 3, 2) and table.point_valid.shape == (18, 3)
+    for e, ep in enumerate(episodes):  # each frame's previous action: the step before, the rest action first
+        rows = table.episode_of_frame == e
+        np.testing.assert_array_equal(table.last_actions[rows][0], REST_ACTION)
+        np.testing.assert_array_equal(table.last_actions[rows][1:], ep["actions"][:-1])
     with pytest.raises(LabelsError, match="no entry for episode 'episode_0001'"):
         collect_frames(episodes, {"episode_0000": []}, image_size=16)
 

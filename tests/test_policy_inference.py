@@ -49,11 +49,29 @@ def test_batch_matches_single_steps():
     images = np.stack([IMAGE, IMAGE[::-1]])
     batch = policy.act_batch(images, ["move left", "reach the red block"])
     np.testing.assert_allclose(batch[0], policy.act(IMAGE, "move left"), atol=1e-6)
+    policy.reset()  # act remembers its action; a batch starts every row at rest
     np.testing.assert_allclose(batch[1], policy.act(IMAGE[::-1], "reach the red block"), atol=1e-6)
     with pytest.raises(ValueError, match="2 images but 1 commands"):
         policy.act_batch(images, ["move left"])
     with pytest.raises(ValueError, match="sequence of str"):
         policy.act_batch(images, "move left")
+
+
+def test_act_feeds_its_last_action_back_and_reset_forgets_it():
+    policy = make_policy()
+    first = policy.act(IMAGE, "move left")
+    after = policy.logits_batch(IMAGE[None], ["move left"], last_actions=first[None])
+    np.testing.assert_allclose(policy.probabilities(IMAGE, "move left"), torch.softmax(after[0], -1).numpy(), atol=1e-6)
+    at_rest = policy.logits_batch(IMAGE[None], ["move left"])
+    assert not torch.allclose(after, at_rest)  # the previous action is an input the network reads
+    policy.reset()
+    np.testing.assert_array_equal(policy.act(IMAGE, "move left"), first)
+    policy.reset(last_action=first)
+    np.testing.assert_allclose(policy.probabilities(IMAGE, "move left"), torch.softmax(after[0], -1).numpy(), atol=1e-6)
+    with pytest.raises(ValueError, match="finite"):
+        policy.reset(last_action=np.full(7, np.nan))
+    with pytest.raises(ValueError, match="last_actions must be finite"):
+        policy.act_batch(IMAGE[None], ["move left"], last_actions=np.zeros((1, 6)))
 
 
 def test_unparseable_commands_are_rejected_with_the_grammars_message():

@@ -24,7 +24,8 @@ def test_output_shape_and_input_checks(tok):
     cfg = ModelConfig(vocab_size=tok.vocab_size, max_len=tok.max_len, image_size=32)
     model = SteerablePolicyNet(cfg)
     tokens = torch.as_tensor(tok.encode_batch(TEXTS))
-    logits, points = model(torch.rand(3, 3, 32, 32), tokens, torch.zeros(3, 7), return_points=True)
+    logits, points = model(torch.rand(3, 3, 32, 32), tokens, torch.zeros(3, 7), return_points=True,
+                           last_actions=torch.zeros(3, 7))
     assert logits.shape == (3, 7, 256) and points.shape == (3, 3, 2) and points.abs().max() <= 1
     with pytest.raises(ValueError, match=r"images must be \(B, 3, 32, 32\)"):
         model(torch.rand(3, 3, 64, 64), tokens)
@@ -66,12 +67,13 @@ def test_the_command_changes_the_output(tok):
     model = SteerablePolicyNet(ModelConfig(vocab_size=tok.vocab_size, max_len=tok.max_len, image_size=32)).eval()
     tokens = torch.as_tensor(tok.encode_batch(TEXTS))
     image = torch.rand(1, 3, 32, 32).expand(3, -1, -1, -1)
-    logits = model(image, tokens, torch.zeros(3, 7))
+    logits = model(image, tokens, torch.zeros(3, 7), last_actions=torch.zeros(3, 7))
     assert not torch.allclose(logits[0], logits[2])
 
 
 def test_the_image_only_variant_needs_no_state(tok):
-    model = SteerablePolicyNet(ModelConfig(vocab_size=tok.vocab_size, max_len=tok.max_len, image_size=32, use_state=False))
+    model = SteerablePolicyNet(ModelConfig(vocab_size=tok.vocab_size, max_len=tok.max_len, image_size=32, use_state=False,
+                                           use_last_action=False))
     assert model(torch.rand(1, 3, 32, 32), torch.as_tensor(tok.encode_batch(TEXTS[:1]))).shape == (1, 7, 256)
 
 
@@ -82,11 +84,14 @@ def test_image_size_must_fit_the_strides(tok):
 
 def test_state_input_is_required_when_configured(tok):
     model = SteerablePolicyNet(ModelConfig(vocab_size=tok.vocab_size, max_len=tok.max_len, image_size=32, use_state=True))
-    model.set_state_stats(np.random.default_rng(0).normal(size=(10, 7)))
+    rng = np.random.default_rng(0)
+    model.set_input_stats(rng.normal(size=(10, 7)), rng.normal(size=(10, 7)))
     tokens = torch.as_tensor(tok.encode_batch(TEXTS[:1]))
     with pytest.raises(ValueError, match="use_state=True"):
-        model(torch.rand(1, 3, 32, 32), tokens)
-    assert model(torch.rand(1, 3, 32, 32), tokens, torch.zeros(1, 7)).shape == (1, 7, 256)
+        model(torch.rand(1, 3, 32, 32), tokens, last_actions=torch.zeros(1, 7))
+    with pytest.raises(ValueError, match="use_last_action=True"):
+        model(torch.rand(1, 3, 32, 32), tokens, torch.zeros(1, 7))
+    assert model(torch.rand(1, 3, 32, 32), tokens, torch.zeros(1, 7), last_actions=torch.zeros(1, 7)).shape == (1, 7, 256)
 
 
 def test_model_config_rejects_bad_sizes():

@@ -80,6 +80,8 @@ class ConsoleSession:
             self.seed, self.layout = int(seed), None
         options = {"layout": self.layout} if self.layout is not None else None
         self.obs, self.info = self.env.reset(seed=self.seed, options=options)
+        if hasattr(self.policy, "reset"):  # a `steerlab.policy.Policy` remembers its last action
+            self.policy.reset()
         self.layout = self.env.layout
         self.command = self.env.task.instruction
         self.draft = ""

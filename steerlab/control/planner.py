@@ -39,6 +39,7 @@ _RANK = {"drop": -1, "reach": 0, "grasp": 1, "move": 2, "place": 3}
 _ONLY = re.compile(r"^(?:make|leave) (?:only )?the (?P<obj>.+?) (?:the only object )?on the (?P<dest>.+)$")
 _SORT = re.compile(r"^sort the food and the toys into the (?P<a>.+) and the (?P<b>.+)$")
 _STACK_ALL = re.compile(r"^stack the blocks on the (?P<dest>.+)$")
+_NEAR = re.compile(r"^move the (?P<obj>.+?) to the (?P<side>left|right) of the (?P<dest>.+)$")
 _PUT = re.compile(r"^(?:put|place|move|stack) the (?P<obj>.+?) (?:on|in|into|onto|to) the "
                   r"(?:(?P<side>left|right) )?(?P<dest>.+)$")
 
@@ -193,6 +194,8 @@ class InContextPlanner:
             if len(blocks) < 2:
                 return None
             return [Goal(blocks[0].label, Dest(m["dest"])), Goal(blocks[1].label, Dest(blocks[0].label))]
+        if m := _NEAR.match(self.task):
+            return [Goal(m["obj"], Dest(m["dest"], beside=m["side"]))]
         if m := _PUT.match(self.task):
             return [Goal(m["obj"], Dest(m["dest"], side=m["side"]))]
         return None
@@ -208,8 +211,9 @@ class InContextPlanner:
         obj, dest = scene.find(goal.obj), scene.find(goal.dest.label, goal.dest.side)
         if obj is None or dest is None or _held(scene) == obj:
             return False
-        if goal.dest.beside:
-            return not dest.contains(obj.point, margin=4)
+        if goal.dest.beside:  # off it, on the named side ("left" is image-left, as the robot's +y)
+            side = obj.point[0] < dest.point[0] if goal.dest.beside == "left" else obj.point[0] > dest.point[0]
+            return side and not dest.contains(obj.point, margin=4)
         return dest.contains(obj.point, margin=3 if is_graspable(goal.dest.label) else -2)
 
     def _step(self, goal: Goal, scene: Scene) -> tuple[Step, float]:

@@ -18,7 +18,7 @@ from .frames import (
     noop_steps,
 )
 from .inference import Policy
-from .model import ModelConfig, SteerablePolicyNet, pixels_to_unit, prepare_images, unit_to_pixels
+from .model import REST_ACTION, ModelConfig, SteerablePolicyNet, pixels_to_unit, prepare_images, unit_to_pixels
 from .synthetic import synthetic_dataset, synthetic_episode
 from .tokens import ActionTokenizer, CommandTokenizer, normalize_command, split_command
 from .training import TrainConfig, split_episodes, train
@@ -34,6 +34,7 @@ __all__ = [
     "LabelsError",
     "ModelConfig",
     "Policy",
+    "REST_ACTION",
     "SteerablePolicyNet",
     "TrainConfig",
     "collect_frames",

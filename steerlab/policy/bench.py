@@ -95,6 +95,7 @@ def bench_train(data: str | None = None, steps: int = 15, rounds: int = 3, threa
             "images": torch.rand_like(first["images"]),
             "tokens": first["tokens"].clone(),
             "states": torch.randn_like(first["states"]),
+            "last_actions": torch.randn_like(first["last_actions"]),
             "bins": torch.randint(0, 256, first["bins"].shape),
             "points": torch.rand_like(first["points"]) * 2 - 1,
             "point_valid": torch.ones_like(first["point_valid"]),

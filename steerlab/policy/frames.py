@@ -34,7 +34,7 @@ import torch.nn.functional as F
 from torch.utils.data import Dataset
 
 from ..data import Episode
-from .model import pixels_to_unit, prepare_images
+from .model import REST_ACTION, pixels_to_unit, prepare_images
 from .tokens import ActionTokenizer, CommandTokenizer, normalize_command
 
 LABELS_FILE = "labels.json"
@@ -114,7 +114,8 @@ def frame_pools(episode: Episode, segments: list[dict] | None) -> tuple[list[lis
 class FrameTable:
     """Untokenised frames of some episodes.
 
-    images (N, 3, S, S) uint8; states (N, 7) and actions (N, 7) float32; points (N, 3, 2)
+    images (N, 3, S, S) uint8; states (N, 7), actions (N, 7) and last_actions (N, 7, the
+    episode's previous step, `REST_ACTION` at its start) float32; points (N, 3, 2)
     float32, the `KEYPOINTS` in normalised image units [-1, 1], and point_valid (N, 3)
     bool (`frame_keypoints`); pool_of_frame
     (N,) index into ``pools``; episode_of_frame (N,) index into ``episode_names``.
@@ -123,6 +124,7 @@ class FrameTable:
     images: torch.Tensor
     states: np.ndarray
     actions: np.ndarray
+    last_actions: np.ndarray
     points: np.ndarray
     point_valid: np.ndarray
     pool_of_frame: np.ndarray
@@ -186,7 +188,7 @@ def collect_frames(
     """
     if not episodes:
         raise ValueError("collect_frames: no episodes given")
-    images, states, actions, points, point_valid, pool_idx, ep_idx, pools = [], [], [], [], [], [], [], []
+    images, states, actions, last_actions, points, point_valid, pool_idx, ep_idx, pools = [], [], [], [], [], [], [], [], []
     for e, ep in enumerate(episodes):
         if labels is not None and ep.name not in labels:
             raise LabelsError(f"labels.json has no entry for episode {ep.name!r}")
@@ -198,6 +200,7 @@ def collect_frames(
         images.append(prepare_images(ep["images"][:T][keep], image_size))
         states.append(ep_states[keep])
         actions.append(ep_actions[keep])
+        last_actions.append(np.concatenate([REST_ACTION[None], ep_actions[:-1]])[keep])
         ep_points, ep_valid = frame_keypoints(ep)
         points.append(ep_points[keep])
         point_valid.append(ep_valid[keep])
@@ -208,6 +211,7 @@ def collect_frames(
         images=torch.cat(images),
         states=np.concatenate(states),
         actions=np.concatenate(actions),
+        last_actions=np.concatenate(last_actions),
         points=np.concatenate(points),
         point_valid=np.concatenate(point_valid),
         pool_of_frame=np.concatenate(pool_idx),
@@ -266,7 +270,7 @@ class FrameDataset(Dataset):
     """Map-style dataset of tokenised frames with batched fetching (``__getitems__``).
 
     A fetched batch is a dict: ``images (B, 3, S, S)`` float in [0, 1], ``tokens (B, L)``
-    int64, ``states (B, 7)`` float32, ``bins (B, 7)`` int64, ``points (B, 3, 2)`` float32
+    int64, ``states (B, 7)`` and ``last_actions (B, 7)`` float32, ``bins (B, 7)`` int64, ``points (B, 3, 2)`` float32
     (moved with the augmentation's crop) and ``point_valid (B, 3)`` bool. ``seed`` drives the command
     draws and the augmentation; ``augment=None`` serves the plain images.
     """
@@ -289,6 +293,7 @@ class FrameDataset(Dataset):
         self.pool_start = torch.as_tensor(starts[table.pool_of_frame])
         self.pool_size = torch.as_tensor(sizes[table.pool_of_frame])
         self.states = torch.as_tensor(table.states)
+        self.last_actions = torch.as_tensor(table.last_actions)
         self.points = torch.as_tensor(table.points)
         self.point_valid = torch.as_tensor(table.point_valid)
         self.bins = torch.as_tensor(action_tokenizer.encode(table.actions))
@@ -308,6 +313,7 @@ class FrameDataset(Dataset):
             "images": images,
             "tokens": self.command_tokens[self.pool_start[idx] + pick],
             "states": self.states[idx],
+            "last_actions": self.last_actions[idx],
             "bins": self.bins[idx],
             "points": points,
             "point_valid": self.point_valid[idx],

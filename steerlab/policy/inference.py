@@ -3,8 +3,10 @@
 Every command first goes through the steering-command grammar (``steerlab.commands.parse``
 unless another ``parse`` callable is given), so unparseable text is rejected with the
 grammar's own error before it reaches the model. Actions are the greedy (arg-max) bins,
-decoded back to 7-D actions. The policy is stateless: each step depends only on its
-inputs.
+decoded back to 7-D actions. The one thing a policy remembers is its last action, which
+the network reads (``use_last_action``): `Policy.act` feeds it back and `Policy.reset`
+starts an episode (with the arm at rest, or with the action that brought it where it is).
+The batch methods take ``last_actions`` explicitly and remember nothing.
 
 Taught in notebook 03_training_a_steerable_policy.
 """
@@ -16,7 +18,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 import torch
 
-from .model import SteerablePolicyNet, prepare_images, unit_to_pixels
+from .model import REST_ACTION, SteerablePolicyNet, prepare_images, unit_to_pixels
 from .tokens import ActionTokenizer, CommandTokenizer, normalize_command
 
 _CACHE_SIZE = 4096
@@ -49,6 +51,7 @@ class Policy:
         self.action_tokenizer = action_tokenizer
         self.parse = parse or _default_parse
         self._tokens: dict[str, np.ndarray] = {}
+        self._last_action = REST_ACTION.copy()
 
     @property
     def image_size(self) -> int:
@@ -70,19 +73,21 @@ class Policy:
             self._tokens[key] = ids
         return ids
 
-    def logits_batch(self, images: np.ndarray, commands: Sequence[str], states: np.ndarray | None = None) -> torch.Tensor:
-        """``(B, H, W, 3)`` uint8 images, B commands[, (B, 7) states] -> ``(B, 7, 256)`` logits."""
-        return self._forward(images, commands, states)[0]
+    def logits_batch(self, images: np.ndarray, commands: Sequence[str], states: np.ndarray | None = None,
+                     last_actions: np.ndarray | None = None) -> torch.Tensor:
+        """``(B, H, W, 3)`` uint8 images, B commands[, (B, 7) states][, (B, 7) previous actions,
+        `REST_ACTION` if omitted] -> ``(B, 7, 256)`` logits."""
+        return self._forward(images, commands, states, last_actions)[0]
 
     def keypoints(self, image: np.ndarray, command: str, state: np.ndarray | None = None) -> np.ndarray:
         """Where the network puts the gripper, the object and the target (`steerlab.policy.frames.KEYPOINTS`)
         for one image and command: ``(3, 2)`` float pixel coordinates [x, y] on the 0..255 grid."""
         states = None if state is None else np.asarray(state, dtype=np.float32)[None]
-        points = self._forward(np.asarray(image)[None], [command], states)[1][0]
+        points = self._forward(np.asarray(image)[None], [command], states, self._last_action[None])[1][0]
         return unit_to_pixels(points).clamp(0.0, 255.0).cpu().numpy()
 
     @torch.inference_mode()
-    def _forward(self, images, commands, states) -> tuple[torch.Tensor, torch.Tensor]:
+    def _forward(self, images, commands, states, last_actions) -> tuple[torch.Tensor, torch.Tensor]:
         if isinstance(commands, str):
             raise ValueError("commands must be a sequence of str, one per image; use act() for one")
         x = prepare_images(images, self.image_size).to(self.device).float().div_(255.0)
@@ -94,26 +99,38 @@ class Policy:
             if states is None:
                 raise ValueError("this policy takes the 7-D state: pass state / states")
             s = torch.as_tensor(np.asarray(states, dtype=np.float32).reshape(x.shape[0], 7)).to(self.device)
-        return self.model(x, tokens, s, return_points=True)
+        last = np.tile(REST_ACTION, (x.shape[0], 1)) if last_actions is None else np.asarray(last_actions, np.float32)
+        if last.shape != (x.shape[0], 7) or not np.isfinite(last).all():
+            raise ValueError(f"last_actions must be finite, shape ({x.shape[0]}, 7); got {last.shape}")
+        return self.model(x, tokens, s, return_points=True, last_actions=torch.as_tensor(last).to(self.device))
 
-    def act_batch(self, images: np.ndarray, commands: Sequence[str], states: np.ndarray | None = None) -> np.ndarray:
-        """Greedy actions ``(B, 7)`` float32 for a batch."""
-        bins = self.logits_batch(images, commands, states).argmax(-1).cpu().numpy()
+    def act_batch(self, images: np.ndarray, commands: Sequence[str], states: np.ndarray | None = None,
+                  last_actions: np.ndarray | None = None) -> np.ndarray:
+        """Greedy actions ``(B, 7)`` float32 for a batch (``last_actions`` as in `logits_batch`)."""
+        bins = self.logits_batch(images, commands, states, last_actions).argmax(-1).cpu().numpy()
         return self.action_tokenizer.decode(bins)
 
     def act(self, image: np.ndarray, command: str, state: np.ndarray | None = None) -> np.ndarray:
-        """Greedy action ``(7,)`` for one ``(H, W, 3)`` uint8 image and one command."""
+        """Greedy action ``(7,)`` for one ``(H, W, 3)`` uint8 image and one command; remembered as the
+        next step's previous action."""
         image = np.asarray(image)
         if image.ndim != 3:
             raise ValueError(f"act: image must be (H, W, 3) uint8, got shape {image.shape}")
         states = None if state is None else np.asarray(state, dtype=np.float32)[None]
-        return self.act_batch(image[None], [command], states)[0]
+        action = self.act_batch(image[None], [command], states, self._last_action[None])[0]
+        self._last_action = action.astype(np.float32)
+        return action
 
     def probabilities(self, image: np.ndarray, command: str, state: np.ndarray | None = None) -> np.ndarray:
-        """Per-dimension bin probabilities ``(7, 256)`` for one image and command."""
+        """Per-dimension bin probabilities ``(7, 256)`` for one image and command (after the remembered action)."""
         states = None if state is None else np.asarray(state, dtype=np.float32)[None]
-        logits = self.logits_batch(np.asarray(image)[None], [command], states)[0]
+        logits = self.logits_batch(np.asarray(image)[None], [command], states, self._last_action[None])[0]
         return torch.softmax(logits.float(), -1).cpu().numpy()
 
-    def reset(self) -> None:
-        """Start a new episode. The policy is stateless, so there is nothing to clear."""
+    def reset(self, last_action: np.ndarray | None = None) -> None:
+        """Start an episode: forget the last action (`REST_ACTION`), or take ``last_action`` (7,) as
+        the one that brought the arm where it is (e.g. when taking over from the expert)."""
+        last = REST_ACTION if last_action is None else np.asarray(last_action, dtype=np.float32).reshape(-1)
+        if last.shape != (7,) or not np.isfinite(last).all():
+            raise ValueError(f"reset: last_action must be a finite (7,) action, got {last_action!r}")
+        self._last_action = last.astype(np.float32).copy()

@@ -26,6 +26,13 @@ Architecture (``ModelConfig`` holds every size):
   frame where the expert sometimes still travels and sometimes already descends give
   "travel 0, descend 0": the arm stands still, sees the same frame, and stays.)
 
+The head also reads the **previous action** (``use_last_action=True``): the one action of
+history that tells the phases a single frame confuses apart. Low over an object with the
+hand open is "close next" after a descent and "go on up" after a release; holding the
+object at carry height is "fly to the target" after a lift and "descend" at the target.
+Without it the session-2 policy bobbed up and down at exactly these frames. Training feeds
+the demonstration's previous step; `Policy.act` its own last command.
+
 The normalised 7-D state (tool pose and gripper opening) is fed to the head by default
 (``use_state=True``), unlike the paper's 7B policies. Ours sees a 64 x 64 image rendered
 without shadows, where the tool's height and whether the fingers are shut are a pixel or
@@ -66,6 +73,7 @@ class ModelConfig:
     max_points: command points drawn into the point channels (extra ones are ignored).
     point_sigma: Gaussian radius of a drawn point in normalised image units ([-1, 1] wide).
     use_state: feed the normalised 7-D state to the head.
+    use_last_action: feed the normalised previous 7-D action to the head.
     """
 
     vocab_size: int
@@ -81,6 +89,7 @@ class ModelConfig:
     max_points: int = 16
     point_sigma: float = 0.06
     use_state: bool = True
+    use_last_action: bool = True
 
     def __post_init__(self):
         self.channels = tuple(int(c) for c in self.channels)
@@ -275,8 +284,13 @@ class ActionHead(nn.Module):
         return torch.stack(logits, 1)
 
 
+#: the "previous action" of an episode's first step: stand still, hand open
+REST_ACTION = np.array([0, 0, 0, 0, 0, 0, 1], dtype=np.float32)
+
+
 class SteerablePolicyNet(nn.Module):
-    """``(images (B,3,S,S) float in [0,1], tokens (B,L) int64[, states (B,7)]) -> logits (B, 7, 256)``.
+    """``(images (B,3,S,S) float in [0,1], tokens (B,L) int64[, states (B,7)][, last_actions (B,7)])
+    -> logits (B, 7, 256)``.
 
     ``bins (B, 7)``: teacher-force the action head (training); without, the logits are those
     of the greedy action (`ActionHead`). ``return_points=True`` also returns the keypoints
@@ -292,23 +306,27 @@ class SteerablePolicyNet(nn.Module):
         self.blocks = nn.ModuleList(FiLMBlock(a, b, 3, s, d) for a, b, s in zip(ch[:-1], ch[1:], cfg.strides))
         self.register_buffer("state_mean", torch.zeros(ACTION_DIM))
         self.register_buffer("state_std", torch.ones(ACTION_DIM))
+        self.register_buffer("action_mean", torch.zeros(ACTION_DIM))
+        self.register_buffer("action_std", torch.ones(ACTION_DIM))
         self.keypoints = SpatialSoftmax(ch[1], NUM_KEYPOINTS)
         grid = cfg.image_size // (2 * math.prod(cfg.strides))
-        head_in = ch[-1] * grid * grid + 2 * NUM_KEYPOINTS + d + (ACTION_DIM if cfg.use_state else 0)
+        head_in = ch[-1] * grid * grid + 2 * NUM_KEYPOINTS + d + ACTION_DIM * (cfg.use_state + cfg.use_last_action)
         self.head = ActionHead(head_in, cfg.hidden, cfg.dropout)
 
     def num_parameters(self) -> int:
         return sum(p.numel() for p in self.parameters())
 
-    def set_state_stats(self, states: np.ndarray) -> None:
-        """Store the mean / std of ``(N, 7)`` training states used to normalise the state input."""
-        states = torch.as_tensor(np.asarray(states, dtype=np.float32))
-        self.state_mean.copy_(states.mean(0))
-        self.state_std.copy_(states.std(0).clamp(min=1e-3))
+    def set_input_stats(self, states: np.ndarray, actions: np.ndarray) -> None:
+        """Store the mean / std of ``(N, 7)`` training states and actions, which normalise the
+        state and previous-action inputs."""
+        for name, values in (("state", states), ("action", actions)):
+            values = torch.as_tensor(np.asarray(values, dtype=np.float32))
+            getattr(self, f"{name}_mean").copy_(values.mean(0))
+            getattr(self, f"{name}_std").copy_(values.std(0).clamp(min=1e-3))
 
     def forward(self, images: torch.Tensor, tokens: torch.Tensor, states: torch.Tensor | None = None,
-                bins: torch.Tensor | None = None,
-                return_points: bool = False) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
+                bins: torch.Tensor | None = None, return_points: bool = False,
+                last_actions: torch.Tensor | None = None) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
         cfg = self.cfg
         if images.ndim != 4 or images.shape[1:] != (3, cfg.image_size, cfg.image_size):
             raise ValueError(f"images must be (B, 3, {cfg.image_size}, {cfg.image_size}), got {tuple(images.shape)}")
@@ -327,5 +345,9 @@ class SteerablePolicyNet(nn.Module):
             if states is None:
                 raise ValueError("this policy was trained with use_state=True: pass states (B, 7)")
             feats.append((states - self.state_mean) / self.state_std)
+        if cfg.use_last_action:
+            if last_actions is None:
+                raise ValueError("this policy was trained with use_last_action=True: pass last_actions (B, 7)")
+            feats.append((last_actions - self.action_mean) / self.action_std)
         logits = self.head(torch.cat(feats, dim=1), bins)
         return (logits, points) if return_points else logits

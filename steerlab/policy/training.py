@@ -160,7 +160,8 @@ def point_loss(points: torch.Tensor, target: torch.Tensor, valid: torch.Tensor) 
 
 def batch_loss(net, batch: dict[str, torch.Tensor], cfg: "TrainConfig") -> torch.Tensor:
     """The training objective on one batch: action-bin loss + ``point_weight`` x keypoint loss."""
-    logits, points = net(batch["images"], batch["tokens"], batch["states"], bins=batch["bins"], return_points=True)
+    logits, points = net(batch["images"], batch["tokens"], batch["states"], bins=batch["bins"], return_points=True,
+                         last_actions=batch["last_actions"])
     loss = bin_loss(logits, batch["bins"], cfg.label_sigma)
     if cfg.point_weight:
         loss = loss + cfg.point_weight * point_loss(points, batch["points"], batch["point_valid"])
@@ -225,8 +226,8 @@ def _validate(model, setup: "TrainingSetup", run: _Run, cfg: TrainConfig) -> dic
             batch = val_set.__getitems__(indices[start : start + 256])
             batch = {k: v.to(run.device) for k, v in batch.items()}
             logits, points = model(batch["images"], batch["tokens"], batch["states"], bins=batch["bins"],
-                                   return_points=True)
-            greedy = model(batch["images"], batch["tokens"], batch["states"]).argmax(-1)
+                                   return_points=True, last_actions=batch["last_actions"])
+            greedy = model(batch["images"], batch["tokens"], batch["states"], last_actions=batch["last_actions"]).argmax(-1)
             n = len(batch["bins"])
             pred = setup.action_tokenizer.decode(greedy.cpu().numpy())
             true = setup.action_tokenizer.decode(batch["bins"].cpu().numpy())
@@ -297,7 +298,7 @@ def prepare_training(cfg: TrainConfig, rank: int = 0, world: int = 1) -> Trainin
         vocab_size=command_tokenizer.vocab_size, max_len=command_tokenizer.max_len, image_size=cfg.image_size, **cfg.model
     )
     model = SteerablePolicyNet(model_cfg)
-    model.set_state_stats(train_table.states)
+    model.set_input_stats(train_table.states, train_table.actions)
 
     augment = None if cfg.augment is None else Augment(**cfg.augment)
     train_set = FrameDataset(train_table, command_tokenizer, action_tokenizer, cfg.seed + 7919 * (rank + 1), augment)
