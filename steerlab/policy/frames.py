@@ -272,7 +272,9 @@ class FrameDataset(Dataset):
     A fetched batch is a dict: ``images (B, 3, S, S)`` float in [0, 1], ``tokens (B, L)``
     int64, ``states (B, 7)`` and ``last_actions (B, 7)`` float32, ``bins (B, 7)`` int64, ``points (B, 3, 2)`` float32
     (moved with the augmentation's crop) and ``point_valid (B, 3)`` bool. ``seed`` drives the command
-    draws and the augmentation; ``augment=None`` serves the plain images.
+    draws and the augmentation; ``augment=None`` serves the plain images. ``forget_last`` is the
+    chance that a frame's previous action is replaced by `REST_ACTION` (so the network cannot
+    lean on copying it: the copycat problem of history-conditioned cloning).
     """
 
     def __init__(
@@ -282,9 +284,11 @@ class FrameDataset(Dataset):
         action_tokenizer: ActionTokenizer,
         seed: int,
         augment: Augment | None = None,
+        forget_last: float = 0.0,
     ):
         self.table = table
         self.augment = augment
+        self.forget_last = float(forget_last)
         self.generator = torch.Generator().manual_seed(int(seed))
         texts = [t for pool in table.pools for t in pool]
         self.command_tokens = torch.as_tensor(command_tokenizer.encode_batch(texts))
@@ -304,7 +308,10 @@ class FrameDataset(Dataset):
     def __getitems__(self, indices: list[int]) -> dict[str, torch.Tensor]:
         idx = torch.as_tensor(indices, dtype=torch.long)
         pick = (torch.rand(len(idx), generator=self.generator) * self.pool_size[idx]).long()
-        images, points = self.table.images[idx], self.points[idx]
+        images, points, last = self.table.images[idx], self.points[idx], self.last_actions[idx]
+        if self.forget_last:
+            forget = torch.rand(len(idx), generator=self.generator) < self.forget_last
+            last = torch.where(forget[:, None], torch.as_tensor(REST_ACTION), last)
         if self.augment:
             images, points = self.augment(images, self.generator, points)
         else:
@@ -313,7 +320,7 @@ class FrameDataset(Dataset):
             "images": images,
             "tokens": self.command_tokens[self.pool_start[idx] + pick],
             "states": self.states[idx],
-            "last_actions": self.last_actions[idx],
+            "last_actions": last,
             "bins": self.bins[idx],
             "points": points,
             "point_valid": self.point_valid[idx],

@@ -19,7 +19,10 @@ Architecture (``ModelConfig`` holds every size):
   (`steerlab.policy.frames.KEYPOINTS`); training supervises them with the sim's pixel
   truth (an auxiliary loss: a dense "where is it" signal that a few minutes of CPU
   behavioural cloning alone does not find) and the head reads them.
-* **Head.** An MLP on [flattened grid, keypoints, pooled command (, state)], then the
+* **Geometry.** A small MLP on the keypoints and the state alone: where the object lies
+  relative to where the hand is is the quantity behind most actions, and among the
+  thousands of grid features a plain linear layer was slow to pick those 13 numbers out.
+* **Head.** An MLP on [flattened grid, keypoints, geometry, pooled command (, state)], then the
   seven action dimensions one after another, as OpenVLA's autoregressive action tokens
   are (`ActionHead`): each dimension's 256 logits also see the bins picked for the
   dimensions before it, so the picks form one action. (Seven independent arg-maxes of a
@@ -56,6 +59,7 @@ from torch import nn
 from .tokens import ACTION_DIM, COORD_OFFSET, NUM_BINS, NUM_COORDS
 
 NUM_KEYPOINTS = 3  # gripper, object, target: `steerlab.policy.frames.KEYPOINTS`
+GEOMETRY_DIM = 128  # width of the keypoints + state MLP
 
 
 @dataclass
@@ -310,7 +314,11 @@ class SteerablePolicyNet(nn.Module):
         self.register_buffer("action_std", torch.ones(ACTION_DIM))
         self.keypoints = SpatialSoftmax(ch[1], NUM_KEYPOINTS)
         grid = cfg.image_size // (2 * math.prod(cfg.strides))
-        head_in = ch[-1] * grid * grid + 2 * NUM_KEYPOINTS + d + ACTION_DIM * (cfg.use_state + cfg.use_last_action)
+        geometry_in = 2 * NUM_KEYPOINTS + ACTION_DIM * cfg.use_state
+        self.geometry = nn.Sequential(nn.Linear(geometry_in, GEOMETRY_DIM), nn.ReLU(),
+                                      nn.Linear(GEOMETRY_DIM, GEOMETRY_DIM), nn.ReLU())
+        head_in = (ch[-1] * grid * grid + 2 * NUM_KEYPOINTS + GEOMETRY_DIM + d
+                   + ACTION_DIM * (cfg.use_state + cfg.use_last_action))
         self.head = ActionHead(head_in, cfg.hidden, cfg.dropout)
 
     def num_parameters(self) -> int:
@@ -341,10 +349,13 @@ class SteerablePolicyNet(nn.Module):
             if points is None:
                 points = self.keypoints(x)
         feats = [x.flatten(1), points.flatten(1), cond]
+        geometry = [points.flatten(1)]
         if cfg.use_state:
             if states is None:
                 raise ValueError("this policy was trained with use_state=True: pass states (B, 7)")
             feats.append((states - self.state_mean) / self.state_std)
+            geometry.append(feats[-1])
+        feats.append(self.geometry(torch.cat(geometry, dim=1)))
         if cfg.use_last_action:
             if last_actions is None:
                 raise ValueError("this policy was trained with use_last_action=True: pass last_actions (B, 7)")

@@ -49,6 +49,8 @@ class TrainConfig:
     label_sigma: std (in bins) of the Gaussian targets of the arm dimensions (`bin_loss`);
         0 gives plain one-hot cross-entropy.
     point_weight: weight of the auxiliary keypoint loss (`point_loss`); 0 turns it off.
+    forget_last: chance that a training frame's previous action is replaced by the rest action
+        (`FrameDataset`).
     seed: seeds the split, initialisation, command draws and augmentation.
     val_fraction: share of episodes held out (at least one when there are two or more).
     val_every: steps between validation passes (one always runs at the end);
@@ -78,6 +80,7 @@ class TrainConfig:
     grad_clip: float = 1.0
     label_sigma: float = 6.0
     point_weight: float = 10.0
+    forget_last: float = 0.3
     seed: int = 0
     val_fraction: float = 0.1
     val_every: int = 250
@@ -301,7 +304,8 @@ def prepare_training(cfg: TrainConfig, rank: int = 0, world: int = 1) -> Trainin
     model.set_input_stats(train_table.states, train_table.actions)
 
     augment = None if cfg.augment is None else Augment(**cfg.augment)
-    train_set = FrameDataset(train_table, command_tokenizer, action_tokenizer, cfg.seed + 7919 * (rank + 1), augment)
+    train_set = FrameDataset(train_table, command_tokenizer, action_tokenizer, cfg.seed + 7919 * (rank + 1), augment,
+                             forget_last=cfg.forget_last)
     val_set = FrameDataset(val_table, command_tokenizer, action_tokenizer, cfg.seed) if val_table else None
     per_rank = cfg.batch_size // world
     if len(train_set) // world < per_rank:
