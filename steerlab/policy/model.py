@@ -33,8 +33,9 @@ The head also reads the **previous action** (``use_last_action=True``): the one 
 history that tells the phases a single frame confuses apart. Low over an object with the
 hand open is "close next" after a descent and "go on up" after a release; holding the
 object at carry height is "fly to the target" after a lift and "descend" at the target.
-Without it the session-2 policy bobbed up and down at exactly these frames. Training feeds
-the demonstration's previous step; `Policy.act` its own last command.
+Without it the policy bobbed up and down at exactly these frames. Training feeds the
+demonstration's previous step (blanked to `REST_ACTION` on a share of frames, against
+copying it); `Policy.act` its own last command.
 
 The normalised 7-D state (tool pose and gripper opening) is fed to the head by default
 (``use_state=True``), unlike the paper's 7B policies. Ours sees a 64 x 64 image rendered
