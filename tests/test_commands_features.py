@@ -123,6 +123,8 @@ def test_points_use_the_nearest_visible_frame_and_traces_dedupe():
     trace = f.gripper_trace(0, 20, 5)
     assert 2 <= len(trace) <= 5 and all(a != b for a, b in zip(trace, trace[1:]))
     assert all(0 <= v <= 255 for p in trace for v in p)
+    f.gripper_pixels[:10] = -1  # the tool behind the camera: no pixel
+    assert -1 not in sum(f.gripper_trace(0, 20, 5), ()) and f.gripper_trace(0, 9, 5) == ()
 
 
 def test_diff_distribution_separates_moving_from_still_axes():

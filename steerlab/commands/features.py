@@ -108,14 +108,15 @@ class EpisodeFeatures:
                 for i, name in enumerate(self.objects) if self.object_visible[t, i]}
 
     def gripper_trace(self, start: int, end: int, k: int) -> tuple[tuple[int, int], ...]:
-        """Up to ``k`` gripper pixels evenly spaced over observations ``start..end``, consecutive repeats dropped."""
+        """Up to ``k`` gripper pixels evenly spaced over observations ``start..end``, consecutive repeats
+        dropped, and so are pixels marked unprojectable (-1: the tool behind the camera); ``()`` if none is left."""
         idx = np.unique(np.linspace(start, end, k).round().astype(int))
         pts: list[tuple[int, int]] = []
         for t in idx:
             p = (int(self.gripper_pixels[t, 0]), int(self.gripper_pixels[t, 1]))
-            if not pts or p != pts[-1]:
+            if min(p) >= 0 and (not pts or p != pts[-1]):
                 pts.append(p)
-        return tuple(pts) if len(pts) >= 2 else (pts[0], pts[0])
+        return tuple(pts) if len(pts) != 1 else (pts[0], pts[0])
 
 
 def object_phrase(name: str, where: str = "object name") -> str:

@@ -161,6 +161,8 @@ def trace_commands(features: EpisodeFeatures, seg: Segment, rng: np.random.Gener
     for with_goal in [bool(goal) and i == 0 for i in range(k)]:
         n = int(rng.integers(TRACE_POINTS[0], TRACE_POINTS[1] + 1))
         pts = _trace(features, seg, n)
+        if not pts:  # no projectable gripper pixel: no trace to draw
+            return []
         form = int(rng.choice(forms_for(Trace, points=True, goal=with_goal)))
         out.append(Trace(pts, goal=goal if with_goal else None, gripper=grip, form=form))
     return out
@@ -197,8 +199,10 @@ def combination_commands(features: EpisodeFeatures, seg: Segment, rng: np.random
             options += [dict(start=True, obj=True, point=True), dict(obj=True, point=True)]
         if seg.skill in ("move", "place") and seg.obj and seg.target and not seg.side:
             options.append(dict(start=True, obj=True, target=True, point=True))
+    unseen = {name for name in ("start", "point") if min(pool[name]) < 0} | ({"points"} if not pool["points"] else set())
+    options = [opt for opt in options if not unseen & set(opt)]  # -1: the gripper was not projectable
     out = []
-    for opt in _choice(rng, options, k):
+    for opt in _choice(rng, options, k) if options else []:
         forms = forms_for(Combination, **opt)
         if "target" in opt:  # the "put {obj} on/in {target}" forms: pick by preposition
             forms = [forms[1] if _prep(seg.target) == "in" else forms[0]]
