@@ -162,7 +162,7 @@ def trace_commands(features: EpisodeFeatures, seg: Segment, rng: np.random.Gener
         n = int(rng.integers(TRACE_POINTS[0], TRACE_POINTS[1] + 1))
         pts = _trace(features, seg, n)
         if not pts:  # no projectable gripper pixel: no trace to draw
-            return []
+            continue
         form = int(rng.choice(forms_for(Trace, points=True, goal=with_goal)))
         out.append(Trace(pts, goal=goal if with_goal else None, gripper=grip, form=form))
     return out
@@ -202,7 +202,7 @@ def combination_commands(features: EpisodeFeatures, seg: Segment, rng: np.random
     unseen = {name for name in ("start", "point") if min(pool[name]) < 0} | ({"points"} if not pool["points"] else set())
     options = [opt for opt in options if not unseen & set(opt)]  # -1: the gripper was not projectable
     out = []
-    for opt in _choice(rng, options, k) if options else []:
+    for opt in _choice(rng, options, k):
         forms = forms_for(Combination, **opt)
         if "target" in opt:  # the "put {obj} on/in {target}" forms: pick by preposition
             forms = [forms[1] if _prep(seg.target) == "in" else forms[0]]
