@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from steerlab.sim.kinematics import GAP_RANGE
 from steerlab.sim.scene import WORKSPACE_X, WORKSPACE_Y, footprint_box, place_on_table
 from steerlab.sim.tasks import FOOD, evaluate, is_on, target_instance
 
@@ -24,6 +25,7 @@ SUBTASKS = ("reach", "grasp", "lift", "move", "place", "release", "retreat")
 MIN_TOOL_Z = 0.014  # m: keeps the fingertips just above the table
 MAX_PHASE_STEPS = 40  # a waypoint not reached in this many steps is given up
 RELEASE_RISE = 0.01  # m the tool rises during the step that opens the gripper
+COMPACT_CLEARANCE = 0.01  # m between open fingers and neighbours that lets a compact object be grasped unturned
 
 
 @dataclass(frozen=True)
@@ -189,7 +191,9 @@ class ScriptedExpert:
     # ---------------------------------------------------------------- geometry
     def _grasp_yaw(self, env, i: int, grasp: np.ndarray) -> float:
         """Gripper yaw that closes across the object's narrow axis, keeping the open fingers
-        clear of neighbours; ties go to the yaw nearest the current one."""
+        clear of neighbours; ties go to the yaw nearest the current one. An object that fits
+        the open hand at any yaw (blocks, spheres, mushrooms) is grasped without turning,
+        unless a neighbour crowds the fingers: a policy cannot see a turn's reason there."""
         priv = env.privileged()
         spec = env.instances[i].spec
         obj_yaw = _yaw(priv["object_quat"][i])
@@ -208,6 +212,8 @@ class ScriptedExpert:
             fingers = [grasp[:2] + sgn * 0.045 * close_dir for sgn in (1, -1)]
             return min([np.linalg.norm(f - c) - r for f in fingers for c, r in others], default=1.0)
 
+        if 2 * spec.radius < GAP_RANGE[1] - 0.004 and clearance(rpy[2]) > COMPACT_CLEARANCE:
+            return float(rpy[2])
         score = [min(clearance(y), 0.03) - 0.01 * abs(_wrap(y - rpy[2])) for y in candidates]
         return float(candidates[int(np.argmax(score))] + self.style["yaw_noise"])
 

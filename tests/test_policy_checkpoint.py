@@ -22,7 +22,8 @@ IMAGE = np.random.default_rng(2).integers(0, 256, size=(32, 32, 3), dtype=np.uin
 def ckpt(tmp_path):
     torch.manual_seed(0)
     tok = CommandTokenizer.from_texts(["move left", "reach the red block"])
-    model = SteerablePolicyNet(ModelConfig(vocab_size=tok.vocab_size, max_len=tok.max_len, image_size=32, use_state=False))
+    model = SteerablePolicyNet(ModelConfig(vocab_size=tok.vocab_size, max_len=tok.max_len, image_size=32, use_state=False,
+                                             use_camera=False))
     actions = np.random.default_rng(0).uniform(-0.05, 0.05, size=(50, 7))
     path = save_checkpoint(tmp_path / "p.pt", model, tok, ActionTokenizer.fit(actions), {"steps": 1}, {"train": []}, {})
     return path, model

@@ -22,7 +22,8 @@ def strict_parse(text):
 def make_policy(use_state=False, parse=strict_parse):
     torch.manual_seed(0)
     tok = CommandTokenizer.from_texts(POOL)
-    cfg = ModelConfig(vocab_size=tok.vocab_size, max_len=tok.max_len, image_size=32, use_state=use_state)
+    cfg = ModelConfig(vocab_size=tok.vocab_size, max_len=tok.max_len, image_size=32, use_state=use_state,
+                      use_camera=use_state)
     actions = np.random.default_rng(0).uniform(-0.05, 0.05, size=(100, 7))
     return Policy(SteerablePolicyNet(cfg), tok, ActionTokenizer.fit(actions), parse=parse)
 

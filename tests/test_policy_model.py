@@ -72,7 +72,7 @@ def test_the_command_changes_the_output(tok):
 
 
 def test_the_image_only_variant_needs_no_state(tok):
-    model = SteerablePolicyNet(ModelConfig(vocab_size=tok.vocab_size, max_len=tok.max_len, image_size=32, use_state=False,
+    model = SteerablePolicyNet(ModelConfig(vocab_size=tok.vocab_size, max_len=tok.max_len, image_size=32, use_state=False, use_camera=False,
                                            use_last_action=False))
     assert model(torch.rand(1, 3, 32, 32), torch.as_tensor(tok.encode_batch(TEXTS[:1]))).shape == (1, 7, 256)
 
@@ -115,19 +115,57 @@ def test_prepare_images_resizes_and_checks():
         prepare_images(np.zeros((8, 8), np.uint8), 32)
 
 
-def test_action_dimensions_are_decoded_one_after_another():
+def test_action_dimensions_are_decoded_in_the_decision_order():
     from steerlab.policy.model import ActionHead
 
     torch.manual_seed(0)
-    head = ActionHead(features=12, hidden=16, dropout=0.0).eval()
+    order = ModelConfig(vocab_size=400, max_len=8).decision_order
+    assert order[0] == 6  # the gripper is decided first
+    head = ActionHead(features=12, hidden=16, dropout=0.0, order=order).eval()
     feats = torch.randn(4, 12)
     greedy = head(feats)
     # the greedy path's logits are the teacher-forced logits of the greedy bins
     torch.testing.assert_close(head(feats, bins=greedy.argmax(-1)), greedy)
-    # dimension d sees the bins of dimensions < d, never those after it
+    # each dimension sees the bins decided before it, never those after it
     bins = torch.randint(0, 256, (4, 7))
-    changed = bins.clone()
-    changed[:, 2] = (changed[:, 2] + 100) % 256
-    a, b = head(feats, bins=bins), head(feats, bins=changed)
-    torch.testing.assert_close(a[:, :3], b[:, :3])
-    assert not torch.allclose(a[:, 3:], b[:, 3:])
+    a = head(feats, bins=bins)
+    for k, d in enumerate(order):
+        changed = bins.clone()
+        changed[:, d] = (changed[:, d] + 100) % 256
+        b = head(feats, bins=changed)
+        for j, e in enumerate(order):
+            assert torch.allclose(a[:, e], b[:, e], atol=1e-5) == (j <= k), (d, e)
+    with pytest.raises(ValueError, match="decision_order"):
+        ModelConfig(vocab_size=400, max_len=8, decision_order=(0, 1, 2, 3, 4, 5, 5))
+
+
+def test_lift_puts_keypoints_back_on_their_planes(tok):
+    """The calibrated camera turns a keypoint into its position relative to the tool, in 10 cm units."""
+    from steerlab.policy.model import KEYPOINT_HEIGHTS, RELATIVE_SCALE, pixels_to_unit
+    from steerlab.sim.scene import policy_camera
+
+    model = SteerablePolicyNet(ModelConfig(vocab_size=tok.vocab_size, max_len=tok.max_len))
+    camera = policy_camera()
+    world = np.array([[0.0, 0.0, 0.0], [0.31, 0.05, KEYPOINT_HEIGHTS[0]], [0.25, -0.12, KEYPOINT_HEIGHTS[1]]])
+    pixels = camera.project(world) - 0.5  # continuous coordinates -> pixel-centre units
+    tool = torch.tensor([[0.3, 0.0, 0.12]])
+    rel = model.lift(pixels_to_unit(torch.tensor(pixels[None], dtype=torch.float32)), tool)[0].view(2, 3)
+    expected = (world[1:] - tool.numpy()) / RELATIVE_SCALE
+    np.testing.assert_allclose(rel.numpy(), expected, atol=1e-4)
+    # a point at or above the horizon stays finite and clipped
+    up = model.lift(torch.tensor([[[0.0, 0.0], [0.0, -1.0], [0.0, -3.0]]]), tool)
+    assert torch.isfinite(up).all() and up.abs().max() <= 5.0
+
+
+def test_set_camera_moves_the_lifted_points(tok):
+    from steerlab.sim import Camera
+    from steerlab.sim.scene import policy_camera
+
+    model = SteerablePolicyNet(ModelConfig(vocab_size=tok.vocab_size, max_len=tok.max_len))
+    points, tool = torch.zeros(1, 3, 2), torch.zeros(1, 3)
+    before = model.lift(points, tool)
+    cam = policy_camera()
+    model.set_camera(Camera(cam.pos + [0.05, 0.0, 0.0], cam.mat, cam.fovy, cam.fovx))
+    np.testing.assert_allclose((model.lift(points, tool) - before).view(2, 3)[:, 0].numpy(), 0.5, atol=1e-4)
+    with pytest.raises(ValueError, match="use_camera needs use_state"):
+        ModelConfig(vocab_size=tok.vocab_size, max_len=tok.max_len, use_state=False)

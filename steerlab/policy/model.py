@@ -22,12 +22,21 @@ Architecture (``ModelConfig`` holds every size):
 * **Geometry.** A small MLP on the keypoints and the state alone: where the object lies
   relative to where the hand is is the quantity behind most actions, and among the
   thousands of grid features a plain linear layer was slow to pick those 13 numbers out.
+* **Calibrated camera** (``use_camera=True``). Bridge's camera is fixed and its pose is
+  published, so the network holds it (buffers saved with the weights, `set_camera`) and lifts the object and
+  target keypoints onto their table planes: the object's position *relative to the tool*
+  in metres, from the keypoint and the state, with no learning in between. Without it the
+  head had to learn the camera's perspective from a few thousand frames, and stopped its
+  approach 2 cm beside objects whose keypoints it had found to 1 px.
 * **Head.** An MLP on [flattened grid, keypoints, geometry, pooled command (, state)], then the
   seven action dimensions one after another, as OpenVLA's autoregressive action tokens
   are (`ActionHead`): each dimension's 256 logits also see the bins picked for the
   dimensions before it, so the picks form one action. (Seven independent arg-maxes of a
   frame where the expert sometimes still travels and sometimes already descends give
-  "travel 0, descend 0": the arm stands still, sees the same frame, and stays.)
+  "travel 0, descend 0": the arm stands still, sees the same frame, and stays.) The
+  gripper is decided *first* (``decision_order``), unlike OpenVLA's token order: last, it
+  was picked after the arm's "descend a little more", and given a descent the demos
+  always keep the hand open, so the policy sat at grasp height and never closed.
 
 The head also reads the **previous action** (``use_last_action=True``): the one action of
 history that tells the phases a single frame confuses apart. Low over an object with the
@@ -57,10 +66,15 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from ..sim.scene import policy_camera
 from .tokens import ACTION_DIM, COORD_OFFSET, NUM_BINS, NUM_COORDS
 
 NUM_KEYPOINTS = 3  # gripper, object, target: `steerlab.policy.frames.KEYPOINTS`
 GEOMETRY_DIM = 128  # width of the keypoints + state MLP
+#: heights (m) of the planes the object and target keypoints are lifted onto (`SteerablePolicyNet.lift`):
+#: graspable objects' centres rest 1.8-2.1 cm above the table, the targets' 0.3-2 cm
+KEYPOINT_HEIGHTS = (0.02, 0.01)
+RELATIVE_SCALE = 0.1  # m: lifted keypoint minus tool position is fed in units of 10 cm
 
 
 @dataclass
@@ -79,6 +93,10 @@ class ModelConfig:
     point_sigma: Gaussian radius of a drawn point in normalised image units ([-1, 1] wide).
     use_state: feed the normalised 7-D state to the head.
     use_last_action: feed the normalised previous 7-D action to the head.
+    use_camera: lift the object and target keypoints through the calibrated camera to
+        positions relative to the tool (needs ``use_state``; `SteerablePolicyNet.set_camera`).
+    decision_order: the order `ActionHead` decides the 7 action dimensions in (0..5 the arm
+        deltas dx .. dyaw, 6 the gripper).
     """
 
     vocab_size: int
@@ -95,9 +113,14 @@ class ModelConfig:
     point_sigma: float = 0.06
     use_state: bool = True
     use_last_action: bool = True
+    use_camera: bool = True
+    decision_order: tuple[int, ...] = (6, 2, 0, 1, 3, 4, 5)
 
     def __post_init__(self):
         self.channels = tuple(int(c) for c in self.channels)
+        self.decision_order = tuple(int(d) for d in self.decision_order)
+        if sorted(self.decision_order) != list(range(ACTION_DIM)):
+            raise ValueError(f"ModelConfig: decision_order must order 0..6 once each, got {self.decision_order}")
         self.strides = tuple(int(s) for s in self.strides)
         if len(self.channels) < 2:
             raise ValueError("ModelConfig: channels needs a stem and at least one block")
@@ -110,12 +133,15 @@ class ModelConfig:
                              f"{2 * math.prod(self.strides)}")
         if self.max_points < 1:
             raise ValueError("ModelConfig: max_points must be >= 1")
+        if self.use_camera and not self.use_state:
+            raise ValueError("ModelConfig: use_camera needs use_state (the tool position)")
         if self.text_dim % self.text_heads:
             raise ValueError("ModelConfig: text_dim must be divisible by text_heads")
 
     def to_dict(self) -> dict:
         d = asdict(self)
         d["channels"], d["strides"] = list(self.channels), list(self.strides)
+        d["decision_order"] = list(self.decision_order)
         return d
 
 
@@ -258,14 +284,15 @@ class SpatialSoftmax(nn.Module):
 
 
 class ActionHead(nn.Module):
-    """Features ``(B, F)`` -> bin logits ``(B, 7, 256)``, dimension d conditioned on the bins of dimensions < d.
+    """Features ``(B, F)`` -> bin logits ``(B, 7, 256)``, each dimension conditioned on the bins of the
+    dimensions decided before it in ``order`` (`ModelConfig.decision_order`).
 
     With ``bins (B, 7)`` (training: teacher forcing) every dimension sees the given earlier
     bins, in one pass; without, the greedy bins are picked one dimension at a time and the
     returned logits are those along that greedy path.
     """
 
-    def __init__(self, features: int, hidden: int, dropout: float):
+    def __init__(self, features: int, hidden: int, dropout: float, order=tuple(range(ACTION_DIM))):
         super().__init__()
         self.trunk = nn.Sequential(nn.Linear(features, hidden), nn.ReLU(), nn.Dropout(dropout), nn.Linear(hidden, hidden))
         self.previous = nn.Embedding(ACTION_DIM * NUM_BINS, hidden)  # (dimension, bin) -> context for later dims
@@ -273,19 +300,22 @@ class ActionHead(nn.Module):
         self.weight = nn.Parameter(torch.randn(ACTION_DIM, hidden, NUM_BINS) * hidden**-0.5)
         self.bias = nn.Parameter(torch.zeros(ACTION_DIM, NUM_BINS))
         self.register_buffer("offsets", torch.arange(ACTION_DIM) * NUM_BINS, persistent=False)
+        self.decisions = tuple(int(d) for d in order)
+        order = torch.tensor(self.decisions)
+        self.register_buffer("order", order, persistent=False)
+        self.register_buffer("rank", torch.argsort(order), persistent=False)
 
     def forward(self, feats: torch.Tensor, bins: torch.Tensor | None = None) -> torch.Tensor:
         h = self.trunk(feats)
         if bins is not None:
-            embedded = self.previous(bins + self.offsets)  # (B, 7, H)
-            context = torch.cumsum(embedded, 1) - embedded  # sum over the earlier dimensions only
+            embedded = self.previous(bins + self.offsets)[:, self.order]  # (B, 7, H) in decision order
+            context = (torch.cumsum(embedded, 1) - embedded)[:, self.rank]  # sum over the earlier decisions only
             z = F.relu(h[:, None] + context + self.dimension)
             return torch.einsum("bdh,dhk->bdk", z, self.weight) + self.bias
-        context, logits = torch.zeros_like(h), []
-        for d in range(ACTION_DIM):
-            logit = F.relu(h + context + self.dimension[d]) @ self.weight[d] + self.bias[d]
-            logits.append(logit)
-            context = context + self.previous(logit.argmax(-1) + self.offsets[d])
+        context, logits = torch.zeros_like(h), [None] * ACTION_DIM
+        for d in self.decisions:
+            logits[d] = F.relu(h + context + self.dimension[d]) @ self.weight[d] + self.bias[d]
+            context = context + self.previous(logits[d].argmax(-1) + self.offsets[d])
         return torch.stack(logits, 1)
 
 
@@ -313,14 +343,21 @@ class SteerablePolicyNet(nn.Module):
         self.register_buffer("state_std", torch.ones(ACTION_DIM))
         self.register_buffer("action_mean", torch.zeros(ACTION_DIM))
         self.register_buffer("action_std", torch.ones(ACTION_DIM))
+        self.register_buffer("camera_pos", torch.zeros(3))
+        self.register_buffer("camera_mat", torch.eye(3))
+        self.register_buffer("camera_focal", torch.ones(2))
+        self.register_buffer("keypoint_heights", torch.tensor(KEYPOINT_HEIGHTS))
+        if cfg.use_camera:
+            self.set_camera(policy_camera())
         self.keypoints = SpatialSoftmax(ch[1], NUM_KEYPOINTS)
         grid = cfg.image_size // (2 * math.prod(cfg.strides))
-        geometry_in = 2 * NUM_KEYPOINTS + ACTION_DIM * cfg.use_state
+        lifted = 3 * (NUM_KEYPOINTS - 1) * cfg.use_camera
+        geometry_in = 2 * NUM_KEYPOINTS + ACTION_DIM * cfg.use_state + lifted
         self.geometry = nn.Sequential(nn.Linear(geometry_in, GEOMETRY_DIM), nn.ReLU(),
                                       nn.Linear(GEOMETRY_DIM, GEOMETRY_DIM), nn.ReLU())
-        head_in = (ch[-1] * grid * grid + 2 * NUM_KEYPOINTS + GEOMETRY_DIM + d
+        head_in = (ch[-1] * grid * grid + 2 * NUM_KEYPOINTS + GEOMETRY_DIM + d + lifted
                    + ACTION_DIM * (cfg.use_state + cfg.use_last_action))
-        self.head = ActionHead(head_in, cfg.hidden, cfg.dropout)
+        self.head = ActionHead(head_in, cfg.hidden, cfg.dropout, cfg.decision_order)
 
     def num_parameters(self) -> int:
         return sum(p.numel() for p in self.parameters())
@@ -332,6 +369,25 @@ class SteerablePolicyNet(nn.Module):
             values = torch.as_tensor(np.asarray(values, dtype=np.float32))
             getattr(self, f"{name}_mean").copy_(values.mean(0))
             getattr(self, f"{name}_std").copy_(values.std(0).clamp(min=1e-3))
+
+    def set_camera(self, camera) -> None:
+        """Store the fixed camera (`steerlab.sim.Camera`: position, rotation, focal lengths in 256-frame
+        pixels) that `lift` uses; a new network holds the sim's `policy_camera`."""
+        for name, value in (("pos", camera.pos), ("mat", camera.mat), ("focal", camera.focal)):
+            getattr(self, f"camera_{name}").copy_(torch.as_tensor(np.asarray(value, dtype=np.float32)))
+
+    def lift(self, points: torch.Tensor, tool: torch.Tensor) -> torch.Tensor:
+        """Object and target keypoints ``(B, 3, 2)`` in [-1, 1] and tool positions ``(B, 3)`` (m) ->
+        ``(B, 6)``: each keypoint's ray meets its `KEYPOINT_HEIGHTS` plane at P; returns
+        ``(P - tool) / RELATIVE_SCALE`` for the object, then the target, clipped to +-5."""
+        uv = unit_to_pixels(points[:, 1:]) + 0.5  # continuous 0..256 coordinates
+        ray = torch.stack([(uv[..., 0] - NUM_COORDS / 2) / self.camera_focal[0],
+                           (NUM_COORDS / 2 - uv[..., 1]) / self.camera_focal[1], -torch.ones_like(uv[..., 0])], -1)
+        ray = ray @ self.camera_mat.T  # (B, 2, 3) base-frame directions
+        down = torch.clamp(ray[..., 2], max=-1e-3)  # rays at or above the horizon meet the plane far away
+        t = (self.keypoint_heights - self.camera_pos[2]) / down
+        where = self.camera_pos + ray * t[..., None]
+        return ((where - tool[:, None]) / RELATIVE_SCALE).clamp(-5.0, 5.0).flatten(1)
 
     def forward(self, images: torch.Tensor, tokens: torch.Tensor, states: torch.Tensor | None = None,
                 bins: torch.Tensor | None = None, return_points: bool = False,
@@ -355,6 +411,9 @@ class SteerablePolicyNet(nn.Module):
             if states is None:
                 raise ValueError("this policy was trained with use_state=True: pass states (B, 7)")
             feats.append((states - self.state_mean) / self.state_std)
+            geometry.append(feats[-1])
+        if cfg.use_camera:
+            feats.append(self.lift(points, states[:, :3]))
             geometry.append(feats[-1])
         feats.append(self.geometry(torch.cat(geometry, dim=1)))
         if cfg.use_last_action:

@@ -16,6 +16,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from steerlab.sim.camera import Camera
 from steerlab.sim.catalog import ObjectSpec, Part
 from steerlab.sim.kinematics import arm_xml_path
 
@@ -137,6 +138,11 @@ def build_model(instances: list[Instance], pedestal: bool = False) -> mujoco.MjM
     """Compile the scene for these instances (the arm MJCF is passed in as an asset)."""
     arm = Path(arm_xml_path()).read_bytes()
     return mujoco.MjModel.from_xml_string(scene_xml(instances, pedestal), assets={"widowx250.xml": arm})
+
+
+def policy_camera() -> Camera:
+    """The fixed policy camera every scene has (what `SteerEnv.camera` reads), without building an env."""
+    return Camera.from_model(build_model([]))
 
 
 def _obb_overlap(a, b, margin: float) -> bool:
