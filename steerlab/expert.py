@@ -4,7 +4,8 @@
 7-D actions one step at a time. Each task becomes a plan of pick-place subgoals; each
 subgoal runs through the subtasks ``reach`` -> ``grasp`` -> ``lift`` -> ``move`` ->
 ``place`` -> ``release`` -> ``retreat`` (``reach`` alone for the reach family); travel is
-level, descents are vertical, and the release opens the hand while rising. Per episode it
+level, descents are vertical, the hand turns only for objects too long to take at any
+yaw, and the release opens the hand while rising. Per episode it
 samples speeds, hover and carry heights, grasp-height and approach offsets, placement
 jitter, action noise and pauses, so demos differ as human ones do. A failed grasp is
 retried; a goal still unmet after the plan is re-planned once or twice.

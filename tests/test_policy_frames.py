@@ -19,6 +19,7 @@ from steerlab.policy import (
     frame_keypoints,
     frame_pools,
     load_labels,
+    dropped_steps,
     noop_steps,
     synthetic_dataset,
     synthetic_episode,
@@ -88,11 +89,14 @@ def test_noops_are_dropped_but_gripper_changes_kept(folder):
     states[:, 6] = [1.0, 1.0, 0.1, 0.1]  # open, open, closed, closed
     # still + open while open: no-op; close while open: kept; still + closed: no-op; moving: kept
     assert noop_steps(actions, states).tolist() == [True, False, True, False]
+    assert dropped_steps(actions, states).tolist() == [True, False, True, False]
+    # the final still steps (the expert is done) stay: standing still is the lesson there
+    assert dropped_steps(actions[[0, 1, 2, 2]], states[[0, 1, 2, 2]]).tolist() == [True, False, False, False]
     episodes = load_episodes(folder)
     kept = collect_frames(episodes, load_labels(folder), image_size=16)
     everything = collect_frames(episodes, load_labels(folder), image_size=16, drop_noops=False)
-    assert 0 < len(kept) < len(everything)
-    assert not noop_steps(kept.actions, kept.states).any()
+    expected = sum(int((~dropped_steps(ep["actions"], ep["states"][: ep.num_steps])).sum()) for ep in episodes)
+    assert 0 < len(kept) == expected < len(everything)
 
 
 def test_keypoints_follow_the_subtask_and_the_pixels(folder):

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from steerlab.data import load_episodes
-from steerlab.policy import LabelsError, TrainConfig, noop_steps, load_checkpoint, load_policy, split_episodes, synthetic_dataset, train
+from steerlab.policy import LabelsError, TrainConfig, dropped_steps, load_checkpoint, load_policy, split_episodes, synthetic_dataset, train
 from steerlab.policy.train import build_parser, config_from_args
 
 TINY_MODEL = {"text_dim": 32, "text_layers": 1, "channels": [8, 16, 16], "strides": [2, 2], "hidden": 64}
@@ -38,7 +38,7 @@ def test_training_lowers_the_loss_and_records_history(folder, tmp_path):
     assert [s for s, _ in val_curve] == [20, 40]
     info = ckpt["info"]
     train_eps = [ep for ep in load_episodes(folder) if ep.name in info["train_episodes"]]
-    kept = sum(int((~noop_steps(ep["actions"], ep["states"][:-1])).sum()) for ep in train_eps)
+    kept = sum(int((~dropped_steps(ep["actions"], ep["states"][:-1])).sum()) for ep in train_eps)
     assert len(train_eps) == 9 and info["train_frames"] == kept < 9 * 8  # the no-op steps are left out
     assert info["val_episodes"] and info["world_size"] == 1
     assert set(info["train_episodes"]).isdisjoint(info["val_episodes"])

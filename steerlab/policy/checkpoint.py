@@ -23,7 +23,7 @@ from .inference import Policy
 from .model import ModelConfig, SteerablePolicyNet
 from .tokens import ActionTokenizer, CommandTokenizer
 
-FORMAT_VERSION = 3  # 2: the network reads the previous action; 3: it holds the calibrated camera (`use_camera`)
+FORMAT_VERSION = 3  # 2: the previous action as input; 3: the calibrated camera and `decision_order`
 KIND = "steerlab.policy"
 _KEYS = ("model_config", "train_config", "command_tokenizer", "action_tokenizer", "state_dict", "history", "info")
 

@@ -12,7 +12,8 @@ gets a fresh, uniformly chosen command from its pool.
 the scene as it was, so their frames look exactly like frames where the expert moves on,
 and a single-frame policy that learns "sometimes stand still" from them stalls for ever
 (the greedy arg-max bin of a spread-out motion is easily beaten by the spike at zero).
-Bridge-trained VLAs filter these the same way.
+Bridge-trained VLAs filter these the same way. The episode's final still steps stay
+(`dropped_steps`): the task is done there, and standing still is the lesson.
 
 Frames are resized once and kept as uint8 tensors; a batch is gathered, augmented
 (random resized crop, colour jitter) and tokenised with a few vectorised tensor ops, so
@@ -151,6 +152,16 @@ def noop_steps(actions: np.ndarray, states: np.ndarray) -> np.ndarray:
     return still & ((actions[:, 6] >= 0.5) == (states[:, 6] >= 0.5))
 
 
+def dropped_steps(actions: np.ndarray, states: np.ndarray) -> np.ndarray:
+    """``(T,)`` bool: the `noop_steps` training leaves out: all but the episode's final still run.
+
+    There the expert has finished and stands still, the one place a policy must learn to
+    stop (without it, a policy that had finished went back for the object and undid it).
+    """
+    noop = noop_steps(actions, states)
+    return noop & ~np.logical_and.accumulate(noop[::-1])[::-1]
+
+
 #: what the auxiliary keypoint head locates in every frame (`frame_keypoints`)
 KEYPOINTS = ("gripper", "object", "target")
 
@@ -184,7 +195,7 @@ def collect_frames(
 ) -> FrameTable:
     """Gather the frames of ``episodes``; ``labels=None`` gives the task-only baseline.
 
-    drop_noops: leave out the `noop_steps` (pool assignment is unaffected).
+    drop_noops: leave out the `dropped_steps` (pool assignment is unaffected).
     """
     if not episodes:
         raise ValueError("collect_frames: no episodes given")
@@ -196,7 +207,7 @@ def collect_frames(
         T = ep.num_steps
         ep_states = np.asarray(ep["states"][:T], dtype=np.float32)
         ep_actions = np.asarray(ep["actions"], dtype=np.float32)
-        keep = ~noop_steps(ep_actions, ep_states) if drop_noops else np.ones(T, dtype=bool)
+        keep = ~dropped_steps(ep_actions, ep_states) if drop_noops else np.ones(T, dtype=bool)
         images.append(prepare_images(ep["images"][:T][keep], image_size))
         states.append(ep_states[keep])
         actions.append(ep_actions[keep])

@@ -60,8 +60,8 @@ class TrainConfig:
     model: `ModelConfig` overrides (e.g. ``{"use_state": True}``).
     augment: `Augment` overrides; ``None`` turns augmentation off.
     only_successful: train on successful demonstrations only.
-    drop_noops: leave out the steps that neither move the arm nor change the gripper
-        (`steerlab.policy.frames.noop_steps`).
+    drop_noops: leave out the steps that neither move the arm nor change the gripper, but
+        the episode's final ones (`steerlab.policy.frames.dropped_steps`).
     max_episodes: use at most this many episodes (first by name), for quick runs.
     device: "cpu", "cuda", "cuda:1" or "auto" (CUDA when available).
     num_threads: torch CPU threads per process (default: cores / local processes).
