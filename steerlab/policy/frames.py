@@ -155,8 +155,7 @@ def noop_steps(actions: np.ndarray, states: np.ndarray) -> np.ndarray:
 def dropped_steps(actions: np.ndarray, states: np.ndarray) -> np.ndarray:
     """``(T,)`` bool: the `noop_steps` training leaves out: all but the episode's final still run.
 
-    There the expert has finished and stands still, the one place a policy must learn to
-    stop (without it, a policy that had finished went back for the object and undid it).
+    There the expert has finished and stands still: the one place a policy can see it stop.
     """
     noop = noop_steps(actions, states)
     return noop & ~np.logical_and.accumulate(noop[::-1])[::-1]

@@ -19,18 +19,19 @@ Architecture (``ModelConfig`` holds every size):
   (`steerlab.policy.frames.KEYPOINTS`); training supervises them with the sim's pixel
   truth (an auxiliary loss: a dense "where is it" signal that a few minutes of CPU
   behavioural cloning alone does not find) and the head reads them.
-* **Geometry.** A small MLP on the keypoints and the state alone: where the object lies
+* **Geometry.** A small MLP on the keypoints, the state and the lifted positions alone: where the object lies
   relative to where the hand is is the quantity behind most actions, and among the
   thousands of grid features a plain linear layer was slow to pick those 13 numbers out.
 * **Calibrated camera** (``use_camera=True``). Bridge's camera is fixed and its pose is
-  published, so the network holds it (buffers saved with the weights, `set_camera`) and lifts the object and
-  target keypoints onto their table planes: the object's position *relative to the tool*
-  in metres, from the keypoint and the state, with no learning in between. Without it the
-  head had to learn the camera's perspective from a few thousand frames, and stopped its
-  approach 2 cm beside objects whose keypoints it had found to 1 px.
-* **Head.** An MLP on [flattened grid, keypoints, geometry, pooled command (, state)], then the
-  seven action dimensions one after another, as OpenVLA's autoregressive action tokens
-  are (`ActionHead`): each dimension's 256 logits also see the bins picked for the
+  published, so the network holds it (buffers saved with the weights, `set_camera`) and
+  lifts the object and target keypoints onto their table planes: their positions
+  *relative to the tool* in metres, from the keypoints and the state, with no learning
+  in between. Without it the head had to learn the camera's perspective from a few
+  thousand frames, and stopped its approach 2 cm beside objects whose keypoints it had
+  found to 1 px.
+* **Head.** An MLP on [flattened grid, keypoints, geometry, pooled command (, state, lifted
+  positions)], then the seven action dimensions one after another, as OpenVLA's
+  autoregressive action tokens are (`ActionHead`): each dimension's 256 logits also see the bins picked for the
   dimensions before it, so the picks form one action. (Seven independent arg-maxes of a
   frame where the expert sometimes still travels and sometimes already descends give
   "travel 0, descend 0": the arm stands still, sees the same frame, and stays.) The
@@ -118,10 +119,10 @@ class ModelConfig:
 
     def __post_init__(self):
         self.channels = tuple(int(c) for c in self.channels)
+        self.strides = tuple(int(s) for s in self.strides)
         self.decision_order = tuple(int(d) for d in self.decision_order)
         if sorted(self.decision_order) != list(range(ACTION_DIM)):
             raise ValueError(f"ModelConfig: decision_order must order 0..6 once each, got {self.decision_order}")
-        self.strides = tuple(int(s) for s in self.strides)
         if len(self.channels) < 2:
             raise ValueError("ModelConfig: channels needs a stem and at least one block")
         if len(self.strides) != len(self.channels) - 1:
