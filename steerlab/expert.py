@@ -213,7 +213,8 @@ class ScriptedExpert:
             fingers = [grasp[:2] + sgn * 0.045 * close_dir for sgn in (1, -1)]
             return min([np.linalg.norm(f - c) - r for f in fingers for c, r in others], default=1.0)
 
-        if 2 * spec.radius < GAP_RANGE[1] - 0.004 and clearance(rpy[2]) > COMPACT_CLEARANCE:
+        fits_any_yaw = 2 * spec.radius < GAP_RANGE[1] - 0.004  # 2 mm to spare on each side of the open hand
+        if fits_any_yaw and clearance(rpy[2]) > COMPACT_CLEARANCE:
             return float(rpy[2])
         score = [min(clearance(y), 0.03) - 0.01 * abs(_wrap(y - rpy[2])) for y in candidates]
         return float(candidates[int(np.argmax(score))] + self.style["yaw_noise"])

@@ -72,8 +72,8 @@ def test_the_command_changes_the_output(tok):
 
 
 def test_the_image_only_variant_needs_no_state(tok):
-    model = SteerablePolicyNet(ModelConfig(vocab_size=tok.vocab_size, max_len=tok.max_len, image_size=32, use_state=False, use_camera=False,
-                                           use_last_action=False))
+    model = SteerablePolicyNet(ModelConfig(vocab_size=tok.vocab_size, max_len=tok.max_len, image_size=32, use_state=False,
+                                           use_camera=False, use_last_action=False))
     assert model(torch.rand(1, 3, 32, 32), torch.as_tensor(tok.encode_batch(TEXTS[:1]))).shape == (1, 7, 256)
 
 

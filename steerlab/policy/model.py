@@ -380,7 +380,8 @@ class SteerablePolicyNet(nn.Module):
     def lift(self, points: torch.Tensor, tool: torch.Tensor) -> torch.Tensor:
         """Object and target keypoints ``(B, 3, 2)`` in [-1, 1] and tool positions ``(B, 3)`` (m) ->
         ``(B, 6)``: each keypoint's ray meets its `KEYPOINT_HEIGHTS` plane at P; returns
-        ``(P - tool) / RELATIVE_SCALE`` for the object, then the target, clipped to +-5."""
+        ``(P - tool) / RELATIVE_SCALE`` for the object, then the target, clipped to +-5. The same ray
+        as `steerlab.sim.Camera.unproject` with ``z=``, in torch, so it runs inside the network."""
         uv = unit_to_pixels(points[:, 1:]) + 0.5  # continuous 0..256 coordinates
         ray = torch.stack([(uv[..., 0] - NUM_COORDS / 2) / self.camera_focal[0],
                            (NUM_COORDS / 2 - uv[..., 1]) / self.camera_focal[1], -torch.ones_like(uv[..., 0])], -1)
