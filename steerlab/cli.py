@@ -79,10 +79,13 @@ def cmd_eval_policy(args) -> dict:
 
     specs = make_suite(["in_distribution"], episodes_per_task=args.episodes, families=args.families)
     out = {"checkpoint": args.policy}
-    suite = run_suite(specs, {"policy": args.policy, "high_level": "task"}, Path(args.results), workers=args.workers)
+    controller = {"policy": args.policy, "high_level": "task"}
+    if args.temperature is not None:
+        controller["temperature"] = args.temperature
+    suite = run_suite(specs, controller, Path(args.results), workers=args.workers)
     out["task_success"] = suite["success"]
     if args.steerability:
-        policy = load_policy(args.policy)
+        policy = load_policy(args.policy) if args.temperature is None else load_policy(args.policy, temperature=args.temperature)
         seeds = range(10_000, 10_000 + args.steer_seeds)
         motion = motion_agreement(policy, seeds)
         point = point_reaching(policy, seeds)
@@ -414,6 +417,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--results", default="runs/eval_policy.jsonl", help="JSONL file results are appended to")
     p.add_argument("--no-steerability", dest="steerability", action="store_false")
     p.add_argument("--steer-seeds", type=int, default=12)
+    p.add_argument("--temperature", type=float, help="sampling temperature of the policy's action bins, 0 greedy "
+                   "(default steerlab.policy.TEMPERATURE)")
 
     p = add("bench", cmd_bench, "speed measurements (ours vs the raw ceiling, side by side)")
     p.add_argument("what", choices=["env", "infer", "train"])

@@ -104,15 +104,15 @@ def file_digest(path: str | os.PathLike) -> str:
 _POLICIES: dict = {}
 
 
-def cached_policy(path: str):
-    """One loaded policy per worker process and checkpoint."""
-    if path not in _POLICIES:
+def cached_policy(path: str, temperature: float | None = None):
+    """One loaded policy per worker process, checkpoint and sampling temperature (None: the default)."""
+    if (path, temperature) not in _POLICIES:
         import torch
         from steerlab.policy import load_policy
 
         torch.set_num_threads(1)
-        _POLICIES[path] = load_policy(path)
-    return _POLICIES[path]
+        _POLICIES[path, temperature] = load_policy(path) if temperature is None else load_policy(path, temperature=temperature)
+    return _POLICIES[path, temperature]
 
 
 def styles_of(queries) -> dict[str, int]:
@@ -133,7 +133,7 @@ def run_episode(spec: EpisodeSpec, controller: dict) -> dict:
     env = SteerEnv(task)
     try:
         high = make_high_level(controller.get("high_level", "task"), seed=spec.seed)
-        policy = cached_policy(controller["policy"])
+        policy = cached_policy(controller["policy"], controller.get("temperature"))
         # the gate is the policy's own encoder: the grammar, then the tokenizer's length limit
         rollout = run_hierarchical(env, policy, high, seed=spec.seed, layout=layout, parse=policy.encode_command,
                                    query_every=int(controller.get("query_every", 10)))

@@ -120,11 +120,24 @@ def test_augment_moves_points_with_the_crop():
     assert abs((col + 0.5) / 16 - 1 - moved[0, 0, 0]) < 0.1 and abs((row + 0.5) / 16 - 1 - moved[0, 0, 1]) < 0.1
 
 
-def _dataset(folder, baseline=False, seed=0, augment=None):
+def _dataset(folder, baseline=False, seed=0, augment=None, **kwargs):
     episodes = load_episodes(folder)
     table = collect_frames(episodes, None if baseline else load_labels(folder), image_size=16)
     tok = CommandTokenizer.from_texts(table.texts())
-    return FrameDataset(table, tok, ActionTokenizer.fit(table.actions), seed=seed, augment=augment), table, tok
+    return FrameDataset(table, tok, ActionTokenizer.fit(table.actions), seed=seed, augment=augment, **kwargs), table, tok
+
+
+def test_keypoint_forcing_hands_the_head_true_valid_keypoints_on_its_share_of_frames(folder):
+    plain, table, _ = _dataset(folder)
+    assert "head_points" not in plain.__getitems__([0, 1])
+    ds, table, _ = _dataset(folder, keypoint_forcing=0.5, augment=Augment())
+    idx = list(range(len(table))) * 20
+    batch = ds.__getitems__(idx)
+    given = ~torch.isnan(batch["head_points"]).any(-1)  # (B, 3)
+    assert not (given & ~batch["point_valid"]).any()  # never an invalid keypoint
+    torch.testing.assert_close(batch["head_points"][given], batch["points"][given])  # moved with the crop too
+    share = given[batch["point_valid"]].float().mean().item()
+    assert 0.4 < share < 0.6
 
 
 def test_every_draw_picks_uniformly_from_the_frames_pool(folder):

@@ -19,13 +19,13 @@ def strict_parse(text):
     return text
 
 
-def make_policy(use_state=False, parse=strict_parse):
+def make_policy(use_state=False, parse=strict_parse, temperature=0.0):
     torch.manual_seed(0)
     tok = CommandTokenizer.from_texts(POOL)
     cfg = ModelConfig(vocab_size=tok.vocab_size, max_len=tok.max_len, image_size=32, use_state=use_state,
                       use_camera=use_state)
     actions = np.random.default_rng(0).uniform(-0.05, 0.05, size=(100, 7))
-    return Policy(SteerablePolicyNet(cfg), tok, ActionTokenizer.fit(actions), parse=parse)
+    return Policy(SteerablePolicyNet(cfg), tok, ActionTokenizer.fit(actions), parse=parse, temperature=temperature)
 
 
 IMAGE = np.random.default_rng(1).integers(0, 256, size=(48, 64, 3), dtype=np.uint8)
@@ -43,6 +43,34 @@ def test_act_returns_a_decoded_action():
     np.testing.assert_allclose(probs.sum(-1), 1.0, rtol=1e-5)
     policy.reset()
     np.testing.assert_array_equal(policy.act(IMAGE, "move left"), action)
+
+
+def test_greedy_picks_the_arg_max_and_sampling_follows_the_distribution():
+    greedy = make_policy()
+    logits = greedy.logits_batch(IMAGE[None], ["move left"])[0]
+    np.testing.assert_array_equal(greedy.act(IMAGE, "move left"), greedy.action_tokenizer.decode(logits.argmax(-1).numpy()[None])[0])
+    policy = make_policy(temperature=1.0)
+    n = 400
+    inputs = policy._inputs(np.repeat(IMAGE[None], n, 0), ["move left"] * n, None, None)
+    bins = policy.model.sample(*inputs, temperature=1.0, generator=torch.Generator().manual_seed(0))
+    first = policy.model.cfg.decision_order[0]  # the first decision's distribution is the greedy path's
+    p = torch.softmax(logits[first], -1)
+    top = int(p.argmax())
+    share = float((bins[:, first] == top).float().mean())
+    assert abs(share - float(p[top])) < 4 * (float(p[top]) * (1 - float(p[top])) / n) ** 0.5 + 1e-3
+    assert len(set(bins[:, 0].tolist())) > 1  # draws differ
+    with pytest.raises(ValueError, match="temperature"):
+        make_policy(temperature=-1.0)
+
+
+def test_sampled_episodes_repeat_under_the_same_seed():
+    policy = make_policy(temperature=1.0)
+    policy.reset(seed=5)
+    run = [policy.act(IMAGE, "move left") for _ in range(4)]
+    policy.reset(seed=5)
+    np.testing.assert_array_equal(np.stack([policy.act(IMAGE, "move left") for _ in range(4)]), np.stack(run))
+    policy.reset(seed=6)
+    assert not np.array_equal(np.stack([policy.act(IMAGE, "move left") for _ in range(4)]), np.stack(run))
 
 
 def test_batch_matches_single_steps():

@@ -169,3 +169,22 @@ def test_set_camera_moves_the_lifted_points(tok):
     np.testing.assert_allclose((model.lift(points, tool) - before).view(2, 3)[:, 0].numpy(), 0.5, atol=1e-4)
     with pytest.raises(ValueError, match="use_camera needs use_state"):
         ModelConfig(vocab_size=tok.vocab_size, max_len=tok.max_len, use_state=False)
+
+
+def test_head_points_replace_the_keypoints_the_head_reads_where_given(tok):
+    cfg = ModelConfig(vocab_size=tok.vocab_size, max_len=tok.max_len, image_size=32)
+    model = SteerablePolicyNet(cfg).eval()
+    torch.nn.init.normal_(model.geometry[0].weight)  # make the keypoints matter to the output
+    images, tokens = torch.rand(3, 3, 32, 32), torch.as_tensor(tok.encode_batch(TEXTS))
+    args = dict(states=torch.zeros(3, 7), last_actions=torch.zeros(3, 7), return_points=True)
+    own_logits, own = model(images, tokens, **args)
+    none_given = torch.full((3, 3, 2), float("nan"))
+    logits, points = model(images, tokens, head_points=none_given, **args)
+    torch.testing.assert_close(logits, own_logits)
+    torch.testing.assert_close(points, own)
+    given = none_given.clone()
+    given[0, 1] = torch.tensor([0.9, -0.9])  # row 0's object keypoint only
+    logits, points = model(images, tokens, head_points=given, **args)
+    torch.testing.assert_close(points, own)  # the returned keypoints stay the network's own
+    assert not torch.allclose(logits[0], own_logits[0])
+    torch.testing.assert_close(logits[1:], own_logits[1:])

@@ -190,8 +190,8 @@ def run_state(spec: StateSpec, controller: dict) -> dict:
             watchers = list(speakers.values()) + ([warm] if warm else [])
             for action in prefix:
                 obs = _step(env, action, [referee, *watchers])
-            if hasattr(policy, "reset"):  # it takes over from the expert's last action
-                policy.reset(prefix[-1] if prefix else None)
+            if hasattr(policy, "reset"):  # it takes over from the expert's last action; every arm draws alike
+                policy.reset(prefix[-1] if prefix else None, seed=spec.seed)
             stalls, last = 0, None
             if warm is not None:
                 text = warm.command(obs, [])

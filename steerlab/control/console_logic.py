@@ -80,8 +80,8 @@ class ConsoleSession:
             self.seed, self.layout = int(seed), None
         options = {"layout": self.layout} if self.layout is not None else None
         self.obs, self.info = self.env.reset(seed=self.seed, options=options)
-        if hasattr(self.policy, "reset"):  # a `steerlab.policy.Policy` remembers its last action
-            self.policy.reset()
+        if hasattr(self.policy, "reset"):  # a `steerlab.policy.Policy` remembers its last action and samples
+            self.policy.reset(seed=self.seed)
         self.layout = self.env.layout
         self.command = self.env.task.instruction
         self.draft = ""

@@ -96,8 +96,8 @@ def run_hierarchical(
     options = {"layout": layout} if layout is not None else None
     obs, info = env.reset(seed=seed, options=options)
     high_level.reset(env)
-    if hasattr(policy, "reset"):  # a `steerlab.policy.Policy` remembers its last action
-        policy.reset()
+    if hasattr(policy, "reset"):  # a `steerlab.policy.Policy` remembers its last action and samples
+        policy.reset(seed=seed)
     horizon = env.max_steps if max_steps is None else int(max_steps)
     current = env.task.instruction
     queries: list[Query] = []

@@ -18,7 +18,7 @@ from .frames import (
     load_labels,
     noop_steps,
 )
-from .inference import Policy
+from .inference import TEMPERATURE, Policy
 from .model import REST_ACTION, ModelConfig, SteerablePolicyNet, pixels_to_unit, prepare_images, unit_to_pixels
 from .synthetic import synthetic_dataset, synthetic_episode
 from .tokens import ActionTokenizer, CommandTokenizer, normalize_command, split_command
@@ -37,6 +37,7 @@ __all__ = [
     "Policy",
     "REST_ACTION",
     "SteerablePolicyNet",
+    "TEMPERATURE",
     "TrainConfig",
     "collect_frames",
     "dropped_steps",

@@ -19,7 +19,7 @@ from pathlib import Path
 import torch
 
 from ..data import atomic_write
-from .inference import Policy
+from .inference import TEMPERATURE, Policy
 from .model import ModelConfig, SteerablePolicyNet
 from .tokens import ActionTokenizer, CommandTokenizer
 
@@ -82,9 +82,10 @@ def load_checkpoint(path: str | os.PathLike) -> dict:
 
 
 def load_policy(
-    path: str | os.PathLike, parse: Callable[[str], object] | None = None, device: str | torch.device = "cpu"
+    path: str | os.PathLike, parse: Callable[[str], object] | None = None, device: str | torch.device = "cpu",
+    temperature: float = TEMPERATURE,
 ) -> Policy:
-    """A ready `Policy` from a checkpoint; names the path and the problem on any failure."""
+    """A ready `Policy` from a checkpoint (``temperature`` as `Policy`); names the path and the problem on any failure."""
     ckpt = load_checkpoint(path)
     try:
         cfg = ModelConfig(**ckpt["model_config"])
@@ -99,4 +100,4 @@ def load_policy(
         model.load_state_dict(ckpt["state_dict"], strict=True)
     except RuntimeError as exc:
         raise CheckpointError(f"policy checkpoint {str(path)!r} does not fit its model config: {exc}") from exc
-    return Policy(model, command_tokenizer, action_tokenizer, parse=parse, device=device)
+    return Policy(model, command_tokenizer, action_tokenizer, parse=parse, device=device, temperature=temperature)

@@ -284,7 +284,9 @@ class FrameDataset(Dataset):
     (moved with the augmentation's crop) and ``point_valid (B, 3)`` bool. ``seed`` drives the command
     draws and the augmentation; ``augment=None`` serves the plain images. ``forget_last`` is the
     chance that a frame's previous action is replaced by `REST_ACTION` (so the network cannot
-    lean on copying it: the copycat problem of history-conditioned cloning).
+    lean on copying it: the copycat problem of history-conditioned cloning). ``keypoint_forcing`` is
+    the chance that a frame also carries ``head_points (B, 3, 2)``: its true keypoints, for the head
+    to read in place of the network's own (NaN where not forced or not valid; no key at 0).
     """
 
     def __init__(
@@ -295,10 +297,12 @@ class FrameDataset(Dataset):
         seed: int,
         augment: Augment | None = None,
         forget_last: float = 0.0,
+        keypoint_forcing: float = 0.0,
     ):
         self.table = table
         self.augment = augment
         self.forget_last = float(forget_last)
+        self.keypoint_forcing = float(keypoint_forcing)
         self.generator = torch.Generator().manual_seed(int(seed))
         texts = [t for pool in table.pools for t in pool]
         self.command_tokens = torch.as_tensor(command_tokenizer.encode_batch(texts))
@@ -326,7 +330,7 @@ class FrameDataset(Dataset):
             images, points = self.augment(images, self.generator, points)
         else:
             images = images.float() / 255.0
-        return {
+        batch = {
             "images": images,
             "tokens": self.command_tokens[self.pool_start[idx] + pick],
             "states": self.states[idx],
@@ -335,6 +339,10 @@ class FrameDataset(Dataset):
             "points": points,
             "point_valid": self.point_valid[idx],
         }
+        if self.keypoint_forcing:
+            forced = torch.rand(len(idx), generator=self.generator)[:, None] < self.keypoint_forcing
+            batch["head_points"] = torch.where((forced & self.point_valid[idx])[..., None], points, torch.nan)
+        return batch
 
     def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
         return {k: v[0] for k, v in self.__getitems__([index]).items()}

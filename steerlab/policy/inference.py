@@ -2,8 +2,13 @@
 
 Every command first goes through the steering-command grammar (``steerlab.commands.parse``
 unless another ``parse`` callable is given), so unparseable text is rejected with the
-grammar's own error before it reaches the model. Actions are the greedy (arg-max) bins,
-decoded back to 7-D actions. The one thing a policy remembers is its last action, which
+grammar's own error before it reaches the model. Actions are bins *drawn* from the
+network's distribution (``temperature`` `TEMPERATURE`; 0 gives the greedy arg-max), decoded
+back to 7-D actions, from a seeded generator that `Policy.reset` can re-seed per episode.
+Greedy decoding was measured worse: the arg-max of a spread-out distribution is its tallest
+spike, and a policy that picks "stand still" (or "keep the hand open") sees the same frame
+again and picks it again; held on the same 72 seeded episodes, one checkpoint finished 8
+greedy and 23 sampled. The one thing a policy remembers is its last action, which
 the network reads (``use_last_action``): `Policy.act` feeds it back and `Policy.reset`
 starts an episode (with the arm at rest, or with the action that brought it where it is).
 The batch methods take ``last_actions`` explicitly and remember nothing.
@@ -22,6 +27,7 @@ from .model import REST_ACTION, SteerablePolicyNet, prepare_images, unit_to_pixe
 from .tokens import ActionTokenizer, CommandTokenizer, normalize_command
 
 _CACHE_SIZE = 4096
+TEMPERATURE = 1.0  # default sampling temperature of `Policy` (0: greedy)
 
 
 def _default_parse(text: str):
@@ -35,6 +41,8 @@ class Policy:
 
     parse: callable raising on a bad command (default ``steerlab.commands.parse``).
     device: torch device for the network ("cpu", "cuda", ...).
+    temperature: bins are drawn from ``softmax(logits / temperature)``; 0 takes the arg-max.
+    seed: seeds the draws (`reset` can re-seed).
     """
 
     def __init__(
@@ -44,8 +52,14 @@ class Policy:
         action_tokenizer: ActionTokenizer,
         parse: Callable[[str], object] | None = None,
         device: str | torch.device = "cpu",
+        temperature: float = TEMPERATURE,
+        seed: int = 0,
     ):
+        if not temperature >= 0:
+            raise ValueError(f"temperature must be >= 0, got {temperature!r}")
+        self.temperature = float(temperature)
         self.device = torch.device(device)
+        self.generator = torch.Generator(device=self.device).manual_seed(int(seed))
         self.model = model.to(self.device).eval()
         self.command_tokenizer = command_tokenizer
         self.action_tokenizer = action_tokenizer
@@ -86,8 +100,8 @@ class Policy:
         points = self._forward(np.asarray(image)[None], [command], states, self._last_action[None])[1][0]
         return unit_to_pixels(points).clamp(0.0, 255.0).cpu().numpy()
 
-    @torch.inference_mode()
-    def _forward(self, images, commands, states, last_actions) -> tuple[torch.Tensor, torch.Tensor]:
+    def _inputs(self, images, commands, states, last_actions) -> tuple[torch.Tensor, ...]:
+        """Checked network inputs: images, tokens, states (or None), previous actions."""
         if isinstance(commands, str):
             raise ValueError("commands must be a sequence of str, one per image; use act() for one")
         x = prepare_images(images, self.image_size).to(self.device).float().div_(255.0)
@@ -102,17 +116,25 @@ class Policy:
         last = np.tile(REST_ACTION, (x.shape[0], 1)) if last_actions is None else np.asarray(last_actions, np.float32)
         if last.shape != (x.shape[0], 7) or not np.isfinite(last).all():
             raise ValueError(f"last_actions must be finite, shape ({x.shape[0]}, 7); got {last.shape}")
-        return self.model(x, tokens, s, return_points=True, last_actions=torch.as_tensor(last).to(self.device))
+        return x, tokens, s, torch.as_tensor(last).to(self.device)
 
+    @torch.inference_mode()
+    def _forward(self, images, commands, states, last_actions) -> tuple[torch.Tensor, torch.Tensor]:
+        x, tokens, s, last = self._inputs(images, commands, states, last_actions)
+        return self.model(x, tokens, s, return_points=True, last_actions=last)
+
+    @torch.inference_mode()
     def act_batch(self, images: np.ndarray, commands: Sequence[str], states: np.ndarray | None = None,
                   last_actions: np.ndarray | None = None) -> np.ndarray:
-        """Greedy actions ``(B, 7)`` float32 for a batch (``last_actions`` as in `logits_batch`)."""
-        bins = self.logits_batch(images, commands, states, last_actions).argmax(-1).cpu().numpy()
-        return self.action_tokenizer.decode(bins)
+        """Actions ``(B, 7)`` float32 for a batch, drawn at the policy's temperature (``last_actions`` as in
+        `logits_batch`)."""
+        x, tokens, s, last = self._inputs(images, commands, states, last_actions)
+        bins = self.model.sample(x, tokens, s, last, self.temperature, self.generator)
+        return self.action_tokenizer.decode(bins.cpu().numpy())
 
     def act(self, image: np.ndarray, command: str, state: np.ndarray | None = None) -> np.ndarray:
-        """Greedy action ``(7,)`` for one ``(H, W, 3)`` uint8 image and one command; remembered as the
-        next step's previous action."""
+        """Action ``(7,)`` for one ``(H, W, 3)`` uint8 image and one command (as `act_batch`); remembered as
+        the next step's previous action."""
         image = np.asarray(image)
         if image.ndim != 3:
             raise ValueError(f"act: image must be (H, W, 3) uint8, got shape {image.shape}")
@@ -122,15 +144,19 @@ class Policy:
         return action
 
     def probabilities(self, image: np.ndarray, command: str, state: np.ndarray | None = None) -> np.ndarray:
-        """Per-dimension bin probabilities ``(7, 256)`` for one image and command (after the remembered action)."""
+        """Per-dimension bin probabilities ``(7, 256)`` for one image and command (after the remembered action),
+        each dimension after the greedy picks of those decided before it."""
         states = None if state is None else np.asarray(state, dtype=np.float32)[None]
         logits = self.logits_batch(np.asarray(image)[None], [command], states, self._last_action[None])[0]
         return torch.softmax(logits.float(), -1).cpu().numpy()
 
-    def reset(self, last_action: np.ndarray | None = None) -> None:
+    def reset(self, last_action: np.ndarray | None = None, seed: int | None = None) -> None:
         """Start an episode: forget the last action (`REST_ACTION`), or take ``last_action`` (7,) as
-        the one that brought the arm where it is (e.g. when taking over from the expert)."""
+        the one that brought the arm where it is (e.g. when taking over from the expert); ``seed``
+        re-seeds the draws (so an episode's actions do not depend on the episodes before it)."""
         last = REST_ACTION if last_action is None else np.asarray(last_action, dtype=np.float32).reshape(-1)
         if last.shape != (7,) or not np.isfinite(last).all():
             raise ValueError(f"reset: last_action must be a finite (7,) action, got {last_action!r}")
         self._last_action = last.astype(np.float32).copy()
+        if seed is not None:
+            self.generator.manual_seed(int(seed))

@@ -290,7 +290,7 @@ class ActionHead(nn.Module):
 
     With ``bins (B, 7)`` (training: teacher forcing) every dimension sees the given earlier
     bins, in one pass; without, the greedy bins are picked one dimension at a time and the
-    returned logits are those along that greedy path.
+    returned logits are those along that greedy path (`decode` also samples).
     """
 
     def __init__(self, features: int, hidden: int, dropout: float, order=tuple(range(ACTION_DIM))):
@@ -307,17 +307,32 @@ class ActionHead(nn.Module):
         self.register_buffer("rank", torch.argsort(order), persistent=False)
 
     def forward(self, feats: torch.Tensor, bins: torch.Tensor | None = None) -> torch.Tensor:
+        if bins is None:
+            return self.decode(feats)[0]
         h = self.trunk(feats)
-        if bins is not None:
-            embedded = self.previous(bins + self.offsets)[:, self.order]  # (B, 7, H) in decision order
-            context = (torch.cumsum(embedded, 1) - embedded)[:, self.rank]  # sum over the earlier decisions only
-            z = F.relu(h[:, None] + context + self.dimension)
-            return torch.einsum("bdh,dhk->bdk", z, self.weight) + self.bias
-        context, logits = torch.zeros_like(h), [None] * ACTION_DIM
+        embedded = self.previous(bins + self.offsets)[:, self.order]  # (B, 7, H) in decision order
+        context = (torch.cumsum(embedded, 1) - embedded)[:, self.rank]  # sum over the earlier decisions only
+        z = F.relu(h[:, None] + context + self.dimension)
+        return torch.einsum("bdh,dhk->bdk", z, self.weight) + self.bias
+
+    def decode(self, feats: torch.Tensor, temperature: float = 0.0,
+               generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """Pick the bins one dimension at a time: ``(logits (B, 7, 256) along the picks, bins (B, 7))``.
+
+        ``temperature`` 0 takes each arg-max (greedy); above 0 draws each bin from
+        ``softmax(logits / temperature)`` with ``generator``.
+        """
+        h = self.trunk(feats)
+        context, logits, picks = torch.zeros_like(h), [None] * ACTION_DIM, [None] * ACTION_DIM
         for d in self.decisions:
             logits[d] = F.relu(h + context + self.dimension[d]) @ self.weight[d] + self.bias[d]
-            context = context + self.previous(logits[d].argmax(-1) + self.offsets[d])
-        return torch.stack(logits, 1)
+            if temperature > 0:
+                probs = torch.softmax(logits[d].float() / temperature, -1)
+                picks[d] = torch.multinomial(probs, 1, generator=generator)[:, 0]
+            else:
+                picks[d] = logits[d].argmax(-1)
+            context = context + self.previous(picks[d] + self.offsets[d])
+        return torch.stack(logits, 1), torch.stack(picks, 1)
 
 
 #: the "previous action" of an episode's first step: stand still, hand open
@@ -330,7 +345,8 @@ class SteerablePolicyNet(nn.Module):
 
     ``bins (B, 7)``: teacher-force the action head (training); without, the logits are those
     of the greedy action (`ActionHead`). ``return_points=True`` also returns the keypoints
-    ``(B, 3, 2)`` in [-1, 1].
+    ``(B, 3, 2)`` in [-1, 1]. ``head_points (B, 3, 2)``: keypoints the head reads instead of its
+    own, NaN where it reads its own (training's keypoint forcing); the returned ones are its own.
     """
 
     def __init__(self, cfg: ModelConfig):
@@ -393,7 +409,22 @@ class SteerablePolicyNet(nn.Module):
 
     def forward(self, images: torch.Tensor, tokens: torch.Tensor, states: torch.Tensor | None = None,
                 bins: torch.Tensor | None = None, return_points: bool = False,
-                last_actions: torch.Tensor | None = None) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
+                last_actions: torch.Tensor | None = None,
+                head_points: torch.Tensor | None = None) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
+        feats, points = self.features(images, tokens, states, last_actions, head_points)
+        logits = self.head(feats, bins)
+        return (logits, points) if return_points else logits
+
+    def sample(self, images: torch.Tensor, tokens: torch.Tensor, states: torch.Tensor | None = None,
+               last_actions: torch.Tensor | None = None, temperature: float = 1.0,
+               generator: torch.Generator | None = None) -> torch.Tensor:
+        """Action bins ``(B, 7)`` drawn at ``temperature`` (0: greedy); inputs as `forward`."""
+        return self.head.decode(self.features(images, tokens, states, last_actions)[0], temperature, generator)[1]
+
+    def features(self, images: torch.Tensor, tokens: torch.Tensor, states: torch.Tensor | None = None,
+                 last_actions: torch.Tensor | None = None,
+                 head_points: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """The head's input ``(B, F)`` and the network's own keypoints ``(B, 3, 2)``."""
         cfg = self.cfg
         if images.ndim != 4 or images.shape[1:] != (3, cfg.image_size, cfg.image_size):
             raise ValueError(f"images must be (B, 3, {cfg.image_size}, {cfg.image_size}), got {tuple(images.shape)}")
@@ -407,20 +438,20 @@ class SteerablePolicyNet(nn.Module):
             x = block(x, cond)
             if points is None:
                 points = self.keypoints(x)
-        feats = [x.flatten(1), points.flatten(1), cond]
-        geometry = [points.flatten(1)]
+        seen = points if head_points is None else torch.where(torch.isnan(head_points), points, head_points)
+        feats = [x.flatten(1), seen.flatten(1), cond]
+        geometry = [seen.flatten(1)]
         if cfg.use_state:
             if states is None:
                 raise ValueError("this policy was trained with use_state=True: pass states (B, 7)")
             feats.append((states - self.state_mean) / self.state_std)
             geometry.append(feats[-1])
         if cfg.use_camera:
-            feats.append(self.lift(points, states[:, :3]))
+            feats.append(self.lift(seen, states[:, :3]))
             geometry.append(feats[-1])
         feats.append(self.geometry(torch.cat(geometry, dim=1)))
         if cfg.use_last_action:
             if last_actions is None:
                 raise ValueError("this policy was trained with use_last_action=True: pass last_actions (B, 7)")
             feats.append((last_actions - self.action_mean) / self.action_std)
-        logits = self.head(torch.cat(feats, dim=1), bins)
-        return (logits, points) if return_points else logits
+        return torch.cat(feats, dim=1), points

@@ -51,6 +51,9 @@ class TrainConfig:
     point_weight: weight of the auxiliary keypoint loss (`point_loss`); 0 turns it off.
     forget_last: chance that a training frame's previous action is replaced by the rest action
         (`FrameDataset`).
+    keypoint_forcing: chance that a training frame's head reads the true keypoints instead of
+        its own (`FrameDataset`): without it the head learned to all but ignore them (moving
+        the object keypoint by 1 cm moved the action by under 1 mm).
     seed: seeds the split, initialisation, command draws and augmentation.
     val_fraction: share of episodes held out (at least one when there are two or more).
     val_every: steps between validation passes (one always runs at the end);
@@ -81,6 +84,7 @@ class TrainConfig:
     label_sigma: float = 6.0
     point_weight: float = 10.0
     forget_last: float = 0.3
+    keypoint_forcing: float = 0.5
     seed: int = 0
     val_fraction: float = 0.1
     val_every: int = 250
@@ -156,15 +160,19 @@ def bin_loss(logits: torch.Tensor, bins: torch.Tensor, sigma: float = 0.0) -> to
 
 
 def point_loss(points: torch.Tensor, target: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
-    """Mean squared distance (normalised image units) of ``(B, K, 2)`` keypoints to their valid targets."""
-    sq = ((points - target) ** 2).sum(-1)
-    return (sq * valid).sum() / valid.sum().clamp(min=1)
+    """Mean distance (normalised image units) of ``(B, K, 2)`` keypoints to their valid targets.
+
+    The distance, not its square: a squared loss all but stops pulling once keypoints are a
+    few pixels off, and those pixels are centimetres on the table.
+    """
+    dist = (((points - target) ** 2).sum(-1) + 1e-6).sqrt()
+    return (dist * valid).sum() / valid.sum().clamp(min=1)
 
 
 def batch_loss(net, batch: dict[str, torch.Tensor], cfg: "TrainConfig") -> torch.Tensor:
     """The training objective on one batch: action-bin loss + ``point_weight`` x keypoint loss."""
     logits, points = net(batch["images"], batch["tokens"], batch["states"], bins=batch["bins"], return_points=True,
-                         last_actions=batch["last_actions"])
+                         last_actions=batch["last_actions"], head_points=batch.get("head_points"))
     loss = bin_loss(logits, batch["bins"], cfg.label_sigma)
     if cfg.point_weight:
         loss = loss + cfg.point_weight * point_loss(points, batch["points"], batch["point_valid"])
@@ -305,7 +313,7 @@ def prepare_training(cfg: TrainConfig, rank: int = 0, world: int = 1) -> Trainin
 
     augment = None if cfg.augment is None else Augment(**cfg.augment)
     train_set = FrameDataset(train_table, command_tokenizer, action_tokenizer, cfg.seed + 7919 * (rank + 1), augment,
-                             forget_last=cfg.forget_last)
+                             forget_last=cfg.forget_last, keypoint_forcing=cfg.keypoint_forcing)
     val_set = FrameDataset(val_table, command_tokenizer, action_tokenizer, cfg.seed) if val_table else None
     per_rank = cfg.batch_size // world
     if len(train_set) // world < per_rank:
