@@ -74,18 +74,17 @@ def cmd_train(args) -> dict:
 def cmd_eval_policy(args) -> dict:
     """Task success of a policy given the task command, and its steerability."""
     from steerlab.evaluate import make_suite, run_suite
-    from steerlab.policy import load_policy
+    from steerlab.policy import TEMPERATURE, load_policy
     from steerlab.policy.closed_loop import motion_agreement, point_reaching
 
     specs = make_suite(["in_distribution"], episodes_per_task=args.episodes, families=args.families)
-    out = {"checkpoint": args.policy}
-    controller = {"policy": args.policy, "high_level": "task"}
-    if args.temperature is not None:
-        controller["temperature"] = args.temperature
+    temperature = TEMPERATURE if args.temperature is None else args.temperature
+    out = {"checkpoint": args.policy, "temperature": temperature}
+    controller = {"policy": args.policy, "high_level": "task", "temperature": temperature}
     suite = run_suite(specs, controller, Path(args.results), workers=args.workers)
     out["task_success"] = suite["success"]
     if args.steerability:
-        policy = load_policy(args.policy) if args.temperature is None else load_policy(args.policy, temperature=args.temperature)
+        policy = load_policy(args.policy, temperature=temperature)
         seeds = range(10_000, 10_000 + args.steer_seeds)
         motion = motion_agreement(policy, seeds)
         point = point_reaching(policy, seeds)
@@ -293,7 +292,7 @@ def cmd_tour(args) -> dict:
     train = argparse.Namespace(data=str(out / "data"), out=str(out / "steerable.pt"), steps=size["train_steps"],
                                device="auto", seed=args.seed, baseline=False)
     check = argparse.Namespace(policy=train.out, episodes=n, families=None, workers=workers, steerability=True,
-                               results=str(out / "eval_policy.jsonl"), steer_seeds=size["steer_seeds"])
+                               results=str(out / "eval_policy.jsonl"), steer_seeds=size["steer_seeds"], temperature=None)
     stages = [
         ("collect", "collecting scripted demonstrations",
          lambda: collect(out / "data", episodes=size["episodes"], workers=workers, seed=args.seed)),

@@ -18,7 +18,11 @@ Architecture (``ModelConfig`` holds every size):
   position of the gripper, the current subtask's object and its target
   (`steerlab.policy.frames.KEYPOINTS`); training supervises them with the sim's pixel
   truth (an auxiliary loss: a dense "where is it" signal that a few minutes of CPU
-  behavioural cloning alone does not find) and the head reads them.
+  behavioural cloning alone does not find) and the head reads them. On a share of the
+  training frames the head reads the *true* keypoints instead (``head_points``,
+  `steerlab.policy.TrainConfig.keypoint_forcing`): trained on its own early, poor keypoints
+  only, the head learned to look past them (moving the object keypoint by 1 cm moved
+  the action by under 1 mm).
 * **Geometry.** A small MLP on the keypoints, the state and the lifted positions alone: where the object lies
   relative to where the hand is is the quantity behind most actions, and among the
   thousands of grid features a plain linear layer was slow to pick those 13 numbers out.
