@@ -108,10 +108,10 @@ def cached_policy(path: str, temperature: float | None = None):
     """One loaded policy per worker process, checkpoint and sampling temperature (None: the default)."""
     if (path, temperature) not in _POLICIES:
         import torch
-        from steerlab.policy import load_policy
+        from steerlab.policy import TEMPERATURE, load_policy
 
         torch.set_num_threads(1)
-        _POLICIES[path, temperature] = load_policy(path) if temperature is None else load_policy(path, temperature=temperature)
+        _POLICIES[path, temperature] = load_policy(path, temperature=TEMPERATURE if temperature is None else temperature)
     return _POLICIES[path, temperature]
 
 

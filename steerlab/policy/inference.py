@@ -7,8 +7,8 @@ network's distribution (``temperature`` `TEMPERATURE`; 0 gives the greedy arg-ma
 back to 7-D actions, from a seeded generator that `Policy.reset` can re-seed per episode.
 Greedy decoding was measured worse: the arg-max of a spread-out distribution is its tallest
 spike, and a policy that picks "stand still" (or "keep the hand open") sees the same frame
-again and picks it again; held on the same 72 seeded episodes, one checkpoint finished 8
-greedy and 23 sampled. The one thing a policy remembers is its last action, which
+again and picks it again; on the same 72 seeded episodes the shipped steerable checkpoint
+finished 8 greedy and 13 sampled, the shipped baseline 23 and 40. The one thing a policy remembers is its last action, which
 the network reads (``use_last_action``): `Policy.act` feeds it back and `Policy.reset`
 starts an episode (with the arm at rest, or with the action that brought it where it is).
 The batch methods take ``last_actions`` explicitly and remember nothing.

@@ -236,9 +236,8 @@ def _validate(model, setup: "TrainingSetup", run: _Run, cfg: TrainConfig) -> dic
         for start in range(0, len(indices), 256):
             batch = val_set.__getitems__(indices[start : start + 256])
             batch = {k: v.to(run.device) for k, v in batch.items()}
-            logits, points = model(batch["images"], batch["tokens"], batch["states"], bins=batch["bins"],
-                                   return_points=True, last_actions=batch["last_actions"])
-            greedy = model(batch["images"], batch["tokens"], batch["states"], last_actions=batch["last_actions"]).argmax(-1)
+            feats, points = model.features(batch["images"], batch["tokens"], batch["states"], batch["last_actions"])
+            logits, greedy = model.head(feats, batch["bins"]), model.head.decode(feats)[1]  # one encoder pass for both
             n = len(batch["bins"])
             pred = setup.action_tokenizer.decode(greedy.cpu().numpy())
             true = setup.action_tokenizer.decode(batch["bins"].cpu().numpy())
