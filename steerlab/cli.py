@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 
 from steerlab import runtime  # noqa: F401  (sets MUJOCO_GL before mujoco loads)
-from steerlab.data import DEFAULT_PERTURB
+from steerlab.data import DEFAULT_DETOUR, DEFAULT_PERTURB
 
 
 def positive_int(text: str) -> int:
@@ -35,7 +35,7 @@ def cmd_collect(args) -> dict:
     from steerlab.data import collect
 
     return collect(args.out, episodes=args.episodes, workers=args.workers, families=args.families, seed=args.seed,
-                   perturb=args.perturb)
+                   perturb=args.perturb, detour=args.detour)
 
 
 def cmd_label(args) -> dict:
@@ -360,6 +360,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--perturb", type=float, default=DEFAULT_PERTURB,
                    help="DART noise std (m) on the executed translation; 0 records the plain expert")
+    p.add_argument("--detour", type=float, default=DEFAULT_DETOUR,
+                   help="chance an episode starts with a steering detour (the arm moves one way, then the expert takes over)")
 
     p = add("label", cmd_label, "write steering-command pools and rationales beside the episodes (labels.json)")
     p.add_argument("data", help="a dataset folder from `steerlab collect`")

@@ -221,6 +221,11 @@ _TRUTH_KEYS = ("object_pos", "object_quat", "object_pixels", "object_visible", "
 PERTURB_CHANCE = 0.5
 DEFAULT_PERTURB = 0.006  # m: `collect`'s default noise std
 MIN_PERTURBED_STEP = 0.005  # m: steps shorter than this (landings, holds, grasps) are never pushed
+DEFAULT_DETOUR = 0.5  # `collect`'s default chance that an episode starts with a steering detour
+DETOUR_STEPS = (3, 6)  # steps of one detour (both ends included)
+DETOUR_SPEED = (0.012, 0.025)  # m per step, the expert's fine-to-travel range
+DETOUR_MARGIN = 0.03  # m: a detour ends at least this far inside the clamp box on the tool target
+DETOUR_FLOOR = 0.05  # m: ... and at least this high above the table
 
 
 def perturb_action(action: np.ndarray, std: float, rng: np.random.Generator) -> np.ndarray:
@@ -239,12 +244,40 @@ def perturb_action(action: np.ndarray, std: float, rng: np.random.Generator) -> 
     return out
 
 
+def detour_actions(state: np.ndarray, rng: np.random.Generator) -> tuple[str, np.ndarray]:
+    """A steering detour from ``state`` (7,): a direction word and ``(k, 7)`` actions going that way.
+
+    k is drawn from `DETOUR_STEPS`, the speed (m per step) from `DETOUR_SPEED`, slowed so the
+    tool stays `DETOUR_MARGIN` inside the target clamp box and `DETOUR_FLOOR` above the table;
+    a millimetre of noise per axis, no rotation, the hand kept as it is.
+    """
+    from steerlab.commands.grammar import AXES
+    from steerlab.sim.env import TARGET_HIGH, TARGET_LOW
+
+    word = str(rng.choice(list(AXES)))
+    axis = np.asarray(AXES[word], dtype=np.float64)
+    k = int(rng.integers(DETOUR_STEPS[0], DETOUR_STEPS[1] + 1))
+    low = np.maximum(TARGET_LOW + DETOUR_MARGIN, [-np.inf, -np.inf, DETOUR_FLOOR])
+    high = TARGET_HIGH - DETOUR_MARGIN
+    pos = np.asarray(state[:3], dtype=np.float64)
+    room = float(np.max(np.where(axis > 0, high - pos, np.where(axis < 0, pos - low, -np.inf))))
+    speed = min(rng.uniform(*DETOUR_SPEED), max(room, 0.0) / k)
+    actions = np.zeros((k, 7), dtype=np.float32)
+    actions[:, :3] = speed * axis + rng.normal(0.0, 0.001, size=(k, 3))
+    actions[:, 6] = 1.0 if state[6] > 0.5 else 0.0
+    return word, actions
+
+
 def record_episode(family: str, seed: int, split: str = "in_distribution", image_size: int = 128,
-                   perturb: float = 0.0) -> Episode:
+                   perturb: float = 0.0, detour: float = 0.0) -> Episode:
     """Run the scripted expert once on a seeded task and record everything (see `ARRAY_FIELDS`).
 
     perturb: std (m) of DART noise on the executed translation (`perturb_action`); the
     recorded actions stay the expert's own. 0 records the expert as it acts.
+    detour: chance that the episode starts with a steering detour (`detour_actions`), the
+    way a teleoperator wanders, before the expert takes over from wherever it led;
+    ``meta["detour"]`` is then ``{"direction", "start": 0, "end"}`` (action steps), else None.
+    Its steps carry subtask index 0 (keypoints of the first subtask's object).
     """
     from steerlab.sim import SteerEnv, sample_task
     from steerlab.expert import ScriptedExpert
@@ -256,7 +289,6 @@ def record_episode(family: str, seed: int, split: str = "in_distribution", image
     try:
         obs, info = env.reset(seed=seed, options={"layout": layout})
         expert = ScriptedExpert(rng)
-        expert.reset(env)
         images, states, actions, truth, subtask_index = [], [], [], {k: [] for k in _TRUTH_KEYS}, []
         subtasks: list[dict] = []
 
@@ -272,7 +304,21 @@ def record_episode(family: str, seed: int, split: str = "in_distribution", image
             return priv
 
         priv = observe(obs)
-        for step in range(env.max_steps):
+        detour_meta, over = None, False
+        detour_rng = np.random.default_rng([seed, 2])  # its own stream, as the pushes
+        if detour > 0 and detour_rng.random() < detour:
+            word, moves = detour_actions(obs["state"], detour_rng)
+            for action in moves:
+                obs, _, terminated, truncated, info = env.step(action)
+                actions.append(action)
+                subtask_index.append(0)
+                observe(obs)
+                over = terminated or truncated
+                if over:
+                    break
+            detour_meta = {"direction": word, "start": 0, "end": len(actions)}
+        expert.reset(env)  # plans from here
+        for step in range(len(actions), 0 if over else env.max_steps):
             action = expert.act(env)
             sub = expert.subtask  # what the action just returned does
             if not subtasks or any(subtasks[-1][k] != sub.get(k) for k in ("name", "object", "target")):
@@ -307,14 +353,15 @@ def record_episode(family: str, seed: int, split: str = "in_distribution", image
         "family": family,
         "split": split,
         "perturb": float(perturb),
+        "detour": detour_meta,
     }
     return Episode(arrays, meta, name=f"episode_{seed:05d}")
 
 
 def _record_and_save(job: tuple) -> dict:
     """Worker entry point: record one episode, save it, return its summary line."""
-    family, seed, split, image_size, perturb, path = job
-    episode = record_episode(family, seed, split=split, image_size=image_size, perturb=perturb)
+    family, seed, split, image_size, perturb, detour, path = job
+    episode = record_episode(family, seed, split=split, image_size=image_size, perturb=perturb, detour=detour)
     episode.save(path)
     return {"family": family, "seed": seed, "success": episode.meta["success"]["success"], "steps": episode.num_steps}
 
@@ -328,11 +375,13 @@ def collect(
     split: str = "in_distribution",
     image_size: int = 128,
     perturb: float = DEFAULT_PERTURB,
+    detour: float = DEFAULT_DETOUR,
     progress: bool = True,
 ) -> dict:
     """Collect ``episodes`` expert demonstrations into ``out/episode_NNNNN.npz``.
 
-    perturb: DART noise std in metres (`record_episode`).
+    perturb: DART noise std in metres; detour: chance of a starting steering detour
+    (both `record_episode`).
 
     Families are interleaved round-robin; episode ``i`` uses seed ``seed + i``. Workers
     are *spawned* processes (forked ones hang after EGL rendering). Returns a summary:
@@ -349,7 +398,7 @@ def collect(
         raise ValueError(f"episodes and workers must be ≥ 1 (got {episodes}, {workers})")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    jobs = [(families[i % len(families)], seed + i, split, image_size, perturb, out / f"episode_{seed + i:05d}.npz")
+    jobs = [(families[i % len(families)], seed + i, split, image_size, perturb, detour, out / f"episode_{seed + i:05d}.npz")
             for i in range(episodes)]
     t0 = time.perf_counter()
     bar = tqdm(total=len(jobs), desc="collecting", unit="ep", disable=not progress)

@@ -87,3 +87,20 @@ def test_corrupt_and_missing_files_are_named(tmp_path):
     (tmp_path / "empty").mkdir()
     with pytest.raises(FileNotFoundError, match="holds no episode"):
         episode_paths(tmp_path / "empty")
+
+
+def test_detours_go_their_way_and_stay_inside_the_workspace():
+    from steerlab.commands.grammar import AXES
+    from steerlab.data import DETOUR_FLOOR, DETOUR_STEPS, detour_actions
+
+    seen = set()
+    for seed in range(40):
+        start = np.array([0.29, 0.0, 0.07 if seed % 2 else 0.15, 0, 0, 0, 1.0])
+        word, actions = detour_actions(start, np.random.default_rng(seed))
+        seen.add(word)
+        assert DETOUR_STEPS[0] <= len(actions) <= DETOUR_STEPS[1] and actions.shape[1] == 7
+        travel = actions[:, :3].sum(0)
+        assert travel @ np.asarray(AXES[word]) > 0.8 * np.linalg.norm(travel)
+        assert (start[:3] + travel)[2] >= DETOUR_FLOOR - 0.01  # a millimetre of noise per step
+        assert (actions[:, 3:6] == 0).all() and (actions[:, 6] == 1.0).all()
+    assert seen == set(AXES)

@@ -179,3 +179,29 @@ def test_augment_is_identity_at_zero_strength_and_stays_in_range():
     strong = Augment(crop_scale=0.5, brightness=0.5, contrast=0.5, saturation=0.5)(images, gen)
     assert strong.shape == (5, 3, 16, 16) and 0 <= strong.min() and strong.max() <= 1
     assert not torch.allclose(strong, plain)
+
+
+def test_a_detour_is_labelled_with_its_motion_and_hidden_from_the_baseline_and_the_reasoner(tmp_path):
+    from steerlab.commands import label_dataset, parse
+    from steerlab.data import record_episode
+    from steerlab.reasoner.data import collect_reasoner_frames
+
+    episode = record_episode("reach", 3, image_size=64, detour=1.0)
+    detour = episode.meta["detour"]
+    assert detour["start"] == 0 and detour["end"] == episode.meta["subtasks"][0]["start"] >= 3
+    episode.save(tmp_path / f"{episode.name}.npz")
+    label_dataset(tmp_path)
+    segments = load_labels(tmp_path)[episode.name]
+    first = segments[0]
+    assert first["detour"] and (first["start"], first["end"]) == (0, detour["end"])
+    assert set(first["styles"]) == {"motion", "trace"} and all(parse(c) for c in first["commands"])
+    assert any(c.endswith(detour["direction"]) for c in first["commands"])
+    pools, pool_of_step = frame_pools(episode, segments)
+    assert pools[pool_of_step[0]] == first["commands"]  # neither the task nor a subtask
+    assert episode.instruction in pools[pool_of_step[detour["end"]]]
+    steerable, baseline = (collect_frames([episode], labels, 32, drop_noops=False)
+                           for labels in ({episode.name: segments}, None))
+    assert len(steerable.states) - len(baseline.states) == detour["end"]
+    np.testing.assert_array_equal(baseline.states[0], episode["states"][detour["end"]])
+    reasoner = collect_reasoner_frames([episode], {episode.name: segments}, 32)
+    assert reasoner.step_of_frame.min() == detour["end"]

@@ -213,6 +213,19 @@ def combination_commands(features: EpisodeFeatures, seg: Segment, rng: np.random
     return out
 
 
+def detour_pool(features: EpisodeFeatures, detour: dict, rng: np.random.Generator,
+                k: int = 3) -> list[tuple[str, str]]:
+    """``[(text, style), ...]`` for a steering detour ``{"direction", "start", "end"}``: ``k``
+    wordings of its motion and a trace of it; no task, no subtask (the arm is not doing the task)."""
+    motions = [Motion((detour["direction"],), form=int(f)) for f in _choice(rng, range(len(MOTION_VERBS)), k)]
+    pairs = [(render(m), "motion") for m in motions]
+    n = int(rng.integers(TRACE_POINTS[0], TRACE_POINTS[1] + 1))
+    pts = features.gripper_trace(detour["start"], detour["end"], n)
+    if pts:
+        pairs.append((render(Trace(pts, form=int(rng.choice(forms_for(Trace, points=True, goal=False))))), "trace"))
+    return pairs
+
+
 def segment_pool(features: EpisodeFeatures, seg: Segment, task: dict,
                  rng: np.random.Generator) -> list[tuple[str, str]]:
     """``[(text, style), ...]`` for one segment, deduplicated (the first style of a repeated text wins).

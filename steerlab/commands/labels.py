@@ -4,7 +4,9 @@
 with each segment ``{"subtask", "start", "end", "commands", "styles", "rationale"}``:
 the subtask label, action steps ``[start, end)``, the pool (task instruction and subtask
 label included, as the paper's recipe) with the style of each entry, and why this subtask
-comes next. Training draws one command per frame, uniformly from its segment's pool
+comes next. An episode that starts with a steering detour (`steerlab.data.record_episode`)
+starts with a detour segment: ``"detour": true``, empty subtask and rationale, a pool of
+its motion and trace only (`detour_pool`). Training draws one command per frame, uniformly from its segment's pool
 (`frame_commands`). No text that names a held-out object is written: an episode whose
 instruction names one is skipped, any other such text is dropped, both counted.
 
@@ -24,7 +26,7 @@ import numpy as np
 
 from ..data import Episode, EpisodeError, load_episodes, read_json, write_json
 from .features import MotionThresholds, extract_features
-from .generate import segment_pool
+from .generate import detour_pool, segment_pool
 from .grammar import render
 from .lexer import CommandSyntaxError
 from .paraphrase import Paraphraser, paraphrase_pool
@@ -75,8 +77,12 @@ def label_episode(ep: Episode, rng: np.random.Generator, paraphraser: Paraphrase
     except CommandSyntaxError as exc:
         raise EpisodeError(f"episode {ep.name!r}: meta['task']['instruction'] is not a command: {exc}") from None
     counters = {"dropped_paraphrases": 0, "dropped_held_out": 0, "skipped_segments": 0}
-    pool_rng, why_rng, paraphrase_rng = rng.spawn(3)  # a paraphraser does not shift the pools' draws
+    pool_rng, why_rng, paraphrase_rng, detour_rng = rng.spawn(4)  # a paraphraser does not shift the pools' draws
     out = []
+    if ep.meta.get("detour"):
+        pool = detour_pool(features, ep.meta["detour"], detour_rng)
+        out.append({"subtask": "", "start": ep.meta["detour"]["start"], "end": ep.meta["detour"]["end"], "detour": True,
+                    "commands": [t for t, _ in pool], "styles": [s for _, s in pool], "rationale": ""})
     for k, seg in enumerate(features.segments):
         label = render(seg.label())
         if held_out(label):  # a segment about a held-out object: nothing of it may be written

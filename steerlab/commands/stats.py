@@ -23,6 +23,7 @@ class LabelStats:
 
     episodes: int = 0
     subtasks: int = 0
+    detours: int = 0
     commands: int = 0
     per_style: dict[str, int] = field(default_factory=lambda: {s: 0 for s in STYLES})
     unique_commands: int = 0
@@ -41,17 +42,18 @@ def compute_stats(labels: dict[str, list[dict]], **counters: int) -> LabelStats:
     styles: Counter = Counter()
     unique: set[str] = set()
     words: set[str] = set()
-    subtasks = commands = 0
+    subtasks = detours = commands = 0
     for segments in labels.values():
-        subtasks += len(segments)
         for seg in segments:
+            detours += bool(seg.get("detour"))
+            subtasks += not seg.get("detour")
             commands += len(seg["commands"])
             styles.update(seg["styles"])
             for text in seg["commands"]:
                 if text not in unique:
                     unique.add(text)
                     words.update(_WORD.findall(text))
-    return LabelStats(episodes=len(labels), subtasks=subtasks, commands=commands,
+    return LabelStats(episodes=len(labels), subtasks=subtasks, detours=detours, commands=commands,
                       per_style={s: styles.get(s, 0) for s in STYLES}, unique_commands=len(unique),
                       vocabulary=len(words), **counters)
 
@@ -59,7 +61,7 @@ def compute_stats(labels: dict[str, list[dict]], **counters: int) -> LabelStats:
 def format_stats(stats: LabelStats) -> str:
     """A few lines of text: the headline chain, then the per-style table and what was dropped."""
     lines = [
-        f"{stats.episodes:,} episodes -> {stats.subtasks:,} subtasks -> {stats.commands:,} commands "
+        f"{stats.episodes:,} episodes -> {stats.subtasks:,} subtasks (+ {stats.detours:,} detours) -> {stats.commands:,} commands "
         f"({stats.unique_commands:,} unique strings, vocabulary {stats.vocabulary:,} words)",
     ]
     total = max(stats.commands, 1)

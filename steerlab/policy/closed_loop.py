@@ -18,11 +18,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from steerlab.commands.grammar import AXES
 from steerlab.evaluate import mean_sem
-
-#: unit vector of each motion word in the robot base frame (x forward, y left, z up)
-AXES = {"forward": (1, 0, 0), "backward": (-1, 0, 0), "left": (0, 1, 0), "right": (0, -1, 0),
-        "up": (0, 0, 1), "down": (0, 0, -1)}
 
 
 def _run(env, policy, command: str, steps: int, seed: int, layout) -> np.ndarray:

@@ -91,7 +91,8 @@ def _dedupe(texts: list[str]) -> list[str]:
 def frame_pools(episode: Episode, segments: list[dict] | None) -> tuple[list[list[str]], np.ndarray]:
     """Command pools of one episode and the pool index of each action step ``(T,)``.
 
-    ``segments=None`` means the baseline: one pool holding the task instruction.
+    ``segments=None`` means the baseline: one pool holding the task instruction. A detour
+    segment's pool is its own commands only: neither task nor subtask is what the arm does.
     Raises `LabelsError` if segments overlap or run past the episode's end.
     """
     T, task = episode.num_steps, episode.instruction
@@ -106,7 +107,7 @@ def frame_pools(episode: Episode, segments: list[dict] | None) -> tuple[list[lis
         if covered[start:end].any():
             raise LabelsError(f"labels for episode {episode.name!r}: segment {k} [{start}, {end}) overlaps another")
         covered[start:end] = True
-        pools.append(_dedupe([task, seg["subtask"], *seg["commands"]]))
+        pools.append(_dedupe(seg["commands"] if seg.get("detour") else [task, seg["subtask"], *seg["commands"]]))
         pool_of_step[start:end] = len(pools) - 1
     return pools, pool_of_step
 
@@ -161,6 +162,14 @@ def dropped_steps(actions: np.ndarray, states: np.ndarray) -> np.ndarray:
     return noop & ~np.logical_and.accumulate(noop[::-1])[::-1]
 
 
+def detour_steps(episode: Episode) -> np.ndarray:
+    """``(T,)`` bool: the action steps of the episode's steering detour (``meta["detour"]``), if any."""
+    out = np.zeros(episode.num_steps, dtype=bool)
+    if episode.meta.get("detour"):
+        out[episode.meta["detour"]["start"]:episode.meta["detour"]["end"]] = True
+    return out
+
+
 #: what the auxiliary keypoint head locates in every frame (`frame_keypoints`)
 KEYPOINTS = ("gripper", "object", "target")
 
@@ -194,7 +203,8 @@ def collect_frames(
 ) -> FrameTable:
     """Gather the frames of ``episodes``; ``labels=None`` gives the task-only baseline.
 
-    drop_noops: leave out the `dropped_steps` (pool assignment is unaffected).
+    drop_noops: leave out the `dropped_steps` (pool assignment is unaffected). The baseline
+    also leaves out the `detour_steps`: under the task label alone they would teach wandering.
     """
     if not episodes:
         raise ValueError("collect_frames: no episodes given")
@@ -207,6 +217,8 @@ def collect_frames(
         ep_states = np.asarray(ep["states"][:T], dtype=np.float32)
         ep_actions = np.asarray(ep["actions"], dtype=np.float32)
         keep = ~dropped_steps(ep_actions, ep_states) if drop_noops else np.ones(T, dtype=bool)
+        if labels is None:
+            keep &= ~detour_steps(ep)
         images.append(prepare_images(ep["images"][:T][keep], image_size))
         states.append(ep_states[keep])
         actions.append(ep_actions[keep])

@@ -76,6 +76,8 @@ def collect_reasoner_frames(episodes: list[Episode], labels: dict[str, list[dict
         T = ep.num_steps
         frames = np.full(T, -1, dtype=np.int64)
         for k, seg in enumerate(labels[ep.name]):
+            if seg.get("detour"):  # the arm wanders off the task: nothing for a reasoner to learn
+                continue
             where = f"labels for episode {ep.name!r} segment {k}"
             if not isinstance(seg.get("rationale"), str) or not seg["rationale"].strip():
                 raise LabelsError(f"{where}: field 'rationale' is missing or empty")
