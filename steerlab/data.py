@@ -277,7 +277,7 @@ def record_episode(family: str, seed: int, split: str = "in_distribution", image
     detour: chance that the episode starts with a steering detour (`detour_actions`), the
     way a teleoperator wanders, before the expert takes over from wherever it led;
     ``meta["detour"]`` is then ``{"direction", "start": 0, "end"}`` (action steps), else None.
-    Its steps carry subtask index 0 (keypoints of the first subtask's object).
+    Its steps carry subtask index 0, a placeholder (`frame_keypoints` leaves them without object).
     """
     from steerlab.sim import SteerEnv, sample_task
     from steerlab.expert import ScriptedExpert

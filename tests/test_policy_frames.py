@@ -203,5 +203,6 @@ def test_a_detour_is_labelled_with_its_motion_and_hidden_from_the_baseline_and_t
                            for labels in ({episode.name: segments}, None))
     assert len(steerable.states) - len(baseline.states) == detour["end"]
     np.testing.assert_array_equal(baseline.states[0], episode["states"][detour["end"]])
+    assert not steerable.point_valid[:detour["end"], 1:].any() and steerable.point_valid[:, 0].all()
     reasoner = collect_reasoner_frames([episode], {episode.name: segments}, 32)
     assert reasoner.step_of_frame.min() == detour["end"]

@@ -179,8 +179,8 @@ def frame_keypoints(episode: Episode) -> tuple[np.ndarray, np.ndarray]:
 
     Returns points ``(T, 3, 2)`` float32 in normalised image units [-1, 1] (pixel centres
     of the 0..255 grid, x then y) and valid ``(T, 3)`` bool: a point is invalid when the
-    subtask names no such object (a reach has no target; "the table" is no point) or the
-    object is out of view.
+    subtask names no such object (a reach has no target; "the table" is no point), the
+    object is out of view, or the arm is on a detour (`detour_steps`: no subtask at all).
     """
     T, names = episode.num_steps, episode.meta["object_names"]
     subtasks, index = episode.meta["subtasks"], np.asarray(episode["subtask_index"][:T], dtype=np.int64)
@@ -195,6 +195,7 @@ def frame_keypoints(episode: Episode) -> tuple[np.ndarray, np.ndarray]:
         has = which >= 0
         points[has, slot] = pixels[np.flatnonzero(has), which[has]]
         valid[has, slot] = visible[np.flatnonzero(has), which[has]]
+    valid[detour_steps(episode), 1:] = False
     return pixels_to_unit(points), valid
 
 
