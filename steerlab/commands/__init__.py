@@ -9,8 +9,8 @@ LeRobot v3.0 dataset.
 
 from .features import (EpisodeFeatures, MotionThresholds, Segment, diff_distribution, extract_features,
                        motion_labels, net_motion, segment_subtasks, window_diffs)
-from .generate import segment_pool
-from .grammar import (DIRECTIONS, POINT_VERBS, SKILLS, STYLES, TASK_VERBS, Combination, Command, Motion, Point,
+from .generate import detour_pool, segment_pool
+from .grammar import (AXES, DIRECTIONS, POINT_VERBS, SKILLS, STYLES, TASK_VERBS, Combination, Command, Motion, Point,
                       Subtask, Task, Trace, meaning, render, style_of)
 from .labels import (LABELS_FILE, HeldOutFilter, frame_commands, label_dataset, label_episode, label_episodes,
                      read_labels)
@@ -32,10 +32,10 @@ def __getattr__(name: str):
 
 
 __all__ = [
-    "Combination", "Command", "CommandSyntaxError", "DIRECTIONS", "EpisodeFeatures", "HeldOutFilter",
+    "AXES", "Combination", "Command", "CommandSyntaxError", "DIRECTIONS", "EpisodeFeatures", "HeldOutFilter",
     "LABELS_FILE", "LabelStats", "Motion", "MotionThresholds", "POINT_VERBS", "Paraphraser", "Point", "SKILLS",
     "STYLES", "Segment", "Subtask", "TASK_VERBS", "Task", "TemplateParaphraser", "Trace", "compute_stats",
-    "diff_distribution", "export_lerobot", "extract_features", "format_stats", "frame_commands", "label_dataset", "label_episode",
+    "detour_pool", "diff_distribution", "export_lerobot", "extract_features", "format_stats", "frame_commands", "label_dataset", "label_episode",
     "label_episodes", "meaning", "motion_labels", "net_motion", "paraphrase_pool", "parse", "rationale",
     "read_labels", "render", "segment_pool", "segment_subtasks", "style_of", "surface_variants", "window_diffs",
 ]
