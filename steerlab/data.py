@@ -259,9 +259,9 @@ def detour_actions(state: np.ndarray, rng: np.random.Generator) -> tuple[str, np
     k = int(rng.integers(DETOUR_STEPS[0], DETOUR_STEPS[1] + 1))
     low = np.maximum(TARGET_LOW + DETOUR_MARGIN, [-np.inf, -np.inf, DETOUR_FLOOR])
     high = TARGET_HIGH - DETOUR_MARGIN
-    pos = np.asarray(state[:3], dtype=np.float64)
-    room = float(np.max(np.where(axis > 0, high - pos, np.where(axis < 0, pos - low, -np.inf))))
-    speed = min(rng.uniform(*DETOUR_SPEED), max(room, 0.0) / k)
+    i = int(np.flatnonzero(axis)[0])  # the one axis it moves along
+    room = high[i] - state[i] if axis[i] > 0 else state[i] - low[i]
+    speed = min(rng.uniform(*DETOUR_SPEED), max(float(room), 0.0) / k)
     actions = np.zeros((k, 7), dtype=np.float32)
     actions[:, :3] = speed * axis + rng.normal(0.0, 0.001, size=(k, 3))
     actions[:, 6] = 1.0 if state[6] > 0.5 else 0.0

@@ -8,7 +8,8 @@ back to 7-D actions, from a seeded generator that `Policy.reset` can re-seed per
 Greedy decoding was measured worse: the arg-max of a spread-out distribution is its tallest
 spike, and a policy that picks "stand still" (or "keep the hand open") sees the same frame
 again and picks it again; on the same 72 seeded episodes the shipped steerable checkpoint
-finished 8 greedy and 13 sampled, the shipped baseline 23 and 40. The one thing a policy remembers is its last action, which
+finished 2 greedy and 20 sampled, the shipped baseline 30 and 38 (`steerlab eval-policy
+--temperature 0` against the default). The one thing a policy remembers is its last action, which
 the network reads (``use_last_action``): `Policy.act` feeds it back and `Policy.reset`
 starts an episode (with the arm at rest, or with the action that brought it where it is).
 The batch methods take ``last_actions`` explicitly and remember nothing.
