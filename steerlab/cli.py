@@ -74,17 +74,18 @@ def cmd_train(args) -> dict:
 def cmd_eval_policy(args) -> dict:
     """Task success of a policy given the task command, and its steerability."""
     from steerlab.evaluate import make_suite, run_suite
-    from steerlab.policy import TEMPERATURE, load_policy
+    from steerlab.policy import ARM_DECODING, TEMPERATURE, load_policy
     from steerlab.policy.closed_loop import motion_agreement, point_reaching
 
     specs = make_suite(["in_distribution"], episodes_per_task=args.episodes, families=args.families)
     temperature = TEMPERATURE if args.temperature is None else args.temperature
-    out = {"checkpoint": args.policy, "temperature": temperature}
-    controller = {"policy": args.policy, "high_level": "task", "temperature": temperature}
+    arm = args.arm or ARM_DECODING
+    out = {"checkpoint": args.policy, "temperature": temperature, "arm": arm}
+    controller = {"policy": args.policy, "high_level": "task", "temperature": temperature, "arm": arm}
     suite = run_suite(specs, controller, Path(args.results), workers=args.workers)
     out["task_success"] = suite["success"]
     if args.steerability:
-        policy = load_policy(args.policy, temperature=temperature)
+        policy = load_policy(args.policy, temperature=temperature, arm=arm)
         seeds = range(10_000, 10_000 + args.steer_seeds)
         motion = motion_agreement(policy, seeds)
         point = point_reaching(policy, seeds)
@@ -292,7 +293,8 @@ def cmd_tour(args) -> dict:
     train = argparse.Namespace(data=str(out / "data"), out=str(out / "steerable.pt"), steps=size["train_steps"],
                                device="auto", seed=args.seed, baseline=False)
     check = argparse.Namespace(policy=train.out, episodes=n, families=None, workers=workers, steerability=True,
-                               results=str(out / "eval_policy.jsonl"), steer_seeds=size["steer_seeds"], temperature=None)
+                               results=str(out / "eval_policy.jsonl"), steer_seeds=size["steer_seeds"], temperature=None,
+                               arm=None)
     stages = [
         ("collect", "collecting scripted demonstrations",
          lambda: collect(out / "data", episodes=size["episodes"], workers=workers, seed=args.seed)),
@@ -418,8 +420,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--results", default="runs/eval_policy.jsonl", help="JSONL file results are appended to")
     p.add_argument("--no-steerability", dest="steerability", action="store_false")
     p.add_argument("--steer-seeds", type=int, default=12)
-    p.add_argument("--temperature", type=float, help="sampling temperature of the policy's action bins, 0 greedy "
-                   "(default steerlab.policy.TEMPERATURE)")
+    p.add_argument("--temperature", type=float, help="sampling temperature of the policy's drawn action bins, 0 "
+                   "greedy (default steerlab.policy.TEMPERATURE)")
+    p.add_argument("--arm", choices=("mean", "draw"), help="arm dimensions: the mean bin of their distribution, or "
+                   "drawn like the gripper (default steerlab.policy.ARM_DECODING)")
 
     p = add("bench", cmd_bench, "speed measurements (ours vs the raw ceiling, side by side)")
     p.add_argument("what", choices=["env", "infer", "train"])

@@ -104,15 +104,17 @@ def file_digest(path: str | os.PathLike) -> str:
 _POLICIES: dict = {}
 
 
-def cached_policy(path: str, temperature: float | None = None):
-    """One loaded policy per worker process, checkpoint and sampling temperature (None: the default)."""
-    if (path, temperature) not in _POLICIES:
+def cached_policy(path: str, temperature: float | None = None, arm: str | None = None):
+    """One loaded policy per worker process, checkpoint, sampling temperature and arm decoding (None: the
+    defaults, `steerlab.policy.TEMPERATURE` and `steerlab.policy.ARM_DECODING`)."""
+    if (path, temperature, arm) not in _POLICIES:
         import torch
-        from steerlab.policy import TEMPERATURE, load_policy
+        from steerlab.policy import ARM_DECODING, TEMPERATURE, load_policy
 
         torch.set_num_threads(1)
-        _POLICIES[path, temperature] = load_policy(path, temperature=TEMPERATURE if temperature is None else temperature)
-    return _POLICIES[path, temperature]
+        _POLICIES[path, temperature, arm] = load_policy(path, temperature=TEMPERATURE if temperature is None else temperature,
+                                                        arm=ARM_DECODING if arm is None else arm)
+    return _POLICIES[path, temperature, arm]
 
 
 def styles_of(queries) -> dict[str, int]:
@@ -133,7 +135,7 @@ def run_episode(spec: EpisodeSpec, controller: dict) -> dict:
     env = SteerEnv(task)
     try:
         high = make_high_level(controller.get("high_level", "task"), seed=spec.seed)
-        policy = cached_policy(controller["policy"], controller.get("temperature"))
+        policy = cached_policy(controller["policy"], controller.get("temperature"), controller.get("arm"))
         # the gate is the policy's own encoder: the grammar, then the tokenizer's length limit
         rollout = run_hierarchical(env, policy, high, seed=spec.seed, layout=layout, parse=policy.encode_command,
                                    query_every=int(controller.get("query_every", 10)))
@@ -164,12 +166,15 @@ def controller_key(controller: dict) -> str:
 
 
 def pin_checkpoint(controller: dict) -> dict:
-    """``controller`` with ``"checkpoint"``: the policy file's digest, so results of a
-    retrained checkpoint at the same path are never mixed with older ones."""
+    """``controller`` with ``"checkpoint"``, the policy file's digest, and ``"arm"``, its arm decoding
+    (the default unless given), so results of a retrained checkpoint at the same path, or of
+    another decoding, are never mixed with older ones."""
+    from steerlab.policy import ARM_DECODING
+
     path = controller.get("policy")
     if not path or not Path(path).is_file():
         raise FileNotFoundError(f"policy checkpoint {path!r} does not exist")
-    return {**controller, "checkpoint": file_digest(path)}
+    return {"arm": ARM_DECODING, **controller, "checkpoint": file_digest(path)}
 
 
 def read_results(path: str | os.PathLike) -> list[dict]:

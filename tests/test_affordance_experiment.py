@@ -26,7 +26,7 @@ def result(tmp_path_factory):
     policy = StillPolicy()
     with pytest.MonkeyPatch.context() as mp:
         for module in (rollouts, experiment, evaluate, rubrics):
-            mp.setattr(module, "cached_policy", lambda path, temperature=None: policy)
+            mp.setattr(module, "cached_policy", lambda path, temperature=None, arm=None: policy)
         ckpt = tmp / "policy.pt"
         ckpt.write_bytes(b"a stand-in checkpoint")
         kwargs = dict(states=3, online=2, batch=1, steps=2, episodes_per_task=1, splits=["spatial"], rubric_episodes=1,

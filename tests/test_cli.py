@@ -120,11 +120,13 @@ def test_bad_values_fail_with_a_clear_message(capsys, tmp_path, checkpoints, arg
     assert message in capsys.readouterr().err
 
 
-def test_eval_policy_keys_its_results_by_sampling_temperature(capsys, tmp_path, ckpt):  # noqa: F811
+def test_eval_policy_keys_its_results_by_temperature_and_arm_decoding(capsys, tmp_path, ckpt):  # noqa: F811
     argv = ["eval-policy", "--policy", str(ckpt), "--episodes", "1", "--families", "reach", "--workers", "1",
             "--no-steerability", "--results", str(tmp_path / "r.jsonl")]
-    sampled = run(capsys, *argv)
+    default = run(capsys, *argv)
     greedy = run(capsys, *argv, "--temperature", "0")
-    assert sampled["temperature"] == 1.0 and greedy["temperature"] == 0.0
+    drawn = run(capsys, *argv, "--arm", "draw")
+    assert default["temperature"] == 1.0 and greedy["temperature"] == 0.0
+    assert default["arm"] == "mean" and drawn["arm"] == "draw"
     rows = [json.loads(line) for line in (tmp_path / "r.jsonl").read_text().splitlines()]
-    assert len(rows) == 2 and len({r["controller"] for r in rows}) == 2  # greedy did not reuse the sampled row
+    assert len(rows) == 3 and len({r["controller"] for r in rows}) == 3  # no run reused another's row

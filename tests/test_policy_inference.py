@@ -19,13 +19,14 @@ def strict_parse(text):
     return text
 
 
-def make_policy(use_state=False, parse=strict_parse, temperature=0.0):
+def make_policy(use_state=False, parse=strict_parse, temperature=0.0, arm="draw"):
     torch.manual_seed(0)
     tok = CommandTokenizer.from_texts(POOL)
     cfg = ModelConfig(vocab_size=tok.vocab_size, max_len=tok.max_len, image_size=32, use_state=use_state,
                       use_camera=use_state)
     actions = np.random.default_rng(0).uniform(-0.05, 0.05, size=(100, 7))
-    return Policy(SteerablePolicyNet(cfg), tok, ActionTokenizer.fit(actions), parse=parse, temperature=temperature)
+    return Policy(SteerablePolicyNet(cfg), tok, ActionTokenizer.fit(actions), parse=parse, temperature=temperature,
+                  arm=arm)
 
 
 IMAGE = np.random.default_rng(1).integers(0, 256, size=(48, 64, 3), dtype=np.uint8)
@@ -61,6 +62,25 @@ def test_greedy_picks_the_arg_max_and_sampling_follows_the_distribution():
     assert len(set(bins[:, 0].tolist())) > 1  # draws differ
     with pytest.raises(ValueError, match="temperature"):
         make_policy(temperature=-1.0)
+
+
+def test_mean_arm_takes_each_distributions_mean_bin_and_draws_the_gripper():
+    policy = make_policy(temperature=1.0, arm="mean")
+    n = 200
+    inputs = policy._inputs(np.repeat(IMAGE[None], n, 0), ["move left"] * n, None, None)
+    with torch.no_grad():
+        feats = policy.model.features(*inputs[:2], None, inputs[3])[0]
+        logits, bins = policy.model.head.decode(feats, 1.0, torch.Generator().manual_seed(0), arm="mean")
+    expected = torch.softmax(logits[:, :6], -1) @ torch.arange(256, dtype=torch.float32)  # along the picks made
+    np.testing.assert_array_equal(bins[:, :6].numpy(), expected.round().long().numpy())
+    p_open = torch.softmax(logits[:, 6], -1)[:, 128:].sum(-1)
+    assert 0.02 < float(p_open.mean()) < 0.98 and len(set(bins[:, 6].tolist())) > 1  # the gripper is still drawn
+    greedy = policy.model.head.decode(feats[:1], 0.0, arm="mean")
+    assert int(greedy[1][0, 6]) == int(greedy[0][0, 6].argmax())
+    with pytest.raises(ValueError, match="arm"):
+        make_policy(arm="median")
+    with pytest.raises(ValueError, match="arm decoding"):
+        policy.model.head.decode(feats, 1.0, arm="mode")
 
 
 def test_sampled_episodes_repeat_under_the_same_seed():

@@ -18,7 +18,7 @@ from .frames import (
     load_labels,
     noop_steps,
 )
-from .inference import TEMPERATURE, Policy
+from .inference import ARM_DECODING, TEMPERATURE, Policy
 from .model import REST_ACTION, ModelConfig, SteerablePolicyNet, pixels_to_unit, prepare_images, unit_to_pixels
 from .synthetic import synthetic_dataset, synthetic_episode
 from .tokens import ActionTokenizer, CommandTokenizer, normalize_command, split_command
@@ -26,6 +26,7 @@ from .training import TrainConfig, split_episodes, train
 
 __all__ = [
     "KEYPOINTS",
+    "ARM_DECODING",
     "ActionTokenizer",
     "Augment",
     "CheckpointError",

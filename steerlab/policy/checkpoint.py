@@ -19,7 +19,7 @@ from pathlib import Path
 import torch
 
 from ..data import atomic_write
-from .inference import TEMPERATURE, Policy
+from .inference import ARM_DECODING, TEMPERATURE, Policy
 from .model import ModelConfig, SteerablePolicyNet
 from .tokens import ActionTokenizer, CommandTokenizer
 
@@ -83,9 +83,10 @@ def load_checkpoint(path: str | os.PathLike) -> dict:
 
 def load_policy(
     path: str | os.PathLike, parse: Callable[[str], object] | None = None, device: str | torch.device = "cpu",
-    temperature: float = TEMPERATURE,
+    temperature: float = TEMPERATURE, arm: str = ARM_DECODING,
 ) -> Policy:
-    """A ready `Policy` from a checkpoint (``temperature`` as `Policy`); names the path and the problem on any failure."""
+    """A ready `Policy` from a checkpoint (``temperature``, ``arm`` as `Policy`); names the path and the problem on
+    any failure."""
     ckpt = load_checkpoint(path)
     try:
         cfg = ModelConfig(**ckpt["model_config"])
@@ -100,4 +101,5 @@ def load_policy(
         model.load_state_dict(ckpt["state_dict"], strict=True)
     except RuntimeError as exc:
         raise CheckpointError(f"policy checkpoint {str(path)!r} does not fit its model config: {exc}") from exc
-    return Policy(model, command_tokenizer, action_tokenizer, parse=parse, device=device, temperature=temperature)
+    return Policy(model, command_tokenizer, action_tokenizer, parse=parse, device=device, temperature=temperature,
+                  arm=arm)

@@ -2,14 +2,22 @@
 
 Every command first goes through the steering-command grammar (``steerlab.commands.parse``
 unless another ``parse`` callable is given), so unparseable text is rejected with the
-grammar's own error before it reaches the model. Actions are bins *drawn* from the
-network's distribution (``temperature`` `TEMPERATURE`; 0 gives the greedy arg-max), decoded
-back to 7-D actions, from a seeded generator that `Policy.reset` can re-seed per episode.
-Greedy decoding was measured worse: the arg-max of a spread-out distribution is its tallest
-spike, and a policy that picks "stand still" (or "keep the hand open") sees the same frame
-again and picks it again; on the same 72 seeded episodes the shipped steerable checkpoint
-finished 2 greedy and 20 sampled, the shipped baseline 30 and 38 (`steerlab eval-policy
---temperature 0` against the default). The one thing a policy remembers is its last action, which
+grammar's own error before it reaches the model. The network gives a distribution over 256
+bins per action dimension, one dimension after another; `Policy` turns it into an action:
+
+* the **gripper** bin is *drawn* (``temperature`` `TEMPERATURE`; 0 takes the arg-max) from a
+  seeded generator that `Policy.reset` can re-seed per episode;
+* each **arm** dimension (``arm`` `ARM_DECODING`, "mean") takes the bin nearest the *mean* of its
+  distribution given the picks before it, the expected motion; ``arm="draw"`` draws it too.
+
+Why: the arg-max of a spread-out distribution is its tallest spike, and a policy that picks
+"stand still" (or "keep the hand open") sees the same frame again and picks it again, for
+ever; drawing every bin breaks those loops but adds a step's worth of noise to every motion,
+which lands the last carry step beside a block instead of on it. The mean keeps the arm
+moving and precise, the drawn gripper keeps the hand deciding. On the same 72 seeded episodes
+(`steerlab eval-policy`, the shipped pair) the steerable checkpoint finished 30 with the mean
+arm, 20 with every bin drawn, 2 greedy; the baseline 50, 38 and 30 (`--arm draw`,
+``--arm draw --temperature 0``). The one thing a policy remembers is its last action, which
 the network reads (``use_last_action``): `Policy.act` feeds it back and `Policy.reset`
 starts an episode (with the arm at rest, or with the action that brought it where it is).
 The batch methods take ``last_actions`` explicitly and remember nothing.
@@ -24,11 +32,12 @@ from collections.abc import Callable, Sequence
 import numpy as np
 import torch
 
-from .model import REST_ACTION, SteerablePolicyNet, prepare_images, unit_to_pixels
+from .model import ARM_DECODINGS, REST_ACTION, SteerablePolicyNet, prepare_images, unit_to_pixels
 from .tokens import ActionTokenizer, CommandTokenizer, normalize_command
 
 _CACHE_SIZE = 4096
 TEMPERATURE = 1.0  # default sampling temperature of `Policy` (0: greedy)
+ARM_DECODING = "mean"  # default arm decoding of `Policy`: "mean" or "draw" (`ActionHead.decode`)
 
 
 def _default_parse(text: str):
@@ -42,7 +51,9 @@ class Policy:
 
     parse: callable raising on a bad command (default ``steerlab.commands.parse``).
     device: torch device for the network ("cpu", "cuda", ...).
-    temperature: bins are drawn from ``softmax(logits / temperature)``; 0 takes the arg-max.
+    temperature: drawn bins come from ``softmax(logits / temperature)``; 0 takes the arg-max.
+    arm: "mean" (each arm dimension takes its distribution's mean bin) or "draw" (drawn like the
+        gripper).
     seed: seeds the draws (`reset` can re-seed).
     """
 
@@ -55,10 +66,14 @@ class Policy:
         device: str | torch.device = "cpu",
         temperature: float = TEMPERATURE,
         seed: int = 0,
+        arm: str = ARM_DECODING,
     ):
         if not temperature >= 0:
             raise ValueError(f"temperature must be >= 0, got {temperature!r}")
+        if arm not in ARM_DECODINGS:
+            raise ValueError(f"arm must be one of {ARM_DECODINGS}, got {arm!r}")
         self.temperature = float(temperature)
+        self.arm = arm
         self.device = torch.device(device)
         self.generator = torch.Generator(device=self.device).manual_seed(int(seed))
         self.model = model.to(self.device).eval()
@@ -127,10 +142,10 @@ class Policy:
     @torch.inference_mode()
     def act_batch(self, images: np.ndarray, commands: Sequence[str], states: np.ndarray | None = None,
                   last_actions: np.ndarray | None = None) -> np.ndarray:
-        """Actions ``(B, 7)`` float32 for a batch, drawn at the policy's temperature (``last_actions`` as in
-        `logits_batch`)."""
+        """Actions ``(B, 7)`` float32 for a batch, decoded at the policy's temperature and arm decoding
+        (``last_actions`` as in `logits_batch`)."""
         x, tokens, s, last = self._inputs(images, commands, states, last_actions)
-        bins = self.model.sample(x, tokens, s, last, self.temperature, self.generator)
+        bins = self.model.sample(x, tokens, s, last, self.temperature, self.generator, self.arm)
         return self.action_tokenizer.decode(bins.cpu().numpy())
 
     def act(self, image: np.ndarray, command: str, state: np.ndarray | None = None) -> np.ndarray:

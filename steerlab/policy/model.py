@@ -80,6 +80,9 @@ GEOMETRY_DIM = 128  # width of the keypoints + state MLP
 #: graspable objects' centres rest 1.8-2.1 cm above the table, the targets' 0.3-2 cm
 KEYPOINT_HEIGHTS = (0.02, 0.01)
 RELATIVE_SCALE = 0.1  # m: lifted keypoint minus tool position is fed in units of 10 cm
+GRIPPER = ACTION_DIM - 1  # index of the gripper in an action
+#: how `ActionHead.decode` turns an arm dimension's distribution into a bin: drawn, or its mean
+ARM_DECODINGS = ("mean", "draw")
 
 
 @dataclass
@@ -305,6 +308,7 @@ class ActionHead(nn.Module):
         self.weight = nn.Parameter(torch.randn(ACTION_DIM, hidden, NUM_BINS) * hidden**-0.5)
         self.bias = nn.Parameter(torch.zeros(ACTION_DIM, NUM_BINS))
         self.register_buffer("offsets", torch.arange(ACTION_DIM) * NUM_BINS, persistent=False)
+        self.register_buffer("bin_index", torch.arange(NUM_BINS, dtype=torch.float32), persistent=False)
         self.decisions = tuple(int(d) for d in order)
         order = torch.tensor(self.decisions)
         self.register_buffer("order", order, persistent=False)
@@ -319,18 +323,25 @@ class ActionHead(nn.Module):
         z = F.relu(h[:, None] + context + self.dimension)
         return torch.einsum("bdh,dhk->bdk", z, self.weight) + self.bias
 
-    def decode(self, feats: torch.Tensor, temperature: float = 0.0,
-               generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    def decode(self, feats: torch.Tensor, temperature: float = 0.0, generator: torch.Generator | None = None,
+               arm: str = "draw") -> tuple[torch.Tensor, torch.Tensor]:
         """Pick the bins one dimension at a time: ``(logits (B, 7, 256) along the picks, bins (B, 7))``.
 
-        ``temperature`` 0 takes each arg-max (greedy); above 0 draws each bin from
-        ``softmax(logits / temperature)`` with ``generator``.
+        The gripper, and with ``arm="draw"`` every arm dimension, is drawn from
+        ``softmax(logits / temperature)`` with ``generator`` (temperature 0: the arg-max). With
+        ``arm="mean"`` each arm dimension takes the bin nearest the mean of its distribution
+        (given the picks before it): the expected action, as a regression head would give.
         """
+        if arm not in ARM_DECODINGS:
+            raise ValueError(f"arm decoding must be one of {ARM_DECODINGS}, got {arm!r}")
         h = self.trunk(feats)
         context, logits, picks = torch.zeros_like(h), [None] * ACTION_DIM, [None] * ACTION_DIM
         for d in self.decisions:
             logits[d] = F.relu(h + context + self.dimension[d]) @ self.weight[d] + self.bias[d]
-            if temperature > 0:
+            if arm == "mean" and d != GRIPPER:
+                probs = torch.softmax(logits[d].float(), -1)
+                picks[d] = (probs @ self.bin_index).round_().long()
+            elif temperature > 0:
                 probs = torch.softmax(logits[d].float() / temperature, -1)
                 picks[d] = torch.multinomial(probs, 1, generator=generator)[:, 0]
             else:
@@ -421,9 +432,10 @@ class SteerablePolicyNet(nn.Module):
 
     def sample(self, images: torch.Tensor, tokens: torch.Tensor, states: torch.Tensor | None = None,
                last_actions: torch.Tensor | None = None, temperature: float = 1.0,
-               generator: torch.Generator | None = None) -> torch.Tensor:
-        """Action bins ``(B, 7)`` drawn at ``temperature`` (0: greedy); inputs as `forward`."""
-        return self.head.decode(self.features(images, tokens, states, last_actions)[0], temperature, generator)[1]
+               generator: torch.Generator | None = None, arm: str = "draw") -> torch.Tensor:
+        """Action bins ``(B, 7)`` decoded as `ActionHead.decode` (``temperature`` 0: greedy); inputs as `forward`."""
+        feats = self.features(images, tokens, states, last_actions)[0]
+        return self.head.decode(feats, temperature, generator, arm)[1]
 
     def features(self, images: torch.Tensor, tokens: torch.Tensor, states: torch.Tensor | None = None,
                  last_actions: torch.Tensor | None = None,
