@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 
 from steerlab import runtime  # noqa: F401  (sets MUJOCO_GL before mujoco loads)
-from steerlab.data import DEFAULT_DETOUR, DEFAULT_PERTURB
+from steerlab.data import DEFAULT_DETOUR, DEFAULT_HOLD, DEFAULT_PERTURB
 
 
 def positive_int(text: str) -> int:
@@ -35,7 +35,7 @@ def cmd_collect(args) -> dict:
     from steerlab.data import collect
 
     return collect(args.out, episodes=args.episodes, workers=args.workers, families=args.families, seed=args.seed,
-                   perturb=args.perturb, detour=args.detour)
+                   perturb=args.perturb, detour=args.detour, hold=args.hold)
 
 
 def cmd_label(args) -> dict:
@@ -364,6 +364,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="DART noise std (m) on the executed translation; 0 records the plain expert")
     p.add_argument("--detour", type=float, default=DEFAULT_DETOUR,
                    help="chance an episode starts with a steering detour (the arm moves one way, then the expert takes over)")
+    p.add_argument("--hold", type=int, default=DEFAULT_HOLD,
+                   help="still steps recorded after the expert is done (where a policy learns to stop)")
 
     p = add("label", cmd_label, "write steering-command pools and rationales beside the episodes (labels.json)")
     p.add_argument("data", help="a dataset folder from `steerlab collect`")

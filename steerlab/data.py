@@ -222,6 +222,7 @@ PERTURB_CHANCE = 0.5
 DEFAULT_PERTURB = 0.006  # m: `collect`'s default noise std
 MIN_PERTURBED_STEP = 0.005  # m: steps shorter than this (landings, holds, grasps) are never pushed
 DEFAULT_DETOUR = 0.5  # `collect`'s default chance that an episode starts with a steering detour
+DEFAULT_HOLD = 3  # `collect`'s default still steps recorded after the expert is done (`record_episode`)
 DETOUR_STEPS = (3, 6)  # steps of one detour (both ends included)
 DETOUR_SPEED = (0.012, 0.025)  # m per step, the expert's fine-to-travel range
 DETOUR_MARGIN = 0.03  # m: a detour ends at least this far inside the clamp box on the tool target
@@ -269,7 +270,7 @@ def detour_actions(state: np.ndarray, rng: np.random.Generator) -> tuple[str, np
 
 
 def record_episode(family: str, seed: int, split: str = "in_distribution", image_size: int = 128,
-                   perturb: float = 0.0, detour: float = 0.0) -> Episode:
+                   perturb: float = 0.0, detour: float = 0.0, hold: int = 0) -> Episode:
     """Run the scripted expert once on a seeded task and record everything (see `ARRAY_FIELDS`).
 
     perturb: std (m) of DART noise on the executed translation (`perturb_action`); the
@@ -278,6 +279,10 @@ def record_episode(family: str, seed: int, split: str = "in_distribution", image
     way a teleoperator wanders, before the expert takes over from wherever it led;
     ``meta["detour"]`` is then ``{"direction", "start": 0, "end"}`` (action steps), else None.
     Its steps carry subtask index 0, a placeholder (`frame_keypoints` leaves them without object).
+    hold: still steps (hand open) recorded once the expert is done, inside the horizon; they belong
+    to no subtask (``meta["hold"] = {"start", "end"}``, else None), so the labels give them the task
+    instruction alone. Success is read at an episode's last step: a policy has to learn to stop
+    there, and without these it saw the finished scene in one frame per demonstration.
     """
     from steerlab.sim import SteerEnv, sample_task
     from steerlab.expert import ScriptedExpert
@@ -328,7 +333,18 @@ def record_episode(family: str, seed: int, split: str = "in_distribution", image
             obs, _, terminated, truncated, info = env.step(perturb_action(action, perturb, push_rng))
             actions.append(action)
             observe(obs)
-            if terminated or truncated or expert.done:
+            over = terminated or truncated
+            if over or expert.done:
+                break
+        hold_meta, start = None, len(actions)
+        for _ in range(min(hold, env.max_steps - start) if expert.done and not over else 0):
+            action = expert.act(env)  # done: it holds still, hand open
+            subtask_index.append(len(subtasks) - 1)
+            obs, _, terminated, truncated, info = env.step(action)
+            actions.append(action)
+            observe(obs)
+            hold_meta = {"start": start, "end": len(actions)}
+            if terminated or truncated:
                 break
     finally:
         env.close()
@@ -354,14 +370,16 @@ def record_episode(family: str, seed: int, split: str = "in_distribution", image
         "split": split,
         "perturb": float(perturb),
         "detour": detour_meta,
+        "hold": hold_meta,
     }
     return Episode(arrays, meta, name=f"episode_{seed:05d}")
 
 
 def _record_and_save(job: tuple) -> dict:
     """Worker entry point: record one episode, save it, return its summary line."""
-    family, seed, split, image_size, perturb, detour, path = job
-    episode = record_episode(family, seed, split=split, image_size=image_size, perturb=perturb, detour=detour)
+    family, seed, split, image_size, perturb, detour, hold, path = job
+    episode = record_episode(family, seed, split=split, image_size=image_size, perturb=perturb, detour=detour,
+                             hold=hold)
     episode.save(path)
     return {"family": family, "seed": seed, "success": episode.meta["success"]["success"], "steps": episode.num_steps}
 
@@ -376,12 +394,13 @@ def collect(
     image_size: int = 128,
     perturb: float = DEFAULT_PERTURB,
     detour: float = DEFAULT_DETOUR,
+    hold: int = DEFAULT_HOLD,
     progress: bool = True,
 ) -> dict:
     """Collect ``episodes`` expert demonstrations into ``out/episode_NNNNN.npz``.
 
-    perturb: DART noise std in metres; detour: chance of a starting steering detour
-    (both `record_episode`).
+    perturb: DART noise std in metres; detour: chance of a starting steering detour; hold:
+    still steps after the expert is done (all three `record_episode`).
 
     Families are interleaved round-robin; episode ``i`` uses seed ``seed + i``. Workers
     are *spawned* processes (forked ones hang after EGL rendering). Returns a summary:
@@ -398,8 +417,8 @@ def collect(
         raise ValueError(f"episodes and workers must be ≥ 1 (got {episodes}, {workers})")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    jobs = [(families[i % len(families)], seed + i, split, image_size, perturb, detour, out / f"episode_{seed + i:05d}.npz")
-            for i in range(episodes)]
+    jobs = [(families[i % len(families)], seed + i, split, image_size, perturb, detour, hold,
+             out / f"episode_{seed + i:05d}.npz") for i in range(episodes)]
     t0 = time.perf_counter()
     bar = tqdm(total=len(jobs), desc="collecting", unit="ep", disable=not progress)
     results = []

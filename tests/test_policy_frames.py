@@ -206,3 +206,25 @@ def test_a_detour_is_labelled_with_its_motion_and_hidden_from_the_baseline_and_t
     assert not steerable.point_valid[:detour["end"], 1:].any() and steerable.point_valid[:, 0].all()
     reasoner = collect_reasoner_frames([episode], {episode.name: segments}, 32)
     assert reasoner.step_of_frame.min() == detour["end"]
+
+
+def test_the_hold_after_the_expert_is_done_is_kept_and_carries_the_task_alone(tmp_path):
+    from steerlab.commands import label_dataset
+    from steerlab.data import record_episode
+    from steerlab.reasoner.data import collect_reasoner_frames
+
+    episode = record_episode("reach", 3, image_size=64, hold=3)
+    hold, T = episode.meta["hold"], episode.num_steps
+    assert (hold["start"], hold["end"]) == (episode.meta["subtasks"][-1]["end"], T) and T - hold["start"] == 3
+    np.testing.assert_array_equal(episode["actions"][hold["start"]:], np.tile(REST_ACTION, (3, 1)))  # still, hand open
+    assert episode.meta["success"]["success"]
+    episode.save(tmp_path / f"{episode.name}.npz")
+    label_dataset(tmp_path)
+    segments = load_labels(tmp_path)[episode.name]
+    assert max(s["end"] for s in segments) == hold["start"]  # no subtask claims the hold
+    pools, pool_of_step = frame_pools(episode, segments)
+    assert all(pools[p] == [episode.instruction] for p in pool_of_step[hold["start"]:])
+    assert not dropped_steps(episode["actions"], episode["states"][:T])[hold["start"]:].any()  # training keeps it
+    reasoner = collect_reasoner_frames([episode], {episode.name: segments}, 32)
+    assert reasoner.step_of_frame.max() < hold["start"]
+    assert record_episode("reach", 3, image_size=64).meta["hold"] is None
