@@ -228,3 +228,22 @@ def test_the_hold_after_the_expert_is_done_is_kept_and_carries_the_task_alone(tm
     reasoner = collect_reasoner_frames([episode], {episode.name: segments}, 32)
     assert reasoner.step_of_frame.max() < hold["start"]
     assert record_episode("reach", 3, image_size=64).meta["hold"] is None
+
+
+def test_the_target_point_is_the_target_for_put_and_the_spot_left_beside_it_for_move_near():
+    from steerlab.data import record_episode
+
+    for family in ("put", "move_near"):
+        episode = record_episode(family, 1, image_size=64)
+        assert episode.meta["success"]["success"]
+        points, valid = frame_keypoints(episode)
+        names, carry = episode.meta["object_names"], episode.meta["subtasks"][0]
+        goal = carry["object"] if family == "move_near" else carry["target"]
+        at = -1 if family == "move_near" else 0  # move_near: where the object was left, at the last frame
+        pixel = episode["object_pixels"][at, names.index(goal)].astype(np.float32)
+        np.testing.assert_allclose(points[0, 2], (pixel + 0.5) / 128 - 1)
+        assert valid[:, 2].all()
+        if family == "move_near":  # one spot for the whole episode, away from the target object
+            assert len({tuple(p) for p in points[:, 2]}) == 1
+            target = episode["object_pixels"][-1, names.index(carry["target"])].astype(np.float32)
+            assert np.linalg.norm(pixel - target) > 5

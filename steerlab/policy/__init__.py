@@ -25,8 +25,8 @@ from .tokens import ActionTokenizer, CommandTokenizer, normalize_command, split_
 from .training import TrainConfig, split_episodes, train
 
 __all__ = [
-    "KEYPOINTS",
     "ARM_DECODING",
+    "KEYPOINTS",
     "ActionTokenizer",
     "Augment",
     "CheckpointError",

@@ -181,6 +181,11 @@ def frame_keypoints(episode: Episode) -> tuple[np.ndarray, np.ndarray]:
     of the 0..255 grid, x then y) and valid ``(T, 3)`` bool: a point is invalid when the
     subtask names no such object (a reach has no target; "the table" is no point), the
     object is out of view, or the arm is on a detour (`detour_steps`: no subtask at all).
+
+    The target point marks where the object is going. On a target (put, stack) that is the
+    target object; *beside* one (``move_near``) it is the spot where the demonstration left the
+    object, read at its last frame (hindsight): otherwise "to the right of the plate" and "on the
+    plate" would give the head the same point to steer by.
     """
     T, names = episode.num_steps, episode.meta["object_names"]
     subtasks, index = episode.meta["subtasks"], np.asarray(episode["subtask_index"][:T], dtype=np.int64)
@@ -190,11 +195,17 @@ def frame_keypoints(episode: Episode) -> tuple[np.ndarray, np.ndarray]:
     valid = np.zeros((T, 3), dtype=bool)
     points[:, 0] = np.asarray(episode["gripper_pixel"][:T], dtype=np.float32)
     valid[:, 0] = True
+    which = {key: np.array([names.index(sub[key]) if sub.get(key) in names else -1 for sub in subtasks])[index]
+             for key in ("object", "target")}
     for slot, key in ((1, "object"), (2, "target")):
-        which = np.array([names.index(sub[key]) if sub.get(key) in names else -1 for sub in subtasks])[index]
-        has = which >= 0
-        points[has, slot] = pixels[np.flatnonzero(has), which[has]]
-        valid[has, slot] = visible[np.flatnonzero(has), which[has]]
+        has = which[key] >= 0
+        points[has, slot] = pixels[np.flatnonzero(has), which[key][has]]
+        valid[has, slot] = visible[np.flatnonzero(has), which[key][has]]
+    if episode.meta["task"]["family"] == "move_near":
+        has = (which["target"] >= 0) & (which["object"] >= 0)
+        last = episode.num_steps  # the observation after the last action
+        points[has, 2] = np.asarray(episode["object_pixels"][last], dtype=np.float32)[which["object"][has]]
+        valid[has, 2] = np.asarray(episode["object_visible"][last], dtype=bool)[which["object"][has]]
     valid[detour_steps(episode), 1:] = False
     return pixels_to_unit(points), valid
 
