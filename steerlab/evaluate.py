@@ -112,7 +112,8 @@ def cached_policy(path: str, temperature: float | None = None, arm: str | None =
         from steerlab.policy import ARM_DECODING, TEMPERATURE, load_policy
 
         torch.set_num_threads(1)
-        _POLICIES[path, temperature, arm] = load_policy(path, temperature=TEMPERATURE if temperature is None else temperature,
+        temperature_or_default = TEMPERATURE if temperature is None else temperature
+        _POLICIES[path, temperature, arm] = load_policy(path, temperature=temperature_or_default,
                                                         arm=ARM_DECODING if arm is None else arm)
     return _POLICIES[path, temperature, arm]
 

@@ -10,6 +10,7 @@ import torch
 from steerlab.data import load_episodes
 from steerlab.policy import (
     ActionTokenizer,
+    TrainConfig,
     Augment,
     CommandTokenizer,
     FrameDataset,
@@ -150,6 +151,18 @@ def test_every_draw_picks_uniformly_from_the_frames_pool(folder):
         seen[tok.decode(ds.__getitems__([frame])["tokens"][0])] += 1
     assert set(seen) == {tok.decode(tok.encode(t)) for t in pool}
     assert min(seen.values()) > 60  # ~100 each if uniform
+
+
+def test_task_share_draws_the_task_instruction_that_often(folder):
+    ds, table, tok = _dataset(folder, task_share=0.5)
+    frame = 0
+    task = table.pools[table.pool_of_frame[frame]][0]
+    assert table.pool_has_task.all() and task == load_episodes(folder)[0].instruction
+    draws = Counter(tok.decode(ds.__getitems__([frame])["tokens"][0]) for _ in range(400))
+    share = draws[tok.decode(tok.encode(task))] / 400
+    assert abs(share - (0.5 + 0.5 / 4)) < 0.08  # forced half the time, else one in four
+    with pytest.raises(ValueError, match="task_share"):
+        TrainConfig(data="d", out="o", task_share=1.5)
 
 
 def test_baseline_frames_carry_the_task_only(folder):

@@ -120,7 +120,9 @@ class FrameTable:
     episode's previous step, `REST_ACTION` at its start) float32; points (N, 3, 2)
     float32, the `KEYPOINTS` in normalised image units [-1, 1], and point_valid (N, 3)
     bool (`frame_keypoints`); pool_of_frame
-    (N,) index into ``pools``; episode_of_frame (N,) index into ``episode_names``.
+    (N,) index into ``pools``; pool_has_task (P,) bool, the pool's first command is its
+    episode's task instruction (every pool but a detour's); episode_of_frame (N,) index into
+    ``episode_names``.
     """
 
     images: torch.Tensor
@@ -131,6 +133,7 @@ class FrameTable:
     point_valid: np.ndarray
     pool_of_frame: np.ndarray
     pools: list[list[str]]
+    pool_has_task: np.ndarray
     episode_of_frame: np.ndarray
     episode_names: list[str]
 
@@ -220,7 +223,8 @@ def collect_frames(
     """
     if not episodes:
         raise ValueError("collect_frames: no episodes given")
-    images, states, actions, last_actions, points, point_valid, pool_idx, ep_idx, pools = [], [], [], [], [], [], [], [], []
+    images, states, actions, last_actions, points, point_valid, pool_idx, ep_idx = [], [], [], [], [], [], [], []
+    pools, has_task = [], []
     for e, ep in enumerate(episodes):
         if labels is not None and ep.name not in labels:
             raise LabelsError(f"labels.json has no entry for episode {ep.name!r}")
@@ -241,6 +245,7 @@ def collect_frames(
         pool_idx.append(pool_of_step[keep] + len(pools))
         ep_idx.append(np.full(int(keep.sum()), e, dtype=np.int64))
         pools.extend(ep_pools)
+        has_task.extend(pool[0] == ep.instruction for pool in ep_pools)
     return FrameTable(
         images=torch.cat(images),
         states=np.concatenate(states),
@@ -250,6 +255,7 @@ def collect_frames(
         point_valid=np.concatenate(point_valid),
         pool_of_frame=np.concatenate(pool_idx),
         pools=pools,
+        pool_has_task=np.array(has_task, dtype=bool),
         episode_of_frame=np.concatenate(ep_idx),
         episode_names=[ep.name for ep in episodes],
     )
@@ -311,6 +317,8 @@ class FrameDataset(Dataset):
     lean on copying it: the copycat problem of history-conditioned cloning). ``keypoint_forcing`` is
     the chance that a frame also carries ``head_points (B, 3, 2)``: its true keypoints, for the head
     to read in place of the network's own (NaN where not forced or not valid; no key at 0).
+    ``task_share`` is the chance that a frame whose pool holds the task instruction gets it, instead
+    of a uniform draw from the pool (0: the paper's uniform draw).
     """
 
     def __init__(
@@ -322,11 +330,13 @@ class FrameDataset(Dataset):
         augment: Augment | None = None,
         forget_last: float = 0.0,
         keypoint_forcing: float = 0.0,
+        task_share: float = 0.0,
     ):
         self.table = table
         self.augment = augment
         self.forget_last = float(forget_last)
         self.keypoint_forcing = float(keypoint_forcing)
+        self.task_share = float(task_share)
         self.generator = torch.Generator().manual_seed(int(seed))
         texts = [t for pool in table.pools for t in pool]
         self.command_tokens = torch.as_tensor(command_tokenizer.encode_batch(texts))
@@ -334,6 +344,7 @@ class FrameDataset(Dataset):
         starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
         self.pool_start = torch.as_tensor(starts[table.pool_of_frame])
         self.pool_size = torch.as_tensor(sizes[table.pool_of_frame])
+        self.has_task = torch.as_tensor(table.pool_has_task[table.pool_of_frame])
         self.states = torch.as_tensor(table.states)
         self.last_actions = torch.as_tensor(table.last_actions)
         self.points = torch.as_tensor(table.points)
@@ -346,6 +357,9 @@ class FrameDataset(Dataset):
     def __getitems__(self, indices: list[int]) -> dict[str, torch.Tensor]:
         idx = torch.as_tensor(indices, dtype=torch.long)
         pick = (torch.rand(len(idx), generator=self.generator) * self.pool_size[idx]).long()
+        if self.task_share:
+            task = (torch.rand(len(idx), generator=self.generator) < self.task_share) & self.has_task[idx]
+            pick = torch.where(task, 0, pick)
         images, points, last = self.table.images[idx], self.points[idx], self.last_actions[idx]
         if self.forget_last:
             forget = torch.rand(len(idx), generator=self.generator) < self.forget_last

@@ -15,8 +15,8 @@ Architecture (``ModelConfig`` holds every size):
   spot lie is what the action depends on. (A spatial-softmax + average-pool trunk, the
   first design, could not even memorise 256 frames in 300 steps; this one does in 150.)
 * **Keypoints.** A spatial softmax on the stride-4 map (16 x 16) gives the expected image
-  position of the gripper, the current subtask's object and its target
-  (`steerlab.policy.frames.KEYPOINTS`); training supervises them with the sim's pixel
+  position of the gripper, the current subtask's object and its target, the place the object
+  is going (`steerlab.policy.frames.KEYPOINTS`, `frame_keypoints`); training supervises them with the sim's pixel
   truth (an auxiliary loss: a dense "where is it" signal that a few minutes of CPU
   behavioural cloning alone does not find) and the head reads them. On a share of the
   training frames the head reads the *true* keypoints instead (``head_points``,

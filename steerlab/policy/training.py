@@ -54,6 +54,11 @@ class TrainConfig:
     keypoint_forcing: chance that a training frame's head reads the true keypoints instead of
         its own (`FrameDataset`): without it the head learned to all but ignore them (moving
         the object keypoint by 1 cm moved the action by under 1 mm).
+    task_share: chance that a frame gets its task instruction rather than a uniform draw from
+        its pool (`FrameDataset`); 0 is the paper's uniform draw. Under it the task label, the
+        least informative command, got one frame in ~13 and the steerable policy finished 34 /
+        72 task-command episodes; with 0.25, 45; with 0.5, 51 (the baseline, 57). The baseline
+        ignores it (its only command is the task).
     seed: seeds the split, initialisation, command draws and augmentation.
     val_fraction: share of episodes held out (at least one when there are two or more).
     val_every: steps between validation passes (one always runs at the end);
@@ -85,6 +90,7 @@ class TrainConfig:
     point_weight: float = 10.0
     forget_last: float = 0.3
     keypoint_forcing: float = 0.5
+    task_share: float = 0.5
     seed: int = 0
     val_fraction: float = 0.1
     val_every: int = 250
@@ -106,6 +112,9 @@ class TrainConfig:
                 raise ValueError(f"TrainConfig.{name} must be a positive int, got {getattr(self, name)!r}")
         if not 0.0 <= self.val_fraction < 1.0:
             raise ValueError(f"TrainConfig.val_fraction must lie in [0, 1), got {self.val_fraction}")
+        for name in ("forget_last", "keypoint_forcing", "task_share"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"TrainConfig.{name} is a chance in [0, 1], got {getattr(self, name)!r}")
 
 
 def _success(ep) -> bool:
@@ -312,7 +321,8 @@ def prepare_training(cfg: TrainConfig, rank: int = 0, world: int = 1) -> Trainin
 
     augment = None if cfg.augment is None else Augment(**cfg.augment)
     train_set = FrameDataset(train_table, command_tokenizer, action_tokenizer, cfg.seed + 7919 * (rank + 1), augment,
-                             forget_last=cfg.forget_last, keypoint_forcing=cfg.keypoint_forcing)
+                             forget_last=cfg.forget_last, keypoint_forcing=cfg.keypoint_forcing,
+                             task_share=0.0 if cfg.baseline else cfg.task_share)  # the baseline: task only
     val_set = FrameDataset(val_table, command_tokenizer, action_tokenizer, cfg.seed) if val_table else None
     per_rank = cfg.batch_size // world
     if len(train_set) // world < per_rank:
