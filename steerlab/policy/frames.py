@@ -4,9 +4,10 @@ A dataset folder holds ``episode_*.npz`` files (`steerlab.data`) and, for steera
 training, ``labels.json`` from the command pipeline: per episode a list of segments
 ``{"subtask", "start", "end", "commands", ...}`` covering action steps ``[start, end)``.
 A frame's pool is its segment's commands together with the task instruction and the
-subtask label (the paper's recipe); a step outside every segment falls back to the task
-instruction. The baseline uses the task instruction only. Every time a frame is drawn it
-gets a fresh, uniformly chosen command from its pool.
+subtask label (the paper's recipe); a step outside every segment (the hold at the end)
+falls back to the task instruction. The baseline uses the task instruction only. Every time
+a frame is drawn it gets a fresh command from its pool: the task instruction with chance
+``task_share``, else a uniformly chosen one (the paper's draw).
 
 *No-op* steps are dropped by default (`noop_steps`): the expert's pauses and holds leave
 the scene as it was, so their frames look exactly like frames where the expert moves on,
