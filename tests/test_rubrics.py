@@ -129,7 +129,7 @@ def test_episode_row_scores_every_query_and_the_end():
 def test_run_rubric_suite_appends_resumes_and_summarises(tmp_path, monkeypatch):
     ckpt = tmp_path / "still.pt"
     ckpt.write_bytes(b"")
-    monkeypatch.setitem(evaluate._POLICIES, (str(ckpt), None), StillPolicy())
+    monkeypatch.setitem(evaluate._POLICIES, (str(ckpt), None, None), StillPolicy())
     controller = {"policy": str(ckpt), "high_level": "task", "queries": 1}
     specs = make_rubric_suite(2, tasks=["semantic", "spatial"])
     out = tmp_path / "r.jsonl"
@@ -161,7 +161,7 @@ def test_incontext_experiment_writes_the_table(tmp_path, monkeypatch):
     for role in ("steerable", "baseline"):
         paths[role] = tmp_path / f"{role}.pt"
         paths[role].write_bytes(role.encode())
-        monkeypatch.setitem(evaluate._POLICIES, (str(paths[role]), None), StillPolicy())
+        monkeypatch.setitem(evaluate._POLICIES, (str(paths[role]), None, None), StillPolicy())
     out = rubrics.incontext_experiment(paths["steerable"], paths["baseline"], episodes=2, workers=1,
                                        results_dir=tmp_path / "ic", tasks=["semantic"], queries=1, progress=False)
     assert set(out["summaries"]) == set(rubrics.CONTROLLERS) and out["episodes_per_task"] == 2
