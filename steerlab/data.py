@@ -336,16 +336,16 @@ def record_episode(family: str, seed: int, split: str = "in_distribution", image
             over = terminated or truncated
             if over or expert.done:
                 break
-        hold_meta, start = None, len(actions)
+        start = len(actions)
         for _ in range(min(hold, env.max_steps - start) if expert.done and not over else 0):
             action = expert.act(env)  # done: it holds still, hand open
             subtask_index.append(len(subtasks) - 1)
             obs, _, terminated, truncated, info = env.step(action)
             actions.append(action)
             observe(obs)
-            hold_meta = {"start": start, "end": len(actions)}
             if terminated or truncated:
                 break
+        hold_meta = {"start": start, "end": len(actions)} if len(actions) > start else None
     finally:
         env.close()
     dtypes = {k: np.dtype(kind) for k, (kind, _) in ARRAY_FIELDS.items()}

@@ -6,8 +6,10 @@ the subtask label, action steps ``[start, end)``, the pool (task instruction and
 label included, as the paper's recipe) with the style of each entry, and why this subtask
 comes next. An episode that starts with a steering detour (`steerlab.data.record_episode`)
 starts with a detour segment: ``"detour": true``, empty subtask and rationale, a pool of
-its motion and trace only (`detour_pool`). Training draws one command per frame, uniformly
-from its segment's pool (`frame_commands`). No text that names a held-out object is written: an episode whose
+its motion and trace only (`detour_pool`). `frame_commands` fixes one command per step, drawn
+uniformly from its segment's pool (the paper's recipe; the LeRobot export writes these); policy
+training draws afresh every time a frame is used (`steerlab.policy.FrameDataset`, which gives the
+task label a larger share). No text that names a held-out object is written: an episode whose
 instruction names one is skipped, any other such text is dropped, both counted.
 
 Taught in notebook 02_steering_commands.

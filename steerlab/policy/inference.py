@@ -17,10 +17,12 @@ which lands the last carry step beside a block instead of on it. The mean keeps 
 moving and precise, the drawn gripper keeps the hand deciding. On the same 72 seeded episodes
 (`steerlab eval-policy`) session 6's steerable checkpoint finished 30 with the mean arm, 20 with
 every bin drawn (`--arm draw`), 2 greedy (``--arm draw --temperature 0``); its baseline 50, 38
-and 30. The shipped pair: steerable 51 mean, 33 drawn; baseline 57 and 51. The one thing a policy remembers is its last action, which
-the network reads (``use_last_action``): `Policy.act` feeds it back and `Policy.reset`
-starts an episode (with the arm at rest, or with the action that brought it where it is).
-The batch methods take ``last_actions`` explicitly and remember nothing.
+and 30. The shipped pair: steerable 51 mean, 33 drawn; baseline 57 and 51.
+
+The one thing a policy remembers is its last action, which the network reads
+(``use_last_action``): `Policy.act` feeds it back and `Policy.reset` starts an episode (with
+the arm at rest, or with the action that brought it where it is). The batch methods take
+``last_actions`` explicitly and remember nothing.
 
 Taught in notebook 03_training_a_steerable_policy.
 """

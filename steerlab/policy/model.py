@@ -16,9 +16,9 @@ Architecture (``ModelConfig`` holds every size):
   first design, could not even memorise 256 frames in 300 steps; this one does in 150.)
 * **Keypoints.** A spatial softmax on the stride-4 map (16 x 16) gives the expected image
   position of the gripper, the current subtask's object and its target, the place the object
-  is going (`steerlab.policy.frames.KEYPOINTS`, `frame_keypoints`); training supervises them with the sim's pixel
-  truth (an auxiliary loss: a dense "where is it" signal that a few minutes of CPU
-  behavioural cloning alone does not find) and the head reads them. On a share of the
+  is going (`steerlab.policy.frames.KEYPOINTS`, `frame_keypoints`); training supervises them
+  with the sim's pixel truth (an auxiliary loss: a dense "where is it" signal that a few
+  minutes of CPU behavioural cloning alone does not find) and the head reads them. On a share of the
   training frames the head reads the *true* keypoints instead (``head_points``,
   `steerlab.policy.TrainConfig.keypoint_forcing`): trained on its own early, poor keypoints
   only, the head learned to look past them (moving the object keypoint by 1 cm moved
