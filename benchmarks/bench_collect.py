@@ -1,6 +1,6 @@
 """Collection throughput: expert episodes per minute with 1 and 2 spawned workers, in one run.
 
-    MUJOCO_GL=egl python benchmarks/bench_collect.py [--episodes 24]
+MUJOCO_GL=egl python benchmarks/bench_collect.py [--episodes 24]
 """
 
 import argparse
@@ -17,7 +17,9 @@ def main() -> None:
     row = {}
     for workers in (1, 2):
         with tempfile.TemporaryDirectory() as out:
-            summary = collect(out, episodes=args.episodes, workers=workers, seed=500, progress=False)
+            summary = collect(
+                out, episodes=args.episodes, workers=workers, seed=500, progress=False
+            )
         row[f"episodes_per_min_{workers}_workers"] = summary["episodes_per_min"]
     row["speedup"] = round(row["episodes_per_min_2_workers"] / row["episodes_per_min_1_workers"], 2)
     print(json.dumps(row))

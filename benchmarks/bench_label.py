@@ -35,26 +35,38 @@ def episodes_in_memory(data: str | None, n: int) -> list[Episode]:
     source = load_episodes(data)
     for ep in source:
         ep.arrays = dict(ep.arrays.items())  # decompress now, outside the timed part
-    return [Episode(arrays=source[i % len(source)].arrays, meta=source[i % len(source)].meta,
-                    name=f"{source[i % len(source)].name}_copy{i // len(source)}") for i in range(n)]
+    return [
+        Episode(
+            arrays=source[i % len(source)].arrays,
+            meta=source[i % len(source)].meta,
+            name=f"{source[i % len(source)].name}_copy{i // len(source)}",
+        )
+        for i in range(n)
+    ]
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=1000)
     parser.add_argument("--data", help="dataset folder to replicate (default: synthetic episodes)")
-    parser.add_argument("--paraphrase", action="store_true", help="also run the template paraphraser")
+    parser.add_argument(
+        "--paraphrase", action="store_true", help="also run the template paraphraser"
+    )
     args = parser.parse_args()
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
     episodes = episodes_in_memory(args.data, args.episodes)
     start = time.perf_counter()
-    _, stats = label_episodes(episodes, seed=0, paraphraser=TemplateParaphraser() if args.paraphrase else None)
+    _, stats = label_episodes(
+        episodes, seed=0, paraphraser=TemplateParaphraser() if args.paraphrase else None
+    )
     seconds = time.perf_counter() - start
     print(format_stats(stats))
     verdict = "within" if seconds <= BUDGET_S else "OVER"
-    print(f"labelled {len(episodes)} episodes in {seconds:.2f} s on one core "
-          f"({1000 * seconds / len(episodes):.2f} ms/episode), {verdict} the {BUDGET_S:.0f} s budget")
+    print(
+        f"labelled {len(episodes)} episodes in {seconds:.2f} s on one core "
+        f"({1000 * seconds / len(episodes):.2f} ms/episode), {verdict} the {BUDGET_S:.0f} s budget"
+    )
 
 
 if __name__ == "__main__":

@@ -19,7 +19,9 @@ from steerlab.policy.bench import bench_infer, bench_train  # noqa: E402
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("what", choices=["infer", "train"])
-    p.add_argument("--checkpoint", help="infer: a trained checkpoint (default: untrained default-size model)")
+    p.add_argument(
+        "--checkpoint", help="infer: a trained checkpoint (default: untrained default-size model)"
+    )
     p.add_argument("--data", help="train: dataset folder (default: synthetic)")
     p.add_argument("--threads", type=int, help="torch threads (default: 1 for infer, 2 for train)")
     p.add_argument("--json", action="store_true")

@@ -25,7 +25,9 @@ def bench_train(threads: int, steps: int, seed: int = 0) -> dict:
     torch.set_num_threads(threads)
     cfg = ReasonerConfig(data="-", out="-")
     torch.manual_seed(seed)
-    net = ReasonerNet(ReasonerNetConfig(vocab_size=430, max_len=112, task_len=14, image_size=cfg.image_size))
+    net = ReasonerNet(
+        ReasonerNetConfig(vocab_size=430, max_len=112, task_len=14, image_size=cfg.image_size)
+    )
     states = torch.rand(cfg.batch_size, 7, generator=torch.Generator().manual_seed(seed))
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr)
     g = torch.Generator().manual_seed(seed)
@@ -42,8 +44,13 @@ def bench_train(threads: int, steps: int, seed: int = 0) -> dict:
         opt.step()
         times.append(time.perf_counter() - t0)
     per_step = float(np.median(times[2:]))
-    return {"threads": threads, "batch_size": B, "seconds_per_step": round(per_step, 3),
-            "projected_default_run_min": round(per_step * cfg.steps / 60, 1), "default_steps": cfg.steps}
+    return {
+        "threads": threads,
+        "batch_size": B,
+        "seconds_per_step": round(per_step, 3),
+        "projected_default_run_min": round(per_step * cfg.steps / 60, 1),
+        "default_steps": cfg.steps,
+    }
 
 
 def bench_answer(checkpoint: str, threads: int, repeats: int = 5) -> dict:
@@ -56,7 +63,10 @@ def bench_answer(checkpoint: str, threads: int, repeats: int = 5) -> dict:
     t0 = time.perf_counter()
     for _ in range(repeats):
         answer = thinker.answer(image, "put the carrot on the plate", state)
-    return {"ms_per_answer": round(1000 * (time.perf_counter() - t0) / repeats, 1), "tokens": len(answer.tokens)}
+    return {
+        "ms_per_answer": round(1000 * (time.perf_counter() - t0) / repeats, 1),
+        "tokens": len(answer.tokens),
+    }
 
 
 def main() -> None:
@@ -66,11 +76,16 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=20)
     p.add_argument("--json", action="store_true")
     args = p.parse_args()
-    result = {"load_average_1min": round(os.getloadavg()[0], 2), "cores": os.cpu_count(),
-              **bench_train(args.threads, args.steps)}
+    result = {
+        "load_average_1min": round(os.getloadavg()[0], 2),
+        "cores": os.cpu_count(),
+        **bench_train(args.threads, args.steps),
+    }
     if args.checkpoint:
         result.update(bench_answer(args.checkpoint, threads=1))
-    print(json.dumps(result) if args.json else "\n".join(f"{k:>28}: {v}" for k, v in result.items()))
+    print(
+        json.dumps(result) if args.json else "\n".join(f"{k:>28}: {v}" for k, v in result.items())
+    )
 
 
 if __name__ == "__main__":

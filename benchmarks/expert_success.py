@@ -34,8 +34,13 @@ def run(family: str, seed: int, split: str, render: bool) -> dict:
         if terminated or truncated or expert.done:
             break
     env.close()
-    return {**info["success"], "steps": steps, "unstable": info["unstable"], "instruction": task.instruction,
-            "challenge": task.challenge}
+    return {
+        **info["success"],
+        "steps": steps,
+        "unstable": info["unstable"],
+        "instruction": task.instruction,
+        "challenge": task.challenge,
+    }
 
 
 def main() -> None:
@@ -43,7 +48,9 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=50)
     parser.add_argument("--split", default="in_distribution", choices=list(SPLIT_FAMILIES))
     parser.add_argument("--families", nargs="*", default=None)
-    parser.add_argument("--render", action="store_true", help="render images too (slower, same physics)")
+    parser.add_argument(
+        "--render", action="store_true", help="render images too (slower, same physics)"
+    )
     args = parser.parse_args()
     summary = {}
     for family in args.families or SPLIT_FAMILIES[args.split]:
@@ -52,20 +59,27 @@ def main() -> None:
         rate = float(np.mean([r["success"] for r in results]))
         summary[family] = rate
         kinds = sorted({r["challenge"] for r in results if r["challenge"]})
-        by_kind = {k: float(np.mean([r["success"] for r in results if r["challenge"] == k])) for k in kinds}
-        print(json.dumps({
-            "family": family,
-            "split": args.split,
-            "episodes": args.episodes,
-            "success_rate": rate,
-            "partial_rate": float(np.mean([r["partial"] for r in results])),
-            "mean_steps": float(np.mean([r["steps"] for r in results])),
-            "unstable": int(sum(r["unstable"] for r in results)),
-            "moved_correct_rate": float(np.mean([r["moved_correct"] for r in results])),
-            "failed_seeds": [k for k, r in enumerate(results) if not r["success"]],
-            **({"by_challenge": by_kind} if by_kind else {}),
-            "seconds": round(time.perf_counter() - t0, 1),
-        }), flush=True)
+        by_kind = {
+            k: float(np.mean([r["success"] for r in results if r["challenge"] == k])) for k in kinds
+        }
+        print(
+            json.dumps(
+                {
+                    "family": family,
+                    "split": args.split,
+                    "episodes": args.episodes,
+                    "success_rate": rate,
+                    "partial_rate": float(np.mean([r["partial"] for r in results])),
+                    "mean_steps": float(np.mean([r["steps"] for r in results])),
+                    "unstable": int(sum(r["unstable"] for r in results)),
+                    "moved_correct_rate": float(np.mean([r["moved_correct"] for r in results])),
+                    "failed_seeds": [k for k, r in enumerate(results) if not r["success"]],
+                    **({"by_challenge": by_kind} if by_kind else {}),
+                    "seconds": round(time.perf_counter() - t0, 1),
+                }
+            ),
+            flush=True,
+        )
     print(json.dumps({"split": args.split, "episodes": args.episodes, "success_rate": summary}))
 
 

@@ -18,7 +18,20 @@ from steerlab.runtime import FAST
 
 __version__ = "0.1.0"
 
-_MODULES = ("sim", "expert", "data", "viz", "commands", "policy", "control", "reasoner", "evaluate", "rubrics", "affordance", "cli")
+_MODULES = (
+    "sim",
+    "expert",
+    "data",
+    "viz",
+    "commands",
+    "policy",
+    "control",
+    "reasoner",
+    "evaluate",
+    "rubrics",
+    "affordance",
+    "cli",
+)
 
 #: public name -> module that defines it
 _NAMES = {

@@ -34,8 +34,16 @@ def _emit(summary: dict, as_json: bool) -> None:
 def cmd_collect(args) -> dict:
     from steerlab.data import collect
 
-    return collect(args.out, episodes=args.episodes, workers=args.workers, families=args.families, seed=args.seed,
-                   perturb=args.perturb, detour=args.detour, hold=args.hold)
+    return collect(
+        args.out,
+        episodes=args.episodes,
+        workers=args.workers,
+        families=args.families,
+        seed=args.seed,
+        perturb=args.perturb,
+        detour=args.detour,
+        hold=args.hold,
+    )
 
 
 def cmd_label(args) -> dict:
@@ -53,7 +61,12 @@ def cmd_export_lerobot(args) -> dict:
 
     out = export_lerobot(args.data, args.out, seed=args.seed)
     info = json.loads((out / "meta" / "info.json").read_text())
-    return {"out": str(out), "episodes": info["total_episodes"], "frames": info["total_frames"], "tasks": info["total_tasks"]}
+    return {
+        "out": str(out),
+        "episodes": info["total_episodes"],
+        "frames": info["total_frames"],
+        "tasks": info["total_tasks"],
+    }
 
 
 def cmd_train(args) -> dict:
@@ -61,14 +74,30 @@ def cmd_train(args) -> dict:
 
     from steerlab.policy.train import main as train_main
 
-    argv = ["--data", args.data, "--out", args.out, "--device", args.device, "--seed", str(args.seed)]
-    argv += (["--baseline"] if args.baseline else []) + (["--steps", str(args.steps)] if args.steps else [])
+    argv = [
+        "--data",
+        args.data,
+        "--out",
+        args.out,
+        "--device",
+        args.device,
+        "--seed",
+        str(args.seed),
+    ]
+    argv += (["--baseline"] if args.baseline else []) + (
+        ["--steps", str(args.steps)] if args.steps else []
+    )
     t0 = time.perf_counter()
     path = train_main(argv)
     ckpt = torch.load(path, map_location="cpu", weights_only=True)
     val = ckpt["history"].get("val_metrics") or [[None, {}]]
-    return {"checkpoint": str(path), "baseline": args.baseline, "steps": ckpt["train_config"]["steps"],
-            "val": {k: round(v, 3) for k, v in val[-1][1].items()}, "minutes": round((time.perf_counter() - t0) / 60, 2)}
+    return {
+        "checkpoint": str(path),
+        "baseline": args.baseline,
+        "steps": ckpt["train_config"]["steps"],
+        "val": {k: round(v, 3) for k, v in val[-1][1].items()},
+        "minutes": round((time.perf_counter() - t0) / 60, 2),
+    }
 
 
 def cmd_eval_policy(args) -> dict:
@@ -81,7 +110,12 @@ def cmd_eval_policy(args) -> dict:
     temperature = TEMPERATURE if args.temperature is None else args.temperature
     arm = args.arm or ARM_DECODING
     out = {"checkpoint": args.policy, "temperature": temperature, "arm": arm}
-    controller = {"policy": args.policy, "high_level": "task", "temperature": temperature, "arm": arm}
+    controller = {
+        "policy": args.policy,
+        "high_level": "task",
+        "temperature": temperature,
+        "arm": arm,
+    }
     suite = run_suite(specs, controller, Path(args.results), workers=args.workers)
     out["task_success"] = suite["success"]
     if args.steerability:
@@ -120,13 +154,20 @@ def cmd_train_reasoner(args) -> dict:
     from steerlab.reasoner.train import main as train_main
 
     argv = ["--data", args.data, "--out", args.out, "--seed", str(args.seed)]
-    argv += (["--steps", str(args.steps)] if args.steps else []) + (["--no-reasoning"] if args.no_reasoning else [])
+    argv += (["--steps", str(args.steps)] if args.steps else []) + (
+        ["--no-reasoning"] if args.no_reasoning else []
+    )
     t0 = time.perf_counter()
     path = train_main(argv)
     ckpt = torch.load(path, map_location="cpu", weights_only=True)
     val = ckpt["history"].get("val") or [[None, None]]
-    return {"checkpoint": str(path), "with_rationale": ckpt["with_rationale"], "steps": ckpt["train_config"]["steps"],
-            "val_loss": val[-1][1], "minutes": round((time.perf_counter() - t0) / 60, 2)}
+    return {
+        "checkpoint": str(path),
+        "with_rationale": ckpt["with_rationale"],
+        "steps": ckpt["train_config"]["steps"],
+        "val_loss": val[-1][1],
+        "minutes": round((time.perf_counter() - t0) / 60, 2),
+    }
 
 
 # ------------------------------------------------------------------ eval: the three experiments' suites
@@ -134,9 +175,17 @@ def cmd_train_reasoner(args) -> dict:
 #: the shipped checkpoints (`data_samples/checkpoints/` of the checkout)
 CHECKPOINTS = Path(__file__).resolve().parents[1] / "data_samples" / "checkpoints"
 #: flag -> the suites it applies to (others refuse it)
-SUITE_FLAGS = {"style": ("oracle",), "split": ("oracle", "reasoner"), "planner": ("incontext",),
-               "task": ("incontext",), "queries": ("incontext",), "baseline": ("reasoner", "incontext"),
-               "reasoner": ("reasoner",), "noreason": ("reasoner",), "chooser": ("oracle",)}
+SUITE_FLAGS = {
+    "style": ("oracle",),
+    "split": ("oracle", "reasoner"),
+    "planner": ("incontext",),
+    "task": ("incontext",),
+    "queries": ("incontext",),
+    "baseline": ("reasoner", "incontext"),
+    "reasoner": ("reasoner",),
+    "noreason": ("reasoner",),
+    "chooser": ("oracle",),
+}
 
 
 def _pct(mean_sem, scale: float = 100.0) -> list[float]:
@@ -148,32 +197,62 @@ def _given(**kwargs) -> dict:
     return {k: v for k, v in kwargs.items() if v is not None}
 
 
-def eval_oracle(policy, out: Path, workers: int, episodes=None, styles=None, splits=None, chooser=None) -> dict:
+def eval_oracle(
+    policy, out: Path, workers: int, episodes=None, styles=None, splits=None, chooser=None
+) -> dict:
     """`steerlab.evaluate.oracle_experiment`; ``scores``: success % ± s.e. per (method, split)."""
     from steerlab.evaluate import bar_data, oracle_experiment
 
     methods = [oracle_style_names()[s] for s in styles] if styles else None
     if chooser is not None and not Path(chooser).is_file():
-        raise FileNotFoundError(f"--chooser {chooser!r}: no such file (make one with `steerlab learn-affordances`)")
-    doc = oracle_experiment(policy, workers=workers, results_dir=out.parent, out=out,
-                            **_given(episodes_per_task=episodes, methods=methods, splits=splits, chooser=chooser))
-    return {"metric": "success %", "episodes": sum(m["episodes"] for m in doc["methods"].values()),
-            "scores": {m: {s: _pct(v) for s, v in row.items()} for m, row in bar_data(doc).items()}, "doc": doc}
+        raise FileNotFoundError(
+            f"--chooser {chooser!r}: no such file (make one with `steerlab learn-affordances`)"
+        )
+    doc = oracle_experiment(
+        policy,
+        workers=workers,
+        results_dir=out.parent,
+        out=out,
+        **_given(episodes_per_task=episodes, methods=methods, splits=splits, chooser=chooser),
+    )
+    return {
+        "metric": "success %",
+        "episodes": sum(m["episodes"] for m in doc["methods"].values()),
+        "scores": {m: {s: _pct(v) for s, v in row.items()} for m, row in bar_data(doc).items()},
+        "doc": doc,
+    }
 
 
-def eval_reasoner(policy, baseline, reasoner, noreason, out: Path, workers: int, episodes=None, splits=None) -> dict:
+def eval_reasoner(
+    policy, baseline, reasoner, noreason, out: Path, workers: int, episodes=None, splits=None
+) -> dict:
     """`steerlab.reasoner.experiment.reasoner_experiment`; ``scores``: success % ± s.e. per (controller, split)."""
     from steerlab.reasoner.experiment import reasoner_experiment
 
-    doc = reasoner_experiment(policy, baseline, reasoner, noreason, workers=workers, results_dir=out.parent, out=out,
-                              **_given(episodes_per_task=episodes, splits=splits))
-    scores = {name: {row["split"]: row[name] for row in doc["table"]} for name in doc["controllers"]}
-    return {"metric": "success %", "episodes": sum(c["episodes"] for c in doc["controllers"].values()),
-            "scores": scores, "doc": doc}
+    doc = reasoner_experiment(
+        policy,
+        baseline,
+        reasoner,
+        noreason,
+        workers=workers,
+        results_dir=out.parent,
+        out=out,
+        **_given(episodes_per_task=episodes, splits=splits),
+    )
+    scores = {
+        name: {row["split"]: row[name] for row in doc["table"]} for name in doc["controllers"]
+    }
+    return {
+        "metric": "success %",
+        "episodes": sum(c["episodes"] for c in doc["controllers"].values()),
+        "scores": scores,
+        "doc": doc,
+    }
 
 
-def eval_incontext(policy, baseline, out: Path, workers: int, episodes=None, planner=None, tasks=None,
-                   queries=None) -> dict:
+def eval_incontext(
+    policy, baseline, out: Path, workers: int, episodes=None, planner=None, tasks=None, queries=None
+) -> dict:
     """`steerlab.rubrics.incontext_experiment` (one planner, or Table II's four controllers);
     ``scores``: task progress % ± s.e. per (controller, task)."""
     from steerlab.rubrics import PLANNERS, incontext_experiment
@@ -182,19 +261,38 @@ def eval_incontext(policy, baseline, out: Path, workers: int, episodes=None, pla
         from steerlab.control import VLMClient
 
         VLMClient()  # a missing endpoint or model fails here, not in every worker
-    doc = incontext_experiment(policy, baseline, workers=workers, results_dir=out.parent, queries=queries, out=out,
-                               **_given(episodes=episodes, tasks=tasks, controllers=planner and [PLANNERS[planner]]))
-    scores = {name: {**{t: _pct(v["progress"], 1) for t, v in s["tasks"].items()}, "aggregate": _pct(s["progress"], 1)}
-              for name, s in doc["summaries"].items()}
-    return {"metric": "progress %", "episodes": sum(s["episodes"] for s in doc["summaries"].values()),
-            "scores": scores, "doc": doc}
+    doc = incontext_experiment(
+        policy,
+        baseline,
+        workers=workers,
+        results_dir=out.parent,
+        queries=queries,
+        out=out,
+        **_given(episodes=episodes, tasks=tasks, controllers=planner and [PLANNERS[planner]]),
+    )
+    scores = {
+        name: {
+            **{t: _pct(v["progress"], 1) for t, v in s["tasks"].items()},
+            "aggregate": _pct(s["progress"], 1),
+        }
+        for name, s in doc["summaries"].items()
+    }
+    return {
+        "metric": "progress %",
+        "episodes": sum(s["episodes"] for s in doc["summaries"].values()),
+        "scores": scores,
+        "doc": doc,
+    }
 
 
 def oracle_style_names() -> dict[str, str]:
     """``--style`` name -> `steerlab.evaluate.ORACLE_METHODS` label: each label, or its oracle style (``any``...)."""
     from steerlab.evaluate import ORACLE_METHODS
 
-    return {**{m: m for m in ORACLE_METHODS}, **{hl.partition(":")[2] or hl: m for m, hl in ORACLE_METHODS.items()}}
+    return {
+        **{m: m for m in ORACLE_METHODS},
+        **{hl.partition(":")[2] or hl: m for m, hl in ORACLE_METHODS.items()},
+    }
 
 
 def format_scores(scores: dict, metric: str) -> str:
@@ -203,7 +301,10 @@ def format_scores(scores: dict, metric: str) -> str:
     cell = lambda v: "-" if v is None else f"{v[0]:.0f} ± {v[1]:.0f}"  # noqa: E731
     width = max([len(metric), *map(len, scores)]) + 2
     lines = [f"{metric:<{width}}" + "".join(f"{c:>18}" for c in columns)]
-    lines += [f"{name:<{width}}" + "".join(f"{cell(row.get(c)):>18}" for c in columns) for name, row in scores.items()]
+    lines += [
+        f"{name:<{width}}" + "".join(f"{cell(row.get(c)):>18}" for c in columns)
+        for name, row in scores.items()
+    ]
     return "\n".join(lines)
 
 
@@ -212,21 +313,45 @@ def cmd_eval(args) -> dict:
     or in-context steering (paper Table II), each run by its library runner; see ``steerlab eval --help``."""
     for flag, suites in SUITE_FLAGS.items():
         if getattr(args, flag) is not None and args.suite not in suites:
-            raise ValueError(f"--{flag} is for --suite {' or '.join(suites)}, not --suite {args.suite}")
+            raise ValueError(
+                f"--{flag} is for --suite {' or '.join(suites)}, not --suite {args.suite}"
+            )
     out = Path(args.out or f"runs/{args.suite}/{args.suite}.json")
     baseline = args.baseline or str(CHECKPOINTS / "baseline.pt")
     t0 = time.perf_counter()
     if args.suite == "oracle":
-        result = eval_oracle(args.policy, out, args.workers, args.episodes, args.style, args.split, args.chooser)
+        result = eval_oracle(
+            args.policy, out, args.workers, args.episodes, args.style, args.split, args.chooser
+        )
     elif args.suite == "reasoner":
-        result = eval_reasoner(args.policy, baseline, args.reasoner or str(CHECKPOINTS / "reasoner.pt"),
-                               args.noreason or str(CHECKPOINTS / "reasoner_noreason.pt"), out, args.workers,
-                               args.episodes, args.split)
+        result = eval_reasoner(
+            args.policy,
+            baseline,
+            args.reasoner or str(CHECKPOINTS / "reasoner.pt"),
+            args.noreason or str(CHECKPOINTS / "reasoner_noreason.pt"),
+            out,
+            args.workers,
+            args.episodes,
+            args.split,
+        )
     else:
-        result = eval_incontext(args.policy, baseline, out, args.workers, args.episodes, args.planner, args.task,
-                                args.queries)
+        result = eval_incontext(
+            args.policy,
+            baseline,
+            out,
+            args.workers,
+            args.episodes,
+            args.planner,
+            args.task,
+            args.queries,
+        )
     doc = result.pop("doc")
-    summary = {"suite": args.suite, "out": str(out), **result, "seconds": round(time.perf_counter() - t0, 1)}
+    summary = {
+        "suite": args.suite,
+        "out": str(out),
+        **result,
+        "seconds": round(time.perf_counter() - t0, 1),
+    }
     if not args.json:
         if args.suite == "reasoner":
             from steerlab.reasoner.experiment import format_table
@@ -245,8 +370,13 @@ def cmd_eval(args) -> dict:
 # ------------------------------------------------------------------ the tour
 
 #: tour sizes, normal and under STEERLAB_FAST=1 (``queries``: in-context high-level steps, None: the paper's)
-TOUR_SIZES = {"episodes": (16, 4), "train_steps": (200, 10), "eval_episodes": (2, 1), "steer_seeds": (3, 1),
-              "queries": (None, 2)}
+TOUR_SIZES = {
+    "episodes": (16, 4),
+    "train_steps": (200, 10),
+    "eval_episodes": (2, 1),
+    "steer_seeds": (3, 1),
+    "queries": (None, 2),
+}
 TOUR_CHECKPOINTS = ("steerable.pt", "baseline.pt", "reasoner.pt", "reasoner_noreason.pt")
 
 
@@ -260,15 +390,24 @@ def _tour_line(name: str, result: dict) -> str:
         val = result["val"]
         if not val:
             return f"{result['steps']} steps (no validation episodes)"
-        return (f"{result['steps']} steps; validation: loss {val['loss']:.3f}, translation error "
-                f"{val['xyz_error_mm']:.1f} mm/step, gripper {100 * val['gripper_accuracy']:.0f} %")
+        return (
+            f"{result['steps']} steps; validation: loss {val['loss']:.3f}, translation error "
+            f"{val['xyz_error_mm']:.1f} mm/step, gripper {100 * val['gripper_accuracy']:.0f} %"
+        )
     if name == "eval_policy":
         pm = lambda v: f"{100 * v[0]:.0f} ± {100 * v[1]:.0f} %"  # noqa: E731
-        return (f"task success {pm(result['task_success'])}, motion agreement {pm(result['motion_agreement'])}, "
-                f"point reaching {pm(result['point_reaching'])}")
+        return (
+            f"task success {pm(result['task_success'])}, motion agreement {pm(result['motion_agreement'])}, "
+            f"point reaching {pm(result['point_reaching'])}"
+        )
     column = lambda row: "aggregate" if "aggregate" in row else next(iter(row))  # noqa: E731  (the tour runs one split)
-    cells = [f"{name} {row[column(row)][0]:.0f} ± {row[column(row)][1]:.0f}" for name, row in result["scores"].items()]
-    return f"{result['metric']} ({column(next(iter(result['scores'].values())))}): " + ", ".join(cells)
+    cells = [
+        f"{name} {row[column(row)][0]:.0f} ± {row[column(row)][1]:.0f}"
+        for name, row in result["scores"].items()
+    ]
+    return f"{result['metric']} ({column(next(iter(result['scores'].values())))}): " + ", ".join(
+        cells
+    )
 
 
 def cmd_tour(args) -> dict:
@@ -278,37 +417,104 @@ def cmd_tour(args) -> dict:
     from steerlab.data import collect
 
     size = {k: v[runtime.FAST] for k, v in TOUR_SIZES.items()}
-    size.update({k: getattr(args, k) for k in ("episodes", "train_steps") if getattr(args, k) is not None})
-    out, ckpt, n, workers = Path(args.out), Path(args.checkpoints), size["eval_episodes"], args.workers
+    size.update(
+        {k: getattr(args, k) for k in ("episodes", "train_steps") if getattr(args, k) is not None}
+    )
+    out, ckpt, n, workers = (
+        Path(args.out),
+        Path(args.checkpoints),
+        size["eval_episodes"],
+        args.workers,
+    )
     policy, baseline = str(ckpt / "steerable.pt"), str(ckpt / "baseline.pt")
     missing = [str(ckpt / f) for f in TOUR_CHECKPOINTS if not (ckpt / f).is_file()]
     if missing:
-        raise FileNotFoundError(f"the tour's steering runs need {', '.join(missing)} (see --checkpoints)")
+        raise FileNotFoundError(
+            f"the tour's steering runs need {', '.join(missing)} (see --checkpoints)"
+        )
 
     def label():
         stats = label_dataset(out / "data", seed=args.seed)
         print("   " + format_stats(stats).replace("\n", "\n   "))
         return stats.to_dict()
 
-    train = argparse.Namespace(data=str(out / "data"), out=str(out / "steerable.pt"), steps=size["train_steps"],
-                               device="auto", seed=args.seed, baseline=False)
-    check = argparse.Namespace(policy=train.out, episodes=n, families=None, workers=workers, steerability=True,
-                               results=str(out / "eval_policy.jsonl"), steer_seeds=size["steer_seeds"], temperature=None,
-                               arm=None)
+    train = argparse.Namespace(
+        data=str(out / "data"),
+        out=str(out / "steerable.pt"),
+        steps=size["train_steps"],
+        device="auto",
+        seed=args.seed,
+        baseline=False,
+    )
+    check = argparse.Namespace(
+        policy=train.out,
+        episodes=n,
+        families=None,
+        workers=workers,
+        steerability=True,
+        results=str(out / "eval_policy.jsonl"),
+        steer_seeds=size["steer_seeds"],
+        temperature=None,
+        arm=None,
+    )
     stages = [
-        ("collect", "collecting scripted demonstrations",
-         lambda: collect(out / "data", episodes=size["episodes"], workers=workers, seed=args.seed)),
+        (
+            "collect",
+            "collecting scripted demonstrations",
+            lambda: collect(
+                out / "data", episodes=size["episodes"], workers=workers, seed=args.seed
+            ),
+        ),
         ("label", "labelling: subtasks, steering-command pools, rationales", label),
-        ("train", f"training a small steerable policy ({size['train_steps']} steps)", lambda: cmd_train(train)),
-        ("eval_policy", "closed-loop check of that policy: task success, steerability", lambda: cmd_eval_policy(check)),
-        ("oracle", "oracle steering (shipped policy): task command vs all styles, spatial split",
-         lambda: eval_oracle(policy, out / "oracle" / "oracle.json", workers, n, ["task", "all styles"], ["spatial"])),
-        ("reasoner", "embodied reasoner (shipped checkpoints), in-distribution",
-         lambda: eval_reasoner(policy, baseline, ckpt / "reasoner.pt", ckpt / "reasoner_noreason.pt",
-                               out / "reasoner" / "reasoner.json", workers, n, ["in_distribution"])),
-        ("incontext", "in-context planners (shipped policies), spatial task",
-         lambda: eval_incontext(policy, baseline, out / "incontext" / "incontext.json", workers, n, tasks=["spatial"],
-                                queries=size["queries"])),
+        (
+            "train",
+            f"training a small steerable policy ({size['train_steps']} steps)",
+            lambda: cmd_train(train),
+        ),
+        (
+            "eval_policy",
+            "closed-loop check of that policy: task success, steerability",
+            lambda: cmd_eval_policy(check),
+        ),
+        (
+            "oracle",
+            "oracle steering (shipped policy): task command vs all styles, spatial split",
+            lambda: eval_oracle(
+                policy,
+                out / "oracle" / "oracle.json",
+                workers,
+                n,
+                ["task", "all styles"],
+                ["spatial"],
+            ),
+        ),
+        (
+            "reasoner",
+            "embodied reasoner (shipped checkpoints), in-distribution",
+            lambda: eval_reasoner(
+                policy,
+                baseline,
+                ckpt / "reasoner.pt",
+                ckpt / "reasoner_noreason.pt",
+                out / "reasoner" / "reasoner.json",
+                workers,
+                n,
+                ["in_distribution"],
+            ),
+        ),
+        (
+            "incontext",
+            "in-context planners (shipped policies), spatial task",
+            lambda: eval_incontext(
+                policy,
+                baseline,
+                out / "incontext" / "incontext.json",
+                workers,
+                n,
+                tasks=["spatial"],
+                queries=size["queries"],
+            ),
+        ),
     ]
     summary: dict = {"fast": runtime.FAST, "out": str(out), "seconds_per_stage": {}}
     t0 = time.perf_counter()
@@ -341,37 +547,72 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = add("tour", cmd_tour, "run every stage once, small (the main job)")
     p.add_argument("--out", default="runs/tour", help="folder for everything the tour writes")
-    for flag, what in (("episodes", "demonstrations to collect"), ("train_steps", "training steps")):
+    for flag, what in (
+        ("episodes", "demonstrations to collect"),
+        ("train_steps", "training steps"),
+    ):
         normal, fast = TOUR_SIZES[flag]
-        p.add_argument(f"--{flag.replace('_', '-')}", type=positive_int,
-                       help=f"{what} (default {normal}; {fast} under STEERLAB_FAST=1)")
-    p.add_argument("--checkpoints", default=str(CHECKPOINTS),
-                   help=f"folder of {', '.join(TOUR_CHECKPOINTS)} for the steering runs (default the shipped ones)")
+        p.add_argument(
+            f"--{flag.replace('_', '-')}",
+            type=positive_int,
+            help=f"{what} (default {normal}; {fast} under STEERLAB_FAST=1)",
+        )
+    p.add_argument(
+        "--checkpoints",
+        default=str(CHECKPOINTS),
+        help=f"folder of {', '.join(TOUR_CHECKPOINTS)} for the steering runs (default the shipped ones)",
+    )
     p.add_argument("--workers", type=positive_int, default=2)
     p.add_argument("--seed", type=int, default=0)
 
-    p = sub.add_parser("learn-affordances", add_help=False,
-                       help="learn which steering style works when, from rollouts (`--help` lists its flags)")
+    p = sub.add_parser(
+        "learn-affordances",
+        add_help=False,
+        help="learn which steering style works when, from rollouts (`--help` lists its flags)",
+    )
     p.set_defaults(func=cmd_learn_affordances, json=False)
 
     p = add("collect", cmd_collect, "collect scripted demonstrations")
     p.add_argument("--episodes", type=int, default=64)
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--out", required=True)
-    p.add_argument("--families", nargs="+", default=None, help="task families (default: the in-distribution ones)")
+    p.add_argument(
+        "--families",
+        nargs="+",
+        default=None,
+        help="task families (default: the in-distribution ones)",
+    )
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--perturb", type=float, default=DEFAULT_PERTURB,
-                   help="DART noise std (m) on the executed translation; 0 records the plain expert")
-    p.add_argument("--detour", type=float, default=DEFAULT_DETOUR,
-                   help="chance an episode starts with a steering detour (the arm moves one way, then the expert takes over)")
-    p.add_argument("--hold", type=int, default=DEFAULT_HOLD,
-                   help="still steps recorded after the expert is done (where a policy learns to stop)")
+    p.add_argument(
+        "--perturb",
+        type=float,
+        default=DEFAULT_PERTURB,
+        help="DART noise std (m) on the executed translation; 0 records the plain expert",
+    )
+    p.add_argument(
+        "--detour",
+        type=float,
+        default=DEFAULT_DETOUR,
+        help="chance an episode starts with a steering detour (the arm moves one way, then the expert takes over)",
+    )
+    p.add_argument(
+        "--hold",
+        type=int,
+        default=DEFAULT_HOLD,
+        help="still steps recorded after the expert is done (where a policy learns to stop)",
+    )
 
-    p = add("label", cmd_label, "write steering-command pools and rationales beside the episodes (labels.json)")
+    p = add(
+        "label",
+        cmd_label,
+        "write steering-command pools and rationales beside the episodes (labels.json)",
+    )
     p.add_argument("data", help="a dataset folder from `steerlab collect`")
     p.add_argument("--seed", type=int, default=0)
 
-    p = add("export-lerobot", cmd_export_lerobot, "export a labelled dataset in the LeRobot v3.0 layout")
+    p = add(
+        "export-lerobot", cmd_export_lerobot, "export a labelled dataset in the LeRobot v3.0 layout"
+    )
     p.add_argument("data")
     p.add_argument("out")
     p.add_argument("--seed", type=int, default=0)
@@ -384,53 +625,108 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", default="auto", help="cpu, cuda or auto")
     p.add_argument("--seed", type=int, default=0)
 
-    p = add("train-reasoner", cmd_train_reasoner, "train the embodied reasoner (or its non-reasoning ablation)")
+    p = add(
+        "train-reasoner",
+        cmd_train_reasoner,
+        "train the embodied reasoner (or its non-reasoning ablation)",
+    )
     p.add_argument("--data", required=True, help="a labelled dataset folder (with rationales)")
     p.add_argument("--out", required=True, help="checkpoint to write (.pt)")
-    p.add_argument("--no-reasoning", action="store_true", help="the ablation: emit the command alone")
+    p.add_argument(
+        "--no-reasoning", action="store_true", help="the ablation: emit the command alone"
+    )
     p.add_argument("--steps", type=positive_int, help="optimiser steps (default: ReasonerConfig's)")
     p.add_argument("--seed", type=int, default=0)
 
     from steerlab.rubrics import PLANNERS, SUITE_TASKS
 
-    p = add("eval", cmd_eval, "an experiment's suite: the oracle, the reasoner or in-context steering")
+    p = add(
+        "eval", cmd_eval, "an experiment's suite: the oracle, the reasoner or in-context steering"
+    )
     p.add_argument("--suite", required=True, choices=["oracle", "reasoner", "incontext"])
-    p.add_argument("--episodes", type=positive_int,
-                   help="episodes per task (default the experiment's: 24; incontext 10)")
+    p.add_argument(
+        "--episodes",
+        type=positive_int,
+        help="episodes per task (default the experiment's: 24; incontext 10)",
+    )
     p.add_argument("--workers", type=positive_int, default=2)
-    p.add_argument("--policy", default=str(CHECKPOINTS / "steerable.pt"), help="steerable policy checkpoint")
-    p.add_argument("--out", help="results JSON, resumable JSONL files beside it (default runs/SUITE/SUITE.json)")
-    p.add_argument("--style", nargs="+", choices=list(oracle_style_names()), metavar="S",
-                   help=f"oracle: methods to run, of {', '.join(oracle_style_names())} (default all)")
+    p.add_argument(
+        "--policy", default=str(CHECKPOINTS / "steerable.pt"), help="steerable policy checkpoint"
+    )
+    p.add_argument(
+        "--out",
+        help="results JSON, resumable JSONL files beside it (default runs/SUITE/SUITE.json)",
+    )
+    p.add_argument(
+        "--style",
+        nargs="+",
+        choices=list(oracle_style_names()),
+        metavar="S",
+        help=f"oracle: methods to run, of {', '.join(oracle_style_names())} (default all)",
+    )
     p.add_argument("--split", nargs="+", help="oracle, reasoner: splits to run (default all)")
-    p.add_argument("--chooser", help="oracle: a style chooser from `steerlab learn-affordances` (its chooser.json); "
-                                     "adds the method 'learned chooser'")
-    p.add_argument("--planner", choices=list(PLANNERS),
-                   help="incontext: one planner (default: Table II's four controllers)")
-    p.add_argument("--task", nargs="+", choices=SUITE_TASKS, metavar="T",
-                   help=f"incontext: tasks to run, of {', '.join(SUITE_TASKS)} (default all)")
-    p.add_argument("--queries", type=positive_int, help="incontext: high-level steps per episode (default the paper's)")
-    p.add_argument("--baseline", help="reasoner, incontext: task-only policy (default the shipped baseline.pt)")
-    p.add_argument("--reasoner", help="reasoner: reasoner checkpoint (default the shipped reasoner.pt)")
-    p.add_argument("--noreason", help="reasoner: non-reasoning ablation (default the shipped reasoner_noreason.pt)")
+    p.add_argument(
+        "--chooser",
+        help="oracle: a style chooser from `steerlab learn-affordances` (its chooser.json); "
+        "adds the method 'learned chooser'",
+    )
+    p.add_argument(
+        "--planner",
+        choices=list(PLANNERS),
+        help="incontext: one planner (default: Table II's four controllers)",
+    )
+    p.add_argument(
+        "--task",
+        nargs="+",
+        choices=SUITE_TASKS,
+        metavar="T",
+        help=f"incontext: tasks to run, of {', '.join(SUITE_TASKS)} (default all)",
+    )
+    p.add_argument(
+        "--queries",
+        type=positive_int,
+        help="incontext: high-level steps per episode (default the paper's)",
+    )
+    p.add_argument(
+        "--baseline", help="reasoner, incontext: task-only policy (default the shipped baseline.pt)"
+    )
+    p.add_argument(
+        "--reasoner", help="reasoner: reasoner checkpoint (default the shipped reasoner.pt)"
+    )
+    p.add_argument(
+        "--noreason",
+        help="reasoner: non-reasoning ablation (default the shipped reasoner_noreason.pt)",
+    )
 
     p = add("eval-policy", cmd_eval_policy, "closed-loop task success and steerability of a policy")
     p.add_argument("--policy", required=True, help="checkpoint")
     p.add_argument("--episodes", type=int, default=24, help="episodes per task family")
     p.add_argument("--families", nargs="+", default=None)
     p.add_argument("--workers", type=int, default=2)
-    p.add_argument("--results", default="runs/eval_policy.jsonl", help="JSONL file results are appended to")
+    p.add_argument(
+        "--results", default="runs/eval_policy.jsonl", help="JSONL file results are appended to"
+    )
     p.add_argument("--no-steerability", dest="steerability", action="store_false")
     p.add_argument("--steer-seeds", type=int, default=12)
-    p.add_argument("--temperature", type=float, help="sampling temperature of the policy's drawn action bins, 0 "
-                   "greedy (default steerlab.policy.TEMPERATURE)")
-    p.add_argument("--arm", choices=("mean", "draw"), help="arm dimensions: the mean bin of their distribution, or "
-                   "drawn like the gripper (default steerlab.policy.ARM_DECODING)")
+    p.add_argument(
+        "--temperature",
+        type=float,
+        help="sampling temperature of the policy's drawn action bins, 0 "
+        "greedy (default steerlab.policy.TEMPERATURE)",
+    )
+    p.add_argument(
+        "--arm",
+        choices=("mean", "draw"),
+        help="arm dimensions: the mean bin of their distribution, or "
+        "drawn like the gripper (default steerlab.policy.ARM_DECODING)",
+    )
 
     p = add("bench", cmd_bench, "speed measurements (ours vs the raw ceiling, side by side)")
     p.add_argument("what", choices=["env", "infer", "train"])
     p.add_argument("--seconds", type=float, default=3.0, help="env: seconds per measurement")
-    p.add_argument("--checkpoint", default=None, help="infer: a checkpoint (default: a fresh model)")
+    p.add_argument(
+        "--checkpoint", default=None, help="infer: a checkpoint (default: a fresh model)"
+    )
     p.add_argument("--data", default=None, help="train: a labelled dataset (default: synthetic)")
     return parser
 
@@ -438,7 +734,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args, rest = parser.parse_known_args(argv)
-    if args.command == "learn-affordances":  # its own parser reads the rest (`steerlab.affordance.cli_main`)
+    if (
+        args.command == "learn-affordances"
+    ):  # its own parser reads the rest (`steerlab.affordance.cli_main`)
         args.json, args.rest = "--json" in rest, [r for r in rest if r != "--json"]
     elif rest:
         parser.error(f"unrecognized arguments: {' '.join(rest)}")

@@ -23,22 +23,30 @@ FORMAT_VERSION = 1
 
 #: name -> (dtype kind, shape with "T" for T+1 observations, "A" for T actions, "N" objects)
 ARRAY_FIELDS: dict[str, tuple[str, tuple]] = {
-    "images": ("u1", ("T", "H", "W", 3)),        # policy camera, uint8 RGB
-    "states": ("f4", ("T", 7)),                   # [x, y, z, roll, pitch, yaw, gripper]
-    "actions": ("f4", ("A", 7)),                  # Bridge 7-D deltas + absolute gripper (the expert's, unperturbed)
-    "object_pos": ("f4", ("T", "N", 3)),          # base frame, metres
-    "object_quat": ("f4", ("T", "N", 4)),         # wxyz
-    "object_pixels": ("i2", ("T", "N", 2)),       # [x, y] in 0..255
-    "object_visible": ("b1", ("T", "N")),         # any pixel of the object in the segmentation
-    "object_boxes": ("i2", ("T", "N", 4)),        # [x0, y0, x1, y1] in 0..255 (-1 if not visible)
-    "gripper_pixel": ("i2", ("T", 2)),            # tool site projected, [x, y] in 0..255
-    "grasped": ("b1", ("T", "N")),                # both fingers touch the object
-    "subtask_index": ("i2", ("A",)),              # index into meta["subtasks"] for each action step
-    "qpos": ("f4", ("T", "Q")),                   # full MuJoCo qpos, for 3-D replay in meshcat
+    "images": ("u1", ("T", "H", "W", 3)),  # policy camera, uint8 RGB
+    "states": ("f4", ("T", 7)),  # [x, y, z, roll, pitch, yaw, gripper]
+    "actions": ("f4", ("A", 7)),  # Bridge 7-D deltas + absolute gripper (the expert's, unperturbed)
+    "object_pos": ("f4", ("T", "N", 3)),  # base frame, metres
+    "object_quat": ("f4", ("T", "N", 4)),  # wxyz
+    "object_pixels": ("i2", ("T", "N", 2)),  # [x, y] in 0..255
+    "object_visible": ("b1", ("T", "N")),  # any pixel of the object in the segmentation
+    "object_boxes": ("i2", ("T", "N", 4)),  # [x0, y0, x1, y1] in 0..255 (-1 if not visible)
+    "gripper_pixel": ("i2", ("T", 2)),  # tool site projected, [x, y] in 0..255
+    "grasped": ("b1", ("T", "N")),  # both fingers touch the object
+    "subtask_index": ("i2", ("A",)),  # index into meta["subtasks"] for each action step
+    "qpos": ("f4", ("T", "Q")),  # full MuJoCo qpos, for 3-D replay in meshcat
 }
 
 #: keys every episode's meta must carry
-META_FIELDS = ("format_version", "task", "object_names", "subtasks", "seed", "success", "image_size")
+META_FIELDS = (
+    "format_version",
+    "task",
+    "object_names",
+    "subtasks",
+    "seed",
+    "success",
+    "image_size",
+)
 
 
 class EpisodeError(ValueError):
@@ -88,19 +96,27 @@ class Episode:
                 raise EpisodeError(f"episode {self.name!r}: array field {key!r} is missing")
             arr = self.arrays[key]
             if arr.dtype != np.dtype(kind):
-                raise EpisodeError(f"episode {self.name!r}: field {key!r} has dtype {arr.dtype}, expected {np.dtype(kind)}")
+                raise EpisodeError(
+                    f"episode {self.name!r}: field {key!r} has dtype {arr.dtype}, expected {np.dtype(kind)}"
+                )
             if arr.ndim != len(shape):
-                raise EpisodeError(f"episode {self.name!r}: field {key!r} has shape {arr.shape}, expected {shape}")
+                raise EpisodeError(
+                    f"episode {self.name!r}: field {key!r} has shape {arr.shape}, expected {shape}"
+                )
             for size, want in zip(arr.shape, shape):
                 if isinstance(want, int):
                     if size != want:
-                        raise EpisodeError(f"episode {self.name!r}: field {key!r} has shape {arr.shape}, expected {shape}")
+                        raise EpisodeError(
+                            f"episode {self.name!r}: field {key!r} has shape {arr.shape}, expected {shape}"
+                        )
                 elif dims.setdefault(want, size) != size:
                     raise EpisodeError(
                         f"episode {self.name!r}: field {key!r} has {want}={size}, other fields say {dims[want]}"
                     )
         if dims["T"] != dims["A"] + 1:
-            raise EpisodeError(f"episode {self.name!r}: {dims['T']} observations for {dims['A']} actions (want T + 1)")
+            raise EpisodeError(
+                f"episode {self.name!r}: {dims['T']} observations for {dims['A']} actions (want T + 1)"
+            )
 
     def save(self, path: str | os.PathLike) -> Path:
         """Write atomically: a temporary file in the same folder, then ``os.replace``."""
@@ -113,7 +129,7 @@ class Episode:
         return path
 
     @classmethod
-    def load(cls, path: str | os.PathLike) -> "Episode":
+    def load(cls, path: str | os.PathLike) -> Episode:
         """Open an episode; arrays are decompressed lazily, on first access."""
         path = Path(path)
         if not path.exists():
@@ -180,7 +196,9 @@ def write_json(path: str | os.PathLike, obj: Any) -> Path:
     return path
 
 
-def read_json(path: str | os.PathLike, what: str, error: type[ValueError] = ValueError, hint: str = "") -> Any:
+def read_json(
+    path: str | os.PathLike, what: str, error: type[ValueError] = ValueError, hint: str = ""
+) -> Any:
     """The parsed JSON at ``path``: FileNotFoundError if it is absent (``hint`` appended), ``error``
     if it is not valid JSON; both messages name ``what`` and the path."""
     path = Path(path)
@@ -214,7 +232,15 @@ def load_episodes(folder: str | os.PathLike) -> list[Episode]:
 TRAINING_FAMILIES = ("put", "move_near", "stack", "reach")
 
 #: the privileged-truth keys recorded per observation, in schema order
-_TRUTH_KEYS = ("object_pos", "object_quat", "object_pixels", "object_visible", "object_boxes", "gripper_pixel", "grasped")
+_TRUTH_KEYS = (
+    "object_pos",
+    "object_quat",
+    "object_pixels",
+    "object_visible",
+    "object_boxes",
+    "gripper_pixel",
+    "grasped",
+)
 
 
 #: DART perturbation (`record_episode`): chance that a moving step is pushed, and the push's std (m per axis)
@@ -222,7 +248,9 @@ PERTURB_CHANCE = 0.5
 DEFAULT_PERTURB = 0.006  # m: `collect`'s default noise std
 MIN_PERTURBED_STEP = 0.005  # m: steps shorter than this (landings, holds, grasps) are never pushed
 DEFAULT_DETOUR = 0.5  # `collect`'s default chance that an episode starts with a steering detour
-DEFAULT_HOLD = 3  # `collect`'s default still steps recorded after the expert is done (`record_episode`)
+DEFAULT_HOLD = (
+    3  # `collect`'s default still steps recorded after the expert is done (`record_episode`)
+)
 DETOUR_STEPS = (3, 6)  # steps of one detour (both ends included)
 DETOUR_SPEED = (0.012, 0.025)  # m per step, the expert's fine-to-travel range
 DETOUR_MARGIN = 0.03  # m: a detour ends at least this far inside the clamp box on the tool target
@@ -238,7 +266,11 @@ def perturb_action(action: np.ndarray, std: float, rng: np.random.Generator) -> 
     the arm really is, so the recorded (clean) actions of the following steps show how to
     recover from being off course: the states a cloned policy drifts into.
     """
-    if std <= 0 or np.linalg.norm(action[:3]) < MIN_PERTURBED_STEP or rng.random() >= PERTURB_CHANCE:
+    if (
+        std <= 0
+        or np.linalg.norm(action[:3]) < MIN_PERTURBED_STEP
+        or rng.random() >= PERTURB_CHANCE
+    ):
         return action
     out = action.copy()
     out[:3] = np.clip(out[:3] + rng.normal(0.0, std, size=3), -0.05, 0.05)
@@ -269,8 +301,15 @@ def detour_actions(state: np.ndarray, rng: np.random.Generator) -> tuple[str, np
     return word, actions
 
 
-def record_episode(family: str, seed: int, split: str = "in_distribution", image_size: int = 128,
-                   perturb: float = 0.0, detour: float = 0.0, hold: int = 0) -> Episode:
+def record_episode(
+    family: str,
+    seed: int,
+    split: str = "in_distribution",
+    image_size: int = 128,
+    perturb: float = 0.0,
+    detour: float = 0.0,
+    hold: int = 0,
+) -> Episode:
     """Run the scripted expert once on a seeded task and record everything (see `ARRAY_FIELDS`).
 
     perturb: std (m) of DART noise on the executed translation (`perturb_action`); the
@@ -284,8 +323,8 @@ def record_episode(family: str, seed: int, split: str = "in_distribution", image
     instruction alone. Success is read at an episode's last step: a policy has to learn to stop
     there, and without these it saw the finished scene in one frame per demonstration.
     """
-    from steerlab.sim import SteerEnv, sample_task
     from steerlab.expert import ScriptedExpert
+    from steerlab.sim import SteerEnv, sample_task
 
     rng = np.random.default_rng(seed)
     push_rng = np.random.default_rng([seed, 1])  # its own stream: the expert's draws stay the same
@@ -326,11 +365,23 @@ def record_episode(family: str, seed: int, split: str = "in_distribution", image
         for step in range(len(actions), 0 if over else env.max_steps):
             action = expert.act(env)
             sub = expert.subtask  # what the action just returned does
-            if not subtasks or any(subtasks[-1][k] != sub.get(k) for k in ("name", "object", "target")):
-                subtasks.append({"name": sub["name"], "object": sub.get("object"), "target": sub.get("target"), "start": step, "end": step})
+            if not subtasks or any(
+                subtasks[-1][k] != sub.get(k) for k in ("name", "object", "target")
+            ):
+                subtasks.append(
+                    {
+                        "name": sub["name"],
+                        "object": sub.get("object"),
+                        "target": sub.get("target"),
+                        "start": step,
+                        "end": step,
+                    }
+                )
             subtasks[-1]["end"] = step + 1
             subtask_index.append(len(subtasks) - 1)
-            obs, _, terminated, truncated, info = env.step(perturb_action(action, perturb, push_rng))
+            obs, _, terminated, truncated, info = env.step(
+                perturb_action(action, perturb, push_rng)
+            )
             actions.append(action)
             observe(obs)
             over = terminated or truncated
@@ -363,7 +414,10 @@ def record_episode(family: str, seed: int, split: str = "in_distribution", image
         "object_names": list(priv["object_names"]),
         "subtasks": subtasks,
         "seed": int(seed),
-        "success": {k: (bool(v) if isinstance(v, (bool, np.bool_)) else float(v)) for k, v in info["success"].items()},
+        "success": {
+            k: (bool(v) if isinstance(v, (bool, np.bool_)) else float(v))
+            for k, v in info["success"].items()
+        },
         "unstable": bool(info.get("unstable", False)),
         "image_size": int(image_size),
         "family": family,
@@ -378,10 +432,16 @@ def record_episode(family: str, seed: int, split: str = "in_distribution", image
 def _record_and_save(job: tuple) -> dict:
     """Worker entry point: record one episode, save it, return its summary line."""
     family, seed, split, image_size, perturb, detour, hold, path = job
-    episode = record_episode(family, seed, split=split, image_size=image_size, perturb=perturb, detour=detour,
-                             hold=hold)
+    episode = record_episode(
+        family, seed, split=split, image_size=image_size, perturb=perturb, detour=detour, hold=hold
+    )
     episode.save(path)
-    return {"family": family, "seed": seed, "success": episode.meta["success"]["success"], "steps": episode.num_steps}
+    return {
+        "family": family,
+        "seed": seed,
+        "success": episode.meta["success"]["success"],
+        "steps": episode.num_steps,
+    }
 
 
 def collect(
@@ -406,9 +466,9 @@ def collect(
     are *spawned* processes (forked ones hang after EGL rendering). Returns a summary:
     episodes, steps, success rate per family, wall seconds.
     """
+    import multiprocessing as mp
     import time
     from concurrent.futures import ProcessPoolExecutor
-    import multiprocessing as mp
 
     from tqdm.auto import tqdm
 
@@ -417,8 +477,19 @@ def collect(
         raise ValueError(f"episodes and workers must be ≥ 1 (got {episodes}, {workers})")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    jobs = [(families[i % len(families)], seed + i, split, image_size, perturb, detour, hold,
-             out / f"episode_{seed + i:05d}.npz") for i in range(episodes)]
+    jobs = [
+        (
+            families[i % len(families)],
+            seed + i,
+            split,
+            image_size,
+            perturb,
+            detour,
+            hold,
+            out / f"episode_{seed + i:05d}.npz",
+        )
+        for i in range(episodes)
+    ]
     t0 = time.perf_counter()
     bar = tqdm(total=len(jobs), desc="collecting", unit="ep", disable=not progress)
     results = []
@@ -459,7 +530,9 @@ def dataset_stats(episodes: list[Episode]) -> dict:
     families: dict[str, list[bool]] = {}
     subtasks: dict[str, int] = {}
     for ep in episodes:
-        families.setdefault(ep.meta["task"]["family"], []).append(bool(ep.meta["success"]["success"]))
+        families.setdefault(ep.meta["task"]["family"], []).append(
+            bool(ep.meta["success"]["success"])
+        )
         for sub in ep.meta["subtasks"]:
             subtasks[sub["name"]] = subtasks.get(sub["name"], 0) + 1
     return {

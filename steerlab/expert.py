@@ -26,7 +26,9 @@ SUBTASKS = ("reach", "grasp", "lift", "move", "place", "release", "retreat")
 MIN_TOOL_Z = 0.014  # m: keeps the fingertips just above the table
 MAX_PHASE_STEPS = 40  # a waypoint not reached in this many steps is given up
 RELEASE_RISE = 0.01  # m the tool rises during the step that opens the gripper
-COMPACT_CLEARANCE = 0.01  # m between open fingers and neighbours that lets a compact object be grasped unturned
+COMPACT_CLEARANCE = (
+    0.01  # m between open fingers and neighbours that lets a compact object be grasped unturned
+)
 
 
 @dataclass(frozen=True)
@@ -96,7 +98,11 @@ class ScriptedExpert:
         self._gen = self._episode(env)
         self.done = False
         self._grip = 1.0
-        self._subtask = {"name": "reach", "object": env.task.objects[0], "target": target_instance(env.task)}
+        self._subtask = {
+            "name": "reach",
+            "object": env.task.objects[0],
+            "target": target_instance(env.task),
+        }
 
     def act(self, env) -> np.ndarray:
         """The next (7,) action; once done, hold still with the gripper open."""
@@ -117,7 +123,11 @@ class ScriptedExpert:
         while subgoals:
             for sg in subgoals:
                 yield from self._subgoal(env, sg)
-            if env.task.family == "reach" or evaluate(env.task, env.world_state())["success"] or replans >= 2:
+            if (
+                env.task.family == "reach"
+                or evaluate(env.task, env.world_state())["success"]
+                or replans >= 2
+            ):
                 return
             replans += 1
             subgoals = plan(env.task, env.world_state())
@@ -133,7 +143,13 @@ class ScriptedExpert:
                 yield self._hold(env, grip=0.0)
             self._set("lift")
             tool = env.privileged()["tool_pos"]
-            yield from self._goto(env, [tool[0], tool[1], self._carry_z(env, sg.obj)], None, 0.0, self.style["fine"] * 1.5)
+            yield from self._goto(
+                env,
+                [tool[0], tool[1], self._carry_z(env, sg.obj)],
+                None,
+                0.0,
+                self.style["fine"] * 1.5,
+            )
             if env.privileged()["grasped"][env.object_names.index(sg.obj)]:
                 break
             self._set("release")
@@ -147,12 +163,16 @@ class ScriptedExpert:
         spot, surface = self._destination(env, sg)
         self._set("move")
         carry = self._carry_z(env, sg.obj)
-        yield from self._goto(env, [spot[0] + offset[0], spot[1] + offset[1], carry], None, 0.0, self.style["speed"])
+        yield from self._goto(
+            env, [spot[0] + offset[0], spot[1] + offset[1], carry], None, 0.0, self.style["speed"]
+        )
         if not env.privileged()["grasped"][i]:
             return  # dropped on the way: the re-plan picks it up again
         self._set("place")
         z = max(surface + self.style["clearance"] + hang, MIN_TOOL_Z)
-        yield from self._goto(env, [spot[0] + offset[0], spot[1] + offset[1], z], None, 0.0, self.style["fine"])
+        yield from self._goto(
+            env, [spot[0] + offset[0], spot[1] + offset[1], z], None, 0.0, self.style["fine"]
+        )
         yield from self._settle(env, 0.0)
         # open while starting up: then an open hand low over an object always means "close next"
         # (a one-frame policy cannot tell "about to grasp" from "just let go" otherwise)
@@ -172,10 +192,14 @@ class ScriptedExpert:
         rot = _quat_mat(q)
         grasp = priv["object_pos"][i] + rot @ np.asarray(spec.grasp_point)
         yaw = self._grasp_yaw(env, i, grasp)
-        if sg.dest[0] == "reach":  # end just above the object's centre, the point the predicate reads
+        if (
+            sg.dest[0] == "reach"
+        ):  # end just above the object's centre, the point the predicate reads
             centre = priv["object_pos"][i]
             z = max(centre[2], MIN_TOOL_Z) + self.rng.uniform(0.008, 0.02)
-            yield from self._clear_path(env, i, [centre[0], centre[1], z + self.style["hover"]], yaw)
+            yield from self._clear_path(
+                env, i, [centre[0], centre[1], z + self.style["hover"]], yaw
+            )
             yield from self._travel(env, [centre[0], centre[1], z + self.style["hover"]], yaw)
             yield from self._goto(env, [centre[0], centre[1], z], yaw, 1.0, self.style["fine"])
             yield from self._settle(env, 1.0)
@@ -206,14 +230,20 @@ class ScriptedExpert:
             period = math.pi / 2 if abs(hx - hy) < 1e-6 else math.pi
             candidates = np.array([obj_yaw + k * period for k in range(-4, 5)])
             candidates = candidates[np.abs(candidates) <= 1.65]  # inside the controller's yaw clamp
-        others = [(priv["object_pos"][k, :2], inst.spec.radius) for k, inst in enumerate(env.instances) if k != i]
+        others = [
+            (priv["object_pos"][k, :2], inst.spec.radius)
+            for k, inst in enumerate(env.instances)
+            if k != i
+        ]
 
         def clearance(yaw):
             close_dir = np.array([-math.sin(yaw), math.cos(yaw)])  # the fingers' closing axis
             fingers = [grasp[:2] + sgn * 0.045 * close_dir for sgn in (1, -1)]
             return min([np.linalg.norm(f - c) - r for f in fingers for c, r in others], default=1.0)
 
-        fits_any_yaw = 2 * spec.radius < GAP_RANGE[1] - 0.004  # 2 mm to spare on each side of the open hand
+        fits_any_yaw = (
+            2 * spec.radius < GAP_RANGE[1] - 0.004
+        )  # 2 mm to spare on each side of the open hand
         if fits_any_yaw and clearance(rpy[2]) > COMPACT_CLEARANCE:
             return float(rpy[2])
         score = [min(clearance(y), 0.03) - 0.01 * abs(_wrap(y - rpy[2])) for y in candidates]
@@ -237,16 +267,22 @@ class ScriptedExpert:
         safe = high + 0.045  # fingertips hang 12 mm below the tool point
         if safe > min(start[2], goal[2]):
             up = max(safe, start[2])
-            if up - start[2] > 0.002:  # straight up; the turn happens on the way over, never on the spot
+            if (
+                up - start[2] > 0.002
+            ):  # straight up; the turn happens on the way over, never on the spot
                 yield from self._goto(env, [start[0], start[1], up], None, 1.0, self.style["speed"])
-            yield from self._goto(env, [goal[0], goal[1], max(up, goal[2])], yaw, 1.0, self.style["speed"])
+            yield from self._goto(
+                env, [goal[0], goal[1], max(up, goal[2])], yaw, 1.0, self.style["speed"]
+            )
 
     def _travel(self, env, goal, yaw):
         """Fly level to above ``goal``, then straight down to it (never on a slant: were height and
         distance to go to fall together, a one-frame policy could read "time to descend" off its
         own height instead of off where the object is)."""
         tool, _ = env.target_pose
-        yield from self._goto(env, [goal[0], goal[1], max(tool[2], goal[2])], yaw, 1.0, self.style["speed"])
+        yield from self._goto(
+            env, [goal[0], goal[1], max(tool[2], goal[2])], yaw, 1.0, self.style["speed"]
+        )
         yield from self._goto(env, goal, yaw, 1.0, self.style["speed"])
 
     def _carry_z(self, env, obj: str) -> float:
@@ -254,7 +290,11 @@ class ScriptedExpert:
         priv = env.privileged()
         i = env.object_names.index(obj)
         hang = max(priv["tool_pos"][2] - priv["object_bottom"][i], 0.02)
-        tops = [priv["object_bottom"][k] + 2 * inst.spec.half_extents[2] for k, inst in enumerate(env.instances) if k != i]
+        tops = [
+            priv["object_bottom"][k] + 2 * inst.spec.half_extents[2]
+            for k, inst in enumerate(env.instances)
+            if k != i
+        ]
         return float(min(max(self.style["carry"], max(tops, default=0.0) + 0.03 + hang), 0.28))
 
     def _destination(self, env, sg: Subgoal) -> tuple[np.ndarray, float]:
@@ -269,9 +309,19 @@ class ScriptedExpert:
             jitter = 0.3 * min(size) if spec.role == "target" else 0.003
             centre = priv["object_pos"][j, :2]
             # of a few jittered spots, take the one farthest from what already lies there
-            others = [priv["object_pos"][k, :2] for k in range(len(names)) if k not in (j, names.index(sg.obj))]
+            others = [
+                priv["object_pos"][k, :2]
+                for k in range(len(names))
+                if k not in (j, names.index(sg.obj))
+            ]
             spots = centre + r.uniform(-jitter, jitter, size=(6, 2))
-            room = [min([np.linalg.norm(s - o) for o in others if np.linalg.norm(o - centre) < 0.1], default=1.0) for s in spots]
+            room = [
+                min(
+                    [np.linalg.norm(s - o) for o in others if np.linalg.norm(o - centre) < 0.1],
+                    default=1.0,
+                )
+                for s in spots
+            ]
             return spots[int(np.argmax(room))], float(priv["object_pos"][j, 2] + spec.surface)
         if sg.dest[0] == "near":
             j = names.index(sg.dest[1])
@@ -288,11 +338,15 @@ class ScriptedExpert:
         # ("table",): a free spot away from everything else
         i = names.index(sg.obj)
         occupied = [
-            footprint_box(inst.spec, (*priv["object_pos"][k, :2], 0.0, _yaw(priv["object_quat"][k])))
+            footprint_box(
+                inst.spec, (*priv["object_pos"][k, :2], 0.0, _yaw(priv["object_quat"][k]))
+            )
             for k, inst in enumerate(env.instances)
             if k != i
         ]
-        spot = place_on_table([(sg.obj, env.instances[i].spec)], r, occupied, (WORKSPACE_X, WORKSPACE_Y), margin=0.02)
+        spot = place_on_table(
+            [(sg.obj, env.instances[i].spec)], r, occupied, (WORKSPACE_X, WORKSPACE_Y), margin=0.02
+        )
         return np.array(spot[sg.obj][:2]), 0.0
 
     # ---------------------------------------------------------------- motion

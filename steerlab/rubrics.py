@@ -22,18 +22,26 @@ import dataclasses
 import itertools
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
 from steerlab.data import write_json
-from steerlab.evaluate import cached_policy, code_version, controller_key, file_digest, mean_sem, run_suite, styles_of
+from steerlab.evaluate import (
+    cached_policy,
+    code_version,
+    controller_key,
+    file_digest,
+    mean_sem,
+    run_suite,
+    styles_of,
+)
 from steerlab.sim.tasks import FOOD, TOYS, TaskSpec, WorldState, is_on, make_task, sample_layout
 
 QUERY_EVERY = 20  # control steps per high-level query
-INTERACT = 0.02   # m: an object moved this far from its start has been interacted with
+INTERACT = 0.02  # m: an object moved this far from its start has been interacted with
 
 
 @dataclass(frozen=True)
@@ -60,7 +68,9 @@ class RubricTracker:
         """Score ``world``; kept items OR their earlier credit; frozen after the first full score."""
         if not self.done:
             now = [bool(item.check(world)) for item in self.items]
-            self.credits = [(c or n) if item.keep else n for item, c, n in zip(self.items, self.credits, now)]
+            self.credits = [
+                (c or n) if item.keep else n for item, c, n in zip(self.items, self.credits, now)
+            ]
             self.done = all(self.credits)
         self.history.append(list(self.credits))
         return list(self.credits)
@@ -79,7 +89,9 @@ def _label(name: str) -> str:
 
 
 def picked(name: str) -> RubricItem:
-    return RubricItem(f"pick up the {_label(name)}", lambda w: bool(w.ever_grasped[w.index(name)]), keep=True)
+    return RubricItem(
+        f"pick up the {_label(name)}", lambda w: bool(w.ever_grasped[w.index(name)]), keep=True
+    )
 
 
 def interacted(name: str) -> RubricItem:
@@ -91,24 +103,36 @@ def interacted(name: str) -> RubricItem:
 
 
 def placed(name: str, target: str, text: str | None = None) -> RubricItem:
-    return RubricItem(text or f"the {_label(name)} on the {_label(target)}", lambda w: is_on(w, name, target))
+    return RubricItem(
+        text or f"the {_label(name)} on the {_label(target)}", lambda w: is_on(w, name, target)
+    )
 
 
 def removed(name: str, target: str) -> RubricItem:
-    return RubricItem(f"the {_label(name)} no longer on the {_label(target)}", lambda w: not is_on(w, name, target))
+    return RubricItem(
+        f"the {_label(name)} no longer on the {_label(target)}",
+        lambda w: not is_on(w, name, target),
+    )
 
 
 def picked_count(names: list[str], k: int) -> RubricItem:
     what = "a first" if k == 1 else "a second"
-    return RubricItem(f"pick up {what} block", lambda w: sum(bool(w.ever_grasped[w.index(n)]) for n in names) >= k, keep=True)
+    return RubricItem(
+        f"pick up {what} block",
+        lambda w: sum(bool(w.ever_grasped[w.index(n)]) for n in names) >= k,
+        keep=True,
+    )
 
 
 def stacked(names: list[str], target: str, levels: int) -> RubricItem:
     """``levels`` = 1: some block on ``target``; 2: one block on another that is on ``target``."""
+
     def check(w: WorldState) -> bool:
         if levels == 1:
             return any(is_on(w, n, target) for n in names)
-        return any(is_on(w, a, target) and is_on(w, b, a) for a, b in itertools.permutations(names, 2))
+        return any(
+            is_on(w, a, target) and is_on(w, b, a) for a, b in itertools.permutations(names, 2)
+        )
 
     return RubricItem(f"stack {levels} complete", check)
 
@@ -116,7 +140,13 @@ def stacked(names: list[str], target: str, levels: int) -> RubricItem:
 # ------------------------------------------------------------------ the suite
 
 SUITE_TASKS = ("long_horizon_1", "long_horizon_2", "motion", "spatial", "semantic")
-HIGH_LEVEL_STEPS = {"long_horizon_1": 20, "long_horizon_2": 25, "motion": 20, "spatial": 20, "semantic": 20}
+HIGH_LEVEL_STEPS = {
+    "long_horizon_1": 20,
+    "long_horizon_2": 25,
+    "motion": 20,
+    "spatial": 20,
+    "semantic": 20,
+}
 BLOCKS = ("yellow_block", "green_block")  # bottom first: the larger block carries the smaller
 
 
@@ -129,12 +159,16 @@ class RubricSpec:
     seed: int
 
 
-def make_rubric_suite(episodes_per_task: int = 10, seed: int = 20_000, tasks=SUITE_TASKS) -> list[RubricSpec]:
+def make_rubric_suite(
+    episodes_per_task: int = 10, seed: int = 20_000, tasks=SUITE_TASKS
+) -> list[RubricSpec]:
     """Seeded specs; episodes alternate between a task's two prompts (seeds far from training's)."""
     out = []
     for task in tasks:
         if task not in SUITE_TASKS:
-            raise ValueError(f"make_rubric_suite: unknown task {task!r}; tasks: {', '.join(SUITE_TASKS)}")
+            raise ValueError(
+                f"make_rubric_suite: unknown task {task!r}; tasks: {', '.join(SUITE_TASKS)}"
+            )
         out += [RubricSpec(task, i % 2, seed + i) for i in range(int(episodes_per_task))]
     return out
 
@@ -142,15 +176,21 @@ def make_rubric_suite(episodes_per_task: int = 10, seed: int = 20_000, tasks=SUI
 def suite_task(spec: RubricSpec) -> tuple[TaskSpec, list[RubricItem]]:
     """The `TaskSpec` (drawn from ``spec.seed``) and rubric of one suite episode."""
     if spec.task not in SUITE_TASKS or spec.prompt not in (0, 1):
-        raise ValueError(f"suite_task: no task {spec.task!r} prompt {spec.prompt!r}; tasks {SUITE_TASKS}, prompts 0, 1")
+        raise ValueError(
+            f"suite_task: no task {spec.task!r} prompt {spec.prompt!r}; tasks {SUITE_TASKS}, prompts 0, 1"
+        )
     rng = np.random.default_rng(spec.seed)
     pick = lambda pool: str(rng.choice(sorted(pool)))  # noqa: E731
     if spec.task == "long_horizon_1":
         main = ("mushroom", "green_block")[spec.prompt]
         other = pick({"mushroom", "green_block", "yellow_block", "eggplant"} - {main})
         task = make_task("only_on_plate", [main, other], "plate")
-        rubric = [interacted(other), removed(other, "plate"), picked(main),
-                  placed(main, "plate", f"put the {_label(main)} down on the plate")]
+        rubric = [
+            interacted(other),
+            removed(other, "plate"),
+            picked(main),
+            placed(main, "plate", f"put the {_label(main)} down on the plate"),
+        ]
     elif spec.task == "long_horizon_2":
         first, second = (("bowl", "pot"), ("pot", "bowl"))[spec.prompt]
         n_food = int(rng.integers(1, 3))
@@ -164,16 +204,31 @@ def suite_task(spec: RubricSpec) -> tuple[TaskSpec, list[RubricItem]]:
     elif spec.task == "motion":
         target = ("plate", "towel")[spec.prompt]
         task = TaskSpec("put", BLOCKS, target, None, f"stack the blocks on the {target}")
-        rubric = [picked_count(list(BLOCKS), 1), stacked(list(BLOCKS), target, 1),
-                  picked_count(list(BLOCKS), 2), stacked(list(BLOCKS), target, 2)]
+        rubric = [
+            picked_count(list(BLOCKS), 1),
+            stacked(list(BLOCKS), target, 1),
+            picked_count(list(BLOCKS), 2),
+            stacked(list(BLOCKS), target, 2),
+        ]
     elif spec.task == "spatial":
         main, target = (("banana", "plate"), ("corn", "bowl"))[spec.prompt]
         side = ("left", "right")[(spec.seed // 2) % 2]
-        task = make_task("put", [main, pick({"carrot", "spoon", "green_block"})], target, split="spatial", side=side)
-        rubric = [picked(main), placed(main, f"{target}_{side}", f"put the {_label(main)} on the {side} {target}")]
+        task = make_task(
+            "put",
+            [main, pick({"carrot", "spoon", "green_block"})],
+            target,
+            split="spatial",
+            side=side,
+        )
+        rubric = [
+            picked(main),
+            placed(main, f"{target}_{side}", f"put the {_label(main)} on the {side} {target}"),
+        ]
     else:  # semantic
         main, target = (("hammer", "towel"), ("screw", "plate"))[spec.prompt]
-        task = make_task("put", [main, pick({"carrot", "mushroom", "yellow_block"})], target, split="semantic")
+        task = make_task(
+            "put", [main, pick({"carrot", "mushroom", "yellow_block"})], target, split="semantic"
+        )
         rubric = [picked(main), placed(main, target, f"put the {_label(main)} on the {target}")]
     return task, rubric
 
@@ -200,7 +255,9 @@ class ScoredHighLevel:
 # ------------------------------------------------------------------ running
 
 
-def run_rubric_episode(spec: RubricSpec, controller: dict, keep_images: bool = False, policy=None) -> dict:
+def run_rubric_episode(
+    spec: RubricSpec, controller: dict, keep_images: bool = False, policy=None
+) -> dict:
     """One scored episode; returns its JSON-able row (and, with ``keep_images``, ``frames`` and the high level).
 
     ``controller``: ``{"policy": checkpoint, "high_level": name}`` (see
@@ -212,11 +269,22 @@ def run_rubric_episode(spec: RubricSpec, controller: dict, keep_images: bool = F
 
     task, rubric = suite_task(spec)
     layout = sample_layout(task, np.random.default_rng([spec.seed, 1]))
-    env = SteerEnv(task, max_steps=int(controller.get("queries", HIGH_LEVEL_STEPS[spec.task])) * QUERY_EVERY)
-    high = ScoredHighLevel(make_high_level(controller.get("high_level", "task"), seed=spec.seed), rubric)
+    env = SteerEnv(
+        task, max_steps=int(controller.get("queries", HIGH_LEVEL_STEPS[spec.task])) * QUERY_EVERY
+    )
+    high = ScoredHighLevel(
+        make_high_level(controller.get("high_level", "task"), seed=spec.seed), rubric
+    )
     try:
-        rollout = run_hierarchical(env, policy or cached_policy(controller["policy"]), high, seed=spec.seed, layout=layout,
-                                   query_every=QUERY_EVERY, keep_images=keep_images)
+        rollout = run_hierarchical(
+            env,
+            policy or cached_policy(controller["policy"]),
+            high,
+            seed=spec.seed,
+            layout=layout,
+            query_every=QUERY_EVERY,
+            keep_images=keep_images,
+        )
         high.tracker.update(env.world_state())  # the final state
     finally:
         env.close()
@@ -241,11 +309,23 @@ def run_rubric_episode(spec: RubricSpec, controller: dict, keep_images: bool = F
     return row
 
 
-def run_rubric_suite(specs: list[RubricSpec], controller: dict, results: str | os.PathLike, workers: int = 2,
-                     progress: bool = True) -> dict:
+def run_rubric_suite(
+    specs: list[RubricSpec],
+    controller: dict,
+    results: str | os.PathLike,
+    workers: int = 2,
+    progress: bool = True,
+) -> dict:
     """Run every spec not yet in ``results`` (JSONL) in ``workers`` spawned processes; `summarize_rubrics` of them."""
-    return run_suite(specs, controller, results, workers, progress, episode_fn=run_rubric_episode,
-                     summary_fn=summarize_rubrics)
+    return run_suite(
+        specs,
+        controller,
+        results,
+        workers,
+        progress,
+        episode_fn=run_rubric_episode,
+        summary_fn=summarize_rubrics,
+    )
 
 
 def summarize_rubrics(rows: list[dict]) -> dict:
@@ -255,13 +335,19 @@ def summarize_rubrics(rows: list[dict]) -> dict:
     for task in SUITE_TASKS:
         sel = [r for r in rows if r["task"] == task]
         if sel:
-            out["tasks"][task] = {"episodes": len(sel), "progress": mean_sem(pct(sel)),
-                                  "complete": mean_sem([100.0 * r["complete"] for r in sel])}
+            out["tasks"][task] = {
+                "episodes": len(sel),
+                "progress": mean_sem(pct(sel)),
+                "complete": mean_sem([100.0 * r["complete"] for r in sel]),
+            }
         for p in (0, 1):
             part = [r for r in sel if r["prompt"] == p]
             if part:
-                out["prompts"][f"{task}/{p}"] = {"episodes": len(part), "instruction": part[0]["instruction"],
-                                                 "progress": mean_sem(pct(part))}
+                out["prompts"][f"{task}/{p}"] = {
+                    "episodes": len(part),
+                    "instruction": part[0]["instruction"],
+                    "progress": mean_sem(pct(part)),
+                }
     for r in rows:
         for style, n in r.get("styles", {}).items():
             out["styles"][style] = out["styles"].get(style, 0) + n
@@ -294,7 +380,12 @@ PAPER_TABLE2 = {
     "spatial/1": {"task_only": 80.0, "saycan": 90.0, "no_reasoning": 100.0, "full": 100.0},
     "semantic/0": {"task_only": 40.0, "saycan": 60.0, "no_reasoning": 70.0, "full": 80.0},
     "semantic/1": {"task_only": 60.0, "saycan": 30.0, "no_reasoning": 70.0, "full": 80.0},
-    "aggregate": {"task_only": (48.0, 5.1), "saycan": (64.0, 5.5), "no_reasoning": (78.0, 4.0), "full": (84.0, 3.7)},
+    "aggregate": {
+        "task_only": (48.0, 5.1),
+        "saycan": (64.0, 5.5),
+        "no_reasoning": (78.0, 4.0),
+        "full": (84.0, 3.7),
+    },
 }
 
 
@@ -307,7 +398,11 @@ def table2(summaries: dict[str, dict]) -> list[dict]:
             s = summaries.get(name)
             ours = None
             if s is not None:
-                ours = s["progress"] if key == "aggregate" else s["prompts"].get(key, {}).get("progress")
+                ours = (
+                    s["progress"]
+                    if key == "aggregate"
+                    else s["prompts"].get(key, {}).get("progress")
+                )
                 if key != "aggregate" and key in s["prompts"]:
                     row["instruction"] = s["prompts"][key]["instruction"]
             row[name] = ours
@@ -318,6 +413,7 @@ def table2(summaries: dict[str, dict]) -> list[dict]:
 
 def format_table2(rows: list[dict]) -> str:
     """`table2` rows as a fixed-width text table: ours / paper per controller."""
+
     def cell(v):
         if v is None:
             return "-"
@@ -328,14 +424,25 @@ def format_table2(rows: list[dict]) -> str:
     head = f"{'row':<18}" + "".join(f"{n + ' ours/paper':>26}" for n in CONTROLLERS)
     lines = [head, "-" * len(head)]
     for r in rows:
-        lines.append(f"{r['row']:<18}" + "".join(f"{cell(r[n]) + ' / ' + cell(r['paper_' + n]):>26}" for n in CONTROLLERS))
+        lines.append(
+            f"{r['row']:<18}"
+            + "".join(f"{cell(r[n]) + ' / ' + cell(r['paper_' + n]):>26}" for n in CONTROLLERS)
+        )
     return "\n".join(lines)
 
 
-def incontext_experiment(steerable_ckpt, baseline_ckpt, episodes: int = 10, workers: int = 2,
-                         results_dir="runs/incontext", controllers=tuple(CONTROLLERS), tasks=SUITE_TASKS,
-                         queries: int | None = None, progress: bool = True,
-                         out: str | os.PathLike | None = None) -> dict:
+def incontext_experiment(
+    steerable_ckpt,
+    baseline_ckpt,
+    episodes: int = 10,
+    workers: int = 2,
+    results_dir="runs/incontext",
+    controllers=tuple(CONTROLLERS),
+    tasks=SUITE_TASKS,
+    queries: int | None = None,
+    progress: bool = True,
+    out: str | os.PathLike | None = None,
+) -> dict:
     """Run the multi-step suite for the Table II controllers; writes ``results_dir/incontext.jsonl``
     and ``out`` (default ``results_dir/incontext.json``).
 
@@ -352,14 +459,27 @@ def incontext_experiment(steerable_ckpt, baseline_ckpt, episodes: int = 10, work
     summaries = {}
     for name in controllers:
         if name not in ALL_CONTROLLERS:
-            raise ValueError(f"incontext_experiment: unknown controller {name!r}; known: {', '.join(ALL_CONTROLLERS)}")
+            raise ValueError(
+                f"incontext_experiment: unknown controller {name!r}; known: {', '.join(ALL_CONTROLLERS)}"
+            )
         role, high = ALL_CONTROLLERS[name]
         controller = {"policy": ckpt[role], "high_level": high, "query_every": QUERY_EVERY}
         if queries is not None:
             controller["queries"] = int(queries)
-        summaries[name] = run_rubric_suite(specs, controller, results_dir / "incontext.jsonl", workers, progress)
-    doc = {"summaries": summaries, "table": table2(summaries), "seconds": round(time.perf_counter() - t0, 1),
-           "episodes_per_task": int(episodes), "code_version": code_version(),
-           "checkpoints": {role: {"path": p, "sha256": file_digest(p)} for role, p in ckpt.items() if Path(p).exists()}}
+        summaries[name] = run_rubric_suite(
+            specs, controller, results_dir / "incontext.jsonl", workers, progress
+        )
+    doc = {
+        "summaries": summaries,
+        "table": table2(summaries),
+        "seconds": round(time.perf_counter() - t0, 1),
+        "episodes_per_task": int(episodes),
+        "code_version": code_version(),
+        "checkpoints": {
+            role: {"path": p, "sha256": file_digest(p)}
+            for role, p in ckpt.items()
+            if Path(p).exists()
+        },
+    }
     write_json(out or results_dir / "incontext.json", doc)
     return doc

@@ -11,7 +11,16 @@ import numpy as np
 
 from steerlab.data import FORMAT_VERSION, Episode
 
-OBJECTS = ("carrot", "spoon", "mushroom", "eggplant", "corn", "banana", "green_block", "yellow_block")
+OBJECTS = (
+    "carrot",
+    "spoon",
+    "mushroom",
+    "eggplant",
+    "corn",
+    "banana",
+    "green_block",
+    "yellow_block",
+)
 TARGETS = ("plate", "bowl", "pot", "towel")
 _IN_TARGETS = ("bowl", "pot")
 
@@ -36,24 +45,37 @@ def _path(a: np.ndarray, b: np.ndarray, step: float) -> list[np.ndarray]:
     return [a + (b - a) * (k + 1) / n for k in range(n)]
 
 
-def make_episode(seed: int = 0, name: str | None = None, obj: str | None = None, target: str | None = None,
-                 image_size: int = 16) -> Episode:
+def make_episode(
+    seed: int = 0,
+    name: str | None = None,
+    obj: str | None = None,
+    target: str | None = None,
+    image_size: int = 16,
+) -> Episode:
     """One put-``obj``-on-``target`` episode; every choice comes from ``seed``."""
     rng = np.random.default_rng(seed)
     obj = obj or str(rng.choice(OBJECTS))
     target = target or str(rng.choice(TARGETS))
     distractor = str(rng.choice([o for o in OBJECTS if o != obj]))
     names = [obj, target, distractor]
-    start_pos = np.array([
-        [0.30 + rng.uniform(-0.05, 0.05), 0.10 + rng.uniform(-0.05, 0.05), 0.02],
-        [0.33 + rng.uniform(-0.04, 0.04), -0.10 + rng.uniform(-0.04, 0.04), 0.005],
-        [0.22 + rng.uniform(-0.03, 0.03), 0.0 + rng.uniform(-0.05, 0.05), 0.02],
-    ])
+    start_pos = np.array(
+        [
+            [0.30 + rng.uniform(-0.05, 0.05), 0.10 + rng.uniform(-0.05, 0.05), 0.02],
+            [0.33 + rng.uniform(-0.04, 0.04), -0.10 + rng.uniform(-0.04, 0.04), 0.005],
+            [0.22 + rng.uniform(-0.03, 0.03), 0.0 + rng.uniform(-0.05, 0.05), 0.02],
+        ]
+    )
     yaw_goal = rng.uniform(-0.6, 0.6)
     pose = np.array([0.20, 0.0, 0.15, 0.0, 0.0, 0.0, 1.0])
     step = rng.uniform(0.009, 0.013)
     plan = [  # (subtask, object, target, list of next poses)
-        ("reach", obj, None, _path(pose[:3], start_pos[0] + [0, 0, 0.06], step) + _path(start_pos[0] + [0, 0, 0.06], start_pos[0] + [0, 0, 0.005], step)),
+        (
+            "reach",
+            obj,
+            None,
+            _path(pose[:3], start_pos[0] + [0, 0, 0.06], step)
+            + _path(start_pos[0] + [0, 0, 0.06], start_pos[0] + [0, 0, 0.005], step),
+        ),
     ]
     states = [pose.copy()]
     grasped_flags = [False]
@@ -70,24 +92,57 @@ def make_episode(seed: int = 0, name: str | None = None, obj: str | None = None,
             states.append(s)
             grasped_flags.append(holding(k, len(poses)))
             subtask_of_step.append(len(segments))
-        segments.append({"name": name_, "object": o, "target": t, "start": start, "end": len(states) - 1})
+        segments.append(
+            {"name": name_, "object": o, "target": t, "start": start, "end": len(states) - 1}
+        )
 
     above_obj = start_pos[0] + [0, 0, 0.10]
     above_tgt = start_pos[1] + [0, 0, 0.10]
     on_tgt = start_pos[1] + [0, 0, 0.04]
     emit("reach", obj, None, plan[0][3], lambda k, n: 1.0, lambda k, n: False)
     here = states[-1][:3].copy()
-    emit("grasp", obj, None, [here] * 3, lambda k, n: 1.0 - 0.45 * (k + 1) / n, lambda k, n: k == n - 1)
+    emit(
+        "grasp",
+        obj,
+        None,
+        [here] * 3,
+        lambda k, n: 1.0 - 0.45 * (k + 1) / n,
+        lambda k, n: k == n - 1,
+    )
     emit("lift", obj, None, _path(here, above_obj, step), lambda k, n: 0.55, lambda k, n: True)
-    emit("move", obj, target, _path(above_obj, above_tgt, step), lambda k, n: 0.55, lambda k, n: True)
+    emit(
+        "move", obj, target, _path(above_obj, above_tgt, step), lambda k, n: 0.55, lambda k, n: True
+    )
     emit("place", obj, target, _path(above_tgt, on_tgt, step), lambda k, n: 0.55, lambda k, n: True)
-    emit("release", obj, target, [on_tgt] * 2, lambda k, n: 0.55 + 0.45 * (k + 1) / n, lambda k, n: k < n - 1)
-    emit("retreat", None, None, _path(on_tgt, on_tgt + [-0.05, 0, 0.08], step), lambda k, n: 1.0, lambda k, n: False)
+    emit(
+        "release",
+        obj,
+        target,
+        [on_tgt] * 2,
+        lambda k, n: 0.55 + 0.45 * (k + 1) / n,
+        lambda k, n: k < n - 1,
+    )
+    emit(
+        "retreat",
+        None,
+        None,
+        _path(on_tgt, on_tgt + [-0.05, 0, 0.08], step),
+        lambda k, n: 1.0,
+        lambda k, n: False,
+    )
 
     states = np.array(states, dtype=np.float32)
     T = len(states) - 1
     actions = np.diff(states, axis=0)
-    commanded_open = {"reach": 1.0, "grasp": 0.0, "lift": 0.0, "move": 0.0, "place": 0.0, "release": 1.0, "retreat": 1.0}
+    commanded_open = {
+        "reach": 1.0,
+        "grasp": 0.0,
+        "lift": 0.0,
+        "move": 0.0,
+        "place": 0.0,
+        "release": 1.0,
+        "retreat": 1.0,
+    }
     actions[:, 6] = [commanded_open[segments[k]["name"]] for k in subtask_of_step]
     held = np.array(grasped_flags)
     obj_pos = np.repeat(start_pos[None], T + 1, axis=0)
@@ -100,15 +155,22 @@ def make_episode(seed: int = 0, name: str | None = None, obj: str | None = None,
             obj_pos[t, 0] = obj_pos[release_at - 1, 0] - [0, 0, 0.015]
     pixels = project(obj_pos)
     half = np.array([12, 9], dtype=np.int16)
-    boxes = np.concatenate([np.clip(pixels - half, 0, 255), np.clip(pixels + half, 0, 255)], -1).astype(np.int16)
+    boxes = np.concatenate(
+        [np.clip(pixels - half, 0, 255), np.clip(pixels + half, 0, 255)], -1
+    ).astype(np.int16)
     grasped = np.zeros((T + 1, 3), dtype=bool)
     grasped[:, 0] = held
     prep = "in" if target in _IN_TARGETS else "on"
     label = lambda n: n.replace("_", " ")  # noqa: E731
     meta = {
         "format_version": FORMAT_VERSION,
-        "task": {"family": "put", "objects": [obj], "target": target, "split": "train",
-                 "instruction": f"put the {label(obj)} {prep} the {label(target)}"},
+        "task": {
+            "family": "put",
+            "objects": [obj],
+            "target": target,
+            "split": "train",
+            "instruction": f"put the {label(obj)} {prep} the {label(target)}",
+        },
         "object_names": names,
         "subtasks": segments,
         "seed": seed,

@@ -5,13 +5,25 @@ import json
 import numpy as np
 import pytest
 
-from steerlab.affordance import (ARMS, ChooserError, Situation, StyleChooser, context_label, known, learning_curve,
-                                 paper_pattern, skill_of, split_rows)
+from steerlab.affordance import (
+    ARMS,
+    ChooserError,
+    Situation,
+    StyleChooser,
+    context_label,
+    known,
+    learning_curve,
+    paper_pattern,
+    skill_of,
+    split_rows,
+)
 from steerlab.affordance.synthetic import synthetic_online, synthetic_trials
 
 
 def situation(skill="reach", novel=False, relation=False, raised=False, stalls=0):
-    return Situation("put the carrot on the plate", skill, "carrot", novel, relation, raised, stalls)
+    return Situation(
+        "put the carrot on the plate", skill, "carrot", novel, relation, raised, stalls
+    )
 
 
 def test_situation_keys_labels_and_round_trip():
@@ -27,7 +39,9 @@ def test_situation_keys_labels_and_round_trip():
 
 def test_vocabulary_and_skills_of_commands():
     assert known("green block", {"green", "block"}) and not known("green block", {"block"})
-    assert not known("hammer") and known("carrot")  # no vocabulary: the held-out names are the unfamiliar ones
+    assert not known("hammer") and known(
+        "carrot"
+    )  # no vocabulary: the held-out names are the unfamiliar ones
     assert skill_of("grasp the carrot") == "grasp"
     assert skill_of("put it in the bowl at [10, 20]") == "place"
     assert skill_of("move left and close the gripper") is None
@@ -56,10 +70,16 @@ def test_an_unseen_bucket_backs_off_to_its_context_then_to_everything():
         chooser.update(situation("reach", novel=True), "point", True)
         chooser.update(situation("reach", novel=True), "subtask", False)
     assert chooser.rank(situation("place", novel=True))[0] == "point"  # same context, another skill
-    assert chooser.rank(situation(None, novel=True))[0] == "point"      # a high level that cannot tell the skill
-    unseen = chooser.means(situation("reach", raised=True))             # another context: the overall rates
+    assert (
+        chooser.rank(situation(None, novel=True))[0] == "point"
+    )  # a high level that cannot tell the skill
+    unseen = chooser.means(situation("reach", raised=True))  # another context: the overall rates
     assert unseen["point"] > unseen["motion"] > unseen["subtask"]
-    assert chooser.rank(situation(), allowed=["motion", "point", "task"]) == ["point", "motion", "task"]
+    assert chooser.rank(situation(), allowed=["motion", "point", "task"]) == [
+        "point",
+        "motion",
+        "task",
+    ]
 
 
 def test_save_load_round_trip_and_clear_errors(tmp_path):
@@ -105,5 +125,7 @@ def test_learning_curve_offline_then_online_on_synthetic_trials():
     assert [p["phase"] for p in curve] == ["offline"] * 3 + ["online"] * 3
     assert [p["trials"] for p in curve] == sorted(p["trials"] for p in curve)
     last = curve[-1]
-    assert last["best possible"][0] >= max(last["learned"][0], last["rules"][0], last["random style"][0])
+    assert last["best possible"][0] >= max(
+        last["learned"][0], last["rules"][0], last["random style"][0]
+    )
     assert last["states"] == len(held) // len(ARMS)

@@ -29,27 +29,52 @@ def result(tmp_path_factory):
             mp.setattr(module, "cached_policy", lambda path, temperature=None, arm=None: policy)
         ckpt = tmp / "policy.pt"
         ckpt.write_bytes(b"a stand-in checkpoint")
-        kwargs = dict(states=3, online=2, batch=1, steps=2, episodes_per_task=1, splits=["spatial"], rubric_episodes=1,
-                      rubric_tasks=["spatial"], queries=1, workers=1, progress=False)
+        kwargs = dict(
+            states=3,
+            online=2,
+            batch=1,
+            steps=2,
+            episodes_per_task=1,
+            splits=["spatial"],
+            rubric_episodes=1,
+            rubric_tasks=["spatial"],
+            queries=1,
+            workers=1,
+            progress=False,
+        )
         out = affordance.affordance_experiment(ckpt, tmp / "run", **kwargs)
         yield out, tmp / "run", ckpt, kwargs
 
 
 def test_every_stage_writes_its_part_and_a_rerun_resumes(result, monkeypatch):
     out, folder, ckpt, kwargs = result
-    assert json.loads((folder / "affordance.json").read_text())["data"]["trials"] == out["data"]["trials"]
+    assert (
+        json.loads((folder / "affordance.json").read_text())["data"]["trials"]
+        == out["data"]["trials"]
+    )
     assert out["data"]["trials"] == 3 * len(affordance.ARMS) and out["data"]["online_trials"] == 2
     assert out["chooser"]["trials"] == out["data"]["trials"] + 2
     assert affordance.StyleChooser.load(out["chooser"]["final"]).trials == out["chooser"]["trials"]
-    assert sorted(p.name for p in (folder / "online").iterdir()) == ["chooser_000.json", "chooser_001.json", "online.jsonl"]
+    assert sorted(p.name for p in (folder / "online").iterdir()) == [
+        "chooser_000.json",
+        "chooser_001.json",
+        "online.jsonl",
+    ]
     controllers = {(r["suite"], r["controller"]) for r in out["table"]}
     assert controllers == {("oracle splits", c) for c in experiment.CONTROLLERS} | {
-        ("multi-step", "planner rules"), ("multi-step", "planner + learned")}
+        ("multi-step", "planner rules"),
+        ("multi-step", "planner + learned"),
+    }
     assert {(d["suite"], d["learned"]) for d in out["differences"]} == {
-        ("oracle splits", "oracle + learned"), ("oracle splits", "planner + learned"), ("multi-step", "planner + learned")}
+        ("oracle splits", "oracle + learned"),
+        ("oracle splits", "planner + learned"),
+        ("multi-step", "planner + learned"),
+    }
     assert out["heatmap"]["arms"] == list(affordance.ARMS) and out["curve"]
     ran = []
-    monkeypatch.setattr(rollouts, "run_state", lambda *a: ran.append(a) or pytest.fail("should have resumed"))
+    monkeypatch.setattr(
+        rollouts, "run_state", lambda *a: ran.append(a) or pytest.fail("should have resumed")
+    )
     again = affordance.affordance_experiment(ckpt, folder, **kwargs)
     assert ran == [] and again["table"] == out["table"]
 
@@ -61,7 +86,10 @@ def test_report_bars_and_pictures(result):
     bars = affordance.bar_data(out)
     assert set(bars) == set(experiment.CONTROLLERS) and set(bars["oracle rules"]) == {"spatial"}
     assert set(affordance.bar_data(out, "multi-step")) == {"planner rules", "planner + learned"}
-    assert affordance.heatmap(out["heatmap"]).axes and affordance.learning_curve_figure(out["curve"]).axes
+    assert (
+        affordance.heatmap(out["heatmap"]).axes
+        and affordance.learning_curve_figure(out["curve"]).axes
+    )
     with pytest.raises(ValueError, match="no situations"):
         affordance.heatmap({"rows": [], "labels": [], "arms": ["point"], "means": [], "counts": []})
     with pytest.raises(ValueError, match="no points"):

@@ -20,7 +20,9 @@ class Still:
 
 def favouring(style: str) -> StyleChooser:
     """A chooser whose data say ``style`` works everywhere and nothing else does."""
-    return StyleChooser().fit(synthetic_trials(40, rates=lambda s, st: 0.95 if st == style else 0.05))
+    return StyleChooser().fit(
+        synthetic_trials(40, rates=lambda s, st: 0.95 if st == style else 0.05)
+    )
 
 
 def put_episode(high, render=False, steps=40, query_every=10):
@@ -35,10 +37,17 @@ def put_episode(high, render=False, steps=40, query_every=10):
 def test_the_oracle_says_the_style_its_chooser_picks_even_when_stalled():
     oracle = Oracle("any", seed=0, chooser=favouring("trace"))
     put_episode(oracle)
-    assert [r["style"] for r in oracle.log] == ["trace"] * 4 and [r["stalls"] for r in oracle.log] == [0, 1, 2, 3]
+    assert [r["style"] for r in oracle.log] == ["trace"] * 4 and [
+        r["stalls"] for r in oracle.log
+    ] == [0, 1, 2, 3]
     plain, none = Oracle("any", seed=0), Oracle("any", seed=0, chooser=None)
     put_episode(plain), put_episode(none)
-    assert plain.log == none.log and [r["style"] for r in plain.log] == ["subtask", "point", "combination", "trace"]
+    assert plain.log == none.log and [r["style"] for r in plain.log] == [
+        "subtask",
+        "point",
+        "combination",
+        "trace",
+    ]
     restricted = Oracle("motion", seed=0, chooser=favouring("trace"))
     put_episode(restricted)
     assert {r["style"] for r in restricted.log} == {"motion"}  # a restriction wins over the chooser
@@ -49,7 +58,9 @@ def test_the_planner_asks_its_chooser_among_the_styles_its_phase_allows():
     put_episode(planner, render=True)
     assert [d.style for d in planner.trace] == ["motion"] * 4
     assert "learned style chooser" in planner.trace[-1].reasoning
-    traced = InContextPlanner("full", chooser=favouring("trace"))  # the planner has no traces: the next best
+    traced = InContextPlanner(
+        "full", chooser=favouring("trace")
+    )  # the planner has no traces: the next best
     put_episode(traced, render=True, steps=20)
     assert all(d.style in ("subtask", "point", "motion", "combination") for d in traced.trace)
 
@@ -59,7 +70,11 @@ def test_names_with_a_learned_suffix_load_the_chooser(tmp_path):
     oracle = make_high_level(f"oracle:learned={path}", seed=4)
     assert isinstance(oracle, Oracle) and oracle.style == "any" and oracle.chooser.trials == 200
     planner = make_high_level(f"incontext:offline:learned={path}")
-    assert isinstance(planner, InContextPlanner) and planner.mode == "full" and planner.chooser is not None
+    assert (
+        isinstance(planner, InContextPlanner)
+        and planner.mode == "full"
+        and planner.chooser is not None
+    )
     assert make_high_level("oracle").chooser is None
     with pytest.raises(ValueError, match="cannot take a style chooser"):
         make_high_level(f"task:learned={path}")

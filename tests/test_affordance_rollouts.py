@@ -5,9 +5,19 @@ import json
 import numpy as np
 import pytest
 
-from steerlab.affordance import (AffordanceDataError, Situation, StateSpec, StyleChooser, collect_affordances,
-                                 make_states, read_affordances, run_state, trial_settings, trials)
-from steerlab.affordance import rollouts
+from steerlab.affordance import (
+    AffordanceDataError,
+    Situation,
+    StateSpec,
+    StyleChooser,
+    collect_affordances,
+    make_states,
+    read_affordances,
+    rollouts,
+    run_state,
+    trial_settings,
+    trials,
+)
 
 
 class StillPolicy:
@@ -57,9 +67,15 @@ def test_a_state_gives_one_trial_per_style_from_the_same_situation(still, tmp_pa
     (tmp_path / "rows.jsonl").write_text(json.dumps(row) + "\n")
     assert read_affordances(tmp_path / "rows.jsonl")[0]["state"] == "put/spatial/7/reach/-"
     situations = [Situation.from_dict(t["situation"]) for t in row["trials"]]
-    assert situations[0] == situations[1] and situations[0].skill == "reach" and situations[0].relation
-    assert all(t["success"] is False and t["steps"] == 3 and t["prefix"] == 0 for t in row["trials"])
-    assert row["trials"][0]["rule_style"] == "subtask"  # the oracle's rule for reaching a familiar object
+    assert (
+        situations[0] == situations[1] and situations[0].skill == "reach" and situations[0].relation
+    )
+    assert all(
+        t["success"] is False and t["steps"] == 3 and t["prefix"] == 0 for t in row["trials"]
+    )
+    assert (
+        row["trials"][0]["rule_style"] == "subtask"
+    )  # the oracle's rule for reaching a familiar object
     assert policy.seen[:3] == [row["trials"][0]["command"]] * 3
 
 
@@ -68,15 +84,22 @@ def test_opening_the_gripper_finishes_a_release_and_a_closed_one_does_not(still,
     settings = trial_settings(ckpt, arms=("motion",), steps=4)
     spec = StateSpec("put", "in_distribution", 3, "release")
     opened = run_state(spec, settings)["trials"][0]
-    monkeypatch.setattr(rollouts, "cached_policy", lambda path, temperature=None, arm=None: StillPolicy(grip=0.0))
+    monkeypatch.setattr(
+        rollouts, "cached_policy", lambda path, temperature=None, arm=None: StillPolicy(grip=0.0)
+    )
     closed = run_state(spec, settings)["trials"][0]
-    assert opened["success"] and opened["steps"] <= 4 and opened["progress"][1] > opened["progress"][0]
+    assert (
+        opened["success"] and opened["steps"] <= 4 and opened["progress"][1] > opened["progress"][0]
+    )
     assert not closed["success"] and closed["prefix"] == opened["prefix"] > 0
 
 
 def test_a_warm_up_gives_the_situation_its_history(still):
     _, ckpt = still
-    row = run_state(StateSpec("put", "in_distribution", 2, "reach", warm="motion"), trial_settings(ckpt, ("point",), 2))
+    row = run_state(
+        StateSpec("put", "in_distribution", 2, "reach", warm="motion"),
+        trial_settings(ckpt, ("point",), 2),
+    )
     s = Situation.from_dict(row["trials"][0]["situation"])
     assert s.stalls == 1 and s.last_style == "motion"  # a still policy made no progress
 
@@ -88,7 +111,9 @@ def test_an_online_trial_uses_the_chooser_s_pick(still, tmp_path):
         chooser.update(Situation("", "reach", None, False, True, False), "trace", True)
         chooser.update(Situation("", "reach", None, False, True, False), "subtask", False)
     path = chooser.save(tmp_path / "chooser.json")
-    row = run_state(StateSpec("put", "spatial", 7, "reach"), trial_settings(ckpt, chooser.arms, 2, chooser=path))
+    row = run_state(
+        StateSpec("put", "spatial", 7, "reach"), trial_settings(ckpt, chooser.arms, 2, chooser=path)
+    )
     assert [t["style"] for t in row["trials"]] == ["trace"]
 
 
@@ -115,13 +140,17 @@ def test_collection_resumes_and_keeps_its_file_sound(still, tmp_path, monkeypatc
 def test_a_corrupt_data_file_gives_a_clear_error(still, tmp_path):
     _, ckpt = still
     path = tmp_path / "data.jsonl"
-    row = run_state(StateSpec("put", "in_distribution", 1, "reach"), trial_settings(ckpt, ("subtask",), 2))
+    row = run_state(
+        StateSpec("put", "in_distribution", 1, "reach"), trial_settings(ckpt, ("subtask",), 2)
+    )
     good = json.dumps(row)
     path.write_text(good + "\n{half a row\n" + good + "\n")
     with pytest.raises(AffordanceDataError, match="line 2 is not JSON"):
         read_affordances(path)
     with pytest.raises(AffordanceDataError, match="line 2 is not JSON"):
-        collect_affordances([], trial_settings(ckpt, ("subtask",), 2), path, workers=1, progress=False)
+        collect_affordances(
+            [], trial_settings(ckpt, ("subtask",), 2), path, workers=1, progress=False
+        )
     del row["trials"][0]["success"]
     path.write_text(json.dumps(row) + "\n")
     with pytest.raises(AffordanceDataError, match="line 1, trial 0: field 'success' is missing"):

@@ -31,19 +31,47 @@ def checkpoints(tmp_path_factory, ckpt):  # noqa: F811
 
 def test_train_reasoner_writes_a_checkpoint_and_summarises_it(capsys, tmp_path):
     data = synthetic_dataset(tmp_path / "d", num_episodes=10, steps=8, image_size=32)
-    out = run(capsys, "train-reasoner", "--data", str(data), "--out", str(tmp_path / "n.pt"), "--steps", "2",
-              "--no-reasoning")
+    out = run(
+        capsys,
+        "train-reasoner",
+        "--data",
+        str(data),
+        "--out",
+        str(tmp_path / "n.pt"),
+        "--steps",
+        "2",
+        "--no-reasoning",
+    )
     assert set(out) == {"checkpoint", "with_rationale", "steps", "val_loss", "minutes"}
     assert out["with_rationale"] is False and out["steps"] == 2 and (tmp_path / "n.pt").is_file()
 
 
 def test_eval_oracle_writes_results_and_resumes(capsys, tmp_path, checkpoints):
-    argv = ["eval", "--suite", "oracle", "--style", "task", "any", "--split", "spatial", "--episodes", "1",
-            "--workers", "1", "--policy", str(checkpoints / "steerable.pt"), "--out", str(tmp_path / "o.json")]
+    argv = [
+        "eval",
+        "--suite",
+        "oracle",
+        "--style",
+        "task",
+        "any",
+        "--split",
+        "spatial",
+        "--episodes",
+        "1",
+        "--workers",
+        "1",
+        "--policy",
+        str(checkpoints / "steerable.pt"),
+        "--out",
+        str(tmp_path / "o.json"),
+    ]
     out = run(capsys, *argv)
     assert set(out) == {"suite", "out", "metric", "episodes", "scores", "seconds"}
     assert out["episodes"] == 2 and set(out["scores"]) == {"task", "all styles"}
-    assert set(out["scores"]["all styles"]) == {"spatial"} and len(out["scores"]["task"]["spatial"]) == 2
+    assert (
+        set(out["scores"]["all styles"]) == {"spatial"}
+        and len(out["scores"]["task"]["spatial"]) == 2
+    )
     assert json.loads((tmp_path / "o.json").read_text())["experiment"] == "oracle"
     rows = (tmp_path / "episodes.jsonl").read_text().splitlines()
     assert len(rows) == 2
@@ -52,66 +80,141 @@ def test_eval_oracle_writes_results_and_resumes(capsys, tmp_path, checkpoints):
 
 
 def test_eval_reasoner_runs_its_four_controllers(capsys, tmp_path, checkpoints):
-    out = run(capsys, "eval", "--suite", "reasoner", "--split", "in_distribution", "--episodes", "1", "--workers", "1",
-              "--policy", str(checkpoints / "steerable.pt"), "--baseline", str(checkpoints / "baseline.pt"),
-              "--reasoner", str(checkpoints / "reasoner.pt"), "--noreason", str(checkpoints / "reasoner_noreason.pt"),
-              "--out", str(tmp_path / "r.json"))
+    out = run(
+        capsys,
+        "eval",
+        "--suite",
+        "reasoner",
+        "--split",
+        "in_distribution",
+        "--episodes",
+        "1",
+        "--workers",
+        "1",
+        "--policy",
+        str(checkpoints / "steerable.pt"),
+        "--baseline",
+        str(checkpoints / "baseline.pt"),
+        "--reasoner",
+        str(checkpoints / "reasoner.pt"),
+        "--noreason",
+        str(checkpoints / "reasoner_noreason.pt"),
+        "--out",
+        str(tmp_path / "r.json"),
+    )
     assert out["suite"] == "reasoner" and out["episodes"] == 4
     assert set(out["scores"]) == {"reasoner", "no_reasoning", "standard", "steerable_task"}
     assert set(out["scores"]["reasoner"]) == {"in_distribution", "aggregate"}
-    assert {p.name for p in tmp_path.iterdir()} == {"r.json", "reasoner.jsonl", "no_reasoning.jsonl", "standard.jsonl",
-                                                      "steerable_task.jsonl"}
+    assert {p.name for p in tmp_path.iterdir()} == {
+        "r.json",
+        "reasoner.jsonl",
+        "no_reasoning.jsonl",
+        "standard.jsonl",
+        "steerable_task.jsonl",
+    }
     row = json.loads((tmp_path / "reasoner.jsonl").read_text().splitlines()[0])
-    assert row["high_level_stats"]["queries"] == len(row["timeline"]) > 0  # the reasoner's fallbacks are counted
+    assert (
+        row["high_level_stats"]["queries"] == len(row["timeline"]) > 0
+    )  # the reasoner's fallbacks are counted
 
 
 def test_eval_incontext_runs_one_planner(capsys, tmp_path, checkpoints):
-    out = run(capsys, "eval", "--suite", "incontext", "--planner", "saycan", "--task", "spatial", "--queries", "2",
-              "--episodes", "1", "--workers", "1", "--policy", str(checkpoints / "steerable.pt"),
-              "--out", str(tmp_path / "ic.json"))
+    out = run(
+        capsys,
+        "eval",
+        "--suite",
+        "incontext",
+        "--planner",
+        "saycan",
+        "--task",
+        "spatial",
+        "--queries",
+        "2",
+        "--episodes",
+        "1",
+        "--workers",
+        "1",
+        "--policy",
+        str(checkpoints / "steerable.pt"),
+        "--out",
+        str(tmp_path / "ic.json"),
+    )
     assert out["metric"] == "progress %" and out["episodes"] == 1
-    assert set(out["scores"]) == {"saycan"} and set(out["scores"]["saycan"]) == {"spatial", "aggregate"}
+    assert set(out["scores"]) == {"saycan"} and set(out["scores"]["saycan"]) == {
+        "spatial",
+        "aggregate",
+    }
     row = json.loads((tmp_path / "incontext.jsonl").read_text().splitlines()[0])
-    assert json.loads(row["controller"])["high_level"] == "incontext:saycan" and len(row["timeline"]) == 2
+    assert (
+        json.loads(row["controller"])["high_level"] == "incontext:saycan"
+        and len(row["timeline"]) == 2
+    )
 
 
 def test_tour_runs_every_stage(capsys, tmp_path, checkpoints):
-    out = run(capsys, "tour", "--out", str(tmp_path / "tour"), "--checkpoints", str(checkpoints), "--workers", "1",
-              "--train-steps", "2")
+    out = run(
+        capsys,
+        "tour",
+        "--out",
+        str(tmp_path / "tour"),
+        "--checkpoints",
+        str(checkpoints),
+        "--workers",
+        "1",
+        "--train-steps",
+        "2",
+    )
     stages = ["collect", "label", "train", "eval_policy", "oracle", "reasoner", "incontext"]
     assert set(out["seconds_per_stage"]) == set(stages) and out["fast"] is True
     assert out["collect"]["episodes"] == 4 and out["train"]["steps"] == 2
     assert set(out["eval_policy"]) >= {"task_success", "motion_agreement", "point_reaching"}
-    assert set(out["oracle"]["scores"]) == {"task", "all styles"} and out["incontext"]["episodes"] == 4
+    assert (
+        set(out["oracle"]["scores"]) == {"task", "all styles"} and out["incontext"]["episodes"] == 4
+    )
     assert (tmp_path / "tour" / "steerable.pt").is_file()
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["eval"], "--suite"),
-    (["eval", "--suite", "moon"], "invalid choice: 'moon'"),
-    (["eval", "--suite", "oracle", "--style", "nonsense"], "invalid choice: 'nonsense'"),
-    (["eval", "--suite", "incontext", "--planner", "telepathy"], "invalid choice: 'telepathy'"),
-    (["eval", "--suite", "oracle", "--episodes", "0"], "--episodes: must be >= 1"),
-    (["train-reasoner", "--data", "d"], "--out"),
-    (["tour", "--workers", "two"], "--workers"),
-    (["collect", "--out", "d", "--bogus"], "unrecognized arguments: --bogus"),
-    (["learn-affordances", "--states", "many"], "--states"),
-])
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["eval"], "--suite"),
+        (["eval", "--suite", "moon"], "invalid choice: 'moon'"),
+        (["eval", "--suite", "oracle", "--style", "nonsense"], "invalid choice: 'nonsense'"),
+        (["eval", "--suite", "incontext", "--planner", "telepathy"], "invalid choice: 'telepathy'"),
+        (["eval", "--suite", "oracle", "--episodes", "0"], "--episodes: must be >= 1"),
+        (["train-reasoner", "--data", "d"], "--out"),
+        (["tour", "--workers", "two"], "--workers"),
+        (["collect", "--out", "d", "--bogus"], "unrecognized arguments: --bogus"),
+        (["learn-affordances", "--states", "many"], "--states"),
+    ],
+)
 def test_bad_flags_are_argparse_errors(capsys, argv, message):
     with pytest.raises(SystemExit) as exc:
         cli.main(argv)
     assert exc.value.code == 2 and message in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["eval", "--suite", "incontext", "--style", "motion"], "--style is for --suite oracle, not --suite incontext"),
-    (["eval", "--suite", "oracle", "--planner", "saycan"], "--planner is for --suite incontext"),
-    (["eval", "--suite", "oracle", "--split", "moon"], "unknown split 'moon'"),
-    (["eval", "--suite", "oracle", "--policy", "missing.pt"], "missing.pt"),
-    (["tour", "--checkpoints", "nowhere"], "nowhere/steerable.pt"),
-    (["eval", "--suite", "oracle", "--chooser", "nowhere.json"], "--chooser 'nowhere.json': no such file"),
-    (["eval", "--suite", "reasoner", "--chooser", "c.json"], "--chooser is for --suite oracle"),
-])
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (
+            ["eval", "--suite", "incontext", "--style", "motion"],
+            "--style is for --suite oracle, not --suite incontext",
+        ),
+        (
+            ["eval", "--suite", "oracle", "--planner", "saycan"],
+            "--planner is for --suite incontext",
+        ),
+        (["eval", "--suite", "oracle", "--split", "moon"], "unknown split 'moon'"),
+        (["eval", "--suite", "oracle", "--policy", "missing.pt"], "missing.pt"),
+        (["tour", "--checkpoints", "nowhere"], "nowhere/steerable.pt"),
+        (
+            ["eval", "--suite", "oracle", "--chooser", "nowhere.json"],
+            "--chooser 'nowhere.json': no such file",
+        ),
+        (["eval", "--suite", "reasoner", "--chooser", "c.json"], "--chooser is for --suite oracle"),
+    ],
+)
 def test_bad_values_fail_with_a_clear_message(capsys, tmp_path, checkpoints, argv, message):
     argv = [*argv, "--out", str(tmp_path / "x.json" if argv[0] == "eval" else tmp_path)]
     if "--policy" not in argv and argv[0] == "eval":
@@ -121,12 +224,26 @@ def test_bad_values_fail_with_a_clear_message(capsys, tmp_path, checkpoints, arg
 
 
 def test_eval_policy_keys_its_results_by_temperature_and_arm_decoding(capsys, tmp_path, ckpt):  # noqa: F811
-    argv = ["eval-policy", "--policy", str(ckpt), "--episodes", "1", "--families", "reach", "--workers", "1",
-            "--no-steerability", "--results", str(tmp_path / "r.jsonl")]
+    argv = [
+        "eval-policy",
+        "--policy",
+        str(ckpt),
+        "--episodes",
+        "1",
+        "--families",
+        "reach",
+        "--workers",
+        "1",
+        "--no-steerability",
+        "--results",
+        str(tmp_path / "r.jsonl"),
+    ]
     default = run(capsys, *argv)
     greedy = run(capsys, *argv, "--temperature", "0")
     drawn = run(capsys, *argv, "--arm", "draw")
     assert default["temperature"] == 1.0 and greedy["temperature"] == 0.0
     assert default["arm"] == "mean" and drawn["arm"] == "draw"
     rows = [json.loads(line) for line in (tmp_path / "r.jsonl").read_text().splitlines()]
-    assert len(rows) == 3 and len({r["controller"] for r in rows}) == 3  # no run reused another's row
+    assert (
+        len(rows) == 3 and len({r["controller"] for r in rows}) == 3
+    )  # no run reused another's row

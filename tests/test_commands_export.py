@@ -13,10 +13,32 @@ from PIL import Image
 from steerlab.commands import label_dataset, read_labels
 from steerlab.commands.lerobot_export import export_lerobot
 
-INFO_KEYS = {"codebase_version", "robot_type", "fps", "total_episodes", "total_frames", "total_tasks", "chunks_size",
-             "data_files_size_in_mb", "video_files_size_in_mb", "data_path", "video_path", "splits", "features"}
-EPISODE_COLUMNS = {"episode_index", "tasks", "length", "dataset_from_index", "dataset_to_index", "data/chunk_index",
-                   "data/file_index", "meta/episodes/chunk_index", "meta/episodes/file_index"}
+INFO_KEYS = {
+    "codebase_version",
+    "robot_type",
+    "fps",
+    "total_episodes",
+    "total_frames",
+    "total_tasks",
+    "chunks_size",
+    "data_files_size_in_mb",
+    "video_files_size_in_mb",
+    "data_path",
+    "video_path",
+    "splits",
+    "features",
+}
+EPISODE_COLUMNS = {
+    "episode_index",
+    "tasks",
+    "length",
+    "dataset_from_index",
+    "dataset_to_index",
+    "data/chunk_index",
+    "data/file_index",
+    "meta/episodes/chunk_index",
+    "meta/episodes/file_index",
+}
 STAT_KEYS = {"min", "max", "mean", "std", "count", "q01", "q10", "q50", "q90", "q99"}
 
 
@@ -33,16 +55,28 @@ def exported(tmp_path_factory):
 def test_tree_and_info(exported):
     _, episodes, out = exported
     files = sorted(str(p.relative_to(out)) for p in out.rglob("*") if p.is_file())
-    assert files == ["data/chunk-000/file-000.parquet", "meta/episodes/chunk-000/file-000.parquet",
-                     "meta/info.json", "meta/stats.json", "meta/tasks.parquet"]
+    assert files == [
+        "data/chunk-000/file-000.parquet",
+        "meta/episodes/chunk-000/file-000.parquet",
+        "meta/info.json",
+        "meta/stats.json",
+        "meta/tasks.parquet",
+    ]
     info = json.loads((out / "meta/info.json").read_text())
     assert INFO_KEYS <= set(info) and info["codebase_version"] == "v3.0"
-    assert info["total_episodes"] == 3 and info["total_frames"] == sum(ep.num_steps for ep in episodes)
-    assert info["data_path"].format(chunk_index=0, file_index=0) == "data/chunk-000/file-000.parquet"
+    assert info["total_episodes"] == 3 and info["total_frames"] == sum(
+        ep.num_steps for ep in episodes
+    )
+    assert (
+        info["data_path"].format(chunk_index=0, file_index=0) == "data/chunk-000/file-000.parquet"
+    )
     for key in ("timestamp", "frame_index", "episode_index", "index", "task_index"):
         assert info["features"][key]["shape"] == [1]
-    assert info["features"]["observation.images.image"] == {"dtype": "image", "shape": [12, 12, 3],
-                                                             "names": ["height", "width", "channels"]}
+    assert info["features"]["observation.images.image"] == {
+        "dtype": "image",
+        "shape": [12, 12, 3],
+        "names": ["height", "width", "channels"],
+    }
 
 
 def test_data_matches_features_and_episodes(exported):
@@ -62,7 +96,7 @@ def test_data_matches_features_and_episodes(exported):
     assert list(eps["length"]) == [ep.num_steps for ep in episodes]
     assert list(df["index"]) == list(range(len(df)))
     for row, ep in zip(eps.itertuples(), episodes):
-        frames = df.iloc[row.dataset_from_index:row.dataset_to_index]
+        frames = df.iloc[row.dataset_from_index : row.dataset_to_index]
         assert (frames["episode_index"] == row.episode_index).all()
         assert list(frames["frame_index"]) == list(range(ep.num_steps))
         np.testing.assert_allclose(np.stack(frames["action"]), ep["actions"])
@@ -85,7 +119,7 @@ def test_tasks_round_trip_to_the_segment_pools(exported):
         texts = [text_of[i] for i in frames["task_index"]]
         assert list(row.tasks) == list(dict.fromkeys(texts))
         for seg in labels[ep.name]:
-            assert set(texts[seg["start"]:seg["end"]]) <= set(seg["commands"])
+            assert set(texts[seg["start"] : seg["end"]]) <= set(seg["commands"])
     assert len(set(text_of.values())) > 3 * len(episodes)  # frames really carry varied commands
 
 

@@ -4,8 +4,17 @@ import numpy as np
 import pytest
 from commands_synthetic import make_episode
 
-from steerlab.commands import (Motion, MotionThresholds, diff_distribution, extract_features, motion_labels,
-                               net_motion, render, segment_subtasks, window_diffs)
+from steerlab.commands import (
+    Motion,
+    MotionThresholds,
+    diff_distribution,
+    extract_features,
+    motion_labels,
+    net_motion,
+    render,
+    segment_subtasks,
+    window_diffs,
+)
 from steerlab.data import EpisodeError
 
 
@@ -32,15 +41,18 @@ def test_window_diffs_wrap_angles():
     assert np.all(np.abs(window_diffs(s)[:, 5]) < 0.2)
 
 
-@pytest.mark.parametrize("delta, expected", [
-    ([0.01, 0, 0, 0, 0, 0, 0], "move forward"),
-    ([0, -0.012, 0, 0, 0, 0, 0], "move right"),
-    ([0.008, 0.008, -0.008, 0, 0, 0, 0], "move forward, left and down"),
-    ([0.002, 0.001, 0, 0, 0, 0, 0], "stop"),  # drift inside the 1 cm dead zone
-    ([0, 0, 0, 0, 0, -0.08, 0], "rotate clockwise"),
-    ([0, 0, 0, 0, 0.08, 0, 0], "tilt up"),
-    ([0, 0, 0.01, 0, 0, 0, -0.2], "move up and close the gripper"),
-])
+@pytest.mark.parametrize(
+    "delta, expected",
+    [
+        ([0.01, 0, 0, 0, 0, 0, 0], "move forward"),
+        ([0, -0.012, 0, 0, 0, 0, 0], "move right"),
+        ([0.008, 0.008, -0.008, 0, 0, 0, 0], "move forward, left and down"),
+        ([0.002, 0.001, 0, 0, 0, 0, 0], "stop"),  # drift inside the 1 cm dead zone
+        ([0, 0, 0, 0, 0, -0.08, 0], "rotate clockwise"),
+        ([0, 0, 0, 0, 0.08, 0, 0], "tilt up"),
+        ([0, 0, 0.01, 0, 0, 0, -0.2], "move up and close the gripper"),
+    ],
+)
 def test_motion_labels_follow_the_verb_table(delta, expected):
     labels = motion_labels(_states(np.tile(delta, (5, 1))))
     assert len(labels) == 5 and render(labels[0]) == expected
@@ -50,8 +62,9 @@ def test_large_motions_keep_only_their_dominant_axes():
     # 5 cm/step forward with a 1.2 cm/step sideways component: ECoT's L1 rescaling drops the minor axis
     labels = motion_labels(_states(np.tile([0.05, 0.012, 0, 0, 0, 0, 0], (5, 1))))
     assert labels[0] == Motion(("forward",))
-    assert motion_labels(_states(np.tile([0.05, 0.012, 0, 0, 0, 0, 0], (5, 1))),
-                         MotionThresholds(translation=0.05))[0] == Motion(("forward",))
+    assert motion_labels(
+        _states(np.tile([0.05, 0.012, 0, 0, 0, 0, 0], (5, 1))), MotionThresholds(translation=0.05)
+    )[0] == Motion(("forward",))
 
 
 def test_net_motion_and_dead_zone():
@@ -63,11 +76,25 @@ def test_net_motion_and_dead_zone():
 def test_segments_match_the_expert_and_label_like_the_paper():
     ep = make_episode(2, obj="carrot", target="bowl")
     segs = segment_subtasks(ep)
-    assert [s.skill for s in segs] == ["reach", "grasp", "lift", "move", "place", "release", "retreat"]
+    assert [s.skill for s in segs] == [
+        "reach",
+        "grasp",
+        "lift",
+        "move",
+        "place",
+        "release",
+        "retreat",
+    ]
     assert [(s.start, s.end) for s in segs] == [(s["start"], s["end"]) for s in ep.meta["subtasks"]]
     assert [render(s.label()) for s in segs] == [
-        "reach for the carrot", "grasp the carrot", "lift the carrot", "move the carrot above the bowl",
-        "put the carrot in the bowl", "release the carrot", "retreat"]
+        "reach for the carrot",
+        "grasp the carrot",
+        "lift the carrot",
+        "move the carrot above the bowl",
+        "put the carrot in the bowl",
+        "release the carrot",
+        "retreat",
+    ]
 
 
 @pytest.mark.parametrize("shift", [2, -1])

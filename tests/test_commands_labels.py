@@ -6,11 +6,33 @@ import numpy as np
 import pytest
 from commands_synthetic import make_episode
 
-from steerlab.commands import (LABELS_FILE, STYLES, HeldOutFilter, Segment, TemplateParaphraser, compute_stats,
-                               extract_features, format_stats, frame_commands, label_dataset, label_episodes, parse,
-                               rationale, read_labels, render, segment_pool, style_of)
+from steerlab.commands import (
+    LABELS_FILE,
+    STYLES,
+    HeldOutFilter,
+    Segment,
+    TemplateParaphraser,
+    compute_stats,
+    extract_features,
+    format_stats,
+    frame_commands,
+    label_dataset,
+    label_episodes,
+    parse,
+    rationale,
+    read_labels,
+    render,
+    segment_pool,
+    style_of,
+)
 from steerlab.commands.generate import TASK_FORMS
-from steerlab.commands.grammar import COMBINATION_FORMS, MOTION_VERBS, POINT_FORMS, SUBTASK_FORMS, TRACE_FORMS
+from steerlab.commands.grammar import (
+    COMBINATION_FORMS,
+    MOTION_VERBS,
+    POINT_FORMS,
+    SUBTASK_FORMS,
+    TRACE_FORMS,
+)
 from steerlab.sim.catalog import HELD_OUT_NAMES
 
 
@@ -42,7 +64,9 @@ def test_pools_cover_every_style_and_parse(episodes, labelled):
             for text, style in zip(seg["commands"], seg["styles"]):
                 cmd = parse(text)
                 assert render(cmd) == text
-                assert style == style_of(cmd) or (style == "task" and style_of(cmd) in ("task", "subtask"))
+                assert style == style_of(cmd) or (
+                    style == "task" and style_of(cmd) in ("task", "subtask")
+                )
             assert seg["rationale"].endswith(".") and len(seg["rationale"].split()) >= 8
 
 
@@ -54,7 +78,9 @@ def test_pools_reference_the_features(episodes):
     obj_pixel = "[{}, {}]".format(*f.object_point(reach.obj, reach.start))
     start_pixel = "[{}, {}]".format(*f.gripper_pixels[reach.start])
     assert any(obj_pixel in t for t in texts), texts
-    assert any(t.count("[") >= 3 and start_pixel in t for t in texts)  # a trace from the gripper's start
+    assert any(
+        t.count("[") >= 3 and start_pixel in t for t in texts
+    )  # a trace from the gripper's start
     assert any(reach.obj in t and "[" not in t for t in texts)
 
 
@@ -70,8 +96,12 @@ def test_statistics_count_what_was_written(labelled):
     labels, stats = labelled
     commands = [c for segs in labels.values() for s in segs for c in s["commands"]]
     assert stats.episodes == 8 and stats.subtasks == 56 and stats.commands == len(commands)
-    assert stats.unique_commands == len(set(commands)) and sum(stats.per_style.values()) == len(commands)
-    words = {w for c in commands for w in c.replace(",", " ").split() if not w.strip("[]").isdigit()}
+    assert stats.unique_commands == len(set(commands)) and sum(stats.per_style.values()) == len(
+        commands
+    )
+    words = {
+        w for c in commands for w in c.replace(",", " ").split() if not w.strip("[]").isdigit()
+    }
     assert stats.vocabulary == len(words)
     assert stats == compute_stats(labels)
     text = format_stats(stats)
@@ -81,7 +111,11 @@ def test_statistics_count_what_was_written(labelled):
 def test_no_training_text_names_a_held_out_object():
     names = [n.replace("_", " ") for n in HELD_OUT_NAMES]
     check = HeldOutFilter(HELD_OUT_NAMES)
-    assert check("grasp the hammer at [1, 2]") and check("Move to the SCREWS") and not check("grasp the hammock")
+    assert (
+        check("grasp the hammer at [1, 2]")
+        and check("Move to the SCREWS")
+        and not check("grasp the hammock")
+    )
     eps = [make_episode(i) for i in range(4)]
     for ep in eps[:2]:  # a held-out distractor on the table
         ep.meta["object_names"][2] = HELD_OUT_NAMES[0]
@@ -90,7 +124,12 @@ def test_no_training_text_names_a_held_out_object():
     with pytest.warns(UserWarning, match="held-out"):
         labels, stats = label_episodes(eps, seed=0)
     assert stats.skipped_episodes == 1 and eps[3].name not in labels
-    texts = [t for segs in labels.values() for s in segs for t in s["commands"] + [s["rationale"], s["subtask"]]]
+    texts = [
+        t
+        for segs in labels.values()
+        for s in segs
+        for t in s["commands"] + [s["rationale"], s["subtask"]]
+    ]
     assert texts and not any(check(t) for t in texts)
 
 
@@ -100,7 +139,9 @@ def test_held_out_texts_from_a_paraphraser_are_dropped(episodes):
             return ["grasp the hammer at [1, 2]"]
 
     labels, stats = label_episodes(episodes[:1], seed=0, paraphraser=Leaky())
-    assert stats.dropped_held_out == len(labels[episodes[0].name])  # the same leak, once per segment
+    assert stats.dropped_held_out == len(
+        labels[episodes[0].name]
+    )  # the same leak, once per segment
     assert not any("hammer" in t for s in labels[episodes[0].name] for t in s["commands"])
 
 
@@ -109,7 +150,13 @@ def test_paraphraser_hook_adds_parsed_rewrites_and_counts_bad_ones(episodes, lab
 
     class Sloppy:  # what an LLM might return: good text, junk, non-strings
         def rewrite(self, text, rng):
-            return [text.upper() + ".", "move along [1, 2]", "fly away", None, "Grab the object at [9, 9]"]
+            return [
+                text.upper() + ".",
+                "move along [1, 2]",
+                "fly away",
+                None,
+                "Grab the object at [9, 9]",
+            ]
 
     labels, stats = label_episodes(episodes[:2], seed=0, paraphraser=Sloppy())
     entries = sum(len(s["commands"]) for ep in episodes[:2] for s in base[ep.name])
@@ -147,10 +194,17 @@ def test_read_labels_explains_what_is_wrong(tmp_path):
 
 
 def test_frame_commands_draw_from_the_segment_pools():
-    segments = [{"start": 0, "end": 3, "commands": ["a", "b"]}, {"start": 5, "end": 8, "commands": ["c"]}]
+    segments = [
+        {"start": 0, "end": 3, "commands": ["a", "b"]},
+        {"start": 5, "end": 8, "commands": ["c"]},
+    ]
     drawn = frame_commands(segments, 8, "task", np.random.default_rng(0))
-    assert drawn[3:5] == ["task", "task"] and drawn[5:] == ["c"] * 3 and set(drawn[:3]) <= {"a", "b"}
-    many = frame_commands([{"start": 0, "end": 2000, "commands": ["a", "b"]}], 2000, "t", np.random.default_rng(1))
+    assert (
+        drawn[3:5] == ["task", "task"] and drawn[5:] == ["c"] * 3 and set(drawn[:3]) <= {"a", "b"}
+    )
+    many = frame_commands(
+        [{"start": 0, "end": 2000, "commands": ["a", "b"]}], 2000, "t", np.random.default_rng(1)
+    )
     assert 900 < many.count("a") < 1100
 
 
@@ -158,8 +212,10 @@ def test_rationales_follow_the_progress_across_cycles(episodes):
     f = extract_features(episodes[0])
     obj, target = f.segments[0].obj, f.segments[3].target
     other = next(o for o in f.objects if o not in (obj, target))
-    cycle = lambda o, start: [Segment(skill, o, target, start + i, start + i + 1)  # noqa: E731
-                              for i, skill in enumerate(("reach", "grasp", "lift", "move", "place", "release", "retreat"))]
+    cycle = lambda o, start: [
+        Segment(skill, o, target, start + i, start + i + 1)  # noqa: E731
+        for i, skill in enumerate(("reach", "grasp", "lift", "move", "place", "release", "retreat"))
+    ]
     rng = np.random.default_rng(0)
     retry = cycle(obj, 0) + cycle(obj, 7)
     why = rationale(f, 9, rng, segments=retry)  # the lift of the second attempt

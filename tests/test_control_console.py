@@ -51,7 +51,10 @@ def test_fill_next_fills_placeholders_in_order():
 def test_clicks_fill_the_draft_and_outside_clicks_are_ignored(session):
     session.set_draft("go to the carrot at <p> then <q>")
     assert session.click(192, 96, 384, 384) == (128, 64)
-    assert session.draft == "go to the carrot at [128, 64] then <q>" and "1 placeholder" in session.message
+    assert (
+        session.draft == "go to the carrot at [128, 64] then <q>"
+        and "1 placeholder" in session.message
+    )
     assert session.click(400, 10, 384, 384) is None
     assert "ignored" in session.message and session.draft.endswith("<q>")
     assert not session.submit() and "fill 1 placeholder" in session.message
@@ -113,7 +116,9 @@ def test_widget_console_wires_clicks_buttons_and_status(session):
     console.buttons["send"].click()
     assert "unclosed" in console.message.value or "outside" in console.message.value
     console.burst, console.interval = 3, 0.0
-    asyncio.run(asyncio.wait_for(console.play(), timeout=60))  # "run" plays bursts until the episode ends
+    asyncio.run(
+        asyncio.wait_for(console.play(), timeout=60)
+    )  # "run" plays bursts until the episode ends
     assert console.session.done and "episode over" in console.message.value
     console.buttons["reset"].click()
     assert console.session.steps == 0 and console.image.value[:4] == b"\x89PNG"

@@ -43,8 +43,14 @@ def env():
 
 def test_queries_every_n_steps_and_refuses_bad_commands(env):
     policy = EchoPolicy()
-    out = run_hierarchical(env, policy, Script(["move left", "move [300, 2", "move right"]), seed=0,
-                           layout=env.layout, query_every=4)
+    out = run_hierarchical(
+        env,
+        policy,
+        Script(["move left", "move [300, 2", "move right"]),
+        seed=0,
+        layout=env.layout,
+        query_every=4,
+    )
     assert [q.step for q in out.queries] == [0, 4, 8]
     assert [q.valid for q in out.queries] == [True, False, True]
     assert out.refused == 1 and "unclosed" in out.queries[1].error
@@ -56,7 +62,9 @@ def test_queries_every_n_steps_and_refuses_bad_commands(env):
 
 def test_task_high_level_issues_the_instruction_once(env):
     policy = EchoPolicy()
-    out = run_hierarchical(env, policy, make_high_level("task"), seed=0, layout=env.layout, query_every=5)
+    out = run_hierarchical(
+        env, policy, make_high_level("task"), seed=0, layout=env.layout, query_every=5
+    )
     assert set(policy.seen) == {env.task.instruction}
     assert [q.text for q in out.queries] == [env.task.instruction, None, None]
 

@@ -27,7 +27,9 @@ def rollout(family="put", split="in_distribution", style="any", seed=0, min_gap=
     task, layout = sample_task(family, np.random.default_rng(seed), split=split)
     env = SteerEnv(task, render=False)
     oracle = Oracle(style, seed=seed, min_gap=min_gap)
-    out = run_hierarchical(env, ExpertPolicy(env, seed), oracle, seed=seed, layout=layout, query_every=min_gap)
+    out = run_hierarchical(
+        env, ExpertPolicy(env, seed), oracle, seed=seed, layout=layout, query_every=min_gap
+    )
     env.close()
     return out, oracle
 
@@ -59,10 +61,15 @@ def test_phase_follows_the_experts_subtasks(family):
     env.close()
     # boundaries may differ by a step or two (the oracle reads the state before the action)
     experts = [a for a, _ in pairs]
-    agree = [b in experts[max(0, t - 2): t + 3] for t, (_, b) in enumerate(pairs) if b is not None]
+    agree = [b in experts[max(0, t - 2) : t + 3] for t, (_, b) in enumerate(pairs) if b is not None]
     assert len(agree) >= 20 and np.mean(agree) >= 0.9, pairs
     seen = [b for _, b in pairs if b]
-    assert [s for i, s in enumerate(seen) if i == 0 or s != seen[i - 1]][:4] == ["reach", "grasp", "lift", "move"]
+    assert [s for i, s in enumerate(seen) if i == 0 or s != seen[i - 1]][:4] == [
+        "reach",
+        "grasp",
+        "lift",
+        "move",
+    ]
 
 
 @pytest.mark.parametrize("style", [s for s in ORACLE_STYLES if s not in ("any", "task")])
@@ -127,8 +134,15 @@ def test_commands_are_grounded_like_the_training_pools():
     env.close()
 
 
-@pytest.mark.parametrize("split, skill, style", [("in_distribution", "reach", "subtask"), ("semantic", "reach", "point"),
-                                                  ("spatial", "move", "motion"), ("motion", "move", "trace")])
+@pytest.mark.parametrize(
+    "split, skill, style",
+    [
+        ("in_distribution", "reach", "subtask"),
+        ("semantic", "reach", "point"),
+        ("spatial", "move", "motion"),
+        ("motion", "move", "trace"),
+    ],
+)
 def test_any_style_fits_the_situation(split, skill, style):
     """Subtasks for familiar parts, points for held-out objects, motions for left/right, traces for heights."""
     _, oracle = rollout(split=split, style="any", seed=0)

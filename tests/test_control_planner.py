@@ -4,8 +4,17 @@ import numpy as np
 import pytest
 
 from steerlab.commands import parse, style_of
-from steerlab.control import (InContextPlanner, Scene, SceneObject, make_high_level, parse_scene, resolve_placeholders,
-                              resolve_point, run_hierarchical, scene_from_env)
+from steerlab.control import (
+    InContextPlanner,
+    Scene,
+    SceneObject,
+    make_high_level,
+    parse_scene,
+    resolve_placeholders,
+    resolve_point,
+    run_hierarchical,
+    scene_from_env,
+)
 from steerlab.control.phrasebook import PHASES, Dest, Step, ViewAxes, candidates, directions
 from steerlab.expert import ScriptedExpert
 from steerlab.sim import SteerEnv, make_task, sample_layout
@@ -43,27 +52,37 @@ def put_env(objects=("carrot", "corn"), target="plate", seed=3, steps=None, **kw
 
 def test_parse_scene_points_boxes_and_holding_in_the_256_frame():
     seg = np.full((128, 128), -1)
-    seg[10:20, 30:50] = 0   # a small object: rows 10..19, columns 30..49
+    seg[10:20, 30:50] = 0  # a small object: rows 10..19, columns 30..49
     seg[60:100, 60:120] = 1  # a plate
-    seg[0, 0] = 2            # one stray pixel: below min_pixels
-    scene = parse_scene(seg, ["carrot", "plate", "corn"], gripper=(80, 30), opening=0.2, height=0.05)
+    seg[0, 0] = 2  # one stray pixel: below min_pixels
+    scene = parse_scene(
+        seg, ["carrot", "plate", "corn"], gripper=(80, 30), opening=0.2, height=0.05
+    )
     carrot, plate = scene.find("carrot"), scene.find("plate")
     assert scene.find("corn") is None and len(scene.objects) == 2
     assert carrot.box == (60, 20, 99, 39) and plate.box == (120, 120, 239, 199)
     assert carrot.contains(carrot.point) and plate.contains(plate.point)
     assert 78 <= carrot.point[0] <= 80 and 28 <= carrot.point[1] <= 30
     assert scene.holding == 0 and "holding the carrot" in scene.describe()
-    assert parse_scene(seg, ["carrot", "plate", "corn"], gripper=(80, 30), opening=1.0).holding is None
-    assert parse_scene(seg, ["carrot", "plate", "corn"], gripper=(200, 10), opening=0.2).holding is None
+    assert (
+        parse_scene(seg, ["carrot", "plate", "corn"], gripper=(80, 30), opening=1.0).holding is None
+    )
+    assert (
+        parse_scene(seg, ["carrot", "plate", "corn"], gripper=(200, 10), opening=0.2).holding
+        is None
+    )
 
 
-@pytest.mark.parametrize("seg, labels, kw, match", [
-    (np.zeros((4, 4, 3), int), ["a"], {}, "segmentation"),
-    (np.zeros((4, 4), float), ["a"], {}, "segmentation"),
-    (np.full((4, 4), 3), ["a"], {}, "body index 3"),
-    (np.zeros((4, 4), int), ["a"], {"gripper": (300, 2)}, "outside 0..255"),
-    (np.zeros((4, 4), int), ["a"], {"opening": 2.0}, "opening"),
-])
+@pytest.mark.parametrize(
+    "seg, labels, kw, match",
+    [
+        (np.zeros((4, 4, 3), int), ["a"], {}, "segmentation"),
+        (np.zeros((4, 4), float), ["a"], {}, "segmentation"),
+        (np.full((4, 4), 3), ["a"], {}, "body index 3"),
+        (np.zeros((4, 4), int), ["a"], {"gripper": (300, 2)}, "outside 0..255"),
+        (np.zeros((4, 4), int), ["a"], {"opening": 2.0}, "opening"),
+    ],
+)
 def test_parse_scene_rejects_bad_input(seg, labels, kw, match):
     with pytest.raises(ValueError, match=match):
         parse_scene(seg, labels, **kw)
@@ -75,13 +94,22 @@ def test_pointing_picks_twins_by_side_and_rejects_unknown_descriptions():
     seg[40:50, 45:55] = 1
     seg[10:14, 30:34] = 2
     scene = parse_scene(seg, ["plate", "plate", "green block"], gripper=(128, 20))
-    left, right = resolve_point("the plate on the left", scene), resolve_point("the right plate", scene)
+    left, right = (
+        resolve_point("the plate on the left", scene),
+        resolve_point("the right plate", scene),
+    )
     assert left[0] < 100 < 150 < right[0]
     assert resolve_point("the small green block", scene) == scene.find("green block").point
     assert resolve_point("the gripper", scene) == (128, 20)
-    text = resolve_placeholders("move left from <the gripper> to the plate at <the left plate>", scene)
-    assert text == f"move left from [128, 20] to the plate at [{left[0]}, {left[1]}]" and parse(text)
-    with pytest.raises(ValueError, match="nothing visible matches 'the hammer'; visible: green block, plate"):
+    text = resolve_placeholders(
+        "move left from <the gripper> to the plate at <the left plate>", scene
+    )
+    assert text == f"move left from [128, 20] to the plate at [{left[0]}, {left[1]}]" and parse(
+        text
+    )
+    with pytest.raises(
+        ValueError, match="nothing visible matches 'the hammer'; visible: green block, plate"
+    ):
         resolve_point("the hammer", scene)
 
 
@@ -144,7 +172,15 @@ def run(mode, policy_for, steps=100, every=20, seed=3, **task):
     env, layout = put_env(seed=seed, steps=steps, **task)
     try:
         planner = InContextPlanner(mode)
-        rollout = run_hierarchical(env, policy_for(env), planner, seed=seed, layout=layout, query_every=every, max_steps=steps)
+        rollout = run_hierarchical(
+            env,
+            policy_for(env),
+            planner,
+            seed=seed,
+            layout=layout,
+            query_every=every,
+            max_steps=steps,
+        )
         return planner, rollout
     finally:
         env.close()
@@ -163,14 +199,18 @@ def test_full_planner_switches_abstraction_when_stalled():
 def test_saycan_rewords_subtasks_and_no_reasoning_never_adapts():
     saycan, _ = run("saycan", lambda env: StillPolicy())
     assert {d.style for d in saycan.trace} == {"subtask"}
-    assert len({d.command for d in saycan.trace}) == len(saycan.trace)  # a new wording after each stall
+    assert len({d.command for d in saycan.trace}) == len(
+        saycan.trace
+    )  # a new wording after each stall
     plain, _ = run("no-reasoning", lambda env: StillPolicy())
     assert len({d.command for d in plain.trace}) == 1 and {d.judgement for d in plain.trace} == {""}
     assert all(d.reasoning == f"COMMAND: {d.command}" for d in plain.trace)
 
 
 def test_spatial_twins_start_with_a_point():
-    planner, _ = run("no-reasoning", lambda env: StillPolicy(), steps=20, split="spatial", side="left")
+    planner, _ = run(
+        "no-reasoning", lambda env: StillPolicy(), steps=20, split="spatial", side="left"
+    )
     assert planner.trace[0].style == "point" and "left plate" in planner.trace[0].goals[0].text()
 
 
@@ -180,8 +220,15 @@ def test_move_near_is_a_goal_beside_the_target_on_its_side(side):
     env = SteerEnv(task, max_steps=60)
     try:
         planner = InContextPlanner("full")
-        rollout = run_hierarchical(env, ExpertPolicy(env), planner, seed=3, layout=sample_layout(task, np.random.default_rng(3)),
-                                   query_every=6, max_steps=60)
+        rollout = run_hierarchical(
+            env,
+            ExpertPolicy(env),
+            planner,
+            seed=3,
+            layout=sample_layout(task, np.random.default_rng(3)),
+            query_every=6,
+            max_steps=60,
+        )
     finally:
         env.close()
     goal = planner.trace[0].goals[0]
@@ -196,7 +243,11 @@ def test_progress_keeps_the_style_and_a_finished_task_retreats():
     judged = [d for d in planner.trace[1:] if d.goal is not None]
     assert judged and "progress" in [d.judgement for d in judged]
     for prev, d in zip(planner.trace, planner.trace[1:]):
-        if d.judgement == "progress" and d.goal is not None and (prev.goal, prev.phase) == (d.goal, d.phase):
+        if (
+            d.judgement == "progress"
+            and d.goal is not None
+            and (prev.goal, prev.phase) == (d.goal, d.phase)
+        ):
             assert d.style == prev.style
     assert planner.trace[-1].command == "retreat" and planner.trace[-1].satisfied == frozenset({0})
 
@@ -240,22 +291,34 @@ def test_wrong_grasp_and_slip_are_judged_undone(monkeypatch):
     env, _ = put_env()
     try:
         px = lambda p: tuple(int(v) for v in env.project(np.array([p]))[0])  # noqa: E731
-        carrot, corn, plate = px([0.30, 0.12, 0.02]), px([0.36, -0.05, 0.02]), px([0.25, -0.10, 0.01])
+        carrot, corn, plate = (
+            px([0.30, 0.12, 0.02]),
+            px([0.36, -0.05, 0.02]),
+            px([0.25, -0.10, 0.01]),
+        )
 
         def box(p, r=6):
             return (p[0] - r, p[1] - r, p[0] + r, p[1] + r)
 
         def scene(grip, height, holding=None, carrot_at=carrot, corn_at=corn):
-            objs = (SceneObject(0, "carrot", carrot_at, box(carrot_at), 0.001),
-                    SceneObject(1, "corn", corn_at, box(corn_at), 0.001),
-                    SceneObject(2, "plate", plate, box(plate, 30), 0.02))
+            objs = (
+                SceneObject(0, "carrot", carrot_at, box(carrot_at), 0.001),
+                SceneObject(1, "corn", corn_at, box(corn_at), 0.001),
+                SceneObject(2, "plate", plate, box(plate, 30), 0.02),
+            )
             return Scene(objs, px(grip), 0.2 if holding is not None else 1.0, holding, height)
 
         above_corn = [0.36, -0.05, 0.06]
-        script = iter([scene([0.30, 0.0, 0.15], 0.15),                                        # reach for the carrot
-                       scene(above_corn, 0.06, holding=1, corn_at=px(above_corn)),             # ... grasped the corn
-                       scene([0.30, 0.12, 0.08], 0.08, holding=0, carrot_at=px([0.30, 0.12, 0.08])),  # carrot in hand
-                       scene([0.28, 0.0, 0.10], 0.10)])                                        # ... and dropped
+        script = iter(
+            [
+                scene([0.30, 0.0, 0.15], 0.15),  # reach for the carrot
+                scene(above_corn, 0.06, holding=1, corn_at=px(above_corn)),  # ... grasped the corn
+                scene(
+                    [0.30, 0.12, 0.08], 0.08, holding=0, carrot_at=px([0.30, 0.12, 0.08])
+                ),  # carrot in hand
+                scene([0.28, 0.0, 0.10], 0.10),
+            ]
+        )  # ... and dropped
         monkeypatch.setattr(planner_module, "scene_from_env", lambda env, obs: next(script))
         planner = InContextPlanner("full")
         planner.reset(env)
@@ -267,4 +330,6 @@ def test_wrong_grasp_and_slip_are_judged_undone(monkeypatch):
     assert phases == [("reach", ""), ("drop", "undone"), ("move", "progress"), ("reach", "undone")]
     assert "picked up the corn instead of the carrot" in planner.trace[1].why
     assert planner.trace[1].command in ("release the corn", "move up and open the gripper")
-    assert "slipped out" in planner.trace[3].why and planner.trace[3].style != planner.trace[2].style
+    assert (
+        "slipped out" in planner.trace[3].why and planner.trace[3].style != planner.trace[2].style
+    )

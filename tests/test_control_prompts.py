@@ -5,7 +5,8 @@ import io
 
 import numpy as np
 import pytest
-from hypothesis import given, strategies as st
+from hypothesis import given
+from hypothesis import strategies as st
 from PIL import Image
 
 from steerlab.control.prompts import (
@@ -51,7 +52,15 @@ def test_every_prompt_loads_with_directives_expanded(name):
 
 def test_full_prompt_explains_every_style_with_strengths_weaknesses_and_examples():
     text = load_prompt("full")
-    for title in ("TASK:", "SUBTASK:", "ATOMIC MOTION:", "GRIPPER TRACE:", "POINT:", "COMBINATION:", "PLACEHOLDERS:"):
+    for title in (
+        "TASK:",
+        "SUBTASK:",
+        "ATOMIC MOTION:",
+        "GRIPPER TRACE:",
+        "POINT:",
+        "COMBINATION:",
+        "PLACEHOLDERS:",
+    ):
         assert title in text
     assert text.count("Strengths:") == 6 and text.count("Weaknesses:") == 6
     assert text.count("Examples:") == 7
@@ -66,14 +75,27 @@ def test_variants_differ_where_they_should():
     full, no_reason, saycan = (load_prompt(m) for m in MODES)
     assert "Think step by step" not in no_reason and "Do not explain" in no_reason
     assert "ATOMIC MOTION:" in no_reason and "HOW TO USE THE HISTORY" in no_reason
-    assert "SUBTASK:" in saycan and "Think step by step" in saycan and "HOW TO USE THE HISTORY" in saycan
-    for other in ("ATOMIC MOTION:", "POINT:", "GRIPPER TRACE:", "COMBINATION:", "PLACEHOLDERS:", "[0, 0]"):
+    assert (
+        "SUBTASK:" in saycan
+        and "Think step by step" in saycan
+        and "HOW TO USE THE HISTORY" in saycan
+    )
+    for other in (
+        "ATOMIC MOTION:",
+        "POINT:",
+        "GRIPPER TRACE:",
+        "COMBINATION:",
+        "PLACEHOLDERS:",
+        "[0, 0]",
+    ):
         assert other not in saycan
     assert full != no_reason != saycan
 
 
 def test_load_prompt_rejects_unknown_names():
-    with pytest.raises(ValueError, match="unknown prompt 'fancy'.*full, no_reasoning, saycan, pointing"):
+    with pytest.raises(
+        ValueError, match="unknown prompt 'fancy'.*full, no_reasoning, saycan, pointing"
+    ):
         load_prompt("fancy")
     with pytest.raises(ValueError, match="unknown prompt"):
         load_prompt("_intro")  # fragments are not prompts
@@ -95,16 +117,24 @@ def test_build_prompt_messages_carry_task_history_and_current_image():
         np.testing.assert_array_equal(got, item.image)
     np.testing.assert_array_equal(images[-1], current)
     texts = " ".join(p["text"] for p in parts if p["type"] == "text")
-    assert [texts.index(f"move left {i}") for i in range(3)] == sorted(texts.index(f"move left {i}") for i in range(3))
+    assert [texts.index(f"move left {i}") for i in range(3)] == sorted(
+        texts.index(f"move left {i}") for i in range(3)
+    )
     assert "last 3 commands" in texts and TASK in texts
 
 
 def test_history_is_cut_to_the_most_recent_ten():
-    history = [HistoryItem(image(8, 8, value=i), f"command number {i}") for i in range(HISTORY_LIMIT + 5)]
+    history = [
+        HistoryItem(image(8, 8, value=i), f"command number {i}") for i in range(HISTORY_LIMIT + 5)
+    ]
     parts = build_prompt(TASK, history, "saycan", image())[1]["content"]
     texts = " ".join(p["text"] for p in parts if p["type"] == "text")
     assert sum(p["type"] == "image_url" for p in parts) == HISTORY_LIMIT + 1
-    assert "command number 4 " not in texts + " " and "command number 5" in texts and "command number 14" in texts
+    assert (
+        "command number 4 " not in texts + " "
+        and "command number 5" in texts
+        and "command number 14" in texts
+    )
 
 
 def test_empty_history_is_said_plainly():
@@ -120,7 +150,10 @@ def test_empty_history_is_said_plainly():
         ({"task": "  "}, "task must be non-empty"),
         ({"history": "reach"}, "history must be a list"),
         ({"history": [("img", "cmd")]}, r"history\[0\] must be a HistoryItem"),
-        ({"history": [HistoryItem(np.zeros((4, 4), np.uint8), "x")]}, r"history\[0\]\.image must be \(H, W, 3\) uint8"),
+        (
+            {"history": [HistoryItem(np.zeros((4, 4), np.uint8), "x")]},
+            r"history\[0\]\.image must be \(H, W, 3\) uint8",
+        ),
         ({"history": [HistoryItem(np.zeros((4, 4, 3), np.uint8), "")]}, r"history\[0\]\.command"),
         ({"image": np.zeros((4, 4, 3), np.float32)}, "build_prompt: image must be .* uint8"),
         ({"image": [[0]]}, "must be a numpy array"),
@@ -136,7 +169,11 @@ def test_pointing_prompt_states_the_image_size_and_the_description():
     messages = build_pointing_prompt("the orange carrot", image(30, 70))
     (message,) = messages
     text, picture = message["content"]
-    assert "the orange carrot" in text["text"] and "70 pixels wide" in text["text"] and "30 pixels tall" in text["text"]
+    assert (
+        "the orange carrot" in text["text"]
+        and "70 pixels wide" in text["text"]
+        and "30 pixels tall" in text["text"]
+    )
     assert '{"x": 120, "y": 85}' in text["text"]
     assert decode(picture).shape == (30, 70, 3)
     with pytest.raises(ValueError, match="description must be non-empty"):
@@ -155,8 +192,10 @@ def test_image_part_round_trips_exactly():
     "answer, command",
     [
         ("1. Scene: ...\n5. Choice: motion.\nCOMMAND: move left and down", "move left and down"),
-        ("COMMAND: reach for the carrot\nOn reflection...\nCOMMAND: grasp the object at [12, 200]  ",
-         "grasp the object at [12, 200]"),
+        (
+            "COMMAND: reach for the carrot\nOn reflection...\nCOMMAND: grasp the object at [12, 200]  ",
+            "grasp the object at [12, 200]",
+        ),
         ('COMMAND: "move up"', "move up"),
         ("COMMAND: `move up`", "move up"),
         ("**COMMAND:** move right", "move right"),
@@ -249,7 +288,9 @@ def test_placeholders_are_found_and_filled_in_order():
     command = "move <the carrot on the left> to < the plate >"
     assert find_placeholders(command) == ["the carrot on the left", "the plate"]
     assert fill_placeholders(command, [(10, 20), (200, 30)]) == "move [10, 20] to [200, 30]"
-    assert find_placeholders("move left") == [] and fill_placeholders("move left", []) == "move left"
+    assert (
+        find_placeholders("move left") == [] and fill_placeholders("move left", []) == "move left"
+    )
 
 
 def test_fill_placeholders_rejects_wrong_points():
@@ -263,8 +304,17 @@ def test_fill_placeholders_rejects_wrong_points():
 def test_every_example_in_the_prompts_parses_with_the_command_grammar(mode):
     from steerlab.commands import parse, style_of
 
-    examples = [ex for line in load_prompt(mode).splitlines() if line.startswith("Examples:")
-                for ex in line.split('"')[1::2]]
+    examples = [
+        ex
+        for line in load_prompt(mode).splitlines()
+        if line.startswith("Examples:")
+        for ex in line.split('"')[1::2]
+    ]
     assert len(examples) >= 5
-    styles = {style_of(parse(fill_placeholders(ex, [(128, 128)] * len(find_placeholders(ex))))) for ex in examples}
-    assert styles == ({"subtask"} if mode == "saycan" else {"subtask", "motion", "trace", "point", "combination"})
+    styles = {
+        style_of(parse(fill_placeholders(ex, [(128, 128)] * len(find_placeholders(ex)))))
+        for ex in examples
+    }
+    assert styles == (
+        {"subtask"} if mode == "saycan" else {"subtask", "motion", "trace", "point", "combination"}
+    )

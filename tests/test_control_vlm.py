@@ -30,7 +30,13 @@ class Reply:
 
 
 def answer(text):
-    return Reply({"id": "x", "object": "chat.completion", "choices": [{"index": 0, "message": {"role": "assistant", "content": text}}]})
+    return Reply(
+        {
+            "id": "x",
+            "object": "chat.completion",
+            "choices": [{"index": 0, "message": {"role": "assistant", "content": text}}],
+        }
+    )
 
 
 class Server:
@@ -46,11 +52,17 @@ class Server:
             def do_POST(self):
                 length = int(self.headers.get("Content-Length", 0))
                 raw = self.rfile.read(length)
-                owner.requests.append({"path": self.path, "headers": dict(self.headers), "body": json.loads(raw)})
-                reply = owner.script.pop(0) if owner.script else Reply("script exhausted", status=418)
+                owner.requests.append(
+                    {"path": self.path, "headers": dict(self.headers), "body": json.loads(raw)}
+                )
+                reply = (
+                    owner.script.pop(0) if owner.script else Reply("script exhausted", status=418)
+                )
                 if reply.delay and owner.stop.wait(reply.delay):
                     return
-                body = reply.body if isinstance(reply.body, (bytes, str)) else json.dumps(reply.body)
+                body = (
+                    reply.body if isinstance(reply.body, (bytes, str)) else json.dumps(reply.body)
+                )
                 body = body.encode() if isinstance(body, str) else body
                 try:
                     self.send_response(reply.status)
@@ -68,7 +80,9 @@ class Server:
         self.httpd = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
         self.httpd.daemon_threads = True
         self.url = f"http://127.0.0.1:{self.httpd.server_address[1]}/v1"
-        self.thread = threading.Thread(target=self.httpd.serve_forever, kwargs={"poll_interval": 0.05}, daemon=True)
+        self.thread = threading.Thread(
+            target=self.httpd.serve_forever, kwargs={"poll_interval": 0.05}, daemon=True
+        )
         self.thread.start()
 
     def close(self):
@@ -92,7 +106,16 @@ def sleeps():
 
 @pytest.fixture
 def client(server, sleeps):
-    return VLMClient(server.url, "test-vlm", KEY, timeout=2.0, max_retries=2, backoff=0.5, seed=0, sleep=sleeps.append)
+    return VLMClient(
+        server.url,
+        "test-vlm",
+        KEY,
+        timeout=2.0,
+        max_retries=2,
+        backoff=0.5,
+        seed=0,
+        sleep=sleeps.append,
+    )
 
 
 def image(h=20, w=30, value=0):
@@ -100,7 +123,9 @@ def image(h=20, w=30, value=0):
 
 
 def messages():
-    return build_prompt(TASK, [HistoryItem(image(value=1), "reach for the carrot")], "full", image(48, 64))
+    return build_prompt(
+        TASK, [HistoryItem(image(value=1), "reach for the carrot")], "full", image(48, 64)
+    )
 
 
 def accept(command):
@@ -121,8 +146,13 @@ def test_request_has_bearer_auth_json_model_and_png_images(server, client):
     body = req["body"]
     assert body["model"] == "test-vlm" and body["stream"] is False and body["temperature"] == 0.0
     assert [m["role"] for m in body["messages"]] == ["system", "user"]
-    urls = [p["image_url"]["url"] for p in body["messages"][1]["content"] if p["type"] == "image_url"]
-    sizes = [Image.open(io.BytesIO(base64.b64decode(u.removeprefix("data:image/png;base64,")))).size for u in urls]
+    urls = [
+        p["image_url"]["url"] for p in body["messages"][1]["content"] if p["type"] == "image_url"
+    ]
+    sizes = [
+        Image.open(io.BytesIO(base64.b64decode(u.removeprefix("data:image/png;base64,")))).size
+        for u in urls
+    ]
     assert sizes == [(30, 20), (64, 48)]  # PIL sizes are (width, height)
     assert client.stats.requests == 1 and client.stats.retries == 0
 
@@ -136,7 +166,9 @@ def test_settings_come_from_the_environment(server, monkeypatch):
     client = VLMClient(timeout=2.0)
     assert client.complete(messages()) == "COMMAND: move left"
     req = server.requests[0]
-    assert req["body"]["model"] == "env-model" and req["headers"]["Authorization"] == f"Bearer {KEY}"
+    assert (
+        req["body"]["model"] == "env-model" and req["headers"]["Authorization"] == f"Bearer {KEY}"
+    )
 
 
 def test_no_key_sends_no_authorization(server):
@@ -168,9 +200,11 @@ def test_bad_settings_are_refused(monkeypatch, kwargs, match):
 
 def test_429_honours_retry_after_capped(server, sleeps):
     client = VLMClient(server.url, "m", KEY, timeout=2.0, max_retry_after=5.0, sleep=sleeps.append)
-    server.script = [Reply({"error": {"message": "slow down"}}, 429, {"Retry-After": "2"}),
-                     Reply({"error": {"message": "slow down"}}, 429, {"Retry-After": "3600"}),
-                     answer("COMMAND: move up")]
+    server.script = [
+        Reply({"error": {"message": "slow down"}}, 429, {"Retry-After": "2"}),
+        Reply({"error": {"message": "slow down"}}, 429, {"Retry-After": "3600"}),
+        answer("COMMAND: move up"),
+    ]
     assert client.complete(messages()) == "COMMAND: move up"
     assert sleeps == [2.0, 5.0]
     assert (client.stats.requests, client.stats.retries, client.stats.http_errors) == (3, 2, 2)
@@ -214,7 +248,9 @@ def test_connection_refused_is_a_transport_error(sleeps):
     probe = ThreadingHTTPServer(("127.0.0.1", 0), BaseHTTPRequestHandler)
     port = probe.server_address[1]
     probe.server_close()  # nothing listens on this port now
-    client = VLMClient(f"http://127.0.0.1:{port}/v1", "m", KEY, timeout=1.0, max_retries=1, sleep=sleeps.append)
+    client = VLMClient(
+        f"http://127.0.0.1:{port}/v1", "m", KEY, timeout=1.0, max_retries=1, sleep=sleeps.append
+    )
     with pytest.raises(VLMTransportError, match="cannot reach"):
         client.complete(messages())
     assert client.stats.connection_errors == 2 and len(sleeps) == 1
@@ -238,8 +274,22 @@ def test_unusable_bodies_raise_response_errors(server, client, reply, why):
 
 
 def test_content_parts_are_joined(server, client):
-    server.script = [Reply({"choices": [{"message": {"content": [{"type": "text", "text": "COMMAND: "},
-                                                                   {"type": "text", "text": "move up"}]}}]})]
+    server.script = [
+        Reply(
+            {
+                "choices": [
+                    {
+                        "message": {
+                            "content": [
+                                {"type": "text", "text": "COMMAND: "},
+                                {"type": "text", "text": "move up"},
+                            ]
+                        }
+                    }
+                ]
+            }
+        )
+    ]
     assert client.complete(messages()) == "COMMAND: move up"
 
 
@@ -249,7 +299,9 @@ def test_content_parts_are_joined(server, client):
 def test_ask_command_returns_a_good_answer(server, client):
     server.script = [answer("Scene: carrot.\nCOMMAND: reach for the carrot")]
     result = client.ask_command(messages(), accept, fallback=TASK)
-    assert result == AskResult("reach for the carrot", "Scene: carrot.\nCOMMAND: reach for the carrot", False, [])
+    assert result == AskResult(
+        "reach for the carrot", "Scene: carrot.\nCOMMAND: reach for the carrot", False, []
+    )
 
 
 def test_missing_command_is_asked_again_with_a_correction(server, client):
@@ -272,7 +324,10 @@ def test_rejected_twice_falls_back_and_logs(server, client, caplog):
     assert [("banana" in e and "ValueError" in e) for e in result.errors] == [True, True]
     assert "unknown word 'banana'" in server.requests[1]["body"]["messages"][-1]["content"]
     assert client.stats.bad_answers == 2 and client.stats.fallbacks == 1
-    assert any(r.levelno == logging.WARNING and "falling back to 'move left'" in r.getMessage() for r in caplog.records)
+    assert any(
+        r.levelno == logging.WARNING and "falling back to 'move left'" in r.getMessage()
+        for r in caplog.records
+    )
 
 
 @pytest.mark.parametrize(
@@ -285,7 +340,9 @@ def test_rejected_twice_falls_back_and_logs(server, client, caplog):
     ids=["bad bodies", "server down", "timeouts"],
 )
 def test_network_and_body_trouble_never_raise_out_of_ask_command(server, sleeps, script):
-    client = VLMClient(server.url, "m", KEY, timeout=0.2, max_retries=1, backoff=0.01, sleep=sleeps.append)
+    client = VLMClient(
+        server.url, "m", KEY, timeout=0.2, max_retries=1, backoff=0.01, sleep=sleeps.append
+    )
     server.script = list(script)
     result = client.ask_command(messages(), accept, fallback=TASK)
     assert result.command == TASK and result.fallback_used and result.errors
@@ -294,8 +351,11 @@ def test_network_and_body_trouble_never_raise_out_of_ask_command(server, sleeps,
 
 
 def test_placeholders_are_resolved_by_pointing_queries(server, client):
-    server.script = [answer("COMMAND: move <the carrot> to <the plate>"),
-                     answer('{"x": 32, "y": 24}'), answer('Sure: {"x": 63, "y": 0}')]
+    server.script = [
+        answer("COMMAND: move <the carrot> to <the plate>"),
+        answer('{"x": 32, "y": 24}'),
+        answer('Sure: {"x": 63, "y": 0}'),
+    ]
     current = image(48, 64)
     result = client.ask_command(messages(), accept, fallback=TASK, image=current)
     assert result.command == "move [128, 128] to [252, 0]" and not result.fallback_used
@@ -305,8 +365,11 @@ def test_placeholders_are_resolved_by_pointing_queries(server, client):
 
 
 def test_a_bad_point_counts_as_a_bad_answer(server, client):
-    server.script = [answer("COMMAND: grasp <the carrot>"), answer("it is on the left"),
-                     answer("COMMAND: move left")]
+    server.script = [
+        answer("COMMAND: grasp <the carrot>"),
+        answer("it is on the left"),
+        answer("COMMAND: move left"),
+    ]
     result = client.ask_command(messages(), accept, fallback=TASK, image=image())
     assert result.command == "move left" and "no JSON" in result.errors[0]
     assert client.stats.bad_answers == 1
@@ -316,12 +379,16 @@ def test_a_bad_point_counts_as_a_bad_answer(server, client):
 
 
 def test_the_api_key_never_appears_in_logs_reprs_or_errors(server, sleeps, caplog):
-    client = VLMClient(server.url, "m", KEY, timeout=0.2, max_retries=1, backoff=0.01, sleep=sleeps.append)
+    client = VLMClient(
+        server.url, "m", KEY, timeout=0.2, max_retries=1, backoff=0.01, sleep=sleeps.append
+    )
     server.script = [
-        Reply({"error": {"message": f"invalid api key {KEY}"}}, 401),             # server echoes the key
-        Reply(f"<html>{KEY}</html>", 500), Reply(f"oops {KEY}"),                  # retry, then bad body
-        answer(f"COMMAND: grasp the banana {KEY}"),                               # rejected: fallback
-        answer("no command here"), answer(f"still none {KEY}"),                   # missing twice: fallback
+        Reply({"error": {"message": f"invalid api key {KEY}"}}, 401),  # server echoes the key
+        Reply(f"<html>{KEY}</html>", 500),
+        Reply(f"oops {KEY}"),  # retry, then bad body
+        answer(f"COMMAND: grasp the banana {KEY}"),  # rejected: fallback
+        answer("no command here"),
+        answer(f"still none {KEY}"),  # missing twice: fallback
     ]
     seen = [repr(client), str(client), repr(vars(client)), repr(client.stats)]
     with caplog.at_level(logging.DEBUG, logger="steerlab.vlm"):
@@ -341,9 +408,15 @@ def test_the_api_key_never_appears_in_logs_reprs_or_errors(server, sleeps, caplo
 def test_ask_command_with_the_grammar_as_validator(server, client):
     from steerlab.commands import Point, parse
 
-    server.script = [answer("COMMAND: grasp the carrot at <the carrot>"), answer('{"x": 16, "y": 36}'),
-                     answer("COMMAND: grasp the carrot at [300, 1]"), answer("COMMAND: move left")]
+    server.script = [
+        answer("COMMAND: grasp the carrot at <the carrot>"),
+        answer('{"x": 16, "y": 36}'),
+        answer("COMMAND: grasp the carrot at [300, 1]"),
+        answer("COMMAND: move left"),
+    ]
     first = client.ask_command(messages(), parse, fallback=TASK, image=image(48, 64))
-    assert first.command == "grasp the carrot at [64, 192]" and isinstance(parse(first.command), Point)
+    assert first.command == "grasp the carrot at [64, 192]" and isinstance(
+        parse(first.command), Point
+    )
     second = client.ask_command(messages(), parse, fallback=first.command)
     assert second.command == "move left" and "outside 0..255" in second.errors[0]

@@ -31,11 +31,19 @@ def episode(server, script, queries=4, mode="full"):
     server.script = list(script)
     task = make_task("put", ["carrot", "corn"], "plate")
     env = SteerEnv(task, image_size=64, max_steps=20 * queries)
-    client = VLMClient(server.url, "test-vlm", KEY, timeout=2.0, max_retries=1, backoff=0.01, sleep=lambda s: None)
+    client = VLMClient(
+        server.url, "test-vlm", KEY, timeout=2.0, max_retries=1, backoff=0.01, sleep=lambda s: None
+    )
     planner, policy = VLMPlanner(client, mode=mode), LogPolicy()
     try:
-        rollout = run_hierarchical(env, policy, planner, seed=0, layout=sample_layout(task, np.random.default_rng(0)),
-                                   query_every=20)
+        rollout = run_hierarchical(
+            env,
+            policy,
+            planner,
+            seed=0,
+            layout=sample_layout(task, np.random.default_rng(0)),
+            query_every=20,
+        )
     finally:
         env.close()
     return planner, policy, rollout
@@ -47,25 +55,35 @@ def user_images(request) -> int:
 
 def test_episode_with_pointing_garbage_errors_and_history(server):
     script = [
-        answer("1. Scene: a carrot on the left.\n5. Choice: point.\nCOMMAND: grasp the carrot at <the orange carrot>"),
-        answer('{"x": 16, "y": 40}'),                     # the pointing query, in the 64 px image
-        answer("Je pense que le robot doit bouger."),      # no command line, then a bad one: fall back
+        answer(
+            "1. Scene: a carrot on the left.\n5. Choice: point.\nCOMMAND: grasp the carrot at <the orange carrot>"
+        ),
+        answer('{"x": 16, "y": 40}'),  # the pointing query, in the 64 px image
+        answer("Je pense que le robot doit bouger."),  # no command line, then a bad one: fall back
         answer("COMMAND: fly to the moon"),
         Reply({"error": {"message": "overloaded"}}, status=503),  # retried once, then falls back
         Reply({"error": {"message": "overloaded"}}, status=503),
-        Reply("not json at all"),                          # a body that is not JSON: asked again
+        Reply("not json at all"),  # a body that is not JSON: asked again
         answer("**COMMAND:** move left and close the gripper"),
     ]
     planner, policy, rollout = episode(server, script)
     assert [q.text for q in rollout.queries] == [
-        "grasp the carrot at [64, 160]", "grasp the carrot at [64, 160]", "grasp the carrot at [64, 160]",
-        "move left and close the gripper"]
+        "grasp the carrot at [64, 160]",
+        "grasp the carrot at [64, 160]",
+        "grasp the carrot at [64, 160]",
+        "move left and close the gripper",
+    ]
     assert all(q.valid for q in rollout.queries) and rollout.refused == 0 and rollout.steps == 80
     assert policy.seen[0] == policy.seen[59] == "grasp the carrot at [64, 160]"
     assert policy.seen[60] == "move left and close the gripper"
     assert [t.result.fallback_used for t in planner.trace] == [False, True, True, False]
     stats = planner.client.stats
-    assert stats.fallbacks == 2 and stats.bad_answers == 2 and stats.http_errors == 2 and stats.bad_bodies == 1
+    assert (
+        stats.fallbacks == 2
+        and stats.bad_answers == 2
+        and stats.http_errors == 2
+        and stats.bad_bodies == 1
+    )
     # history: each command request shows the earlier (image, command) pairs plus the current image
     commands = [r for r in server.requests if r["body"]["messages"][0]["role"] == "system"]
     assert user_images(commands[0]) == 1 and len(commands) == 7
@@ -77,7 +95,9 @@ def test_episode_with_pointing_garbage_errors_and_history(server):
 
 
 def test_saycan_mode_uses_the_subtask_prompt_and_history_is_capped(server):
-    planner, _, rollout = episode(server, [answer("COMMAND: reach for the carrot")] * 12, queries=12, mode="saycan")
+    planner, _, rollout = episode(
+        server, [answer("COMMAND: reach for the carrot")] * 12, queries=12, mode="saycan"
+    )
     system = server.requests[0]["body"]["messages"][0]["content"]
     assert "ATOMIC MOTION" not in system and "SUBTASK" in system
     assert user_images(server.requests[-1]) == 11  # 10 history images + the current one
@@ -88,7 +108,11 @@ def test_vlm_planner_from_the_factory_reads_the_environment(server, monkeypatch)
     monkeypatch.setenv("STEERLAB_VLM_BASE_URL", server.url)
     monkeypatch.setenv("STEERLAB_VLM_MODEL", "env-model")
     planner = make_high_level("incontext:vlm-no-reasoning")
-    assert isinstance(planner, VLMPlanner) and planner.mode == "no_reasoning" and planner.client.model == "env-model"
+    assert (
+        isinstance(planner, VLMPlanner)
+        and planner.mode == "no_reasoning"
+        and planner.client.model == "env-model"
+    )
     with pytest.raises(ValueError, match="history_limit"):
         VLMPlanner(planner.client, history_limit=11)
     with pytest.raises(ValueError, match="unknown mode"):

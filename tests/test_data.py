@@ -6,7 +6,15 @@ import os
 import numpy as np
 import pytest
 
-from steerlab.data import Episode, EpisodeError, FORMAT_VERSION, atomic_write, episode_paths, load_episodes, write_json
+from steerlab.data import (
+    FORMAT_VERSION,
+    Episode,
+    EpisodeError,
+    atomic_write,
+    episode_paths,
+    load_episodes,
+    write_json,
+)
 
 
 def make_episode(T=4, N=2, H=16, W=16):
@@ -27,7 +35,12 @@ def make_episode(T=4, N=2, H=16, W=16):
     }
     meta = {
         "format_version": FORMAT_VERSION,
-        "task": {"family": "put", "objects": ["carrot"], "target": "plate", "instruction": "put the carrot on the plate"},
+        "task": {
+            "family": "put",
+            "objects": ["carrot"],
+            "target": "plate",
+            "instruction": "put the carrot on the plate",
+        },
         "object_names": ["carrot", "plate"],
         "subtasks": [{"name": "reach", "object": "carrot", "target": None, "start": 0, "end": T}],
         "seed": 0,

@@ -9,9 +9,23 @@ import pytest
 import torch
 
 import steerlab.evaluate as ev
-from steerlab.evaluate import (EpisodeSpec, bar_data, make_suite, mean_sem, oracle_experiment, read_results,
-                               run_suite, summarize)
-from steerlab.policy import ActionTokenizer, CommandTokenizer, ModelConfig, SteerablePolicyNet, save_checkpoint
+from steerlab.evaluate import (
+    EpisodeSpec,
+    bar_data,
+    make_suite,
+    mean_sem,
+    oracle_experiment,
+    read_results,
+    run_suite,
+    summarize,
+)
+from steerlab.policy import (
+    ActionTokenizer,
+    CommandTokenizer,
+    ModelConfig,
+    SteerablePolicyNet,
+    save_checkpoint,
+)
 
 
 @pytest.fixture(scope="module")
@@ -19,12 +33,23 @@ def ckpt(tmp_path_factory):
     """An untrained tiny policy: the mechanics under test do not need a good one."""
     torch.manual_seed(0)
     long = "move left and down from [1, 2] along [1, 2], [3, 4], [5, 6], [7, 8], [9, 10] toward the carrot at [1, 2]"
-    tok = CommandTokenizer.from_texts(["reach for the carrot", "put the carrot on the plate", long + " " + long])
-    model = SteerablePolicyNet(ModelConfig(vocab_size=tok.vocab_size, max_len=tok.max_len, image_size=32))
+    tok = CommandTokenizer.from_texts(
+        ["reach for the carrot", "put the carrot on the plate", long + " " + long]
+    )
+    model = SteerablePolicyNet(
+        ModelConfig(vocab_size=tok.vocab_size, max_len=tok.max_len, image_size=32)
+    )
     actions = np.random.default_rng(0).uniform(-0.05, 0.05, size=(64, 7))
     actions[:, 6] = np.random.default_rng(1).integers(0, 2, 64)
-    return save_checkpoint(tmp_path_factory.mktemp("ckpt") / "p.pt", model, tok, ActionTokenizer.fit(actions),
-                           {"steps": 1}, {"train": []}, {})
+    return save_checkpoint(
+        tmp_path_factory.mktemp("ckpt") / "p.pt",
+        model,
+        tok,
+        ActionTokenizer.fit(actions),
+        {"steps": 1},
+        {"train": []},
+        {},
+    )
 
 
 REACH = dict(splits=["in_distribution"], families=["reach"])  # 30-step episodes: quick
@@ -34,7 +59,10 @@ def test_make_suite_counts_seeds_and_refuses_bad_input():
     specs = make_suite()
     assert len(specs) == 24 * (3 + 1 + 1 + 1)
     assert {s.seed for s in specs if s.split == "spatial"} == set(range(10_000, 10_024))
-    assert make_suite("semantic", 2) == [EpisodeSpec("put", "semantic", 10_000), EpisodeSpec("put", "semantic", 10_001)]
+    assert make_suite("semantic", 2) == [
+        EpisodeSpec("put", "semantic", 10_000),
+        EpisodeSpec("put", "semantic", 10_001),
+    ]
     with pytest.raises(ValueError, match="unknown split 'moon'"):
         make_suite(["moon"])
     with pytest.raises(ValueError, match="family 'stack' is not defined on split 'spatial'"):
@@ -47,8 +75,17 @@ def test_mean_sem_and_summarize():
     m, s = mean_sem([1, 0, 1, 0])
     assert m == 0.5 and math.isclose(s, np.std([1, 0, 1, 0], ddof=1) / 2)
     assert mean_sem([1]) == (1.0, 0.0) and all(math.isnan(v) for v in mean_sem([]))
-    rows = [dict(family="put", split="spatial", seed=i, success=i % 2 == 0, partial=True, styles={"motion": 2})
-            for i in range(4)]
+    rows = [
+        dict(
+            family="put",
+            split="spatial",
+            seed=i,
+            success=i % 2 == 0,
+            partial=True,
+            styles={"motion": 2},
+        )
+        for i in range(4)
+    ]
     out = summarize(rows)
     assert out["splits"]["spatial"]["success"] == mean_sem([1, 0, 1, 0])
     assert out["splits"]["spatial"]["partial"] == (1.0, 0.0)
@@ -78,10 +115,26 @@ def test_run_suite_appends_rows_and_resumes_after_an_interruption(ckpt, tmp_path
     summary = run_suite(specs, controller, results, workers=1, progress=False)
     rows = read_results(results)
     assert sorted(r["seed"] for r in rows) == [10_000, 10_001, 10_002]  # only the missing ones ran
-    assert summary["episodes"] == 3 and summary["splits"]["in_distribution"]["seeds"] == [10_000, 10_001, 10_002]
+    assert summary["episodes"] == 3 and summary["splits"]["in_distribution"]["seeds"] == [
+        10_000,
+        10_001,
+        10_002,
+    ]
     row = rows[0]
-    assert set(row) >= {"family", "split", "seed", "controller", "instruction", "success", "partial", "steps",
-                        "refused", "timeline", "styles", "seconds"}
+    assert set(row) >= {
+        "family",
+        "split",
+        "seed",
+        "controller",
+        "instruction",
+        "success",
+        "partial",
+        "steps",
+        "refused",
+        "timeline",
+        "styles",
+        "seconds",
+    }
     assert json.loads(row["controller"])["checkpoint"] == summary["controller"]["checkpoint"]
     assert set(row["styles"]) == {"point"} and row["timeline"][0]["step"] == 0
     assert summary["code_version"]
@@ -107,7 +160,11 @@ class CoinSpec:
 
 def toss(spec, controller):
     """An episode function (top level: spawned workers import it by name)."""
-    return {**dataclasses.asdict(spec), "controller": ev.controller_key(controller), "heads": spec.seed % 2 == 0}
+    return {
+        **dataclasses.asdict(spec),
+        "controller": ev.controller_key(controller),
+        "heads": spec.seed % 2 == 0,
+    }
 
 
 def count_heads(rows):
@@ -122,26 +179,47 @@ def test_run_suite_takes_another_suites_episode_function_and_summary(ckpt, tmp_p
     assert first["episodes"] == 3 and first["heads"] == 2 and first["controller"]["checkpoint"]
     again = run_suite(specs, {"policy": str(ckpt)}, results, **kw)
     assert again["episodes"] == 4 and again["heads"] == 2
-    assert sorted(r["seed"] for r in read_results(results)) == [0, 1, 2, 3]  # only the missing one ran
+    assert sorted(r["seed"] for r in read_results(results)) == [
+        0,
+        1,
+        2,
+        3,
+    ]  # only the missing one ran
 
 
 def test_run_suite_refuses_a_missing_checkpoint_and_a_bad_backend(ckpt, tmp_path):
     with pytest.raises(FileNotFoundError, match="nope.pt"):
-        run_suite(make_suite(episodes_per_task=1, **REACH), {"policy": "nope.pt"}, tmp_path / "r.jsonl")
+        run_suite(
+            make_suite(episodes_per_task=1, **REACH), {"policy": "nope.pt"}, tmp_path / "r.jsonl"
+        )
     with pytest.raises(ValueError, match="backend"):
-        run_suite(make_suite(episodes_per_task=1, **REACH), {"policy": str(ckpt)}, tmp_path / "r.jsonl", backend="mpi")
+        run_suite(
+            make_suite(episodes_per_task=1, **REACH),
+            {"policy": str(ckpt)},
+            tmp_path / "r.jsonl",
+            backend="mpi",
+        )
 
 
 def test_oracle_experiment_writes_its_json(ckpt, tmp_path, monkeypatch):
     monkeypatch.setitem(ev.SUITE_FAMILIES, "in_distribution", ("reach",))
-    out = oracle_experiment(ckpt, splits=["in_distribution"], episodes_per_task=1, workers=1, results_dir=tmp_path,
-                            methods=["task", "all styles"], progress=False)
+    out = oracle_experiment(
+        ckpt,
+        splits=["in_distribution"],
+        episodes_per_task=1,
+        workers=1,
+        results_dir=tmp_path,
+        methods=["task", "all styles"],
+        progress=False,
+    )
     doc = ev.load_results(tmp_path / "oracle.json")
     assert doc == json.loads(json.dumps(out))
     assert set(doc["methods"]) == {"task", "all styles"}
     assert doc["methods"]["all styles"]["high_level"] == "oracle:any"
     assert doc["checkpoints"]["policy"]["sha256_12"] == ev.file_digest(ckpt)
-    assert doc["suite"]["episodes_per_task"] == 1 and doc["code_version"] and doc["run"]["seconds"] > 0
+    assert (
+        doc["suite"]["episodes_per_task"] == 1 and doc["code_version"] and doc["run"]["seconds"] > 0
+    )
     bars = bar_data(doc)
     assert list(bars) == ["task", "all styles"]  # the paper's order, though JSON sorted the keys
     assert set(bars["task"]) == {"in_distribution"} and len(bars["task"]["in_distribution"]) == 2
@@ -163,16 +241,20 @@ def test_ray_backend_on_a_local_instance(ckpt, tmp_path):
     pytest.importorskip("ray", reason="Ray is optional: pip install 'steerlab[ray]'")
     specs = make_suite(episodes_per_task=2, **REACH)
     controller = {"policy": str(ckpt), "high_level": "oracle:subtask"}
-    out = run_suite(specs, controller, tmp_path / "ray.jsonl", workers=2, backend="ray", progress=False)
+    out = run_suite(
+        specs, controller, tmp_path / "ray.jsonl", workers=2, backend="ray", progress=False
+    )
     local = run_suite(specs, controller, tmp_path / "local.jsonl", workers=1, progress=False)
     assert out["episodes"] == 2 and out["splits"] == local["splits"]
 
 
 def test_oracle_trend_checks_each_claim():
-    bars = {"task": {"semantic": (0.1, 0), "spatial": (0.2, 0)},
-            "motion": {"semantic": (0.3, 0), "spatial": (0.7, 0)},
-            "trace/point": {"semantic": (0.6, 0), "spatial": (0.5, 0)},
-            "all styles": {"semantic": (0.9, 0), "spatial": (0.85, 0)}}
+    bars = {
+        "task": {"semantic": (0.1, 0), "spatial": (0.2, 0)},
+        "motion": {"semantic": (0.3, 0), "spatial": (0.7, 0)},
+        "trace/point": {"semantic": (0.6, 0), "spatial": (0.5, 0)},
+        "all styles": {"semantic": (0.9, 0), "spatial": (0.85, 0)},
+    }
     assert all(ev.oracle_trend(bars).values()) and len(ev.oracle_trend(bars)) == 5
     bars["trace/point"]["semantic"] = (0.3, 0)  # a tie does not lead
     assert not ev.oracle_trend(bars)["trace/point leads the single styles on semantic"]

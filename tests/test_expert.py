@@ -53,7 +53,9 @@ def test_subtasks_follow_the_pick_place_order():
     assert firsts[:7] == ["reach", "grasp", "lift", "move", "place", "release", "retreat"]
     assert all(s["object"] == subtasks[0]["object"] for s in subtasks)
     closed = actions[:, 6] < 0.5
-    assert closed.any() and all(names[k] in ("grasp", "lift", "move", "place") for k in np.flatnonzero(closed))
+    assert closed.any() and all(
+        names[k] in ("grasp", "lift", "move", "place") for k in np.flatnonzero(closed)
+    )
     assert np.abs(actions[:, :3]).max() <= 0.05 and np.abs(actions[:, 3:6]).max() <= 0.25
 
 

@@ -26,19 +26,52 @@ def test_ci_runs_exactly_the_readme_test_command():
 
 
 def run_cli(*args, cwd):
-    proc = subprocess.run([sys.executable, "-m", "steerlab.cli", *args], cwd=cwd, capture_output=True, text=True, timeout=600)
+    proc = subprocess.run(
+        [sys.executable, "-m", "steerlab.cli", *args],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
 def test_collect_in_spawned_workers_prints_json_summary(tmp_path):
-    summary = run_cli("collect", "--episodes", "2", "--workers", "2", "--out", str(tmp_path / "d"), "--families", "reach", "--json", cwd=tmp_path)
+    summary = run_cli(
+        "collect",
+        "--episodes",
+        "2",
+        "--workers",
+        "2",
+        "--out",
+        str(tmp_path / "d"),
+        "--families",
+        "reach",
+        "--json",
+        cwd=tmp_path,
+    )
     assert summary["episodes"] == 2 and set(summary["success_rate"]) == {"reach"}
     assert len(list((tmp_path / "d").glob("episode_*.npz"))) == 2
     assert not list((tmp_path / "d").glob(".*tmp"))
 
 
 def test_cli_errors_are_clear(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "steerlab.cli", "collect", "--episodes", "1", "--out", str(tmp_path), "--families", "juggle"],
-                          capture_output=True, text=True, timeout=120)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "steerlab.cli",
+            "collect",
+            "--episodes",
+            "1",
+            "--out",
+            str(tmp_path),
+            "--families",
+            "juggle",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert proc.returncode == 2 and "juggle" in proc.stderr

@@ -22,10 +22,19 @@ IMAGE = np.random.default_rng(2).integers(0, 256, size=(32, 32, 3), dtype=np.uin
 def ckpt(tmp_path):
     torch.manual_seed(0)
     tok = CommandTokenizer.from_texts(["move left", "reach the red block"])
-    model = SteerablePolicyNet(ModelConfig(vocab_size=tok.vocab_size, max_len=tok.max_len, image_size=32, use_state=False,
-                                             use_camera=False))
+    model = SteerablePolicyNet(
+        ModelConfig(
+            vocab_size=tok.vocab_size,
+            max_len=tok.max_len,
+            image_size=32,
+            use_state=False,
+            use_camera=False,
+        )
+    )
     actions = np.random.default_rng(0).uniform(-0.05, 0.05, size=(50, 7))
-    path = save_checkpoint(tmp_path / "p.pt", model, tok, ActionTokenizer.fit(actions), {"steps": 1}, {"train": []}, {})
+    path = save_checkpoint(
+        tmp_path / "p.pt", model, tok, ActionTokenizer.fit(actions), {"steps": 1}, {"train": []}, {}
+    )
     return path, model
 
 
@@ -76,7 +85,9 @@ def test_shape_mismatch_is_reported(ckpt):
     state = {k: v.clone() for k, v in model.state_dict().items()}
     state["head.0.weight"] = torch.zeros(3, 3)
     _tamper(path, state_dict=state)
-    with pytest.raises(CheckpointError, match=r"(?s)does not fit its model config.*head\.0\.weight"):
+    with pytest.raises(
+        CheckpointError, match=r"(?s)does not fit its model config.*head\.0\.weight"
+    ):
         load_policy(path)
 
 

@@ -31,7 +31,9 @@ def test_motion_agreement_scores_following_and_contrary_policies():
     assert all(r["along_m"] > 0.05 for r in result["rows"])
     path = result["paths"][(0, "left")]
     assert path.shape == (4, 3) and path[-1, 1] > path[0, 1]
-    contrary = motion_agreement(Scripted({"move left": "move right"}), seeds=[0], directions=("left",), steps=3)
+    contrary = motion_agreement(
+        Scripted({"move left": "move right"}), seeds=[0], directions=("left",), steps=3
+    )
     assert contrary["agreement"] == 0.0 and contrary["rows"][0]["cosine"] < -0.9
 
 

@@ -9,18 +9,18 @@ import torch
 
 from steerlab.data import load_episodes
 from steerlab.policy import (
+    REST_ACTION,
     ActionTokenizer,
-    TrainConfig,
     Augment,
     CommandTokenizer,
     FrameDataset,
-    REST_ACTION,
     LabelsError,
+    TrainConfig,
     collect_frames,
+    dropped_steps,
     frame_keypoints,
     frame_pools,
     load_labels,
-    dropped_steps,
     noop_steps,
     synthetic_dataset,
     synthetic_episode,
@@ -29,7 +29,9 @@ from steerlab.policy import (
 
 @pytest.fixture(scope="module")
 def folder(tmp_path_factory):
-    return synthetic_dataset(tmp_path_factory.mktemp("frames"), num_episodes=3, steps=6, image_size=32)
+    return synthetic_dataset(
+        tmp_path_factory.mktemp("frames"), num_episodes=3, steps=6, image_size=32
+    )
 
 
 def _write_labels(folder, data):
@@ -48,22 +50,35 @@ def test_labels_load_and_name_the_problem(tmp_path, folder):
         load_labels(tmp_path)
     bad = {"subtask": "reach", "start": 3, "end": 2, "commands": ["move left"]}
     _write_labels(tmp_path, {"format_version": 1, "episodes": {"episode_0000": [bad]}})
-    with pytest.raises(LabelsError, match="episode 'episode_0000' segment 0: want 0 <= start < end"):
+    with pytest.raises(
+        LabelsError, match="episode 'episode_0000' segment 0: want 0 <= start < end"
+    ):
         load_labels(tmp_path)
-    _write_labels(tmp_path, {"format_version": 1, "episodes": {"e": [{"subtask": "x", "start": 0, "end": 1}]}})
+    _write_labels(
+        tmp_path, {"format_version": 1, "episodes": {"e": [{"subtask": "x", "start": 0, "end": 1}]}}
+    )
     with pytest.raises(LabelsError, match="'commands' is missing"):
         load_labels(tmp_path)
 
 
 def test_pools_add_task_and_subtask_and_fall_back_to_the_task():
     episode, _ = synthetic_episode(1, steps=6)
-    segments = [{"subtask": "reach for it", "start": 1, "end": 4, "commands": ["move left", episode.instruction]}]
+    segments = [
+        {
+            "subtask": "reach for it",
+            "start": 1,
+            "end": 4,
+            "commands": ["move left", episode.instruction],
+        }
+    ]
     pools, pool_of_step = frame_pools(episode, segments)
     assert pools == [[episode.instruction], [episode.instruction, "reach for it", "move left"]]
     assert pool_of_step.tolist() == [0, 1, 1, 1, 0, 0]
     assert frame_pools(episode, None)[1].tolist() == [0] * 6
     with pytest.raises(LabelsError, match="overlaps"):
-        frame_pools(episode, segments + [{"subtask": "b", "start": 3, "end": 5, "commands": ["up"]}])
+        frame_pools(
+            episode, segments + [{"subtask": "b", "start": 3, "end": 5, "commands": ["up"]}]
+        )
     with pytest.raises(LabelsError, match="ends at 9 > 6"):
         frame_pools(episode, [{"subtask": "b", "start": 3, "end": 9, "commands": ["up"]}])
 
@@ -72,9 +87,14 @@ def test_collect_frames_needs_labels_for_every_episode(folder):
     episodes = load_episodes(folder)
     table = collect_frames(episodes, load_labels(folder), image_size=16, drop_noops=False)
     assert table.images.shape == (18, 3, 16, 16) and table.images.dtype == torch.uint8
-    assert table.actions.shape == (18, 7) and table.episode_of_frame.tolist() == [0] * 6 + [1] * 6 + [2] * 6
+    assert (
+        table.actions.shape == (18, 7)
+        and table.episode_of_frame.tolist() == [0] * 6 + [1] * 6 + [2] * 6
+    )
     assert table.points.shape == (18, 3, 2) and table.point_valid.shape == (18, 3)
-    for e, ep in enumerate(episodes):  # each frame's previous action: the step before, the rest action first
+    for e, ep in enumerate(
+        episodes
+    ):  # each frame's previous action: the step before, the rest action first
         rows = table.episode_of_frame == e
         np.testing.assert_array_equal(table.last_actions[rows][0], REST_ACTION)
         np.testing.assert_array_equal(table.last_actions[rows][1:], ep["actions"][:-1])
@@ -92,11 +112,18 @@ def test_noops_are_dropped_but_gripper_changes_kept(folder):
     assert noop_steps(actions, states).tolist() == [True, False, True, False]
     assert dropped_steps(actions, states).tolist() == [True, False, True, False]
     # the final still steps (the expert is done) stay: standing still is the lesson there
-    assert dropped_steps(actions[[0, 1, 2, 2]], states[[0, 1, 2, 2]]).tolist() == [True, False, False, False]
+    assert dropped_steps(actions[[0, 1, 2, 2]], states[[0, 1, 2, 2]]).tolist() == [
+        True,
+        False,
+        False,
+        False,
+    ]
     episodes = load_episodes(folder)
     kept = collect_frames(episodes, load_labels(folder), image_size=16)
     everything = collect_frames(episodes, load_labels(folder), image_size=16, drop_noops=False)
-    expected = sum(int((~dropped_steps(ep["actions"], ep["states"][: ep.num_steps])).sum()) for ep in episodes)
+    expected = sum(
+        int((~dropped_steps(ep["actions"], ep["states"][: ep.num_steps])).sum()) for ep in episodes
+    )
     assert 0 < len(kept) == expected < len(everything)
 
 
@@ -116,16 +143,27 @@ def test_augment_moves_points_with_the_crop():
     images[0, :, 20, 8] = 255  # one bright pixel: column 8, row 20
     point = torch.tensor([[[(8 + 0.5) / 16 - 1, (20 + 0.5) / 16 - 1]]])
     gen = torch.Generator().manual_seed(1)
-    out, moved = Augment(crop_scale=0.5, brightness=0.0, contrast=0.0, saturation=0.0)(images, gen, point)
+    out, moved = Augment(crop_scale=0.5, brightness=0.0, contrast=0.0, saturation=0.0)(
+        images, gen, point
+    )
     row, col = divmod(int(out[0, 0].argmax()), 32)
-    assert abs((col + 0.5) / 16 - 1 - moved[0, 0, 0]) < 0.1 and abs((row + 0.5) / 16 - 1 - moved[0, 0, 1]) < 0.1
+    assert (
+        abs((col + 0.5) / 16 - 1 - moved[0, 0, 0]) < 0.1
+        and abs((row + 0.5) / 16 - 1 - moved[0, 0, 1]) < 0.1
+    )
 
 
 def _dataset(folder, baseline=False, seed=0, augment=None, **kwargs):
     episodes = load_episodes(folder)
     table = collect_frames(episodes, None if baseline else load_labels(folder), image_size=16)
     tok = CommandTokenizer.from_texts(table.texts())
-    return FrameDataset(table, tok, ActionTokenizer.fit(table.actions), seed=seed, augment=augment, **kwargs), table, tok
+    return (
+        FrameDataset(
+            table, tok, ActionTokenizer.fit(table.actions), seed=seed, augment=augment, **kwargs
+        ),
+        table,
+        tok,
+    )
 
 
 def test_keypoint_forcing_hands_the_head_true_valid_keypoints_on_its_share_of_frames(folder):
@@ -136,7 +174,9 @@ def test_keypoint_forcing_hands_the_head_true_valid_keypoints_on_its_share_of_fr
     batch = ds.__getitems__(idx)
     given = ~torch.isnan(batch["head_points"]).any(-1)  # (B, 3)
     assert not (given & ~batch["point_valid"]).any()  # never an invalid keypoint
-    torch.testing.assert_close(batch["head_points"][given], batch["points"][given])  # moved with the crop too
+    torch.testing.assert_close(
+        batch["head_points"][given], batch["points"][given]
+    )  # moved with the crop too
     share = given[batch["point_valid"]].float().mean().item()
     assert 0.4 < share < 0.6
 
@@ -194,7 +234,9 @@ def test_augment_is_identity_at_zero_strength_and_stays_in_range():
     assert not torch.allclose(strong, plain)
 
 
-def test_a_detour_is_labelled_with_its_motion_and_hidden_from_the_baseline_and_the_reasoner(tmp_path):
+def test_a_detour_is_labelled_with_its_motion_and_hidden_from_the_baseline_and_the_reasoner(
+    tmp_path,
+):
     from steerlab.commands import label_dataset, parse
     from steerlab.data import record_episode
     from steerlab.reasoner.data import collect_reasoner_frames
@@ -212,11 +254,15 @@ def test_a_detour_is_labelled_with_its_motion_and_hidden_from_the_baseline_and_t
     pools, pool_of_step = frame_pools(episode, segments)
     assert pools[pool_of_step[0]] == first["commands"]  # neither the task nor a subtask
     assert episode.instruction in pools[pool_of_step[detour["end"]]]
-    steerable, baseline = (collect_frames([episode], labels, 32, drop_noops=False)
-                           for labels in ({episode.name: segments}, None))
+    steerable, baseline = (
+        collect_frames([episode], labels, 32, drop_noops=False)
+        for labels in ({episode.name: segments}, None)
+    )
     assert len(steerable.states) - len(baseline.states) == detour["end"]
     np.testing.assert_array_equal(baseline.states[0], episode["states"][detour["end"]])
-    assert not steerable.point_valid[:detour["end"], 1:].any() and steerable.point_valid[:, 0].all()
+    assert (
+        not steerable.point_valid[: detour["end"], 1:].any() and steerable.point_valid[:, 0].all()
+    )
     reasoner = collect_reasoner_frames([episode], {episode.name: segments}, 32)
     assert reasoner.step_of_frame.min() == detour["end"]
 
@@ -228,16 +274,22 @@ def test_the_hold_after_the_expert_is_done_is_kept_and_carries_the_task_alone(tm
 
     episode = record_episode("reach", 3, image_size=64, hold=3)
     hold, T = episode.meta["hold"], episode.num_steps
-    assert (hold["start"], hold["end"]) == (episode.meta["subtasks"][-1]["end"], T) and T - hold["start"] == 3
-    np.testing.assert_array_equal(episode["actions"][hold["start"]:], np.tile(REST_ACTION, (3, 1)))  # still, hand open
+    assert (hold["start"], hold["end"]) == (episode.meta["subtasks"][-1]["end"], T) and T - hold[
+        "start"
+    ] == 3
+    np.testing.assert_array_equal(
+        episode["actions"][hold["start"] :], np.tile(REST_ACTION, (3, 1))
+    )  # still, hand open
     assert episode.meta["success"]["success"]
     episode.save(tmp_path / f"{episode.name}.npz")
     label_dataset(tmp_path)
     segments = load_labels(tmp_path)[episode.name]
     assert max(s["end"] for s in segments) == hold["start"]  # no subtask claims the hold
     pools, pool_of_step = frame_pools(episode, segments)
-    assert all(pools[p] == [episode.instruction] for p in pool_of_step[hold["start"]:])
-    assert not dropped_steps(episode["actions"], episode["states"][:T])[hold["start"]:].any()  # training keeps it
+    assert all(pools[p] == [episode.instruction] for p in pool_of_step[hold["start"] :])
+    assert not dropped_steps(episode["actions"], episode["states"][:T])[
+        hold["start"] :
+    ].any()  # training keeps it
     reasoner = collect_reasoner_frames([episode], {episode.name: segments}, 32)
     assert reasoner.step_of_frame.max() < hold["start"]
     assert record_episode("reach", 3, image_size=64).meta["hold"] is None
@@ -252,7 +304,9 @@ def test_the_target_point_is_the_target_for_put_and_the_spot_left_beside_it_for_
         points, valid = frame_keypoints(episode)
         names, carry = episode.meta["object_names"], episode.meta["subtasks"][0]
         goal = carry["object"] if family == "move_near" else carry["target"]
-        at = -1 if family == "move_near" else 0  # move_near: where the object was left, at the last frame
+        at = (
+            -1 if family == "move_near" else 0
+        )  # move_near: where the object was left, at the last frame
         pixel = episode["object_pixels"][at, names.index(goal)].astype(np.float32)
         np.testing.assert_allclose(points[0, 2], (pixel + 0.5) / 128 - 1)
         assert valid[:, 2].all()

@@ -4,7 +4,13 @@ import numpy as np
 import pytest
 import torch
 
-from steerlab.policy import ActionTokenizer, CommandTokenizer, ModelConfig, Policy, SteerablePolicyNet
+from steerlab.policy import (
+    ActionTokenizer,
+    CommandTokenizer,
+    ModelConfig,
+    Policy,
+    SteerablePolicyNet,
+)
 
 POOL = ["reach the red block", "move left", "grasp the object at [10, 20]"]
 
@@ -22,11 +28,22 @@ def strict_parse(text):
 def make_policy(use_state=False, parse=strict_parse, temperature=0.0, arm="draw"):
     torch.manual_seed(0)
     tok = CommandTokenizer.from_texts(POOL)
-    cfg = ModelConfig(vocab_size=tok.vocab_size, max_len=tok.max_len, image_size=32, use_state=use_state,
-                      use_camera=use_state)
+    cfg = ModelConfig(
+        vocab_size=tok.vocab_size,
+        max_len=tok.max_len,
+        image_size=32,
+        use_state=use_state,
+        use_camera=use_state,
+    )
     actions = np.random.default_rng(0).uniform(-0.05, 0.05, size=(100, 7))
-    return Policy(SteerablePolicyNet(cfg), tok, ActionTokenizer.fit(actions), parse=parse, temperature=temperature,
-                  arm=arm)
+    return Policy(
+        SteerablePolicyNet(cfg),
+        tok,
+        ActionTokenizer.fit(actions),
+        parse=parse,
+        temperature=temperature,
+        arm=arm,
+    )
 
 
 IMAGE = np.random.default_rng(1).integers(0, 256, size=(48, 64, 3), dtype=np.uint8)
@@ -49,12 +66,17 @@ def test_act_returns_a_decoded_action():
 def test_greedy_picks_the_arg_max_and_sampling_follows_the_distribution():
     greedy = make_policy()
     logits = greedy.logits_batch(IMAGE[None], ["move left"])[0]
-    np.testing.assert_array_equal(greedy.act(IMAGE, "move left"), greedy.action_tokenizer.decode(logits.argmax(-1).numpy()[None])[0])
+    np.testing.assert_array_equal(
+        greedy.act(IMAGE, "move left"),
+        greedy.action_tokenizer.decode(logits.argmax(-1).numpy()[None])[0],
+    )
     policy = make_policy(temperature=1.0)
     n = 400
     inputs = policy._inputs(np.repeat(IMAGE[None], n, 0), ["move left"] * n, None, None)
     bins = policy.model.sample(*inputs, temperature=1.0, generator=torch.Generator().manual_seed(0))
-    first = policy.model.cfg.decision_order[0]  # the first decision's distribution is the greedy path's
+    first = policy.model.cfg.decision_order[
+        0
+    ]  # the first decision's distribution is the greedy path's
     p = torch.softmax(logits[first], -1)
     top = int(p.argmax())
     share = float((bins[:, first] == top).float().mean())
@@ -70,11 +92,17 @@ def test_mean_arm_takes_each_distributions_mean_bin_and_draws_the_gripper():
     inputs = policy._inputs(np.repeat(IMAGE[None], n, 0), ["move left"] * n, None, None)
     with torch.no_grad():
         feats = policy.model.features(*inputs[:2], None, inputs[3])[0]
-        logits, bins = policy.model.head.decode(feats, 1.0, torch.Generator().manual_seed(0), arm="mean")
-    expected = torch.softmax(logits[:, :6], -1) @ torch.arange(256, dtype=torch.float32)  # along the picks made
+        logits, bins = policy.model.head.decode(
+            feats, 1.0, torch.Generator().manual_seed(0), arm="mean"
+        )
+    expected = torch.softmax(logits[:, :6], -1) @ torch.arange(
+        256, dtype=torch.float32
+    )  # along the picks made
     np.testing.assert_array_equal(bins[:, :6].numpy(), expected.round().long().numpy())
     p_open = torch.softmax(logits[:, 6], -1)[:, 128:].sum(-1)
-    assert 0.02 < float(p_open.mean()) < 0.98 and len(set(bins[:, 6].tolist())) > 1  # the gripper is still drawn
+    assert (
+        0.02 < float(p_open.mean()) < 0.98 and len(set(bins[:, 6].tolist())) > 1
+    )  # the gripper is still drawn
     greedy = policy.model.head.decode(feats[:1], 0.0, arm="mean")
     assert int(greedy[1][0, 6]) == int(greedy[0][0, 6].argmax())
     with pytest.raises(ValueError, match="arm"):
@@ -88,9 +116,13 @@ def test_sampled_episodes_repeat_under_the_same_seed():
     policy.reset(seed=5)
     run = [policy.act(IMAGE, "move left") for _ in range(4)]
     policy.reset(seed=5)
-    np.testing.assert_array_equal(np.stack([policy.act(IMAGE, "move left") for _ in range(4)]), np.stack(run))
+    np.testing.assert_array_equal(
+        np.stack([policy.act(IMAGE, "move left") for _ in range(4)]), np.stack(run)
+    )
     policy.reset(seed=6)
-    assert not np.array_equal(np.stack([policy.act(IMAGE, "move left") for _ in range(4)]), np.stack(run))
+    assert not np.array_equal(
+        np.stack([policy.act(IMAGE, "move left") for _ in range(4)]), np.stack(run)
+    )
 
 
 def test_batch_matches_single_steps():
@@ -110,13 +142,17 @@ def test_act_feeds_its_last_action_back_and_reset_forgets_it():
     policy = make_policy()
     first = policy.act(IMAGE, "move left")
     after = policy.logits_batch(IMAGE[None], ["move left"], last_actions=first[None])
-    np.testing.assert_allclose(policy.probabilities(IMAGE, "move left"), torch.softmax(after[0], -1).numpy(), atol=1e-6)
+    np.testing.assert_allclose(
+        policy.probabilities(IMAGE, "move left"), torch.softmax(after[0], -1).numpy(), atol=1e-6
+    )
     at_rest = policy.logits_batch(IMAGE[None], ["move left"])
     assert not torch.allclose(after, at_rest)  # the previous action is an input the network reads
     policy.reset()
     np.testing.assert_array_equal(policy.act(IMAGE, "move left"), first)
     policy.reset(last_action=first)
-    np.testing.assert_allclose(policy.probabilities(IMAGE, "move left"), torch.softmax(after[0], -1).numpy(), atol=1e-6)
+    np.testing.assert_allclose(
+        policy.probabilities(IMAGE, "move left"), torch.softmax(after[0], -1).numpy(), atol=1e-6
+    )
     with pytest.raises(ValueError, match="finite"):
         policy.reset(last_action=np.full(7, np.nan))
     with pytest.raises(ValueError, match="last_actions must be finite"):

@@ -7,7 +7,11 @@ import torch
 from steerlab.policy import CommandTokenizer, ModelConfig, SteerablePolicyNet, prepare_images
 from steerlab.policy.model import command_points, coordinate_channels
 
-TEXTS = ["put the carrot in the pot", "move along [0, 0], [255, 128], [64, 192] to the pot", "move left"]
+TEXTS = [
+    "put the carrot in the pot",
+    "move along [0, 0], [255, 128], [64, 192] to the pot",
+    "move left",
+]
 
 
 @pytest.fixture(scope="module")
@@ -24,8 +28,13 @@ def test_output_shape_and_input_checks(tok):
     cfg = ModelConfig(vocab_size=tok.vocab_size, max_len=tok.max_len, image_size=32)
     model = SteerablePolicyNet(cfg)
     tokens = torch.as_tensor(tok.encode_batch(TEXTS))
-    logits, points = model(torch.rand(3, 3, 32, 32), tokens, torch.zeros(3, 7), return_points=True,
-                           last_actions=torch.zeros(3, 7))
+    logits, points = model(
+        torch.rand(3, 3, 32, 32),
+        tokens,
+        torch.zeros(3, 7),
+        return_points=True,
+        last_actions=torch.zeros(3, 7),
+    )
     assert logits.shape == (3, 7, 256) and points.shape == (3, 3, 2) and points.abs().max() <= 1
     with pytest.raises(ValueError, match=r"images must be \(B, 3, 32, 32\)"):
         model(torch.rand(3, 3, 64, 64), tokens)
@@ -64,7 +73,9 @@ def test_trace_order_channel_brightens_along_the_trace(tok):
 
 def test_the_command_changes_the_output(tok):
     torch.manual_seed(0)
-    model = SteerablePolicyNet(ModelConfig(vocab_size=tok.vocab_size, max_len=tok.max_len, image_size=32)).eval()
+    model = SteerablePolicyNet(
+        ModelConfig(vocab_size=tok.vocab_size, max_len=tok.max_len, image_size=32)
+    ).eval()
     tokens = torch.as_tensor(tok.encode_batch(TEXTS))
     image = torch.rand(1, 3, 32, 32).expand(3, -1, -1, -1)
     logits = model(image, tokens, torch.zeros(3, 7), last_actions=torch.zeros(3, 7))
@@ -72,9 +83,21 @@ def test_the_command_changes_the_output(tok):
 
 
 def test_the_image_only_variant_needs_no_state(tok):
-    model = SteerablePolicyNet(ModelConfig(vocab_size=tok.vocab_size, max_len=tok.max_len, image_size=32, use_state=False,
-                                           use_camera=False, use_last_action=False))
-    assert model(torch.rand(1, 3, 32, 32), torch.as_tensor(tok.encode_batch(TEXTS[:1]))).shape == (1, 7, 256)
+    model = SteerablePolicyNet(
+        ModelConfig(
+            vocab_size=tok.vocab_size,
+            max_len=tok.max_len,
+            image_size=32,
+            use_state=False,
+            use_camera=False,
+            use_last_action=False,
+        )
+    )
+    assert model(torch.rand(1, 3, 32, 32), torch.as_tensor(tok.encode_batch(TEXTS[:1]))).shape == (
+        1,
+        7,
+        256,
+    )
 
 
 def test_image_size_must_fit_the_strides(tok):
@@ -83,7 +106,9 @@ def test_image_size_must_fit_the_strides(tok):
 
 
 def test_state_input_is_required_when_configured(tok):
-    model = SteerablePolicyNet(ModelConfig(vocab_size=tok.vocab_size, max_len=tok.max_len, image_size=32, use_state=True))
+    model = SteerablePolicyNet(
+        ModelConfig(vocab_size=tok.vocab_size, max_len=tok.max_len, image_size=32, use_state=True)
+    )
     rng = np.random.default_rng(0)
     model.set_input_stats(rng.normal(size=(10, 7)), rng.normal(size=(10, 7)))
     tokens = torch.as_tensor(tok.encode_batch(TEXTS[:1]))
@@ -91,7 +116,9 @@ def test_state_input_is_required_when_configured(tok):
         model(torch.rand(1, 3, 32, 32), tokens, last_actions=torch.zeros(1, 7))
     with pytest.raises(ValueError, match="use_last_action=True"):
         model(torch.rand(1, 3, 32, 32), tokens, torch.zeros(1, 7))
-    assert model(torch.rand(1, 3, 32, 32), tokens, torch.zeros(1, 7), last_actions=torch.zeros(1, 7)).shape == (1, 7, 256)
+    assert model(
+        torch.rand(1, 3, 32, 32), tokens, torch.zeros(1, 7), last_actions=torch.zeros(1, 7)
+    ).shape == (1, 7, 256)
 
 
 def test_model_config_rejects_bad_sizes():
@@ -146,10 +173,14 @@ def test_lift_puts_keypoints_back_on_their_planes(tok):
 
     model = SteerablePolicyNet(ModelConfig(vocab_size=tok.vocab_size, max_len=tok.max_len))
     camera = policy_camera()
-    world = np.array([[0.0, 0.0, 0.0], [0.31, 0.05, KEYPOINT_HEIGHTS[0]], [0.25, -0.12, KEYPOINT_HEIGHTS[1]]])
+    world = np.array(
+        [[0.0, 0.0, 0.0], [0.31, 0.05, KEYPOINT_HEIGHTS[0]], [0.25, -0.12, KEYPOINT_HEIGHTS[1]]]
+    )
     pixels = camera.project(world) - 0.5  # continuous coordinates -> pixel-centre units
     tool = torch.tensor([[0.3, 0.0, 0.12]])
-    rel = model.lift(pixels_to_unit(torch.tensor(pixels[None], dtype=torch.float32)), tool)[0].view(2, 3)
+    rel = model.lift(pixels_to_unit(torch.tensor(pixels[None], dtype=torch.float32)), tool)[0].view(
+        2, 3
+    )
     expected = (world[1:] - tool.numpy()) / RELATIVE_SCALE
     np.testing.assert_allclose(rel.numpy(), expected, atol=1e-4)
     # a point at or above the horizon stays finite and clipped
@@ -166,7 +197,9 @@ def test_set_camera_moves_the_lifted_points(tok):
     before = model.lift(points, tool)
     cam = policy_camera()
     model.set_camera(Camera(cam.pos + [0.05, 0.0, 0.0], cam.mat, cam.fovy, cam.fovx))
-    np.testing.assert_allclose((model.lift(points, tool) - before).view(2, 3)[:, 0].numpy(), 0.5, atol=1e-4)
+    np.testing.assert_allclose(
+        (model.lift(points, tool) - before).view(2, 3)[:, 0].numpy(), 0.5, atol=1e-4
+    )
     with pytest.raises(ValueError, match="use_camera needs use_state"):
         ModelConfig(vocab_size=tok.vocab_size, max_len=tok.max_len, use_state=False)
 

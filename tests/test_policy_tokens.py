@@ -10,14 +10,33 @@ from hypothesis import strategies as st
 from steerlab.policy import ActionTokenizer, CommandTokenizer, normalize_command, split_command
 from steerlab.policy.tokens import COORD_OFFSET, NUM_BINS
 
-POOL = ["put the carrot in the pot", "grasp the object at [144, 123]", "move left and close the gripper"]
+POOL = [
+    "put the carrot in the pot",
+    "grasp the object at [144, 123]",
+    "move left and close the gripper",
+]
 
 
 def test_split_and_normalize():
     assert normalize_command("  Move LEFT.  ") == "move left"
     assert split_command("move along [82, 78], [97, 97] toward the drawer's handle") == [
-        "move", "along", "[", "82", ",", "78", "]", ",", "[", "97", ",", "97", "]",
-        "toward", "the", "drawer's", "handle",
+        "move",
+        "along",
+        "[",
+        "82",
+        ",",
+        "78",
+        "]",
+        ",",
+        "[",
+        "97",
+        ",",
+        "97",
+        "]",
+        "toward",
+        "the",
+        "drawer's",
+        "handle",
     ]
     with pytest.raises(ValueError, match="must be a str"):
         normalize_command(None)
@@ -29,9 +48,12 @@ def test_coordinates_get_one_token_per_value():
     pieces = split_command("grasp the object at [144, 123]")
     assert ids[pieces.index("144")] == COORD_OFFSET + 144
     assert ids[pieces.index("123")] == COORD_OFFSET + 123
-    assert tok.encode("[0, 255]")[1] == COORD_OFFSET and tok.encode("[0, 255]")[3] == COORD_OFFSET + 255
+    assert (
+        tok.encode("[0, 255]")[1] == COORD_OFFSET
+        and tok.encode("[0, 255]")[3] == COORD_OFFSET + 255
+    )
     assert tok.encode("[300, 1]")[1] == 1  # out of range -> <unk>
-    assert ids[len(pieces):].tolist() == [0] * (tok.max_len - len(pieces))
+    assert ids[len(pieces) :].tolist() == [0] * (tok.max_len - len(pieces))
     assert ids.dtype == np.int64 and ids.shape == (tok.max_len,)
 
 
@@ -112,4 +134,7 @@ def test_action_tokenizer_bad_input():
         tok.decode(np.zeros((1, 7)))
     with pytest.raises(ValueError, match="q99 >= q01"):
         ActionTokenizer(q01=[1.0] * 6, q99=[0.0] * 6)
-    assert ActionTokenizer.from_state(json.loads(json.dumps(tok.state_dict()))).q99.tolist() == tok.q99.tolist()
+    assert (
+        ActionTokenizer.from_state(json.loads(json.dumps(tok.state_dict()))).q99.tolist()
+        == tok.q99.tolist()
+    )

@@ -10,21 +10,50 @@ import pytest
 import torch
 
 from steerlab.data import load_episodes
-from steerlab.policy import LabelsError, TrainConfig, dropped_steps, load_checkpoint, load_policy, split_episodes, synthetic_dataset, train
+from steerlab.policy import (
+    LabelsError,
+    TrainConfig,
+    dropped_steps,
+    load_checkpoint,
+    load_policy,
+    split_episodes,
+    synthetic_dataset,
+    train,
+)
 from steerlab.policy.train import build_parser, config_from_args
 
-TINY_MODEL = {"text_dim": 32, "text_layers": 1, "channels": [8, 16, 16], "strides": [2, 2], "hidden": 64}
+TINY_MODEL = {
+    "text_dim": 32,
+    "text_layers": 1,
+    "channels": [8, 16, 16],
+    "strides": [2, 2],
+    "hidden": 64,
+}
 
 
 @pytest.fixture(scope="module")
 def folder(tmp_path_factory):
-    return synthetic_dataset(tmp_path_factory.mktemp("train"), num_episodes=10, steps=8, image_size=32)
+    return synthetic_dataset(
+        tmp_path_factory.mktemp("train"), num_episodes=10, steps=8, image_size=32
+    )
 
 
 def tiny(folder, out, **kw):
-    fields = dict(data=str(folder), out=str(out), steps=40, batch_size=16, image_size=32, lr=3e-3,
-                  warmup_steps=5, val_every=20, log_every=5, model=TINY_MODEL, device="cpu", progress=False,
-                  num_threads=1)
+    fields = dict(
+        data=str(folder),
+        out=str(out),
+        steps=40,
+        batch_size=16,
+        image_size=32,
+        lr=3e-3,
+        warmup_steps=5,
+        val_every=20,
+        log_every=5,
+        model=TINY_MODEL,
+        device="cpu",
+        progress=False,
+        num_threads=1,
+    )
     fields.update(kw)
     return TrainConfig(**fields)
 
@@ -39,11 +68,15 @@ def test_training_lowers_the_loss_and_records_history(folder, tmp_path):
     info = ckpt["info"]
     train_eps = [ep for ep in load_episodes(folder) if ep.name in info["train_episodes"]]
     kept = sum(int((~dropped_steps(ep["actions"], ep["states"][:-1])).sum()) for ep in train_eps)
-    assert len(train_eps) == 9 and info["train_frames"] == kept < 9 * 8  # the no-op steps are left out
+    assert (
+        len(train_eps) == 9 and info["train_frames"] == kept < 9 * 8
+    )  # the no-op steps are left out
     assert info["val_episodes"] and info["world_size"] == 1
     assert set(info["train_episodes"]).isdisjoint(info["val_episodes"])
     assert ckpt["train_config"]["model"] == TINY_MODEL
-    assert load_policy(path, parse=lambda s: s).act(torch.zeros(32, 32, 3, dtype=torch.uint8).numpy(), "move left", np.zeros(7)).shape == (7,)
+    assert load_policy(path, parse=lambda s: s).act(
+        torch.zeros(32, 32, 3, dtype=torch.uint8).numpy(), "move left", np.zeros(7)
+    ).shape == (7,)
 
 
 def test_same_seed_same_weights(folder, tmp_path):
@@ -61,7 +94,9 @@ def test_baseline_trains_on_the_task_only_without_labels(folder, tmp_path):
         (tmp_path / "data" / p.name).write_bytes(p.read_bytes())
     with pytest.raises(LabelsError, match="labels.json"):
         train(tiny(tmp_path / "data", tmp_path / "s.pt"))
-    ckpt = load_checkpoint(train(tiny(tmp_path / "data", tmp_path / "b.pt", baseline=True, steps=4)))
+    ckpt = load_checkpoint(
+        train(tiny(tmp_path / "data", tmp_path / "b.pt", baseline=True, steps=4))
+    )
     assert "move" not in ckpt["command_tokenizer"]["words"]  # only task words in the vocabulary
     assert "reach" in ckpt["command_tokenizer"]["words"]
 
@@ -77,7 +112,9 @@ def test_config_errors_are_clear(folder, tmp_path):
     with pytest.raises(ValueError, match="steps must be a positive int"):
         tiny(folder, tmp_path / "x.pt", steps=0)
     with pytest.raises(ValueError, match="CUDA is not available|'tpu'"):
-        train(tiny(folder, tmp_path / "x.pt", device="tpu" if torch.cuda.is_available() else "cuda"))
+        train(
+            tiny(folder, tmp_path / "x.pt", device="tpu" if torch.cuda.is_available() else "cuda")
+        )
     with pytest.raises(ValueError, match="fewer than one batch"):
         train(tiny(folder, tmp_path / "x.pt", batch_size=4096))
 
@@ -85,7 +122,17 @@ def test_config_errors_are_clear(folder, tmp_path):
 def test_command_line_config_file_and_flags(folder, tmp_path):
     (tmp_path / "c.json").write_text(json.dumps({"model": TINY_MODEL, "steps": 3, "lr": 0.5}))
     args = build_parser().parse_args(
-        ["--data", str(folder), "--out", "o.pt", "--config", str(tmp_path / "c.json"), "--steps", "7", "--baseline"]
+        [
+            "--data",
+            str(folder),
+            "--out",
+            "o.pt",
+            "--config",
+            str(tmp_path / "c.json"),
+            "--steps",
+            "7",
+            "--baseline",
+        ]
     )
     cfg = config_from_args(args)
     assert (cfg.steps, cfg.lr, cfg.baseline, cfg.model) == (7, 0.5, True, TINY_MODEL)
@@ -98,17 +145,55 @@ def test_torchrun_two_processes_match_one_process_in_expectation(folder, tmp_pat
     """DDP (gloo, 2 CPU processes) via torchrun on the unchanged script vs a single process."""
     steps = 40
     config = tmp_path / "tiny.json"
-    config.write_text(json.dumps({"model": TINY_MODEL, "image_size": 32, "batch_size": 16, "lr": 3e-3,
-                                  "warmup_steps": 5, "log_every": 5, "val_every": steps, "device": "cpu"}))
-    common = ["--data", str(folder), "--config", str(config), "--steps", str(steps), "--no-progress"]
+    config.write_text(
+        json.dumps(
+            {
+                "model": TINY_MODEL,
+                "image_size": 32,
+                "batch_size": 16,
+                "lr": 3e-3,
+                "warmup_steps": 5,
+                "log_every": 5,
+                "val_every": steps,
+                "device": "cpu",
+            }
+        )
+    )
+    common = [
+        "--data",
+        str(folder),
+        "--config",
+        str(config),
+        "--steps",
+        str(steps),
+        "--no-progress",
+    ]
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    launch = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
-              "-m", "steerlab.policy.train", "--out", str(tmp_path / "ddp.pt"), *common]
+    launch = [
+        sys.executable,
+        "-m",
+        "torch.distributed.run",
+        "--standalone",
+        "--nproc_per_node",
+        "2",
+        "-m",
+        "steerlab.policy.train",
+        "--out",
+        str(tmp_path / "ddp.pt"),
+        *common,
+    ]
     result = subprocess.run(launch, capture_output=True, text=True, env=env, timeout=240)
     assert result.returncode == 0, result.stderr[-3000:]
     ddp = load_checkpoint(tmp_path / "ddp.pt")
-    single = load_checkpoint(train(config_from_args(build_parser().parse_args(
-        [*common, "--out", str(tmp_path / "one.pt"), "--threads", "1"]))))
+    single = load_checkpoint(
+        train(
+            config_from_args(
+                build_parser().parse_args(
+                    [*common, "--out", str(tmp_path / "one.pt"), "--threads", "1"]
+                )
+            )
+        )
+    )
     assert ddp["info"]["world_size"] == 2 and single["info"]["world_size"] == 1
     first_ddp, first_one = ddp["history"]["train"][0][1], single["history"]["train"][0][1]
     assert abs(first_ddp - first_one) < 0.1  # same initial weights; both near ln(256)
@@ -123,4 +208,8 @@ def test_bench_train_times_the_pipeline_against_the_raw_ceiling():
     from steerlab.policy.bench import bench_train
 
     out = bench_train(steps=1, rounds=1, threads=1, batch_size=8, image_size=32, model=TINY_MODEL)
-    assert out["train_samples_per_s"] > 0 and out["raw_samples_per_s"] > 0 and out["pipeline_vs_raw"] > 0
+    assert (
+        out["train_samples_per_s"] > 0
+        and out["raw_samples_per_s"] > 0
+        and out["pipeline_vs_raw"] > 0
+    )

@@ -3,20 +3,21 @@
 import numpy as np
 import pytest
 import torch
+from reasoner_tiny import make_folder, train_tiny
 
 from steerlab.commands import parse
 from steerlab.policy import synthetic_episode
 from steerlab.reasoner import CommandTrie, Reasoner, ReasonerVocab, command_templates, split_output
 from steerlab.reasoner.decode import WILDCARD
 
-from reasoner_tiny import make_folder, train_tiny
-
 
 @pytest.fixture(scope="module")
 def reasoners(tmp_path_factory):
     folder = make_folder(tmp_path_factory)
     out = tmp_path_factory.mktemp("ckpt")
-    return Reasoner.load(train_tiny(folder, out / "r.pt")), Reasoner.load(train_tiny(folder, out / "n.pt", with_rationale=False))
+    return Reasoner.load(train_tiny(folder, out / "r.pt")), Reasoner.load(
+        train_tiny(folder, out / "n.pt", with_rationale=False)
+    )
 
 
 @pytest.fixture(scope="module")
@@ -26,8 +27,12 @@ def frame():
 
 
 def test_templates_make_coordinates_wildcards():
-    vocab = ReasonerVocab.from_texts(["move to the red block at [3, 4]", "move to the red block at [9, 250]", "move left"], [])
-    templates = command_templates(["move to the red block at [3, 4]", "move to the red block at [9, 250]", "move left"], vocab)
+    vocab = ReasonerVocab.from_texts(
+        ["move to the red block at [3, 4]", "move to the red block at [9, 250]", "move left"], []
+    )
+    templates = command_templates(
+        ["move to the red block at [3, 4]", "move to the red block at [9, 250]", "move left"], vocab
+    )
     assert len(templates) == 2 and (templates == WILDCARD).sum() == 2
     trie = CommandTrie(templates, vocab.eos)
     node = trie.root
@@ -47,7 +52,9 @@ def test_constrained_answers_always_parse(reasoners, frame):
     for reasoner in reasoners:
         generator = torch.Generator().manual_seed(0)
         for k in range(12):
-            answer = reasoner.answer(image, task, state, None if k == 0 else generator, temperature=2.0)
+            answer = reasoner.answer(
+                image, task, state, None if k == 0 else generator, temperature=2.0
+            )
             rationale, command = split_output(answer.text)
             assert command == answer.command
             parse(command)
@@ -58,7 +65,11 @@ def test_greedy_is_deterministic_and_sampling_is_seeded(reasoners, frame):
     image, task, state = frame
     reasoner = reasoners[0]
     assert reasoner.answer(image, task, state).text == reasoner.answer(image, task, state).text
-    draw = lambda seed: [reasoner.answer(image, task, state, g, 2.0).text for g in [torch.Generator().manual_seed(seed)] for _ in range(4)]  # noqa: E731
+    draw = lambda seed: [
+        reasoner.answer(image, task, state, g, 2.0).text
+        for g in [torch.Generator().manual_seed(seed)]
+        for _ in range(4)
+    ]  # noqa: E731
     assert draw(3) == draw(3)
 
 
@@ -68,7 +79,9 @@ def test_free_decoding_is_not_guaranteed_to_parse(reasoners, frame):
     generator = torch.Generator().manual_seed(0)
     bad = 0
     for _ in range(10):
-        answer = reasoners[0].answer(image, task, state, generator, temperature=5.0, constrained=False)
+        answer = reasoners[0].answer(
+            image, task, state, generator, temperature=5.0, constrained=False
+        )
         try:
             parse(split_output(answer.text)[1])
         except ValueError:

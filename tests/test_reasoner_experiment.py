@@ -3,7 +3,13 @@
 import pytest
 
 from steerlab import sim
-from steerlab.reasoner import PAPER_AGGREGATE, available_splits, controllers, format_table, reasoner_experiment
+from steerlab.reasoner import (
+    PAPER_AGGREGATE,
+    available_splits,
+    controllers,
+    format_table,
+    reasoner_experiment,
+)
 from steerlab.reasoner.experiment import TABLE_FAMILIES, make_table_suite, table_rows
 
 
@@ -11,7 +17,13 @@ def test_splits_follow_the_sim_and_report_what_is_missing():
     have, missing = available_splits()
     assert have[0] == "in_distribution" and {"motion", "spatial", "semantic"} <= set(have)
     assert ("challenge" in missing) == ("challenge" not in sim.SPLITS)
-    assert set(have) | set(missing) == {"in_distribution", "challenge", "motion", "spatial", "semantic"}
+    assert set(have) | set(missing) == {
+        "in_distribution",
+        "challenge",
+        "motion",
+        "spatial",
+        "semantic",
+    }
     specs = make_table_suite(have, episodes_per_task=3, seed=50)
     assert len(specs) == 3 * sum(len(TABLE_FAMILIES[s]) for s in have)
     assert {(s.family, s.split) for s in specs} == {(f, s) for s in have for f in TABLE_FAMILIES[s]}
@@ -21,19 +33,37 @@ def test_splits_follow_the_sim_and_report_what_is_missing():
 def test_four_controllers_share_the_steerable_policy():
     c = controllers("s.pt", "b.pt", "r.pt", "n.pt")
     assert list(c) == ["reasoner", "no_reasoning", "standard", "steerable_task"]
-    assert c["reasoner"] == {"policy": "s.pt", "high_level": "reasoner:r.pt", "query_every": 5, "reasoner_checkpoint": None}
-    assert c["no_reasoning"]["high_level"] == "reasoner:n.pt" and c["standard"] == {"policy": "b.pt", "high_level": "task"}
+    assert c["reasoner"] == {
+        "policy": "s.pt",
+        "high_level": "reasoner:r.pt",
+        "query_every": 5,
+        "reasoner_checkpoint": None,
+    }
+    assert c["no_reasoning"]["high_level"] == "reasoner:n.pt" and c["standard"] == {
+        "policy": "b.pt",
+        "high_level": "task",
+    }
 
 
 def test_table_puts_the_paper_aggregates_beside_ours():
     summary = lambda m: {"success": (m, 0.1), "splits": {"motion": {"success": (m / 2, 0.05)}}}  # noqa: E731
-    result = {"splits": ["motion"], "missing_splits": ["challenge"],
-              "controllers": {n: summary(0.5) for n in PAPER_AGGREGATE}}
+    result = {
+        "splits": ["motion"],
+        "missing_splits": ["challenge"],
+        "controllers": {n: summary(0.5) for n in PAPER_AGGREGATE},
+    }
     result["table"] = table_rows(result)
     assert result["table"][0] == {"split": "motion", **{n: [25.0, 5.0] for n in PAPER_AGGREGATE}}
-    assert result["table"][1]["paper_reasoner"] == [84.6, 3.4] and result["table"][1]["paper_steerable_task"] is None
+    assert (
+        result["table"][1]["paper_reasoner"] == [84.6, 3.4]
+        and result["table"][1]["paper_steerable_task"] is None
+    )
     text = format_table(result)
-    assert "50.0 ± 10.0 (paper 84.6 ± 3.4)" in text and "(paper 50.5 ± 4.7)" in text and "challenge" in text
+    assert (
+        "50.0 ± 10.0 (paper 84.6 ± 3.4)" in text
+        and "(paper 50.5 ± 4.7)" in text
+        and "challenge" in text
+    )
 
 
 def test_bad_arguments_raise(tmp_path):

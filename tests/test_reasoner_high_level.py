@@ -2,12 +2,11 @@
 
 import numpy as np
 import pytest
+from reasoner_tiny import make_folder, train_tiny
 
 from steerlab.control import make_high_level, run_hierarchical
 from steerlab.reasoner import Decoded, ReasonerHighLevel
 from steerlab.sim import SteerEnv, sample_task
-
-from reasoner_tiny import make_folder, train_tiny
 
 
 class Scripted:
@@ -46,13 +45,24 @@ def test_greedy_answer_is_used_when_it_parses():
     high.reset(FakeEnv)
     assert high.command({"image": IMAGE}, []) == "move left"
     assert high.stats["greedy"] == 1 and high.stats["queries"] == 1
-    assert high.log == [{"query": 0, "source": "greedy", "rationale": None, "command": "move left",
-                         "text": "RATIONALE: go\nCOMMAND: move left"}]
+    assert high.log == [
+        {
+            "query": 0,
+            "source": "greedy",
+            "rationale": None,
+            "command": "move left",
+            "text": "RATIONALE: go\nCOMMAND: move left",
+        }
+    ]
 
 
 def test_missing_or_unparseable_commands_fall_back_and_are_counted():
-    high = ReasonerHighLevel(Scripted(["RATIONALE: only thoughts", "COMMAND: move [300, 2", "COMMAND: close the gripper"]),
-                             samples=2)
+    high = ReasonerHighLevel(
+        Scripted(
+            ["RATIONALE: only thoughts", "COMMAND: move [300, 2", "COMMAND: close the gripper"]
+        ),
+        samples=2,
+    )
     high.reset(FakeEnv)
     assert high.command({"image": IMAGE}, []) == "close the gripper"
     assert (high.stats["no_command"], high.stats["unparsed"], high.stats["sampled"]) == (1, 1, 1)
@@ -84,5 +94,9 @@ def test_factory_builds_it_and_the_loop_only_sees_valid_commands(ckpt):
         env.close()
     assert [q.step for q in out.queries] == [0, 5] and out.refused == 0
     assert [row["command"] for row in high.log] == [q.text for q in out.queries]
-    assert high.stats["queries"] == 2 == sum(high.stats[k] for k in ("greedy", "sampled", "task_fallback"))
+    assert (
+        high.stats["queries"]
+        == 2
+        == sum(high.stats[k] for k in ("greedy", "sampled", "task_fallback"))
+    )
     assert len(policy.seen) == 10 and set(policy.seen) <= {row["command"] for row in high.log}

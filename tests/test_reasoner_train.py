@@ -2,13 +2,12 @@
 
 import pytest
 import torch
+from reasoner_tiny import make_folder, train_tiny
 
 from steerlab.policy import CheckpointError, LabelsError, load_labels
 from steerlab.reasoner import load_reasoner_checkpoint, token_loss
 from steerlab.reasoner.checkpoint import FORMAT_VERSION
 from steerlab.reasoner.train import build_parser, config_from_args
-
-from reasoner_tiny import make_folder, train_tiny
 
 
 @pytest.fixture(scope="module")
@@ -27,7 +26,10 @@ def test_training_lowers_the_loss_and_records_history(ckpt_path):
     assert curve[0][0] == 1 and curve[-1][0] == 30 and curve[-1][1] < 0.7 * curve[0][1]
     assert [s for s, _ in ckpt["history"]["val"]] == [15, 30]
     assert ckpt["with_rationale"] and ckpt["info"]["train_frames"] == 9 * 8
-    assert ckpt["templates"].dtype == torch.int16 and len(ckpt["templates"]) == ckpt["info"]["templates"]
+    assert (
+        ckpt["templates"].dtype == torch.int16
+        and len(ckpt["templates"]) == ckpt["info"]["templates"]
+    )
     assert not net.training and vocab.size == net.cfg.vocab_size
 
 
@@ -35,12 +37,16 @@ def test_same_seed_same_weights_other_seed_differs(folder, ckpt_path, tmp_path):
     again = load_reasoner_checkpoint(train_tiny(folder, tmp_path / "a.pt"))[0]["state_dict"]
     first = load_reasoner_checkpoint(ckpt_path)[0]["state_dict"]
     assert all(torch.equal(first[k], again[k]) for k in first)
-    other = load_reasoner_checkpoint(train_tiny(folder, tmp_path / "b.pt", seed=1, steps=2))[0]["state_dict"]
+    other = load_reasoner_checkpoint(train_tiny(folder, tmp_path / "b.pt", seed=1, steps=2))[0][
+        "state_dict"
+    ]
     assert not all(torch.equal(first[k], other[k]) for k in first)
 
 
 def test_the_ablation_trains_on_commands_alone(folder, tmp_path):
-    ckpt = load_reasoner_checkpoint(train_tiny(folder, tmp_path / "n.pt", with_rationale=False, steps=2))[0]
+    ckpt = load_reasoner_checkpoint(
+        train_tiny(folder, tmp_path / "n.pt", with_rationale=False, steps=2)
+    )[0]
     assert ckpt["with_rationale"] is False and ckpt["train_config"]["with_rationale"] is False
 
 
@@ -62,8 +68,11 @@ def test_checkpoint_errors_name_the_file(ckpt_path, tmp_path):
     with pytest.raises(CheckpointError, match="corrupt"):
         load_reasoner_checkpoint(bad)
     ckpt = torch.load(ckpt_path, weights_only=True)
-    for change, match in (({"format_version": FORMAT_VERSION + 1}, "format_version"), ({"kind": "steerlab.policy"}, "not a steerlab reasoner"),
-                          ({"vocab": {"kind": "nope"}}, "bad config or vocabulary")):
+    for change, match in (
+        ({"format_version": FORMAT_VERSION + 1}, "format_version"),
+        ({"kind": "steerlab.policy"}, "not a steerlab reasoner"),
+        ({"vocab": {"kind": "nope"}}, "bad config or vocabulary"),
+    ):
         path = tmp_path / "changed.pt"
         torch.save({**ckpt, **change}, path)
         with pytest.raises(CheckpointError, match=match):
@@ -90,8 +99,17 @@ def test_labels_without_rationales_are_refused(folder, tmp_path):
 
 
 def test_command_line_flags():
-    cfg = config_from_args(build_parser().parse_args(["--data", "d", "--out", "o.pt", "--no-rationale", "--steps", "7"]))
+    cfg = config_from_args(
+        build_parser().parse_args(
+            ["--data", "d", "--out", "o.pt", "--no-rationale", "--steps", "7"]
+        )
+    )
     assert cfg.with_rationale is False and cfg.steps == 7
-    assert config_from_args(build_parser().parse_args(["--data", "d", "--out", "o.pt"])).with_rationale is True
+    assert (
+        config_from_args(build_parser().parse_args(["--data", "d", "--out", "o.pt"])).with_rationale
+        is True
+    )
     with pytest.raises(ValueError, match="steps"):
-        config_from_args(build_parser().parse_args(["--data", "d", "--out", "o.pt", "--steps", "0"]))
+        config_from_args(
+            build_parser().parse_args(["--data", "d", "--out", "o.pt", "--steps", "0"])
+        )

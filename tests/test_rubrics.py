@@ -9,9 +9,20 @@ import pytest
 
 from steerlab import evaluate, rubrics
 from steerlab.commands import parse
-from steerlab.rubrics import (PAPER_TABLE2, SUITE_TASKS, RubricItem, RubricSpec, RubricTracker, format_table2,
-                              make_rubric_suite, run_rubric_episode, run_rubric_suite, suite_task, summarize_rubrics,
-                              table2)
+from steerlab.rubrics import (
+    PAPER_TABLE2,
+    SUITE_TASKS,
+    RubricItem,
+    RubricSpec,
+    RubricTracker,
+    format_table2,
+    make_rubric_suite,
+    run_rubric_episode,
+    run_rubric_suite,
+    suite_task,
+    summarize_rubrics,
+    table2,
+)
 from steerlab.sim import SteerEnv, sample_layout
 
 
@@ -39,7 +50,9 @@ def test_credit_is_revoked_when_undone_but_pick_ups_keep_it():
     assert t.update(world(picked=False, placed=False)) == [True, True]
     u = RubricTracker([flag("picked", keep=True), flag("placed"), flag("other")])
     u.update(world(picked=True, placed=True, other=False))
-    u.update(world(picked=False, placed=False, other=False))  # the placed object was taken off again
+    u.update(
+        world(picked=False, placed=False, other=False)
+    )  # the placed object was taken off again
     assert u.credits == [True, False, False] and not u.done and u.progress == pytest.approx(1 / 3)
     assert u.history == [[True, True, False], [True, False, False]]
     with pytest.raises(ValueError, match="at least one item"):
@@ -76,7 +89,9 @@ def test_make_rubric_suite_alternates_prompts_and_spatial_sides():
 def scene(spec):
     task, rubric = suite_task(spec)
     env = SteerEnv(task, render=False)
-    env.reset(seed=spec.seed, options={"layout": sample_layout(task, np.random.default_rng(spec.seed))})
+    env.reset(
+        seed=spec.seed, options={"layout": sample_layout(task, np.random.default_rng(spec.seed))}
+    )
     return task, rubric, env
 
 
@@ -108,7 +123,12 @@ def test_only_on_plate_rubric_reads_the_sim():
         env.place(other, [0.25, 0.18 if plate[1] < 0.05 else -0.12, 0.03])
         env.place(main, [plate[0], plate[1], plate[2] + 0.03])
         mujoco.mj_step(env.model, env.data, nstep=200)
-        assert score(rubric, env) == [True, True, False, True]  # moved, not picked: interaction without a pick-up
+        assert score(rubric, env) == [
+            True,
+            True,
+            False,
+            True,
+        ]  # moved, not picked: interaction without a pick-up
     finally:
         env.close()
 
@@ -118,7 +138,9 @@ def test_only_on_plate_rubric_reads_the_sim():
 
 def test_episode_row_scores_every_query_and_the_end():
     controller = {"policy": "unused.pt", "high_level": "incontext:offline", "queries": 3}
-    row = run_rubric_episode(RubricSpec("spatial", 0, 7), controller, keep_images=True, policy=StillPolicy())
+    row = run_rubric_episode(
+        RubricSpec("spatial", 0, 7), controller, keep_images=True, policy=StillPolicy()
+    )
     assert row["steps"] == 60 and len(row["timeline"]) == 3 and len(row["scores"]) == 4
     assert row["progress"] == 0.0 and row["credits"] == [False, False] and not row["complete"]
     assert sum(row["styles"].values()) == 3 and len(row["frames"]) == 3
@@ -143,15 +165,29 @@ def test_run_rubric_suite_appends_resumes_and_summarises(tmp_path, monkeypatch):
 
 
 def test_summary_and_table_put_ours_beside_the_papers():
-    rows = [{"task": "spatial", "prompt": p, "seed": s, "progress": v, "complete": v == 1.0, "styles": {"point": 2},
-             "instruction": f"put it {p}"} for p, s, v in [(0, 1, 1.0), (0, 2, 0.5), (1, 3, 0.0)]]
+    rows = [
+        {
+            "task": "spatial",
+            "prompt": p,
+            "seed": s,
+            "progress": v,
+            "complete": v == 1.0,
+            "styles": {"point": 2},
+            "instruction": f"put it {p}",
+        }
+        for p, s, v in [(0, 1, 1.0), (0, 2, 0.5), (1, 3, 0.0)]
+    ]
     summary = summarize_rubrics(rows)
     assert summary["prompts"]["spatial/0"]["progress"] == pytest.approx((75.0, 25.0))
     assert summary["tasks"]["spatial"]["episodes"] == 3 and summary["styles"] == {"point": 6}
     table = table2({"full": summary})
     assert len(table) == len(PAPER_TABLE2) and table[-1]["paper_full"] == (84.0, 3.7)
     spatial = next(r for r in table if r["row"] == "spatial/0")
-    assert spatial["full"] == pytest.approx((75.0, 25.0)) and spatial["saycan"] is None and spatial["paper_saycan"] == 80.0
+    assert (
+        spatial["full"] == pytest.approx((75.0, 25.0))
+        and spatial["saycan"] is None
+        and spatial["paper_saycan"] == 80.0
+    )
     text = format_table2(table)
     assert "84±4" in text and "75±25 / 100" in text
 
@@ -162,16 +198,41 @@ def test_incontext_experiment_writes_the_table(tmp_path, monkeypatch):
         paths[role] = tmp_path / f"{role}.pt"
         paths[role].write_bytes(role.encode())
         monkeypatch.setitem(evaluate._POLICIES, (str(paths[role]), None, None), StillPolicy())
-    out = rubrics.incontext_experiment(paths["steerable"], paths["baseline"], episodes=2, workers=1,
-                                       results_dir=tmp_path / "ic", tasks=["semantic"], queries=1, progress=False)
+    out = rubrics.incontext_experiment(
+        paths["steerable"],
+        paths["baseline"],
+        episodes=2,
+        workers=1,
+        results_dir=tmp_path / "ic",
+        tasks=["semantic"],
+        queries=1,
+        progress=False,
+    )
     assert set(out["summaries"]) == set(rubrics.CONTROLLERS) and out["episodes_per_task"] == 2
     assert out["checkpoints"]["baseline"]["path"] == str(paths["baseline"])
     saved = json.loads((tmp_path / "ic" / "incontext.json").read_text())
-    assert saved["table"][-1]["row"] == "aggregate" and len((tmp_path / "ic" / "incontext.jsonl").read_text().splitlines()) == 8
-    one = rubrics.incontext_experiment(paths["steerable"], paths["baseline"], episodes=1, workers=1, tasks=["semantic"],
-                                       queries=1, results_dir=tmp_path / "one", out=tmp_path / "one.json",
-                                       controllers=[rubrics.PLANNERS["saycan"]], progress=False)
-    assert list(one["summaries"]) == ["saycan"] and json.loads((tmp_path / "one.json").read_text())["episodes_per_task"] == 1
+    assert (
+        saved["table"][-1]["row"] == "aggregate"
+        and len((tmp_path / "ic" / "incontext.jsonl").read_text().splitlines()) == 8
+    )
+    one = rubrics.incontext_experiment(
+        paths["steerable"],
+        paths["baseline"],
+        episodes=1,
+        workers=1,
+        tasks=["semantic"],
+        queries=1,
+        results_dir=tmp_path / "one",
+        out=tmp_path / "one.json",
+        controllers=[rubrics.PLANNERS["saycan"]],
+        progress=False,
+    )
+    assert (
+        list(one["summaries"]) == ["saycan"]
+        and json.loads((tmp_path / "one.json").read_text())["episodes_per_task"] == 1
+    )
     assert set(rubrics.PLANNERS.values()) <= set(rubrics.ALL_CONTROLLERS)
     with pytest.raises(ValueError, match="unknown controller 'oracle'"):
-        rubrics.incontext_experiment(paths["steerable"], paths["baseline"], results_dir=tmp_path, controllers=["oracle"])
+        rubrics.incontext_experiment(
+            paths["steerable"], paths["baseline"], results_dir=tmp_path, controllers=["oracle"]
+        )

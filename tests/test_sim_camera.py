@@ -22,7 +22,9 @@ def env():
 
 def test_project_unproject_round_trip(env):
     rng = np.random.default_rng(0)
-    pts = np.column_stack([rng.uniform(0.2, 0.42, 50), rng.uniform(-0.15, 0.2, 50), rng.uniform(0.0, 0.1, 50)])
+    pts = np.column_stack(
+        [rng.uniform(0.2, 0.42, 50), rng.uniform(-0.15, 0.2, 50), rng.uniform(0.0, 0.1, 50)]
+    )
     uv = env.project(pts)
     assert np.all((uv >= 0) & (uv < 256)), "the workspace is in view"
     assert np.allclose(env.unproject(uv, z=pts[:, 2]), pts, atol=1e-9)

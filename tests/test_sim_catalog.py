@@ -29,7 +29,9 @@ def test_catalogue_sizes_and_roles():
 def test_graspable_objects_fit_the_gripper(spec):
     hx, hy, hz = spec.half_extents
     width = 2 * hy  # the grip closes across local y
-    assert GAP_RANGE[0] + 0.002 < width <= 0.075, f"{spec.name} is {width * 1000:.0f} mm across the grip"
+    assert GAP_RANGE[0] + 0.002 < width <= 0.075, (
+        f"{spec.name} is {width * 1000:.0f} mm across the grip"
+    )
     assert 0.02 <= spec.mass <= 0.07
 
 
@@ -43,16 +45,36 @@ def test_colour_variants_keep_the_shape_and_change_the_paint():
     base, green = get_spec("spoon"), get_spec("green_spoon")
     assert green.name == "green_spoon" and green.label == "green spoon"
     assert green.rgba == COLOURS["green"] != base.rgba
-    assert (green.shape, green.sizes, green.mass, green.category) == (base.shape, base.sizes, base.mass, base.category)
+    assert (green.shape, green.sizes, green.mass, green.category) == (
+        base.shape,
+        base.sizes,
+        base.mass,
+        base.category,
+    )
     assert green.half_extents == base.half_extents
     carrot = get_spec("yellow_carrot")  # the leaves turn a darker yellow
-    assert carrot.accent is not None and carrot.accent[:3] == tuple(0.6 * c for c in COLOURS["yellow"][:3])
-    assert recolour(base, "yellow").name == "spoon" and recolour(base, "yellow").rgba == COLOURS["yellow"]
-    assert colour_of("green_block") == "green" and colour_of("spoon") is None and colour_of("green") is None
-    assert variant_base("green_spoon") == "spoon" and variant_base("green_block") is None and variant_base("spoon") is None
+    assert carrot.accent is not None and carrot.accent[:3] == tuple(
+        0.6 * c for c in COLOURS["yellow"][:3]
+    )
+    assert (
+        recolour(base, "yellow").name == "spoon"
+        and recolour(base, "yellow").rgba == COLOURS["yellow"]
+    )
+    assert (
+        colour_of("green_block") == "green"
+        and colour_of("spoon") is None
+        and colour_of("green") is None
+    )
+    assert (
+        variant_base("green_spoon") == "spoon"
+        and variant_base("green_block") is None
+        and variant_base("spoon") is None
+    )
 
 
-@pytest.mark.parametrize("name", ["green_plate", "yellow_green_block", "purple_spoon", "green_rubber_duck"])
+@pytest.mark.parametrize(
+    "name", ["green_plate", "yellow_green_block", "purple_spoon", "green_rubber_duck"]
+)
 def test_bad_colour_variants_raise(name):
     with pytest.raises(ValueError, match="unknown object"):
         get_spec(name)

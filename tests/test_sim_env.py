@@ -57,8 +57,13 @@ def test_gripper_closes_and_state_reports_it(env):
 
 @pytest.mark.parametrize(
     "bad,match",
-    [(np.zeros(6), "shape"), (np.zeros((1, 7)), "shape"), ([0, 0, np.nan, 0, 0, 0, 1], "non-finite"),
-     ([0, 0, 0, np.inf, 0, 0, 1], "non-finite"), ("forward", "numeric|shape")],
+    [
+        (np.zeros(6), "shape"),
+        (np.zeros((1, 7)), "shape"),
+        ([0, 0, np.nan, 0, 0, 0, 1], "non-finite"),
+        ([0, 0, 0, np.inf, 0, 0, 1], "non-finite"),
+        ("forward", "numeric|shape"),
+    ],
 )
 def test_bad_actions_raise_and_leave_the_env_unchanged(env, bad, match):
     env.step(HOLD_OPEN)
@@ -77,7 +82,15 @@ def test_same_seed_same_images_and_states():
     for _ in range(2):
         e = SteerEnv(task, image_size=64)
         obs, _ = e.reset(seed=11)
-        acts = np.random.default_rng(5).uniform(-1, 1, size=(4, 7)) * [0.03, 0.03, 0.03, 0.1, 0.1, 0.1, 1]
+        acts = np.random.default_rng(5).uniform(-1, 1, size=(4, 7)) * [
+            0.03,
+            0.03,
+            0.03,
+            0.1,
+            0.1,
+            0.1,
+            1,
+        ]
         frames = [obs["image"]] + [e.step(a)[0]["image"] for a in acts]
         runs.append((np.stack(frames), e.state(), e.data.qpos.copy()))
         e.close()
@@ -103,7 +116,9 @@ def test_every_scene_variant_runs_1s_of_random_control_without_warnings(family, 
         a[6] = rng.random()
         _, _, terminated, _, info = e.step(a)
         assert not terminated and not info["unstable"]
-    assert all(w.number == 0 for w in e.data.warning), [mujoco.mjtWarning(i).name for i, w in enumerate(e.data.warning) if w.number]
+    assert all(w.number == 0 for w in e.data.warning), [
+        mujoco.mjtWarning(i).name for i, w in enumerate(e.data.warning) if w.number
+    ]
     e.close()
 
 
@@ -125,7 +140,15 @@ def test_privileged_matches_the_episode_schema(env):
     priv = env.privileged()
     n = len(priv["object_names"])
     assert priv["object_names"] == ["carrot", "spoon", "plate"]
-    for key in ("object_pos", "object_quat", "object_pixels", "object_visible", "object_boxes", "gripper_pixel", "grasped"):
+    for key in (
+        "object_pos",
+        "object_quat",
+        "object_pixels",
+        "object_visible",
+        "object_boxes",
+        "gripper_pixel",
+        "grasped",
+    ):
         kind, shape = ARRAY_FIELDS[key]
         arr = priv[key]
         assert arr.dtype == np.dtype(kind), key

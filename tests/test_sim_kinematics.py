@@ -7,7 +7,14 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np
 import pytest
 
-from steerlab.sim.kinematics import DOWN, ArmKinematics, euler_to_mat, mat_to_euler, tool_mat, tool_rpy
+from steerlab.sim.kinematics import (
+    DOWN,
+    ArmKinematics,
+    euler_to_mat,
+    mat_to_euler,
+    tool_mat,
+    tool_rpy,
+)
 
 
 @pytest.fixture(scope="module")
@@ -23,7 +30,11 @@ def test_fk_at_zero_pose_matches_published_ee_within_1mm(kin):
 
 @pytest.mark.parametrize(
     "target,rpy",
-    [((0.30, 0.00, 0.15), (0, 0, 0)), ((0.42, 0.20, 0.02), (0, 0, 1.2)), ((0.20, -0.15, 0.02), (0.1, -0.1, -1.0))],
+    [
+        ((0.30, 0.00, 0.15), (0, 0, 0)),
+        ((0.42, 0.20, 0.02), (0, 0, 1.2)),
+        ((0.20, -0.15, 0.02), (0.1, -0.1, -1.0)),
+    ],
 )
 def test_ik_converges_to_reachable_targets(kin, target, rpy):
     q, err = kin.solve(target, tool_mat(rpy), np.array([0.0, 0.02, 0.18, 0.0, 1.37, 0.0]))

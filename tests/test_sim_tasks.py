@@ -9,7 +9,15 @@ import pytest
 
 from steerlab.sim.catalog import COLOURS, HELD_OUT_NAMES, colour_of, get_spec
 from steerlab.sim.env import SteerEnv
-from steerlab.sim.tasks import CHALLENGES, FAMILIES, SPLIT_FAMILIES, TaskSpec, evaluate, make_task, sample_task
+from steerlab.sim.tasks import (
+    CHALLENGES,
+    FAMILIES,
+    SPLIT_FAMILIES,
+    TaskSpec,
+    evaluate,
+    make_task,
+    sample_task,
+)
 
 
 def _settled(env, name, xy, z_above_surface_of=None, yaw=0.0):
@@ -45,16 +53,25 @@ def test_put_success_needs_footprint_and_small_gap(target):
 
 
 def test_stack_move_near_and_reach_predicates():
-    env = SteerEnv(make_task("stack", ["green_block", "yellow_block"], "yellow_block"), render=False)
+    env = SteerEnv(
+        make_task("stack", ["green_block", "yellow_block"], "yellow_block"), render=False
+    )
     env.reset(seed=1)
     y = env.data.xpos[env.model.body("yellow_block").id].copy()
     env.place("green_block", [y[0] + 0.01, y[1], y[2] + 0.02 + 0.018 + 0.001])
     assert evaluate(env.task, env.world_state())["success"]
-    env.place("green_block", [y[0] + 0.03, y[1], y[2] + 0.02 + 0.018 + 0.001])  # off the 40 mm block
+    env.place(
+        "green_block", [y[0] + 0.03, y[1], y[2] + 0.02 + 0.018 + 0.001]
+    )  # off the 40 mm block
     assert not evaluate(env.task, env.world_state())["success"]
     env.close()
 
-    for side, dy, ok in (("left", 0.10, True), ("right", 0.10, False), ("right", -0.10, True), ("left", 0.20, False)):
+    for side, dy, ok in (
+        ("left", 0.10, True),
+        ("right", 0.10, False),
+        ("right", -0.10, True),
+        ("left", 0.20, False),
+    ):
         env = SteerEnv(make_task("move_near", ["corn"], "plate", side=side), render=False)
         env.reset(seed=2)
         p = env.data.xpos[env.model.body("plate").id].copy()
@@ -119,9 +136,18 @@ def test_sampling_is_seeded_and_valid(split):
 def test_instructions_follow_templates():
     assert make_task("put", ["carrot"], "pot").instruction == "put the carrot in the pot"
     assert make_task("put", ["spoon"], "towel").instruction == "put the spoon on the towel"
-    assert make_task("move_near", ["carrot"], "plate", side="left").instruction == "move the carrot to the left of the plate"
-    assert make_task("stack", ["green_block", "yellow_block"], "yellow_block").instruction == "stack the green block on the yellow block"
-    assert make_task("only_on_plate", ["carrot", "mushroom"], "plate").instruction == "make the carrot the only object on the plate"
+    assert (
+        make_task("move_near", ["carrot"], "plate", side="left").instruction
+        == "move the carrot to the left of the plate"
+    )
+    assert (
+        make_task("stack", ["green_block", "yellow_block"], "yellow_block").instruction
+        == "stack the green block on the yellow block"
+    )
+    assert (
+        make_task("only_on_plate", ["carrot", "mushroom"], "plate").instruction
+        == "make the carrot the only object on the plate"
+    )
     assert set(FAMILIES) == {"put", "move_near", "reach", "stack", "only_on_plate", "sort"}
 
 
@@ -150,8 +176,12 @@ def test_challenge_sampling_draws_both_kinds_of_look_alike_scene():
         kinds.add(task.challenge)
         main = task.objects[0]
         if task.challenge == "same_colour":
-            assert len(task.objects) == 3 and task.instruction.startswith(f"put the {main.replace('_', ' ')} ")
-            assert all(colour_of(n) in (None, task.tint) for n in task.objects)  # no "green block" painted yellow
+            assert len(task.objects) == 3 and task.instruction.startswith(
+                f"put the {main.replace('_', ' ')} "
+            )
+            assert all(
+                colour_of(n) in (None, task.tint) for n in task.objects
+            )  # no "green block" painted yellow
         else:
             colour, base = main.split("_", 1)
             twin = f"{({*COLOURS} - {colour}).pop()}_{base}"
@@ -160,18 +190,27 @@ def test_challenge_sampling_draws_both_kinds_of_look_alike_scene():
         words = set(task.instruction.split())
         assert not words & set(HELD_OUT_NAMES)
     assert kinds == set(CHALLENGES)
-    assert all(sample_task(f, np.random.default_rng(s))[0].challenge is None for f in FAMILIES for s in range(6))
+    assert all(
+        sample_task(f, np.random.default_rng(s))[0].challenge is None
+        for f in FAMILIES
+        for s in range(6)
+    )
 
 
 def test_same_colour_scene_paints_every_graspable_object_and_no_target():
-    task = make_task("put", ["carrot", "spoon", "green_block"], "towel", split="challenge", tint="green")
+    task = make_task(
+        "put", ["carrot", "spoon", "green_block"], "towel", split="challenge", tint="green"
+    )
     assert task.instruction == "put the carrot on the towel" and task.challenge == "same_colour"
     env = SteerEnv(task, image_size=64)
     obs, _ = env.reset(seed=0)
     shade = np.array([*(0.6 * c for c in COLOURS["green"][:3]), 1.0])
     for name in task.objects:
         rgba = _object_rgba(env, name)
-        assert all(np.allclose(r, COLOURS["green"], atol=1e-6) or np.allclose(r, shade, atol=1e-6) for r in rgba), name
+        assert all(
+            np.allclose(r, COLOURS["green"], atol=1e-6) or np.allclose(r, shade, atol=1e-6)
+            for r in rgba
+        ), name
     towel = get_spec("towel")
     assert np.allclose(_object_rgba(env, "towel"), towel.rgba)
     seg = env.segmentation()
@@ -210,7 +249,9 @@ def test_bad_challenge_specs_raise():
         make_task("put", ["carrot"], "plate", tint="green")
     with pytest.raises(ValueError, match="belongs to the challenge split"):
         make_task("put", ["green_spoon", "yellow_spoon"], "plate")
-    with pytest.raises(ValueError, match="challenge task needs"):  # the catalogue's blocks are no colour variants
+    with pytest.raises(
+        ValueError, match="challenge task needs"
+    ):  # the catalogue's blocks are no colour variants
         make_task("put", ["green_block", "yellow_block"], "plate", split="challenge")
     with pytest.raises(ValueError, match="tint must be"):
         make_task("put", ["carrot"], "plate", split="challenge", tint="red")

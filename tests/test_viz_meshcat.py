@@ -53,7 +53,18 @@ EVERY_GEOM_XML = """
 </mujoco>
 """
 
-DRAWN = {"floor", "endless", "terrain", "box", "ghost", "capsule", "cylinder", "ellipsoid", "tetra", "marker"}
+DRAWN = {
+    "floor",
+    "endless",
+    "terrain",
+    "box",
+    "ghost",
+    "capsule",
+    "cylinder",
+    "ellipsoid",
+    "tetra",
+    "marker",
+}
 
 
 @pytest.fixture(scope="module")
@@ -123,13 +134,17 @@ def test_geoms_are_mapped_by_type_and_groups_filter(model):
 def test_shapes_keep_mujoco_sizes_and_axes(model):
     specs = {s.name: s for s in visible_geoms(model)}
     cyl = specs["cylinder"].parts[0][1]
-    assert cyl.lower({})["height"] == pytest.approx(0.06) and cyl.lower({})["radiusTop"] == pytest.approx(0.02)
+    assert cyl.lower({})["height"] == pytest.approx(0.06) and cyl.lower({})[
+        "radiusTop"
+    ] == pytest.approx(0.02)
     # three.js cylinders run along y; the intrinsic transform must carry y onto MuJoCo's z
     np.testing.assert_allclose(cyl.intrinsic_transform()[:3, :3] @ [0, 1, 0], [0, 0, 1], atol=1e-12)
     _, top, bottom = (geo for _, geo in specs["capsule"].parts)
     assert top.intrinsic_transform()[2, 3] == pytest.approx(0.05)
     assert bottom.intrinsic_transform()[2, 3] == pytest.approx(-0.05)
-    np.testing.assert_allclose(np.diag(specs["ellipsoid"].parts[0][1].intrinsic_transform())[:3], [0.03, 0.02, 0.01])
+    np.testing.assert_allclose(
+        np.diag(specs["ellipsoid"].parts[0][1].intrinsic_transform())[:3], [0.03, 0.02, 0.01]
+    )
     floor = specs["floor"].parts[0][1]
     assert [floor.lower({})[k] for k in ("width", "height")] == pytest.approx([1.0, 0.8])
     top_face = floor.intrinsic_transform()[2, 3] + floor.lower({})["depth"] / 2
@@ -146,8 +161,16 @@ def test_shapes_keep_mujoco_sizes_and_axes(model):
 def test_colours_follow_rgba_and_materials(model):
     specs = {s.name: s for s in visible_geoms(model)}
     assert (specs["box"].color, specs["box"].opacity) == (0x0000FF, 1.0)
-    assert specs["ghost"].opacity == pytest.approx(0.5) and specs["ghost"].material().lower({})["transparent"]
-    assert specs["cylinder"].color == rgba_to_color(model.mat_rgba[0])[0] != specs["capsule"].color == 0x808080
+    assert (
+        specs["ghost"].opacity == pytest.approx(0.5)
+        and specs["ghost"].material().lower({})["transparent"]
+    )
+    assert (
+        specs["cylinder"].color
+        == rgba_to_color(model.mat_rgba[0])[0]
+        != specs["capsule"].color
+        == 0x808080
+    )
     assert rgba_to_color([0.9, 0.1, 0.1, 1]) == (0xE61A1A, 1.0)
     assert rgba_to_color([1, 0.5, 0, 0.25]) == (0xFF8000, 0.25)
 
@@ -169,7 +192,7 @@ def test_server_starts_lazily_and_updates_only_moved_bodies(model, viewer):
     data = mujoco.MjData(model)
     mujoco.mj_kinematics(model, data)
     assert viewer.update(data) == 0  # the scene was built at this pose
-    data.qpos[7] = 0.5                # the hinge: only the arm moves
+    data.qpos[7] = 0.5  # the hinge: only the arm moves
     mujoco.mj_kinematics(model, data)
     assert viewer.update(data) == 1
     data.qpos[:3] += 0.1
@@ -188,7 +211,10 @@ def test_animation_and_static_html_hold_the_scene(model, viewer, tmp_path):
     geometry_types = sorted(geo["type"] for c in objects for geo in c["object"]["geometries"])
     parts = sum(len(s.parts) for s in viewer.geoms)
     assert len(objects) == parts == 12
-    assert geometry_types.count("BufferGeometry") == 2 and geometry_types.count("CylinderGeometry") == 2
+    assert (
+        geometry_types.count("BufferGeometry") == 2
+        and geometry_types.count("CylinderGeometry") == 2
+    )
     assert any(c["path"].endswith("/bodies/arm/tetra/shape") for c in objects)
     (anim,) = [c for c in commands if c["type"] == "set_animation"]
     clips = {a["path"]: a["clip"] for a in anim["animations"]}
@@ -197,7 +223,9 @@ def test_animation_and_static_html_hold_the_scene(model, viewer, tmp_path):
     assert arm["fps"] == 5
     quats = {t["name"]: t["keys"] for t in arm["tracks"]}[".quaternion"]
     assert len(quats) == 12 and quats[-1]["time"] == 11
-    np.testing.assert_allclose(np.abs(quats[-1]["value"]), [0, 0, 1, 0], atol=1e-6)  # xyzw: pi about z
+    np.testing.assert_allclose(
+        np.abs(quats[-1]["value"]), [0, 0, 1, 0], atol=1e-6
+    )  # xyzw: pi about z
     camera = [c for c in commands if c["type"] == "set_property" and c["path"].endswith("<object>")]
     assert {c["property"] for c in camera} == {"position", "fov"}
     path = viewer.save_html(tmp_path / "out" / "scene.html")
@@ -217,15 +245,21 @@ def test_recording_context_and_camera(model, viewer):
     position, target = viewer.camera
     np.testing.assert_allclose(position, [1.0, 0.5, 0.6])
     html_cmds = scene_commands(viewer.static_html())
-    roots = [c for c in html_cmds if c["type"] == "set_transform" and c["path"] == "/meshcat/steerlab"]
+    roots = [
+        c for c in html_cmds if c["type"] == "set_transform" and c["path"] == "/meshcat/steerlab"
+    ]
     np.testing.assert_allclose(roots[-1]["matrix"][12:15], [-0.1, 0.0, -0.1])
-    cam = [c["value"] for c in html_cmds if c["type"] == "set_property" and c["property"] == "position"]
+    cam = [
+        c["value"] for c in html_cmds if c["type"] == "set_property" and c["property"] == "position"
+    ]
     np.testing.assert_allclose(cam[-1], [0.9, 0.5, -0.5])  # (x, z, -y) relative to the target
     assert "iframe" in viewer.show(height=300).data
     viewer.view_from("overhead")
     position, target = viewer.camera
     np.testing.assert_allclose(position, [0.1, 0, 1.0], atol=1e-9)
-    np.testing.assert_allclose(target, [0.1, 0, 0.1], atol=1e-9)  # straight down, level with the old target
+    np.testing.assert_allclose(
+        target, [0.1, 0, 0.1], atol=1e-9
+    )  # straight down, level with the old target
     fov = [c["value"] for c in scene_commands(viewer.static_html()) if c.get("property") == "fov"]
     assert fov[-1] == pytest.approx(50)
     with pytest.raises(ValueError, match="overhead"):
@@ -245,7 +279,9 @@ def test_recorded_mocap_bodies_keep_the_constructor_pose(model):
 
 
 def test_bad_input_raises_clear_errors(model, viewer):
-    other = mujoco.MjModel.from_xml_string("<mujoco><worldbody><geom size='1'/></worldbody></mujoco>")
+    other = mujoco.MjModel.from_xml_string(
+        "<mujoco><worldbody><geom size='1'/></worldbody></mujoco>"
+    )
     with pytest.raises(ValueError, match="model"):
         MeshcatViewer("scene.xml")
     with pytest.raises(ValueError, match="data"):
@@ -275,7 +311,7 @@ def test_close_kills_the_server_and_frees_its_ports(model):
     v.close()  # a second close is harmless
     assert v.url and v.server.alive  # using it again starts a fresh server ...
     v.close()
-    assert v.server is None           # ... which closes the same way
+    assert v.server is None  # ... which closes the same way
     a, b = MeshcatViewer(model), MeshcatViewer(model)
     a.url, b.url
     procs = [a.server.proc, b.server.proc]

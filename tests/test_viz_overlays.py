@@ -10,7 +10,15 @@ from hypothesis import given
 from hypothesis import strategies as st
 from matplotlib.figure import Figure
 
-from steerlab.viz import annotate, draw_boxes, draw_motion, draw_points, draw_trace, to_image_coords, upscale
+from steerlab.viz import (
+    annotate,
+    draw_boxes,
+    draw_motion,
+    draw_points,
+    draw_trace,
+    to_image_coords,
+    upscale,
+)
 from steerlab.viz.overlays import PALETTE, _rgb
 
 
@@ -25,23 +33,30 @@ def changed(before, after):
 @given(st.integers(0, 255), st.integers(0, 255), st.integers(16, 640), st.integers(16, 640))
 def test_image_coords_invert_the_command_convention(px, py, width, height):
     """DESIGN: pixel = floor(u * 256 / W) for image column u; marks land inside that pixel's span."""
-    (x, y), = to_image_coords([px, py], (height, width))
+    ((x, y),) = to_image_coords([px, py], (height, width))
     u, v = x + 0.5, y + 0.5  # pixel-centre frame back to continuous image coordinates
     assert int(np.floor(u * 256 / width)) == px and int(np.floor(v * 256 / height)) == py
 
 
 def test_image_coords_on_common_sizes():
-    np.testing.assert_allclose(to_image_coords([[0, 0], [255, 128]], (256, 256)), [[0, 0], [255, 128]])
-    np.testing.assert_allclose(to_image_coords([[0, 0], [255, 255]], (128, 128)), [[-0.25, -0.25], [127.25, 127.25]])
+    np.testing.assert_allclose(
+        to_image_coords([[0, 0], [255, 128]], (256, 256)), [[0, 0], [255, 128]]
+    )
+    np.testing.assert_allclose(
+        to_image_coords([[0, 0], [255, 255]], (128, 128)), [[-0.25, -0.25], [127.25, 127.25]]
+    )
     np.testing.assert_allclose(to_image_coords([128, 64], (480, 640)), [[320.75, 120.4375]])
 
 
-@pytest.mark.parametrize("bad, match", [
-    ([256, 3], r"points\[0\].*0\.\.255"),
-    ([[1, 2], [3, -1]], r"points\[1\]"),
-    ([[1, 2, 3]], "pairs"),
-    ([np.nan, 4], r"points\[0\]"),
-])
+@pytest.mark.parametrize(
+    "bad, match",
+    [
+        ([256, 3], r"points\[0\].*0\.\.255"),
+        ([[1, 2], [3, -1]], r"points\[1\]"),
+        ([[1, 2, 3]], "pairs"),
+        ([np.nan, 4], r"points\[0\]"),
+    ],
+)
 def test_bad_coordinates_name_the_offender(bad, match):
     with pytest.raises(ValueError, match=match):
         annotate(black(), points=bad)
@@ -74,10 +89,17 @@ def test_annotate_points_land_where_the_command_says():
 
 def test_annotate_boxes_outline_the_covered_pixels():
     img = black()
-    out = annotate(img, boxes=[[140, 80, 179, 119], [-1, -1, -1, -1]])  # second: not visible, skipped
+    out = annotate(
+        img, boxes=[[140, 80, 179, 119], [-1, -1, -1, -1]]
+    )  # second: not visible, skipped
     mask = changed(img, out)
     # command [140, 80, 179, 119] covers image columns 70..89 and rows 40..59 of a 128 x 128 frame
-    assert mask[40, 70:90].all() and mask[59, 70:90].all() and mask[40:60, 70].all() and mask[40:60, 89].all()
+    assert (
+        mask[40, 70:90].all()
+        and mask[59, 70:90].all()
+        and mask[40:60, 70].all()
+        and mask[40:60, 89].all()
+    )
     assert not mask[41:59, 71:89].any() and mask.sum() == 2 * 20 + 2 * 18
 
 
@@ -92,7 +114,10 @@ def test_annotate_trace_and_motion_follow_their_paths():
         t = np.clip(np.dot(p - a, b - a) / np.dot(b - a, b - a), 0, 1)
         return np.linalg.norm(p - (a + t * (b - a)))
 
-    dists = [min(dist_to_segment(np.array([c, r]), a, b) for a, b in zip(pts[:-1], pts[1:])) for r, c in zip(rows, cols)]
+    dists = [
+        min(dist_to_segment(np.array([c, r]), a, b) for a, b in zip(pts[:-1], pts[1:]))
+        for r, c in zip(rows, cols)
+    ]
     assert max(dists) <= 4.0 and len(rows) > 100
     mask = changed(img, out)
     assert mask[99:101, 35].any() and mask[40, 59:61].any()  # on each leg
@@ -103,9 +128,14 @@ def test_annotate_trace_and_motion_follow_their_paths():
 def test_annotate_upscales_first_and_scales_marks():
     out = annotate(black(), points=[[100, 60]], labels=["carrot"], size=512)
     assert out.shape == (512, 512, 3)
-    centre = out[120:122, 200:202].reshape(-1, 3)  # command pixel [100, 60] spans these 2 x 2 pixels at 512 px
+    centre = out[120:122, 200:202].reshape(
+        -1, 3
+    )  # command pixel [100, 60] spans these 2 x 2 pixels at 512 px
     assert any(tuple(c) == _rgb(PALETTE[0]) for c in centre)
-    assert changed(black(512, 512), out).sum() > 4 * changed(black(), annotate(black(), points=[[100, 60]])).sum()
+    assert (
+        changed(black(512, 512), out).sum()
+        > 4 * changed(black(), annotate(black(), points=[[100, 60]])).sum()
+    )
 
 
 def test_upscale_is_nearest_neighbour():
@@ -129,7 +159,9 @@ def test_matplotlib_helpers_use_the_shown_image_size():
     np.testing.assert_allclose(artists[0].get_offsets(), [[49.75, 29.75]])
     assert sum(a.__class__.__name__ == "Annotation" for a in artists) == 1
     (rect,) = draw_boxes(ax, [[140, 80, 179, 119], [-1, -1, -1, -1]])
-    assert (rect.get_x(), rect.get_y(), rect.get_width(), rect.get_height()) == pytest.approx((69.5, 39.5, 20, 20))
+    assert (rect.get_x(), rect.get_y(), rect.get_width(), rect.get_height()) == pytest.approx(
+        (69.5, 39.5, 20, 20)
+    )
     arrows = draw_trace(ax, [[0, 0], [0, 0], [100, 100], [200, 100]])
     assert len(arrows) == 1 + 2  # start dot plus one arrow per non-empty segment
     assert len(draw_motion(ax, [10, 10], [50, 10], "move left")) == 2

@@ -8,7 +8,13 @@ import numpy as np
 import pytest
 from matplotlib.figure import Figure
 
-from steerlab.viz import PlotFigure, bar_chart_with_errors, frame_grid, loss_curves, plot_gripper_paths
+from steerlab.viz import (
+    PlotFigure,
+    bar_chart_with_errors,
+    frame_grid,
+    loss_curves,
+    plot_gripper_paths,
+)
 
 RESULTS = {
     "task only": {"in-distribution": (0.8, 0.05), "motion": (0.3, 0.07), "spatial": (0.4, 0.06)},
@@ -62,9 +68,16 @@ def test_bar_chart_groups_bars_by_split_with_errors_and_paper_marks():
     bars = ax.patches
     assert len(bars) == 6  # one per (method, split) measured
     assert sorted(round(b.get_height(), 3) for b in bars) == [0.3, 0.4, 0.5, 0.7, 0.8, 0.9]
-    assert [t.get_text() for t in ax.get_xticklabels()] == ["in-distribution", "motion", "spatial", "semantic"]
+    assert [t.get_text() for t in ax.get_xticklabels()] == [
+        "in-distribution",
+        "motion",
+        "spatial",
+        "semantic",
+    ]
     oracle_motion = next(b for b in bars if b.get_height() == pytest.approx(0.7))
-    paper_marks = [c for c in ax.collections if type(c).__name__ == "PathCollection"]  # scatter, not error bars
+    paper_marks = [
+        c for c in ax.collections if type(c).__name__ == "PathCollection"
+    ]  # scatter, not error bars
     assert len(paper_marks) == 2
     offsets = np.concatenate([c.get_offsets() for c in paper_marks])
     bar_x = oracle_motion.get_x() + oracle_motion.get_width() / 2
@@ -76,13 +89,16 @@ def test_bar_chart_groups_bars_by_split_with_errors_and_paper_marks():
     assert ax.get_ylim() == pytest.approx((0, 1.05)) and ax.get_title() == "oracle steering"
 
 
-@pytest.mark.parametrize("results, paper, match", [
-    ({}, None, "non-empty"),
-    ({"a": {"x": (0.5, -0.1)}}, None, r"results\['a'\]\['x'\]"),
-    ({"a": {"x": 0.5}}, None, "mean, sem"),
-    ({"a": {"x": (0.5, 0.1)}}, {"a": {"y": 0.4}}, r"paper\['a'\]\['y'\]"),
-    ({"a": {"x": (0.5, 0.1)}}, {"b": {"x": 0.4}}, r"paper\['b'\]"),
-])
+@pytest.mark.parametrize(
+    "results, paper, match",
+    [
+        ({}, None, "non-empty"),
+        ({"a": {"x": (0.5, -0.1)}}, None, r"results\['a'\]\['x'\]"),
+        ({"a": {"x": 0.5}}, None, "mean, sem"),
+        ({"a": {"x": (0.5, 0.1)}}, {"a": {"y": 0.4}}, r"paper\['a'\]\['y'\]"),
+        ({"a": {"x": (0.5, 0.1)}}, {"b": {"x": 0.4}}, r"paper\['b'\]"),
+    ],
+)
 def test_bar_chart_rejects_malformed_results(results, paper, match):
     with pytest.raises(ValueError, match=match):
         bar_chart_with_errors(results, paper=paper)

@@ -14,20 +14,68 @@ Taught in notebook 07_learning_which_abstraction.
 
 from .chooser import ARMS, ChooserError, StyleChooser
 from .cli import cli_main
-from .experiment import (CONTROLLERS, PAPER_PATTERN, affordance_experiment, bar_data, compare, format_report,
-                         heatmap_data, paper_pattern)
+from .experiment import (
+    CONTROLLERS,
+    PAPER_PATTERN,
+    affordance_experiment,
+    bar_data,
+    compare,
+    format_report,
+    heatmap_data,
+    paper_pattern,
+)
 from .learning import REFERENCES, choice_values, improve_online, learning_curve, split_rows
 from .plots import heatmap, learning_curve_figure
-from .rollouts import (STATE_SEED, AffordanceDataError, StateSpec, collect_affordances, make_states, read_affordances,
-                       run_state, trial_settings, trials)
+from .rollouts import (
+    STATE_SEED,
+    AffordanceDataError,
+    StateSpec,
+    collect_affordances,
+    make_states,
+    read_affordances,
+    run_state,
+    trial_settings,
+    trials,
+)
 from .situation import FLAGS, Situation, context_label, known, observe, skill_of
 from .synthetic import paper_rates, synthetic_online, synthetic_trials
 
 __all__ = [
-    "ARMS", "STATE_SEED", "AffordanceDataError", "CONTROLLERS", "ChooserError", "FLAGS", "PAPER_PATTERN", "REFERENCES", "Situation",
-    "StateSpec", "StyleChooser", "affordance_experiment", "bar_data", "choice_values", "cli_main", "collect_affordances",
-    "compare", "context_label", "format_report", "heatmap", "heatmap_data", "improve_online", "known",
-    "learning_curve", "learning_curve_figure", "make_states", "observe", "paper_pattern", "read_affordances",
-    "paper_rates", "run_state", "skill_of", "split_rows", "synthetic_online", "synthetic_trials", "trial_settings",
+    "ARMS",
+    "STATE_SEED",
+    "AffordanceDataError",
+    "CONTROLLERS",
+    "ChooserError",
+    "FLAGS",
+    "PAPER_PATTERN",
+    "REFERENCES",
+    "Situation",
+    "StateSpec",
+    "StyleChooser",
+    "affordance_experiment",
+    "bar_data",
+    "choice_values",
+    "cli_main",
+    "collect_affordances",
+    "compare",
+    "context_label",
+    "format_report",
+    "heatmap",
+    "heatmap_data",
+    "improve_online",
+    "known",
+    "learning_curve",
+    "learning_curve_figure",
+    "make_states",
+    "observe",
+    "paper_pattern",
+    "read_affordances",
+    "paper_rates",
+    "run_state",
+    "skill_of",
+    "split_rows",
+    "synthetic_online",
+    "synthetic_trials",
+    "trial_settings",
     "trials",
 ]

@@ -42,18 +42,29 @@ class StyleChooser:
     seed: seeds the Thompson draws.
     """
 
-    def __init__(self, arms=ARMS, prior: float = 1.0, strength: float = 4.0, vocabulary=None,
-                 explore: bool = False, seed: int = 0):
+    def __init__(
+        self,
+        arms=ARMS,
+        prior: float = 1.0,
+        strength: float = 4.0,
+        vocabulary=None,
+        explore: bool = False,
+        seed: int = 0,
+    ):
         arms = tuple(arms)
         if not arms or len(set(arms)) != len(arms):
             raise ChooserError(f"StyleChooser: arms must be distinct styles, got {arms!r}")
         if prior <= 0 or strength < 0:
-            raise ChooserError(f"StyleChooser: prior must be > 0 and strength >= 0, got {prior}, {strength}")
+            raise ChooserError(
+                f"StyleChooser: prior must be > 0 and strength >= 0, got {prior}, {strength}"
+            )
         self.arms, self.prior, self.strength = arms, float(prior), float(strength)
         self.vocabulary = frozenset(vocabulary) if vocabulary is not None else None
         self.explore = bool(explore)
         self.rng = np.random.default_rng(seed)
-        self.counts: dict[str, dict[str, list[int]]] = {}  # finest key -> style -> [successes, failures]
+        self.counts: dict[
+            str, dict[str, list[int]]
+        ] = {}  # finest key -> style -> [successes, failures]
         self.trials = 0
 
     # ------------------------------------------------------------------ learning
@@ -65,11 +76,13 @@ class StyleChooser:
         cell[0 if success else 1] += 1
         self.trials += 1
 
-    def fit(self, rows) -> "StyleChooser":
+    def fit(self, rows) -> StyleChooser:
         """Count every trial row of `steerlab.affordance.read_affordances` whose style is an arm; returns self."""
         for row in rows:
             if row["style"] in self.arms:
-                self.update(Situation.from_dict(row["situation"]), row["style"], bool(row["success"]))
+                self.update(
+                    Situation.from_dict(row["situation"]), row["style"], bool(row["success"])
+                )
         return self
 
     # ------------------------------------------------------------------ posteriors
@@ -89,7 +102,10 @@ class StyleChooser:
         context, key = situation.context(), situation.key()
         for keep in (lambda k: k.split("|", 1)[1] == context, lambda k: k == key):
             counts = self._sum(keep)
-            alpha, beta = self.strength * mean + counts[:, 0], self.strength * (1 - mean) + counts[:, 1]
+            alpha, beta = (
+                self.strength * mean + counts[:, 0],
+                self.strength * (1 - mean) + counts[:, 1],
+            )
             mean = alpha / (alpha + beta)
         return np.stack([alpha, beta], axis=1)
 
@@ -109,9 +125,13 @@ class StyleChooser:
         allowed = list(allowed)
         return [s for s in ranked if s in allowed] + [s for s in allowed if s not in ranked]
 
-    def rank_for(self, env, skill, obj, stalls: int = 0, last_style=None, allowed=None, obs=None) -> list[str]:
+    def rank_for(
+        self, env, skill, obj, stalls: int = 0, last_style=None, allowed=None, obs=None
+    ) -> list[str]:
         """`rank` of the situation `observe` reads in ``env``: the hook the high levels call."""
-        return self.rank(observe(env, skill, obj, stalls, last_style, self.vocabulary, obs), allowed)
+        return self.rank(
+            observe(env, skill, obj, stalls, last_style, self.vocabulary, obs), allowed
+        )
 
     # ------------------------------------------------------------------ what it learned
     def contexts(self) -> list[str]:
@@ -137,7 +157,9 @@ class StyleChooser:
             rows = sorted(self.counts)
             probe = [_probe(*k.split("|", 1)) for k in rows]
             keep = [lambda k, r=r: k == r for r in rows]
-        means = np.array([[self.means(s)[a] for a in self.arms] for s in probe]).reshape(len(rows), len(self.arms))
+        means = np.array([[self.means(s)[a] for a in self.arms] for s in probe]).reshape(
+            len(rows), len(self.arms)
+        )
         counts = np.array([self._sum(f).sum(1) for f in keep]).reshape(len(rows), len(self.arms))
         return rows, means, counts
 
@@ -148,12 +170,21 @@ class StyleChooser:
 
     # ------------------------------------------------------------------ storage
     def to_dict(self) -> dict:
-        return {"format": FORMAT, "version": 1, "arms": list(self.arms), "prior": self.prior, "strength": self.strength,
-                "vocabulary": sorted(self.vocabulary) if self.vocabulary is not None else None,
-                "trials": self.trials, "counts": self.counts}
+        return {
+            "format": FORMAT,
+            "version": 1,
+            "arms": list(self.arms),
+            "prior": self.prior,
+            "strength": self.strength,
+            "vocabulary": sorted(self.vocabulary) if self.vocabulary is not None else None,
+            "trials": self.trials,
+            "counts": self.counts,
+        }
 
     @classmethod
-    def from_dict(cls, d: dict, explore: bool = False, seed: int = 0, where: str = "chooser") -> "StyleChooser":
+    def from_dict(
+        cls, d: dict, explore: bool = False, seed: int = 0, where: str = "chooser"
+    ) -> StyleChooser:
         if not isinstance(d, dict) or d.get("format") != FORMAT:
             raise ChooserError(f"{where}: not a style chooser (want 'format': {FORMAT!r})")
         try:
@@ -174,19 +205,28 @@ class StyleChooser:
         return write_json(path, self.to_dict())
 
     @classmethod
-    def load(cls, path: str | os.PathLike, explore: bool = False, seed: int = 0) -> "StyleChooser":
+    def load(cls, path: str | os.PathLike, explore: bool = False, seed: int = 0) -> StyleChooser:
         """Read a chooser written by `save`; raises FileNotFoundError or `ChooserError` naming the file."""
         from steerlab.data import read_json
 
         d = read_json(path, "style chooser", ChooserError)
         return cls.from_dict(d, explore, seed, where=f"style chooser {str(path)!r}")
 
-    def copy(self, explore: bool | None = None, seed: int = 0) -> "StyleChooser":
-        return StyleChooser.from_dict(self.to_dict(), self.explore if explore is None else explore, seed)
+    def copy(self, explore: bool | None = None, seed: int = 0) -> StyleChooser:
+        return StyleChooser.from_dict(
+            self.to_dict(), self.explore if explore is None else explore, seed
+        )
 
 
 def _probe(skill: str | None, context: str) -> Situation:
     """A stand-in situation with ``skill`` and the flags of ``context`` (for reading posteriors)."""
     flags = set(context.split(",")) - {"familiar"}
-    return Situation(task="", skill=None if skill in (None, "?") else skill, obj=None, novel="novel" in flags,
-                     relation="relation" in flags, raised="raised" in flags, stalls=int("stalled" in flags))
+    return Situation(
+        task="",
+        skill=None if skill in (None, "?") else skill,
+        obj=None,
+        novel="novel" in flags,
+        relation="relation" in flags,
+        raised="raised" in flags,
+        stalls=int("stalled" in flags),
+    )

@@ -43,7 +43,11 @@ def _states(rows: list[dict], arms) -> list[tuple[Situation, dict[str, dict]]]:
     by: dict[str, dict[str, dict]] = {}
     for r in rows:
         by.setdefault(r["state"], {})[r["style"]] = r
-    return [(Situation.from_dict(next(iter(s.values()))["situation"]), s) for s in by.values() if set(arms) <= set(s)]
+    return [
+        (Situation.from_dict(next(iter(s.values()))["situation"]), s)
+        for s in by.values()
+        if set(arms) <= set(s)
+    ]
 
 
 def choice_values(chooser: StyleChooser, heldout: list[dict], train: list[dict]) -> dict:
@@ -61,12 +65,22 @@ def choice_values(chooser: StyleChooser, heldout: list[dict], train: list[dict])
         "random style": [float(np.mean([won(s, a) for a in arms])) for sit, s in states],
         "best possible": [max(won(s, a) for a in arms) for sit, s in states],
     }
-    return {name: mean_sem(v) for name, v in picks.items()} | {"states": len(states), "single": single}
+    return {name: mean_sem(v) for name, v in picks.items()} | {
+        "states": len(states),
+        "single": single,
+    }
 
 
-def improve_online(chooser: StyleChooser, specs: list[StateSpec], settings: dict, folder: str | os.PathLike,
-                   batch: int = 12, workers: int = 2, backend: str = "process",
-                   progress: bool = True) -> tuple[StyleChooser, list[list[dict]]]:
+def improve_online(
+    chooser: StyleChooser,
+    specs: list[StateSpec],
+    settings: dict,
+    folder: str | os.PathLike,
+    batch: int = 12,
+    workers: int = 2,
+    backend: str = "process",
+    progress: bool = True,
+) -> tuple[StyleChooser, list[list[dict]]]:
     """Go on learning from the chooser's own rollouts: per batch of ``specs``, one Thompson-picked style per
     state (`run_state` under ``settings`` plus the chooser as it stands, saved as ``folder/chooser_NNN.json``),
     then update. Rows go to ``folder/online.jsonl``; a rerun replays them and resumes.
@@ -81,31 +95,48 @@ def improve_online(chooser: StyleChooser, specs: list[StateSpec], settings: dict
     for b in range(0, len(specs), batch):
         snapshot = learner.save(folder / f"chooser_{b // batch:03d}.json")
         online = {**settings, "chooser": str(snapshot), "chooser_sha": file_digest(snapshot)}
-        got = trials(collect_affordances(specs[b : b + batch], online, folder / "online.jsonl", workers, backend, progress))
+        got = trials(
+            collect_affordances(
+                specs[b : b + batch], online, folder / "online.jsonl", workers, backend, progress
+            )
+        )
         for r in got:
             learner.update(Situation.from_dict(r["situation"]), r["style"], r["success"])
         batches.append(got)
     return learner, batches
 
 
-def learning_curve(train: list[dict], heldout: list[dict], online: list[list[dict]] = (), points: int = 5,
-                   **chooser_kwargs) -> list[dict]:
+def learning_curve(
+    train: list[dict],
+    heldout: list[dict],
+    online: list[list[dict]] = (),
+    points: int = 5,
+    **chooser_kwargs,
+) -> list[dict]:
     """Held-out `choice_values` after the first 1/points .. all training states, then after each online batch.
 
     Rows: ``{"trials", "phase" ("offline" | "online"), "learned", *REFERENCES}`` (each (mean, s.e.)).
     """
     names = list(dict.fromkeys(r["state"] for r in train))
     out = []
-    for k in sorted({max(1, round(len(names) * (i + 1) / points)) for i in range(points)}) if names else []:
+    for k in (
+        sorted({max(1, round(len(names) * (i + 1) / points)) for i in range(points)})
+        if names
+        else []
+    ):
         keep = set(names[:k])
         rows = [r for r in train if r["state"] in keep]
         chooser = StyleChooser(**chooser_kwargs).fit(rows)
-        out.append({"trials": len(rows), "phase": "offline", **choice_values(chooser, heldout, rows)})
+        out.append(
+            {"trials": len(rows), "phase": "offline", **choice_values(chooser, heldout, rows)}
+        )
     chooser = StyleChooser(**chooser_kwargs).fit(train)
     seen = list(train)
     for rows in online:
         for r in rows:
             chooser.update(Situation.from_dict(r["situation"]), r["style"], r["success"])
         seen += rows
-        out.append({"trials": len(seen), "phase": "online", **choice_values(chooser, heldout, seen)})
+        out.append(
+            {"trials": len(seen), "phase": "online", **choice_values(chooser, heldout, seen)}
+        )
     return out

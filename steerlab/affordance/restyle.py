@@ -23,7 +23,7 @@ from steerlab.commands import parse, style_of
 from steerlab.policy.tokens import COORD_OFFSET
 from steerlab.reasoner.decode import WILDCARD, CommandTrie
 
-_TRIES: "weakref.WeakKeyDictionary[CommandTrie, dict]" = weakref.WeakKeyDictionary()
+_TRIES: weakref.WeakKeyDictionary[CommandTrie, dict] = weakref.WeakKeyDictionary()
 
 
 def _templates(node: dict, prefix: tuple = ()):
@@ -58,9 +58,13 @@ def restyle(high, answer, command: str, image, state=None):
     tries = style_tries(high.reasoner)
     last = style_of(parse(high.log[-1]["command"])) if high.log else None
     env = high._env
-    ranked = high.chooser.rank_for(env, skill_of(command), env.task.objects[0], 0, last, allowed=list(tries))
+    ranked = high.chooser.rank_for(
+        env, skill_of(command), env.task.objects[0], 0, last, allowed=list(tries)
+    )
     if style_of(parse(command)) == ranked[0]:
         return answer, command
-    other = dataclasses.replace(high.reasoner, trie=tries[ranked[0]]).answer(image, high._task, state)
+    other = dataclasses.replace(high.reasoner, trie=tries[ranked[0]]).answer(
+        image, high._task, state
+    )
     checked = high.check(other.text)
     return (other, checked) if checked is not None else (answer, command)

@@ -28,8 +28,8 @@ from pathlib import Path
 import numpy as np
 
 from steerlab.affordance.chooser import ARMS, StyleChooser
-from steerlab.evaluate import cached_policy, controller_key, file_digest, run_jobs, select
 from steerlab.affordance.situation import Situation, observe
+from steerlab.evaluate import cached_policy, controller_key, file_digest, run_jobs, select
 
 FORMAT_VERSION = 1
 STATE_SEED = 30_000  # first episode seed of the states: far from training (0..), evaluation (10_000..), rubrics (20_000..)
@@ -37,10 +37,28 @@ STATE_SEED = 30_000  # first episode seed of the states: far from training (0..)
 FAMILY_SKILLS = {"reach": ("reach",)}
 SKILLS = ("reach", "grasp", "lift", "move", "place", "release")
 #: field -> type of a state row, and of each of its trials
-ROW_FIELDS = {"format_version": int, "state": str, "family": str, "split": str, "seed": int, "skill": str,
-              "warm": (str, type(None)), "controller": str, "trials": list}
-TRIAL_FIELDS = {"style": str, "command": (str, type(None)), "rule_style": (str, type(None)), "situation": dict,
-                "success": bool, "refused": bool, "steps": int, "prefix": int, "progress": list}
+ROW_FIELDS = {
+    "format_version": int,
+    "state": str,
+    "family": str,
+    "split": str,
+    "seed": int,
+    "skill": str,
+    "warm": (str, type(None)),
+    "controller": str,
+    "trials": list,
+}
+TRIAL_FIELDS = {
+    "style": str,
+    "command": (str, type(None)),
+    "rule_style": (str, type(None)),
+    "situation": dict,
+    "success": bool,
+    "refused": bool,
+    "steps": int,
+    "prefix": int,
+    "progress": list,
+}
 
 
 class AffordanceDataError(ValueError):
@@ -63,7 +81,9 @@ class StateSpec:
         return f"{self.family}/{self.split}/{self.seed}/{self.skill}/{self.warm or '-'}"
 
 
-def make_states(n: int, seed: int = STATE_SEED, splits=None, warm_fraction: float = 0.3, arms=ARMS) -> list[StateSpec]:
+def make_states(
+    n: int, seed: int = STATE_SEED, splits=None, warm_fraction: float = 0.3, arms=ARMS
+) -> list[StateSpec]:
     """``n`` seeded specs cycling over the (split, family) pairs of `steerlab.evaluate.SUITE_FAMILIES`;
     episode seeds ``seed + i``, skills in turn,
     a warm-up of a random arm on a ``warm_fraction`` of them."""
@@ -84,7 +104,9 @@ def make_states(n: int, seed: int = STATE_SEED, splits=None, warm_fraction: floa
         split, family = pairs[i % len(pairs)]
         skills = FAMILY_SKILLS.get(family, SKILLS)
         warm = str(rng.choice(arms)) if rng.random() < warm_fraction else None
-        out.append(StateSpec(family, split, seed + i, skills[(i // len(pairs)) % len(skills)], warm))
+        out.append(
+            StateSpec(family, split, seed + i, skills[(i // len(pairs)) % len(skills)], warm)
+        )
     return out
 
 
@@ -101,7 +123,9 @@ def _rank(referee) -> tuple[int, int]:
     phase, subgoal = referee.phase()
     if phase is None:
         return 2, 0
-    return (1 if subgoal is None else -len(plan(env.task, env.world_state()))), SKILL_ORDER.index(phase.skill)
+    return (1 if subgoal is None else -len(plan(env.task, env.world_state()))), SKILL_ORDER.index(
+        phase.skill
+    )
 
 
 def _reach(env, spec: StateSpec, layout, referee) -> list[np.ndarray] | None:
@@ -122,7 +146,9 @@ def _reach(env, spec: StateSpec, layout, referee) -> list[np.ndarray] | None:
     return None
 
 
-def _follow(env, obs: dict, policy, command: str, steps: int, referee, watchers=()) -> tuple[dict, int, bool, tuple]:
+def _follow(
+    env, obs: dict, policy, command: str, steps: int, referee, watchers=()
+) -> tuple[dict, int, bool, tuple]:
     """Up to ``steps`` policy steps on ``command``, stopping once the referee's rank rises:
     (last observation, steps run, whether it rose, the last rank). ``watchers`` (oracles) track every step."""
     rank0 = rank = _rank(referee)
@@ -170,12 +196,21 @@ def run_state(spec: StateSpec, controller: dict) -> dict:
     policy = cached_policy(controller["policy"])
     steps, warm_steps = int(controller["steps"]), int(controller["warm_steps"])
     vocabulary = set(policy.command_tokenizer.words)
-    pick = StyleChooser.load(controller["chooser"], explore=True, seed=spec.seed) if controller.get("chooser") else None
+    pick = (
+        StyleChooser.load(controller["chooser"], explore=True, seed=spec.seed)
+        if controller.get("chooser")
+        else None
+    )
     arms = tuple(controller["arms"])
     task, layout = sample_task(spec.family, np.random.default_rng(spec.seed), split=spec.split)
     env = SteerEnv(task, max_steps=task.horizon + warm_steps + steps)
-    row = {"format_version": FORMAT_VERSION, "state": spec.name, **asdict(spec), "controller": controller_key(controller),
-           "trials": []}
+    row = {
+        "format_version": FORMAT_VERSION,
+        "state": spec.name,
+        **asdict(spec),
+        "controller": controller_key(controller),
+        "trials": [],
+    }
     try:
         referee = Oracle("any", seed=spec.seed)
         prefix = _reach(env, spec, layout, referee)
@@ -190,12 +225,16 @@ def run_state(spec: StateSpec, controller: dict) -> dict:
             watchers = list(speakers.values()) + ([warm] if warm else [])
             for action in prefix:
                 obs = _step(env, action, [referee, *watchers])
-            if hasattr(policy, "reset"):  # it takes over from the expert's last action; every arm draws alike
+            if hasattr(
+                policy, "reset"
+            ):  # it takes over from the expert's last action; every arm draws alike
                 policy.reset(prefix[-1] if prefix else None, seed=spec.seed)
             stalls, last = 0, None
             if warm is not None:
                 text = warm.command(obs, [])
-                speakers["any"].command(obs, [])  # the fixed rules speak too: their next choice follows a stall
+                speakers["any"].command(
+                    obs, []
+                )  # the fixed rules speak too: their next choice follows a stall
                 if not _refused(policy, text):
                     obs, _, rose, _ = _follow(env, obs, policy, text, warm_steps, referee, watchers)
                     stalls, last = int(not rose), spec.warm
@@ -209,30 +248,57 @@ def run_state(spec: StateSpec, controller: dict) -> dict:
             rule = speakers["any"].command(obs, [])
             rank0 = _rank(referee)
             refused = _refused(policy, text)
-            n, success, rank = (0, False, rank0) if refused else _follow(env, obs, policy, text, steps, referee)[1:]
-            row["trials"].append({"style": style, "command": text, "situation": situation.to_dict(),
-                                  "rule_style": speakers["any"].log[-1]["style"] if rule is not None else last,
-                                  "success": bool(success), "refused": refused, "steps": n, "prefix": len(prefix),
-                                  "progress": [list(rank0), list(rank)]})
+            n, success, rank = (
+                (0, False, rank0)
+                if refused
+                else _follow(env, obs, policy, text, steps, referee)[1:]
+            )
+            row["trials"].append(
+                {
+                    "style": style,
+                    "command": text,
+                    "situation": situation.to_dict(),
+                    "rule_style": speakers["any"].log[-1]["style"] if rule is not None else last,
+                    "success": bool(success),
+                    "refused": refused,
+                    "steps": n,
+                    "prefix": len(prefix),
+                    "progress": [list(rank0), list(rank)],
+                }
+            )
     finally:
         env.close()
     return {**row, "seconds": round(time.perf_counter() - t0, 2)}
 
 
-def trial_settings(policy_path: str | os.PathLike, arms=ARMS, steps: int = 20, warm_steps: int = 10,
-                   chooser: str | os.PathLike | None = None) -> dict:
+def trial_settings(
+    policy_path: str | os.PathLike,
+    arms=ARMS,
+    steps: int = 20,
+    warm_steps: int = 10,
+    chooser: str | os.PathLike | None = None,
+) -> dict:
     """The settings of a collection (JSON-able; its `controller_key` names its rows): the checkpoint and its
     digest, the arms, the trial and warm-up lengths, and for online trials the chooser file and its digest."""
     policy_path = str(policy_path)
     if not Path(policy_path).is_file():
         raise FileNotFoundError(f"policy checkpoint {policy_path!r} does not exist")
     if not isinstance(steps, int) or steps < 1 or not isinstance(warm_steps, int) or warm_steps < 1:
-        raise ValueError(f"trial_settings: steps and warm_steps must be positive ints, got {steps}, {warm_steps}")
+        raise ValueError(
+            f"trial_settings: steps and warm_steps must be positive ints, got {steps}, {warm_steps}"
+        )
     unknown = [a for a in arms if a not in ("task", *ARMS)]
     if unknown or not arms:
-        raise ValueError(f"trial_settings: arms must be styles of {('task', *ARMS)}, got {list(arms)}")
-    out = {"policy": policy_path, "checkpoint": file_digest(policy_path), "arms": list(arms), "steps": steps,
-           "warm_steps": warm_steps}
+        raise ValueError(
+            f"trial_settings: arms must be styles of {('task', *ARMS)}, got {list(arms)}"
+        )
+    out = {
+        "policy": policy_path,
+        "checkpoint": file_digest(policy_path),
+        "arms": list(arms),
+        "steps": steps,
+        "warm_steps": warm_steps,
+    }
     if chooser is not None:
         out.update(chooser=str(chooser), chooser_sha=file_digest(chooser))
     return out
@@ -254,7 +320,9 @@ def read_affordances(path: str | os.PathLike) -> list[dict]:
     rows = []
     for i, line in enumerate(lines, 1):
         if line.strip():
-            rows.append(_check_row(_json(line, f"{str(path)!r} line {i}"), f"{str(path)!r} line {i}"))
+            rows.append(
+                _check_row(_json(line, f"{str(path)!r} line {i}"), f"{str(path)!r} line {i}")
+            )
     return rows
 
 
@@ -262,7 +330,9 @@ def _json(line: bytes, where: str):
     try:
         return json.loads(line)
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise AffordanceDataError(f"{where} is not JSON ({exc}); delete that line (or the file) and run again") from None
+        raise AffordanceDataError(
+            f"{where} is not JSON ({exc}); delete that line (or the file) and run again"
+        ) from None
 
 
 def _check_fields(d, fields: dict, where: str) -> None:
@@ -278,7 +348,9 @@ def _check_fields(d, fields: dict, where: str) -> None:
 def _check_row(row, where: str) -> dict:
     _check_fields(row, ROW_FIELDS, where)
     if row["format_version"] != FORMAT_VERSION:
-        raise AffordanceDataError(f"{where}: format_version {row['format_version']}, this steerlab reads {FORMAT_VERSION}")
+        raise AffordanceDataError(
+            f"{where}: format_version {row['format_version']}, this steerlab reads {FORMAT_VERSION}"
+        )
     for k, trial in enumerate(row["trials"]):
         _check_fields(trial, TRIAL_FIELDS, f"{where}, trial {k}")
         try:
@@ -290,7 +362,9 @@ def _check_row(row, where: str) -> dict:
 
 def trials(rows: list[dict]) -> list[dict]:
     """The trials of state rows, flat, each with its state's fields (seed, state, family, split, ...)."""
-    return [{**{k: v for k, v in r.items() if k != "trials"}, **t} for r in rows for t in r["trials"]]
+    return [
+        {**{k: v for k, v in r.items() if k != "trials"}, **t} for r in rows for t in r["trials"]
+    ]
 
 
 def _cut_torn_tail(path: Path) -> None:
@@ -301,12 +375,25 @@ def _cut_torn_tail(path: Path) -> None:
             os.truncate(path, raw.rfind(b"\n") + 1)
 
 
-def collect_affordances(specs: list[StateSpec], settings: dict, path: str | os.PathLike, workers: int = 2,
-                        backend: str = "process", progress: bool = True) -> list[dict]:
+def collect_affordances(
+    specs: list[StateSpec],
+    settings: dict,
+    path: str | os.PathLike,
+    workers: int = 2,
+    backend: str = "process",
+    progress: bool = True,
+) -> list[dict]:
     """Run every state of ``specs`` not yet in ``path`` (JSONL, resumable) under ``settings`` (`trial_settings`);
     returns their rows, in ``specs`` order. A corrupt file raises `AffordanceDataError` before anything runs."""
     path = Path(path)
     read_affordances(path)
     _cut_torn_tail(path)
-    run_jobs([(s, settings) for s in specs], path, workers, backend, progress=progress, episode_fn=run_state)
+    run_jobs(
+        [(s, settings) for s in specs],
+        path,
+        workers,
+        backend,
+        progress=progress,
+        episode_fn=run_state,
+    )
     return select(read_affordances(path), specs, settings)

@@ -22,7 +22,12 @@ from steerlab.sim import HELD_OUT_NAMES
 
 FLAGS = ("novel", "relation", "raised", "stalled")
 #: flag -> its words in a row label of the heat map
-FLAG_LABELS = {"novel": "novel object", "relation": "left/right", "raised": "raised target", "stalled": "stalled"}
+FLAG_LABELS = {
+    "novel": "novel object",
+    "relation": "left/right",
+    "raised": "raised target",
+    "stalled": "stalled",
+}
 SIDE_WORDS = frozenset({"left", "right"})
 #: point verb -> the skill it says (the first skill listing a verb wins: "drop it on" is a place)
 VERB_SKILL = {}
@@ -35,16 +40,16 @@ for _key, _verbs in POINT_VERBS_BY_SKILL.items():
 class Situation:
     """One decision point of a high level (JSON-able with `to_dict`)."""
 
-    task: str                      # the instruction
-    skill: str | None              # the subtask's skill (None: the high level cannot tell)
-    obj: str | None                # the subtask's object phrase ("green block")
+    task: str  # the instruction
+    skill: str | None  # the subtask's skill (None: the high level cannot tell)
+    obj: str | None  # the subtask's object phrase ("green block")
     novel: bool
     relation: bool
     raised: bool
-    stalls: int = 0                # commands for this subtask that made no progress
+    stalls: int = 0  # commands for this subtask that made no progress
     last_style: str | None = None  # style of the previous command
-    objects: int | None = None     # objects the scene parse sees (None: no parse)
-    visible: bool | None = None    # whether it sees the subtask's object
+    objects: int | None = None  # objects the scene parse sees (None: no parse)
+    visible: bool | None = None  # whether it sees the subtask's object
     point: tuple[int, int] | None = None  # the object's pixel [x, y] in 0..255
 
     @property
@@ -67,21 +72,27 @@ class Situation:
         return asdict(self)
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Situation":
+    def from_dict(cls, d: dict) -> Situation:
         """Inverse of `to_dict`; raises ValueError naming a missing or unknown field."""
         if not isinstance(d, dict):
             raise ValueError(f"Situation.from_dict: want a dict, got {type(d).__name__}")
         fields = set(cls.__dataclass_fields__)
         unknown, missing = set(d) - fields, {"task", "skill", "obj", *FLAGS[:3]} - set(d)
         if unknown or missing:
-            raise ValueError(f"Situation.from_dict: unknown fields {sorted(unknown)}, missing {sorted(missing)}")
+            raise ValueError(
+                f"Situation.from_dict: unknown fields {sorted(unknown)}, missing {sorted(missing)}"
+            )
         point = d.get("point")
         return cls(**{**d, "point": tuple(point) if point is not None else None})
 
 
 def context_label(context: str) -> str:
     """Readable row label of a context key: ``"novel,stalled"`` -> ``"novel object · stalled"``."""
-    return "familiar" if context == "familiar" else " · ".join(FLAG_LABELS[f] for f in context.split(","))
+    return (
+        "familiar"
+        if context == "familiar"
+        else " · ".join(FLAG_LABELS[f] for f in context.split(","))
+    )
 
 
 def known(phrase: str, vocabulary=None) -> bool:
@@ -106,8 +117,15 @@ def skill_of(command: str) -> str | None:
     return None
 
 
-def observe(env, skill: str | None, obj: str | None, stalls: int = 0, last_style: str | None = None,
-            vocabulary=None, obs: dict | None = None) -> Situation:
+def observe(
+    env,
+    skill: str | None,
+    obj: str | None,
+    stalls: int = 0,
+    last_style: str | None = None,
+    vocabulary=None,
+    obs: dict | None = None,
+) -> Situation:
     """The `Situation` in a `steerlab.sim.SteerEnv` now, for a subtask ``skill`` on ``obj``
     (a scene name or phrase); the scene parse needs an env that renders (else its fields are None)."""
     phrase = obj.replace("_", " ") if obj else None
@@ -120,6 +138,16 @@ def observe(env, skill: str | None, obj: str | None, stalls: int = 0, last_style
         objects = len(scene.objects)
         seen = scene.find(phrase) if phrase else None
         visible, point = seen is not None, seen.point if seen is not None else None
-    return Situation(task=task, skill=skill, obj=phrase, novel=bool(phrase) and not known(phrase, vocabulary),
-                     relation=bool(SIDE_WORDS & set(task.split())), raised=bool(env.task.raised),
-                     stalls=int(stalls), last_style=last_style, objects=objects, visible=visible, point=point)
+    return Situation(
+        task=task,
+        skill=skill,
+        obj=phrase,
+        novel=bool(phrase) and not known(phrase, vocabulary),
+        relation=bool(SIDE_WORDS & set(task.split())),
+        raised=bool(env.task.raised),
+        stalls=int(stalls),
+        last_style=last_style,
+        objects=objects,
+        visible=visible,
+        point=point,
+    )

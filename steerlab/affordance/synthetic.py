@@ -20,8 +20,12 @@ from steerlab.affordance.rollouts import SKILLS
 from steerlab.affordance.situation import Situation
 
 #: context -> (the style that works best there, its success rate); every other style succeeds at `BASE_RATE`
-PAPER_WINNERS = {"novel": ("point", 0.7), "relation": ("motion", 0.7), "raised": ("trace", 0.7),
-                 "familiar": ("subtask", 0.7)}
+PAPER_WINNERS = {
+    "novel": ("point", 0.7),
+    "relation": ("motion", 0.7),
+    "raised": ("trace", 0.7),
+    "familiar": ("subtask", 0.7),
+}
 BASE_RATE = 0.3
 CONTEXTS = ("familiar", "novel", "relation", "raised")
 
@@ -37,8 +41,9 @@ def _context(situation: Situation) -> str:
     return next((f for f in situation.flags() if f in PAPER_WINNERS), "familiar")
 
 
-def synthetic_trials(states: int, rates=paper_rates, arms=ARMS, seed: int = 0, stalled: float = 0.3,
-                     first: int = 0) -> list[dict]:
+def synthetic_trials(
+    states: int, rates=paper_rates, arms=ARMS, seed: int = 0, stalled: float = 0.3, first: int = 0
+) -> list[dict]:
     """Trial rows of ``states`` drawn states (seeds ``first``..; a context of `CONTEXTS`, a skill, stalled with
     probability ``stalled``), every arm in each, outcomes drawn with ``rates(situation, style)`` (0..1)."""
     if not isinstance(states, int) or states < 1:
@@ -47,19 +52,35 @@ def synthetic_trials(states: int, rates=paper_rates, arms=ARMS, seed: int = 0, s
     rows = []
     for i in range(first, first + states):
         context = CONTEXTS[int(rng.integers(len(CONTEXTS)))]
-        situation = Situation(task="synthetic", skill=str(rng.choice(SKILLS)), obj="object",
-                              novel=context == "novel", relation=context == "relation", raised=context == "raised",
-                              stalls=int(rng.random() < stalled))
+        situation = Situation(
+            task="synthetic",
+            skill=str(rng.choice(SKILLS)),
+            obj="object",
+            novel=context == "novel",
+            relation=context == "relation",
+            raised=context == "raised",
+            stalls=int(rng.random() < stalled),
+        )
         for style in arms:
             p = float(rates(situation, style))
             if not 0.0 <= p <= 1.0:
                 raise ValueError(f"synthetic_trials: rates gave {p} for {style!r}; want 0..1")
-            rows.append({"state": f"synthetic/{i}", "seed": i, "style": style, "situation": situation.to_dict(),
-                         "success": bool(rng.random() < p), "rule_style": PAPER_WINNERS[_context(situation)][0]})
+            rows.append(
+                {
+                    "state": f"synthetic/{i}",
+                    "seed": i,
+                    "style": style,
+                    "situation": situation.to_dict(),
+                    "success": bool(rng.random() < p),
+                    "rule_style": PAPER_WINNERS[_context(situation)][0],
+                }
+            )
     return rows
 
 
-def synthetic_online(chooser, states: int, batch: int = 12, rates=paper_rates, seed: int = 0, first: int = 10_000):
+def synthetic_online(
+    chooser, states: int, batch: int = 12, rates=paper_rates, seed: int = 0, first: int = 10_000
+):
     """(the updated copy of ``chooser``, trials per batch): per batch of fresh synthetic states, the one style
     a Thompson draw of the chooser as it stands picks, then the update."""
     learner = chooser.copy(explore=False)

@@ -7,19 +7,50 @@ statistics per segment; `label_dataset` writes ``labels.json``; `export_lerobot`
 LeRobot v3.0 dataset.
 """
 
-from .features import (EpisodeFeatures, MotionThresholds, Segment, diff_distribution, extract_features,
-                       motion_labels, net_motion, segment_subtasks, window_diffs)
+from .features import (
+    EpisodeFeatures,
+    MotionThresholds,
+    Segment,
+    diff_distribution,
+    extract_features,
+    motion_labels,
+    net_motion,
+    segment_subtasks,
+    window_diffs,
+)
 from .generate import detour_pool, segment_pool
-from .grammar import (AXES, DIRECTIONS, POINT_VERBS, SKILLS, STYLES, TASK_VERBS, Combination, Command, Motion, Point,
-                      Subtask, Task, Trace, meaning, render, style_of)
-from .labels import (LABELS_FILE, HeldOutFilter, frame_commands, label_dataset, label_episode, label_episodes,
-                     read_labels)
+from .grammar import (
+    AXES,
+    DIRECTIONS,
+    POINT_VERBS,
+    SKILLS,
+    STYLES,
+    TASK_VERBS,
+    Combination,
+    Command,
+    Motion,
+    Point,
+    Subtask,
+    Task,
+    Trace,
+    meaning,
+    render,
+    style_of,
+)
+from .labels import (
+    LABELS_FILE,
+    HeldOutFilter,
+    frame_commands,
+    label_dataset,
+    label_episode,
+    label_episodes,
+    read_labels,
+)
 from .lexer import CommandSyntaxError
 from .paraphrase import Paraphraser, TemplateParaphraser, paraphrase_pool, surface_variants
 from .parser import parse
 from .rationales import rationale
 from .stats import LabelStats, compute_stats, format_stats
-
 
 
 def __getattr__(name: str):
@@ -32,10 +63,49 @@ def __getattr__(name: str):
 
 
 __all__ = [
-    "AXES", "Combination", "Command", "CommandSyntaxError", "DIRECTIONS", "EpisodeFeatures", "HeldOutFilter",
-    "LABELS_FILE", "LabelStats", "Motion", "MotionThresholds", "POINT_VERBS", "Paraphraser", "Point", "SKILLS",
-    "STYLES", "Segment", "Subtask", "TASK_VERBS", "Task", "TemplateParaphraser", "Trace", "compute_stats",
-    "detour_pool", "diff_distribution", "export_lerobot", "extract_features", "format_stats", "frame_commands", "label_dataset", "label_episode",
-    "label_episodes", "meaning", "motion_labels", "net_motion", "paraphrase_pool", "parse", "rationale",
-    "read_labels", "render", "segment_pool", "segment_subtasks", "style_of", "surface_variants", "window_diffs",
+    "AXES",
+    "Combination",
+    "Command",
+    "CommandSyntaxError",
+    "DIRECTIONS",
+    "EpisodeFeatures",
+    "HeldOutFilter",
+    "LABELS_FILE",
+    "LabelStats",
+    "Motion",
+    "MotionThresholds",
+    "POINT_VERBS",
+    "Paraphraser",
+    "Point",
+    "SKILLS",
+    "STYLES",
+    "Segment",
+    "Subtask",
+    "TASK_VERBS",
+    "Task",
+    "TemplateParaphraser",
+    "Trace",
+    "compute_stats",
+    "detour_pool",
+    "diff_distribution",
+    "export_lerobot",
+    "extract_features",
+    "format_stats",
+    "frame_commands",
+    "label_dataset",
+    "label_episode",
+    "label_episodes",
+    "meaning",
+    "motion_labels",
+    "net_motion",
+    "paraphrase_pool",
+    "parse",
+    "rationale",
+    "read_labels",
+    "render",
+    "segment_pool",
+    "segment_subtasks",
+    "style_of",
+    "surface_variants",
+    "window_diffs",
 ]

@@ -24,7 +24,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..data import Episode, EpisodeError
-from .grammar import PLACE_IN_FIRST, PLACE_SIDE_FIRST, SIDES, SKILLS, SUBTASK_FORMS, Motion, Subtask, check_phrase
+from .grammar import (
+    PLACE_IN_FIRST,
+    PLACE_SIDE_FIRST,
+    SIDES,
+    SKILLS,
+    SUBTASK_FORMS,
+    Motion,
+    Subtask,
+    check_phrase,
+)
 
 WINDOW = 4
 #: targets that things go *in* rather than *on*
@@ -62,8 +71,11 @@ class Segment:
         if self.skill not in ("move", "place"):
             return Subtask(self.skill, obj=self.obj)
         if self.side:
-            first = PLACE_SIDE_FIRST if self.skill == "place" else SUBTASK_FORMS["move"].index(
-                "move {obj} to the {side} of {target}")
+            first = (
+                PLACE_SIDE_FIRST
+                if self.skill == "place"
+                else SUBTASK_FORMS["move"].index("move {obj} to the {side} of {target}")
+            )
             return Subtask(self.skill, self.obj, self.target, form=first, side=self.side)
         form = PLACE_IN_FIRST if self.skill == "place" and self.target in IN_TARGETS else 0
         return Subtask(self.skill, self.obj, self.target, form=form)
@@ -104,8 +116,11 @@ class EpisodeFeatures:
 
     def visible_boxes(self, t: int) -> dict[str, tuple[int, int, int, int]]:
         """``{object phrase: (x0, y0, x1, y1)}`` of the objects visible at observation ``t`` (ECoT's VISIBLE OBJECTS)."""
-        return {name: tuple(int(v) for v in self.object_boxes[t, i])
-                for i, name in enumerate(self.objects) if self.object_visible[t, i]}
+        return {
+            name: tuple(int(v) for v in self.object_boxes[t, i])
+            for i, name in enumerate(self.objects)
+            if self.object_visible[t, i]
+        }
 
     def gripper_trace(self, start: int, end: int, k: int) -> tuple[tuple[int, int], ...]:
         """Up to ``k`` gripper pixels evenly spaced over observations ``start..end``, consecutive repeats
@@ -151,7 +166,9 @@ def window_diffs(states: np.ndarray, window: int = WINDOW) -> np.ndarray:
     return d
 
 
-def motion_signs(diffs: np.ndarray, thresholds: MotionThresholds = MotionThresholds()) -> np.ndarray:
+def motion_signs(
+    diffs: np.ndarray, thresholds: MotionThresholds = MotionThresholds()
+) -> np.ndarray:
     """``(M, 7)`` window differences -> ``(M, 5)`` int8 signs of [x, y, z, tilt, yaw] and gripper -> ``(M, 6)``."""
     d = np.atleast_2d(np.asarray(diffs, dtype=np.float64))
     xyz = d[:, :3]
@@ -175,13 +192,21 @@ def motion_from_signs(signs) -> Motion:
     """One row of `motion_signs` as a `Motion` ("move forward and down, close the gripper")."""
     s = [int(v) for v in signs]
     dirs = tuple(_AXIS_WORDS[a][0 if s[a] > 0 else 1] for a in range(3) if s[a])
-    rots = tuple(r for r in ("tilt up" if s[3] > 0 else "tilt down" if s[3] else None,
-                             "rotate counterclockwise" if s[4] > 0 else "rotate clockwise" if s[4] else None) if r)
+    rots = tuple(
+        r
+        for r in (
+            "tilt up" if s[3] > 0 else "tilt down" if s[3] else None,
+            "rotate counterclockwise" if s[4] > 0 else "rotate clockwise" if s[4] else None,
+        )
+        if r
+    )
     grip = "open" if s[5] > 0 else "close" if s[5] else None
     return Motion(directions=dirs, rotations=rots, gripper=grip)
 
 
-def motion_labels(states: np.ndarray, thresholds: MotionThresholds = MotionThresholds()) -> list[Motion]:
+def motion_labels(
+    states: np.ndarray, thresholds: MotionThresholds = MotionThresholds()
+) -> list[Motion]:
     """``(T+1, 7)`` states -> T ECoT-style atomic motion labels, one per action step."""
     cache: dict[bytes, Motion] = {}
     out = []
@@ -193,7 +218,9 @@ def motion_labels(states: np.ndarray, thresholds: MotionThresholds = MotionThres
     return out
 
 
-def net_motion(states: np.ndarray, start: int, end: int, thresholds: MotionThresholds = MotionThresholds()) -> Motion:
+def net_motion(
+    states: np.ndarray, start: int, end: int, thresholds: MotionThresholds = MotionThresholds()
+) -> Motion:
     """The motion from observation ``start`` to ``end`` (its dominant axes), same dead zones."""
     d = np.asarray(states[end], dtype=np.float64) - np.asarray(states[start], dtype=np.float64)
     d[3:6] = _wrap(d[3:6])
@@ -214,8 +241,14 @@ def _expert_segments(ep: Episode, objects: list[str]) -> list[Segment]:
                 raise EpisodeError(f"{where}: field {key!r} is missing")
         if s["name"] not in SKILLS:
             raise EpisodeError(f"{where}: name {s['name']!r} is not one of {SKILLS}")
-        if not (isinstance(s["start"], int) and isinstance(s["end"], int) and 0 <= s["start"] <= s["end"] <= T):
-            raise EpisodeError(f"{where}: want integers 0 <= start <= end <= {T}, got {s['start']!r}, {s['end']!r}")
+        if not (
+            isinstance(s["start"], int)
+            and isinstance(s["end"], int)
+            and 0 <= s["start"] <= s["end"] <= T
+        ):
+            raise EpisodeError(
+                f"{where}: want integers 0 <= start <= end <= {T}, got {s['start']!r}, {s['end']!r}"
+            )
         phrases = []
         for key in ("object", "target"):
             name = s.get(key)
@@ -224,7 +257,9 @@ def _expert_segments(ep: Episode, objects: list[str]) -> list[Segment]:
             phrases.append(None if name is None else object_phrase(str(name)))
         if phrases[0] is None and s["name"] in ("release", "retreat") and segs:
             phrases = [segs[-1].obj, phrases[1] or segs[-1].target]  # what was just let go of
-        beside = side if s["name"] in ("move", "place", "release", "retreat") and phrases[1] else None
+        beside = (
+            side if s["name"] in ("move", "place", "release", "retreat") and phrases[1] else None
+        )
         segs.append(Segment(s["name"], phrases[0], phrases[1], s["start"], s["end"], beside))
     return segs
 
@@ -249,7 +284,9 @@ def _event(segs: list[Segment], k: int, start: int, ep: Episode, objects: list[s
     elif pair == ("grasp", "lift") and i is not None:  # the object leaves its resting height
         z = np.asarray(ep["object_pos"][lo : hi + 1, i, 2])
         hits = lo + np.flatnonzero(z[1:] > z.min() + 0.005)
-    elif pair == ("release", "retreat") and i is not None:  # the fingers let go: retreat starts after
+    elif (
+        pair == ("release", "retreat") and i is not None
+    ):  # the fingers let go: retreat starts after
         held = np.asarray(ep["grasped"][:, i])
         t = np.arange(lo, hi - 1)
         hits = t[held[t] & ~held[t + 1]] + 1
@@ -263,7 +300,10 @@ def segment_subtasks(ep: Episode) -> list[Segment]:
 
     Segments are taken as contiguous: segment k ends where segment k + 1 starts.
     """
-    objects = [object_phrase(n, f"episode {ep.name!r}: meta['object_names']") for n in ep.meta["object_names"]]
+    objects = [
+        object_phrase(n, f"episode {ep.name!r}: meta['object_names']")
+        for n in ep.meta["object_names"]
+    ]
     segs = _expert_segments(ep, objects)
     bounds = [s.start for s in segs] + [segs[-1].end] if segs else []
     for k in range(len(segs) - 1):
@@ -274,19 +314,29 @@ def segment_subtasks(ep: Episode) -> list[Segment]:
     out = []
     for k, s in enumerate(segs):
         if bounds[k + 1] <= bounds[k]:
-            warnings.warn(f"episode {ep.name!r}: subtask {k} ({s.skill}) is empty after refinement; skipped", stacklevel=2)
+            warnings.warn(
+                f"episode {ep.name!r}: subtask {k} ({s.skill}) is empty after refinement; skipped",
+                stacklevel=2,
+            )
             continue
         out.append(Segment(s.skill, s.obj, s.target, bounds[k], bounds[k + 1], s.side))
     return out
 
 
-def extract_features(ep: Episode, thresholds: MotionThresholds = MotionThresholds()) -> EpisodeFeatures:
+def extract_features(
+    ep: Episode, thresholds: MotionThresholds = MotionThresholds()
+) -> EpisodeFeatures:
     """All features of one episode; validates it first (errors name the episode and field)."""
     ep.validate()
     task = ep.meta["task"]
     if not isinstance(task, dict) or not isinstance(task.get("instruction"), str):
-        raise EpisodeError(f"episode {ep.name!r}: meta['task']['instruction'] is missing or not a str")
-    objects = [object_phrase(n, f"episode {ep.name!r}: meta['object_names']") for n in ep.meta["object_names"]]
+        raise EpisodeError(
+            f"episode {ep.name!r}: meta['task']['instruction'] is missing or not a str"
+        )
+    objects = [
+        object_phrase(n, f"episode {ep.name!r}: meta['object_names']")
+        for n in ep.meta["object_names"]
+    ]
     states = np.asarray(ep["states"])
     return EpisodeFeatures(
         name=ep.name,

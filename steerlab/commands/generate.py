@@ -18,11 +18,24 @@ from dataclasses import replace
 import numpy as np
 
 from .features import IN_TARGETS, WINDOW, EpisodeFeatures, Segment, net_motion
-from .grammar import (MOTION_VERBS, Combination, Command, Motion, Point, Subtask, Trace, forms_for, place_group,
-                      render, style_of)
+from .grammar import (
+    MOTION_VERBS,
+    Combination,
+    Command,
+    Motion,
+    Point,
+    Subtask,
+    Trace,
+    forms_for,
+    place_group,
+    render,
+    style_of,
+)
 
 TRACE_POINTS = (3, 5)  # a trace has 3 to 5 gripper pixels, like ECoT's next-5 gripper positions
-TRACE_HORIZON = 5  # a trace looks at least this many steps ahead, so a still segment still shows the path
+TRACE_HORIZON = (
+    5  # a trace looks at least this many steps ahead, so a still segment still shows the path
+)
 #: the object a trace heads toward, per skill (None: no goal phrase)
 TRACE_GOAL = {"reach": "obj", "grasp": "obj", "move": "target", "place": "target"}
 
@@ -48,25 +61,50 @@ SKILL_GRIPPER = {"grasp": "close", "release": "open"}
 
 #: task-level wordings per task family; slots {obj}, {target}, {prep} ("on"/"in"), {side}, {second}
 TASK_FORMS: dict[str, tuple[str, ...]] = {
-    "put": ("put the {obj} {prep} the {target}", "place the {obj} {prep} the {target}",
-            "pick up the {obj} and put it {prep} the {target}", "take the {obj} and place it {prep} the {target}",
-            "move the {obj} {prep}to the {target}", "transfer the {obj} to the {target}",
-            "get the {obj} {prep} the {target}"),
-    "move_near": ("move the {obj} to the {side} of the {target}", "put the {obj} to the {side} of the {target}",
-                  "place the {obj} on the {side} side of the {target}", "set the {obj} down to the {side} of the {target}",
-                  "bring the {obj} next to the {target}, on its {side}"),
-    "stack": ("stack the {obj} on the {target}", "put the {obj} on top of the {target}",
-              "place the {obj} onto the {target}", "set the {obj} on the {target}", "pile the {obj} on the {target}"),
-    "reach": ("reach for the {obj}", "move the gripper to the {obj}", "go to the {obj}", "approach the {obj}",
-              "reach toward the {obj}"),
-    "only_on_plate": ("make the {obj} the only object on the {target}", "leave only the {obj} on the {target}",
-                      "clear the {target} of everything but the {obj}", "remove everything except the {obj} from the {target}",
-                      "make sure the {obj} is the only thing on the {target}"),
-    "sort": ("sort the food and the toys into the {target} and the {second}",
-             "put the food in the {target} and the toys in the {second}",
-             "separate the food from the toys, food into the {target} and toys into the {second}",
-             "place the food in the {target} and the toys in the {second}",
-             "sort the objects, food into the {target} and toys into the {second}"),
+    "put": (
+        "put the {obj} {prep} the {target}",
+        "place the {obj} {prep} the {target}",
+        "pick up the {obj} and put it {prep} the {target}",
+        "take the {obj} and place it {prep} the {target}",
+        "move the {obj} {prep}to the {target}",
+        "transfer the {obj} to the {target}",
+        "get the {obj} {prep} the {target}",
+    ),
+    "move_near": (
+        "move the {obj} to the {side} of the {target}",
+        "put the {obj} to the {side} of the {target}",
+        "place the {obj} on the {side} side of the {target}",
+        "set the {obj} down to the {side} of the {target}",
+        "bring the {obj} next to the {target}, on its {side}",
+    ),
+    "stack": (
+        "stack the {obj} on the {target}",
+        "put the {obj} on top of the {target}",
+        "place the {obj} onto the {target}",
+        "set the {obj} on the {target}",
+        "pile the {obj} on the {target}",
+    ),
+    "reach": (
+        "reach for the {obj}",
+        "move the gripper to the {obj}",
+        "go to the {obj}",
+        "approach the {obj}",
+        "reach toward the {obj}",
+    ),
+    "only_on_plate": (
+        "make the {obj} the only object on the {target}",
+        "leave only the {obj} on the {target}",
+        "clear the {target} of everything but the {obj}",
+        "remove everything except the {obj} from the {target}",
+        "make sure the {obj} is the only thing on the {target}",
+    ),
+    "sort": (
+        "sort the food and the toys into the {target} and the {second}",
+        "put the food in the {target} and the toys in the {second}",
+        "separate the food from the toys, food into the {target} and toys into the {second}",
+        "place the food in the {target} and the toys in the {second}",
+        "sort the objects, food into the {target} and toys into the {second}",
+    ),
 }
 
 
@@ -94,7 +132,9 @@ def _point_verbs(seg: Segment) -> tuple[str, ...]:
     return POINT_VERBS_BY_SKILL[key]
 
 
-def task_commands(features: EpisodeFeatures, task: dict, rng: np.random.Generator, k: int = 2) -> list[str]:
+def task_commands(
+    features: EpisodeFeatures, task: dict, rng: np.random.Generator, k: int = 2
+) -> list[str]:
     """The instruction and ``k - 1`` other wordings of it from the family's `TASK_FORMS`."""
     instruction = " ".join(features.instruction.lower().split()).rstrip(".")
     forms = TASK_FORMS.get(task.get("family"), ())
@@ -105,8 +145,13 @@ def task_commands(features: EpisodeFeatures, task: dict, rng: np.random.Generato
     target = label(task.get("target"))
     if task.get("split") == "spatial" and task.get("side"):
         target = f"{task['side']} {target}"
-    values = dict(obj=label(objs[0]), target=target, prep=_prep(label(task.get("target"))),
-                  side=task.get("side") or "", second=label(task.get("second_target")))
+    values = dict(
+        obj=label(objs[0]),
+        target=target,
+        prep=_prep(label(task.get("target"))),
+        side=task.get("side") or "",
+        second=label(task.get("second_target")),
+    )
     texts = [f.format(**values) for f in forms]
     others = [t for t in texts if t != instruction]
     return [instruction] + (_choice(rng, others, k - 1) if instruction in texts else [])
@@ -115,15 +160,22 @@ def task_commands(features: EpisodeFeatures, task: dict, rng: np.random.Generato
 def subtask_commands(seg: Segment, rng: np.random.Generator, k: int = 2) -> list[Subtask]:
     """The label and ``k`` other wordings of it."""
     label = seg.label()
-    forms = [f for f in forms_for(Subtask, skill=seg.skill, obj=label.obj, target=label.target, side=label.side)
-             if f != label.form and place_group(seg.skill, f) == place_group(seg.skill, label.form)]
+    forms = [
+        f
+        for f in forms_for(
+            Subtask, skill=seg.skill, obj=label.obj, target=label.target, side=label.side
+        )
+        if f != label.form and place_group(seg.skill, f) == place_group(seg.skill, label.form)
+    ]
     return [label] + [replace(label, form=f) for f in _choice(rng, forms, k)]
 
 
-def motion_commands(features: EpisodeFeatures, seg: Segment, rng: np.random.Generator) -> list[Motion]:
+def motion_commands(
+    features: EpisodeFeatures, seg: Segment, rng: np.random.Generator
+) -> list[Motion]:
     """The segment's net motion and its most frequent per-step motion, worded at random."""
     net = net_motion(features.states, seg.start, seg.end)
-    common = Counter(features.motions[seg.start:seg.end]).most_common(1)[0][0]
+    common = Counter(features.motions[seg.start : seg.end]).most_common(1)[0][0]
     grip = SKILL_GRIPPER.get(seg.skill)
     out = []
     for m in dict.fromkeys([net, common]):
@@ -153,7 +205,9 @@ def _trace(features: EpisodeFeatures, seg: Segment, n: int) -> tuple[tuple[int, 
     return features.gripper_trace(seg.start, end, n)
 
 
-def trace_commands(features: EpisodeFeatures, seg: Segment, rng: np.random.Generator, k: int = 2) -> list[Trace]:
+def trace_commands(
+    features: EpisodeFeatures, seg: Segment, rng: np.random.Generator, k: int = 2
+) -> list[Trace]:
     """``k`` traces of the gripper from the segment's start, the first toward the goal object if it has one."""
     goal = getattr(seg, TRACE_GOAL[seg.skill]) if seg.skill in TRACE_GOAL else None
     grip = SKILL_GRIPPER.get(seg.skill)
@@ -168,7 +222,9 @@ def trace_commands(features: EpisodeFeatures, seg: Segment, rng: np.random.Gener
     return out
 
 
-def point_commands(features: EpisodeFeatures, seg: Segment, rng: np.random.Generator, k: int = 2) -> list[Point]:
+def point_commands(
+    features: EpisodeFeatures, seg: Segment, rng: np.random.Generator, k: int = 2
+) -> list[Point]:
     """``k`` point commands at the focus object's pixel at the segment's start."""
     obj = focus(seg)
     if obj is None:
@@ -180,8 +236,9 @@ def point_commands(features: EpisodeFeatures, seg: Segment, rng: np.random.Gener
     return [Point(v, obj, p, gripper=grip, form=f) for v, f in zip(verbs, forms)]
 
 
-def combination_commands(features: EpisodeFeatures, seg: Segment, rng: np.random.Generator,
-                         k: int = 2) -> list[Combination]:
+def combination_commands(
+    features: EpisodeFeatures, seg: Segment, rng: np.random.Generator, k: int = 2
+) -> list[Combination]:
     """``k`` combinations of the segment's motion with its points, its trace or its verb."""
     dirs = _directions(features, seg)
     obj = focus(seg)
@@ -193,14 +250,24 @@ def combination_commands(features: EpisodeFeatures, seg: Segment, rng: np.random
     options = [dict(start=True, point=True), dict(points=True)]
     if obj:
         pool.update(obj=obj, verb=verb, point=features.object_point(obj, seg.start))
-        options = [dict(start=True, verb=True, obj=True, point=True), dict(verb=True, obj=True, point=True),
-                   dict(verb=True, obj=True), dict(points=True)]
-        if seg.skill in TOWARD_FOCUS:  # "move left from [..] to the carrot at [..]": the gripper heads there
+        options = [
+            dict(start=True, verb=True, obj=True, point=True),
+            dict(verb=True, obj=True, point=True),
+            dict(verb=True, obj=True),
+            dict(points=True),
+        ]
+        if (
+            seg.skill in TOWARD_FOCUS
+        ):  # "move left from [..] to the carrot at [..]": the gripper heads there
             options += [dict(start=True, obj=True, point=True), dict(obj=True, point=True)]
         if seg.skill in ("move", "place") and seg.obj and seg.target and not seg.side:
             options.append(dict(start=True, obj=True, target=True, point=True))
-    unseen = {name for name in ("start", "point") if min(pool[name]) < 0} | ({"points"} if not pool["points"] else set())
-    options = [opt for opt in options if not unseen & set(opt)]  # -1: the gripper was not projectable
+    unseen = {name for name in ("start", "point") if min(pool[name]) < 0} | (
+        {"points"} if not pool["points"] else set()
+    )
+    options = [
+        opt for opt in options if not unseen & set(opt)
+    ]  # -1: the gripper was not projectable
     out = []
     for opt in _choice(rng, options, k):
         forms = forms_for(Combination, **opt)
@@ -213,32 +280,45 @@ def combination_commands(features: EpisodeFeatures, seg: Segment, rng: np.random
     return out
 
 
-def detour_pool(features: EpisodeFeatures, detour: dict, rng: np.random.Generator,
-                k: int = 3) -> list[tuple[str, str]]:
+def detour_pool(
+    features: EpisodeFeatures, detour: dict, rng: np.random.Generator, k: int = 3
+) -> list[tuple[str, str]]:
     """``[(text, style), ...]`` for a steering detour ``{"direction", "start", "end"}``: ``k``
     wordings of its motion and a trace of it; no task, no subtask (the arm is not doing the task)."""
-    motions = [Motion((detour["direction"],), form=int(f)) for f in _choice(rng, range(len(MOTION_VERBS)), k)]
+    motions = [
+        Motion((detour["direction"],), form=int(f))
+        for f in _choice(rng, range(len(MOTION_VERBS)), k)
+    ]
     pairs = [(render(m), "motion") for m in motions]
     n = int(rng.integers(TRACE_POINTS[0], TRACE_POINTS[1] + 1))
     pts = features.gripper_trace(detour["start"], detour["end"], n)
     if pts:
-        pairs.append((render(Trace(pts, form=int(rng.choice(forms_for(Trace, points=True, goal=False))))), "trace"))
+        pairs.append(
+            (
+                render(Trace(pts, form=int(rng.choice(forms_for(Trace, points=True, goal=False))))),
+                "trace",
+            )
+        )
     return pairs
 
 
-def segment_pool(features: EpisodeFeatures, seg: Segment, task: dict,
-                 rng: np.random.Generator) -> list[tuple[str, str]]:
+def segment_pool(
+    features: EpisodeFeatures, seg: Segment, task: dict, rng: np.random.Generator
+) -> list[tuple[str, str]]:
     """``[(text, style), ...]`` for one segment, deduplicated (the first style of a repeated text wins).
 
     Every style is present when the segment names an object (points need one).
     """
-    typed: list[Command] = [*subtask_commands(seg, rng), *motion_commands(features, seg, rng),
-                            *trace_commands(features, seg, rng), *point_commands(features, seg, rng),
-                            *combination_commands(features, seg, rng)]
+    typed: list[Command] = [
+        *subtask_commands(seg, rng),
+        *motion_commands(features, seg, rng),
+        *trace_commands(features, seg, rng),
+        *point_commands(features, seg, rng),
+        *combination_commands(features, seg, rng),
+    ]
     pairs = [(t, "task") for t in task_commands(features, task, rng)]
     pairs += [(render(c), style_of(c)) for c in typed]
     seen: dict[str, str] = {}
     for text, style in pairs:
         seen.setdefault(text, style)
     return list(seen.items())
-

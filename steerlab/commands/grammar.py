@@ -24,9 +24,28 @@ from typing import Union
 
 from .lexer import COORD_MAX, format_point
 from .templates import (  # noqa: F401  (re-exported: the grammar's vocabulary)
-    STYLES, SKILLS, DIRECTIONS, AXES, ROTATIONS, GRIPPER_ACTIONS, SIDES, OPPOSITE, TASK_VERBS,
-    MOTION_VERBS, STOP_PHRASES, POINT_VERBS, ARTICLES, SUBTASK_FORMS, PLACE_IN_FIRST, PLACE_SIDE_FIRST,
-    TRACE_FORMS, POINT_FORMS, COMBINATION_FORMS, DIRECTION_ALIASES, ROTATION_ALIASES, RESERVED,
+    ARTICLES,
+    AXES,
+    COMBINATION_FORMS,
+    DIRECTION_ALIASES,
+    DIRECTIONS,
+    GRIPPER_ACTIONS,
+    MOTION_VERBS,
+    OPPOSITE,
+    PLACE_IN_FIRST,
+    PLACE_SIDE_FIRST,
+    POINT_FORMS,
+    POINT_VERBS,
+    RESERVED,
+    ROTATION_ALIASES,
+    ROTATIONS,
+    SIDES,
+    SKILLS,
+    STOP_PHRASES,
+    STYLES,
+    SUBTASK_FORMS,
+    TASK_VERBS,
+    TRACE_FORMS,
 )
 
 Pixel = tuple[int, int]
@@ -40,8 +59,14 @@ def check_phrase(phrase: object, where: str) -> str:
         raise ValueError(f"{where}: object phrase must be a str, got {type(phrase).__name__}")
     words = phrase.split(" ")
     if not 1 <= len(words) <= 4 or not all(_WORD_RE.fullmatch(w) for w in words):
-        raise ValueError(f"{where}: {phrase!r} is not 1-4 lowercase words separated by single spaces")
-    bad = [w for k, w in enumerate(words) if w in RESERVED and not (k == 0 and w in SIDES and len(words) > 1)]
+        raise ValueError(
+            f"{where}: {phrase!r} is not 1-4 lowercase words separated by single spaces"
+        )
+    bad = [
+        w
+        for k, w in enumerate(words)
+        if w in RESERVED and not (k == 0 and w in SIDES and len(words) > 1)
+    ]
     if bad:
         raise ValueError(f"{where}: {phrase!r} uses grammar word(s) {bad}; rename the object")
     return phrase
@@ -62,7 +87,9 @@ def _check_unique(items: tuple, allowed: tuple, where: str) -> None:
         if item not in allowed:
             raise ValueError(f"{where}: {item!r} is not one of {allowed}")
         if item in items[:k] or OPPOSITE.get(item) in items[:k]:
-            raise ValueError(f"{where}: {item!r} repeats or contradicts an earlier entry in {items}")
+            raise ValueError(
+                f"{where}: {item!r} repeats or contradicts an earlier entry in {items}"
+            )
 
 
 def _check_form(obj, table: tuple[str, ...]) -> None:
@@ -99,9 +126,13 @@ class Task:
         text = " ".join(self.text.lower().split()).rstrip(". ")
         words = text.replace(",", " ").split()
         if len(words) < 2 or words[0] not in TASK_VERBS:
-            raise ValueError(f"Task.text {self.text!r}: want a verb from TASK_VERBS and at least one more word")
+            raise ValueError(
+                f"Task.text {self.text!r}: want a verb from TASK_VERBS and at least one more word"
+            )
         if not all(_WORD_RE.fullmatch(w) for w in words):
-            raise ValueError(f"Task.text {self.text!r}: only letters, spaces and commas are allowed")
+            raise ValueError(
+                f"Task.text {self.text!r}: only letters, spaces and commas are allowed"
+            )
         object.__setattr__(self, "text", text)
 
 
@@ -147,7 +178,9 @@ class Motion:
         empty = not (self.directions or self.rotations or self.gripper)
         choices = MOTION_VERBS if self.directions else STOP_PHRASES if empty else ("",)
         if not isinstance(self.form, int) or not 0 <= self.form < len(choices):
-            raise ValueError(f"Motion.form {self.form!r} is not in 0..{len(choices) - 1} for this motion")
+            raise ValueError(
+                f"Motion.form {self.form!r} is not in 0..{len(choices) - 1} for this motion"
+            )
         if self.terse and self.gripper is None:
             raise ValueError("Motion.terse only applies to a motion with a gripper action")
 
@@ -163,7 +196,9 @@ class Trace:
 
     def __post_init__(self):
         if not isinstance(self.points, tuple) or len(self.points) < 2:
-            raise ValueError(f"Trace.points: a trace needs a tuple of at least 2 pixels, got {self.points!r}")
+            raise ValueError(
+                f"Trace.points: a trace needs a tuple of at least 2 pixels, got {self.points!r}"
+            )
         for k, p in enumerate(self.points):
             _check_pixel(p, f"Trace.points[{k}]")
         if self.goal is not None:
@@ -224,8 +259,14 @@ class Combination:
 
 
 Command = Union[Task, Subtask, Motion, Trace, Point, Combination]
-_STYLE_OF = {Task: "task", Subtask: "subtask", Motion: "motion", Trace: "trace",
-             Point: "point", Combination: "combination"}
+_STYLE_OF = {
+    Task: "task",
+    Subtask: "subtask",
+    Motion: "motion",
+    Trace: "trace",
+    Point: "point",
+    Combination: "combination",
+}
 _TABLES = {Trace: TRACE_FORMS, Point: POINT_FORMS, Combination: COMBINATION_FORMS}
 
 
@@ -239,7 +280,11 @@ def style_of(cmd: Command) -> str:
 
 def meaning(cmd: Command) -> tuple:
     """``cmd`` without its surface fields: paraphrases of one command have equal meanings."""
-    fields = {f.name: getattr(cmd, f.name) for f in dataclasses.fields(cmd) if f.name not in ("form", "terse")}
+    fields = {
+        f.name: getattr(cmd, f.name)
+        for f in dataclasses.fields(cmd)
+        if f.name not in ("form", "terse")
+    }
     return (style_of(cmd), tuple(sorted(fields.items(), key=lambda kv: kv[0])))
 
 
@@ -248,7 +293,7 @@ def _join_list(items: list[str]) -> str:
 
 
 def gripper_phrase(action: str, terse: bool = False) -> str:
-    """"open the gripper" / "close gripper"."""
+    """ "open the gripper" / "close gripper"."""
     return f"{action} {'gripper' if terse else 'the gripper'}"
 
 
@@ -280,7 +325,11 @@ def render(cmd: Command) -> str:
     if isinstance(cmd, Motion):
         if not (cmd.directions or cmd.rotations or cmd.gripper):
             return STOP_PHRASES[cmd.form]
-        clauses = [f"{MOTION_VERBS[cmd.form]} {_join_list(list(cmd.directions))}"] if cmd.directions else []
+        clauses = (
+            [f"{MOTION_VERBS[cmd.form]} {_join_list(list(cmd.directions))}"]
+            if cmd.directions
+            else []
+        )
         clauses += list(cmd.rotations)
         if cmd.gripper:
             clauses.append(gripper_phrase(cmd.gripper, cmd.terse))
@@ -307,5 +356,7 @@ def forms_for(cls: type, **fields) -> list[int]:
     table = SUBTASK_FORMS[fields.pop("skill")] if cls is Subtask else _TABLES[cls]
     if cls is Point:
         fields = {"verb": True, "obj": True, "point": True}
-    want = {k for k, v in fields.items() if v and k != "gripper"} | ({"directions"} if cls is Combination else set())
+    want = {k for k, v in fields.items() if v and k != "gripper"} | (
+        {"directions"} if cls is Combination else set()
+    )
     return [i for i, t in enumerate(table) if set(_SLOT_RE.findall(t)) == want]

@@ -51,9 +51,15 @@ class HeldOutFilter:
     """``filter(text)`` is true when ``text`` names one of ``names`` (whole words; "_" read as space)."""
 
     def __init__(self, names: Iterable[str]):
-        phrases = sorted({n.replace("_", " ").lower().strip() for n in names if n.strip()}, key=len, reverse=True)
+        phrases = sorted(
+            {n.replace("_", " ").lower().strip() for n in names if n.strip()}, key=len, reverse=True
+        )
         self.names = tuple(phrases)
-        self._re = re.compile(r"\b(?:" + "|".join(re.escape(p) for p in phrases) + r")s?\b") if phrases else None
+        self._re = (
+            re.compile(r"\b(?:" + "|".join(re.escape(p) for p in phrases) + r")s?\b")
+            if phrases
+            else None
+        )
 
     def __call__(self, text: str) -> bool:
         return bool(self._re and self._re.search(text.lower()))
@@ -64,9 +70,13 @@ def episode_rng(seed: int, name: str) -> np.random.Generator:
     return np.random.default_rng([seed, zlib.crc32(name.encode())])
 
 
-def label_episode(ep: Episode, rng: np.random.Generator, paraphraser: Paraphraser | None = None,
-                  held_out: HeldOutFilter | None = None,
-                  thresholds: MotionThresholds = MotionThresholds()) -> tuple[list[dict], dict[str, int]]:
+def label_episode(
+    ep: Episode,
+    rng: np.random.Generator,
+    paraphraser: Paraphraser | None = None,
+    held_out: HeldOutFilter | None = None,
+    thresholds: MotionThresholds = MotionThresholds(),
+) -> tuple[list[dict], dict[str, int]]:
     """Segments of one episode as labels.json entries, and counters of what was dropped.
 
     Raises `EpisodeError` (naming the episode and the field) for a malformed episode or an
@@ -77,14 +87,27 @@ def label_episode(ep: Episode, rng: np.random.Generator, paraphraser: Paraphrase
     try:
         parse(features.instruction)
     except CommandSyntaxError as exc:
-        raise EpisodeError(f"episode {ep.name!r}: meta['task']['instruction'] is not a command: {exc}") from None
+        raise EpisodeError(
+            f"episode {ep.name!r}: meta['task']['instruction'] is not a command: {exc}"
+        ) from None
     counters = {"dropped_paraphrases": 0, "dropped_held_out": 0, "skipped_segments": 0}
-    pool_rng, why_rng, paraphrase_rng, detour_rng = rng.spawn(4)  # a paraphraser does not shift the pools' draws
+    pool_rng, why_rng, paraphrase_rng, detour_rng = rng.spawn(
+        4
+    )  # a paraphraser does not shift the pools' draws
     out = []
     if ep.meta.get("detour"):
         pool = detour_pool(features, ep.meta["detour"], detour_rng)
-        out.append({"subtask": "", "start": ep.meta["detour"]["start"], "end": ep.meta["detour"]["end"], "detour": True,
-                    "commands": [t for t, _ in pool], "styles": [s for _, s in pool], "rationale": ""})
+        out.append(
+            {
+                "subtask": "",
+                "start": ep.meta["detour"]["start"],
+                "end": ep.meta["detour"]["end"],
+                "detour": True,
+                "commands": [t for t, _ in pool],
+                "styles": [s for _, s in pool],
+                "rationale": "",
+            }
+        )
     for k, seg in enumerate(features.segments):
         label = render(seg.label())
         if held_out(label):  # a segment about a held-out object: nothing of it may be written
@@ -100,15 +123,27 @@ def label_episode(ep: Episode, rng: np.random.Generator, paraphraser: Paraphrase
         if held_out(why):
             counters["dropped_held_out"] += 1
             why = ""
-        out.append({"subtask": label, "start": seg.start, "end": seg.end,
-                    "commands": [t for t, _ in kept], "styles": [s for _, s in kept], "rationale": why})
+        out.append(
+            {
+                "subtask": label,
+                "start": seg.start,
+                "end": seg.end,
+                "commands": [t for t, _ in kept],
+                "styles": [s for _, s in kept],
+                "rationale": why,
+            }
+        )
     counters["skipped_segments"] = len(ep.meta["subtasks"]) - len(features.segments)
     return out, counters
 
 
-def label_episodes(episodes: Iterable[Episode], seed: int = 0, paraphraser: Paraphraser | None = None,
-                   held_out: Iterable[str] | None = None,
-                   thresholds: MotionThresholds = MotionThresholds()) -> tuple[dict[str, list[dict]], LabelStats]:
+def label_episodes(
+    episodes: Iterable[Episode],
+    seed: int = 0,
+    paraphraser: Paraphraser | None = None,
+    held_out: Iterable[str] | None = None,
+    thresholds: MotionThresholds = MotionThresholds(),
+) -> tuple[dict[str, list[dict]], LabelStats]:
     """Label episodes in memory: ``({episode name: segments}, stats)``.
 
     ``held_out`` defaults to the catalogue's held-out objects; episodes whose instruction
@@ -116,28 +151,53 @@ def label_episodes(episodes: Iterable[Episode], seed: int = 0, paraphraser: Para
     """
     check = HeldOutFilter(default_held_out() if held_out is None else held_out)
     labels: dict[str, list[dict]] = {}
-    totals = {"skipped_episodes": 0, "skipped_segments": 0, "dropped_paraphrases": 0, "dropped_held_out": 0}
+    totals = {
+        "skipped_episodes": 0,
+        "skipped_segments": 0,
+        "dropped_paraphrases": 0,
+        "dropped_held_out": 0,
+    }
     for ep in episodes:
         if ep.name in labels:
             raise EpisodeError(f"episode {ep.name!r} appears twice")
-        instruction = ep.meta.get("task", {}).get("instruction", "") if isinstance(ep.meta.get("task"), dict) else ""
+        instruction = (
+            ep.meta.get("task", {}).get("instruction", "")
+            if isinstance(ep.meta.get("task"), dict)
+            else ""
+        )
         if check(instruction):
-            warnings.warn(f"episode {ep.name!r}: the instruction names a held-out object; skipped", stacklevel=2)
+            warnings.warn(
+                f"episode {ep.name!r}: the instruction names a held-out object; skipped",
+                stacklevel=2,
+            )
             totals["skipped_episodes"] += 1
             continue
-        segments, counters = label_episode(ep, episode_rng(seed, ep.name), paraphraser, check, thresholds)
+        segments, counters = label_episode(
+            ep, episode_rng(seed, ep.name), paraphraser, check, thresholds
+        )
         for key, n in counters.items():
             totals[key] += n
         labels[ep.name] = segments
     return labels, compute_stats(labels, **totals)
 
 
-def label_dataset(folder: str | os.PathLike, seed: int = 0, paraphraser: Paraphraser | None = None,
-                  held_out: Iterable[str] | None = None) -> LabelStats:
+def label_dataset(
+    folder: str | os.PathLike,
+    seed: int = 0,
+    paraphraser: Paraphraser | None = None,
+    held_out: Iterable[str] | None = None,
+) -> LabelStats:
     """Label every episode of ``folder`` and write ``folder/labels.json`` atomically."""
     labels, stats = label_episodes(load_episodes(folder), seed, paraphraser, held_out)
-    write_json(Path(folder) / LABELS_FILE,
-               {"format_version": FORMAT_VERSION, "seed": seed, "episodes": labels, "stats": stats.to_dict()})
+    write_json(
+        Path(folder) / LABELS_FILE,
+        {
+            "format_version": FORMAT_VERSION,
+            "seed": seed,
+            "episodes": labels,
+            "stats": stats.to_dict(),
+        },
+    )
     return stats
 
 
@@ -145,12 +205,20 @@ def read_labels(folder: str | os.PathLike) -> dict:
     """The labels.json document of ``folder``; raises if it is missing or of another format."""
     path = Path(folder) / LABELS_FILE
     doc = read_json(path, "labels file", hint=f"; run label_dataset({str(folder)!r}) first")
-    if not isinstance(doc, dict) or doc.get("format_version") != FORMAT_VERSION or not isinstance(doc.get("episodes"), dict):
-        raise ValueError(f"{str(path)!r}: want format_version {FORMAT_VERSION} and an 'episodes' object")
+    if (
+        not isinstance(doc, dict)
+        or doc.get("format_version") != FORMAT_VERSION
+        or not isinstance(doc.get("episodes"), dict)
+    ):
+        raise ValueError(
+            f"{str(path)!r}: want format_version {FORMAT_VERSION} and an 'episodes' object"
+        )
     return doc
 
 
-def frame_commands(segments: list[dict], num_steps: int, instruction: str, rng: np.random.Generator) -> list[str]:
+def frame_commands(
+    segments: list[dict], num_steps: int, instruction: str, rng: np.random.Generator
+) -> list[str]:
     """One command per action step, drawn uniformly from its segment's pool; the instruction elsewhere."""
     out = [instruction] * num_steps
     for seg in segments:

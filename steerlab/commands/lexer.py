@@ -92,10 +92,14 @@ def _read_point(s: str, i: int, end: int) -> tuple[tuple[int, int], int]:
             raise CommandSyntaxError(f"missing number in the point at column {i + 1}", where)
         body = item[1:] if item[0] == "-" else item
         if not (body.isascii() and body.isdigit()):
-            raise CommandSyntaxError(f"coordinate {item!r} at column {where} is not an integer", where)
+            raise CommandSyntaxError(
+                f"coordinate {item!r} at column {where} is not an integer", where
+            )
         value = int(item)
         if not 0 <= value <= COORD_MAX:
-            raise CommandSyntaxError(f"coordinate {value} at column {where} is outside 0..{COORD_MAX}", where)
+            raise CommandSyntaxError(
+                f"coordinate {value} at column {where} is outside 0..{COORD_MAX}", where
+            )
         numbers.append(value)
         col += len(piece) + 1
     if len(numbers) != 2:

@@ -19,7 +19,17 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from .grammar import MOTION_VERBS, Command, Motion, Subtask, Task, forms_for, place_group, render, style_of
+from .grammar import (
+    MOTION_VERBS,
+    Command,
+    Motion,
+    Subtask,
+    Task,
+    forms_for,
+    place_group,
+    render,
+    style_of,
+)
 from .lexer import CommandSyntaxError
 from .parser import parse
 
@@ -41,10 +51,17 @@ def surface_variants(cmd: Command) -> list[Command]:
         out = [replace(cmd, form=f, terse=t) for f in verbs for t in terse]
     elif isinstance(cmd, Subtask):
         forms = forms_for(Subtask, skill=cmd.skill, obj=cmd.obj, target=cmd.target, side=cmd.side)
-        out = [replace(cmd, form=f) for f in forms if place_group(cmd.skill, f) == place_group(cmd.skill, cmd.form)]
+        out = [
+            replace(cmd, form=f)
+            for f in forms
+            if place_group(cmd.skill, f) == place_group(cmd.skill, cmd.form)
+        ]
     else:
-        slots = {k: getattr(cmd, k) for k in ("start", "verb", "obj", "target", "point", "points", "goal")
-                 if hasattr(cmd, k)}
+        slots = {
+            k: getattr(cmd, k)
+            for k in ("start", "verb", "obj", "target", "point", "points", "goal")
+            if hasattr(cmd, k)
+        }
         forms = forms_for(type(cmd), **slots)
         out = [replace(cmd, form=f) for f in forms]
     return [c for c in out if c != cmd]
@@ -64,8 +81,9 @@ class TemplateParaphraser:
         return [render(variants[i]) for i in idx]
 
 
-def paraphrase_pool(pool: list[tuple[str, str]], paraphraser: Paraphraser,
-                    rng: np.random.Generator) -> tuple[list[tuple[str, str]], int]:
+def paraphrase_pool(
+    pool: list[tuple[str, str]], paraphraser: Paraphraser, rng: np.random.Generator
+) -> tuple[list[tuple[str, str]], int]:
     """Add the paraphraser's rewrites of every ``(text, style)`` entry; return the pool and how many did not parse.
 
     Rewrites are stored as the grammar renders them; one that repeats an entry is merged.

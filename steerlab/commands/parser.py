@@ -21,18 +21,29 @@ Taught in notebook 02_steering_commands.
 from __future__ import annotations
 
 import re
-from functools import lru_cache
+from functools import cache, lru_cache
 
 from . import grammar as g
 from .lexer import CommandSyntaxError, Token, tokenize
 
 _DIR_ALIASES, _ROT_ALIASES = g.DIRECTION_ALIASES, g.ROTATION_ALIASES
 _SEPARATORS = ((",", "then"), (",", "and"), ("and", "then"), (",",), ("and",), ("then",))
-_DANGLING = frozenset("at to from on in onto into above over toward towards along through by with of "
-                      "and then the a an for".split())
+_DANGLING = frozenset(
+    "at to from on in onto into above over toward towards along through by with of "
+    "and then the a an for".split()
+)
 _MOTION_FIRST = frozenset(v.split()[0] for v in g.MOTION_VERBS)
-_SLOT_KIND = {"obj": "phrase", "target": "phrase", "goal": "phrase", "point": "point", "start": "point",
-              "points": "points", "directions": "dirs", "verb": "verb", "side": "side"}
+_SLOT_KIND = {
+    "obj": "phrase",
+    "target": "phrase",
+    "goal": "phrase",
+    "point": "point",
+    "start": "point",
+    "points": "points",
+    "directions": "dirs",
+    "verb": "verb",
+    "side": "side",
+}
 
 
 class _Failure:
@@ -97,8 +108,14 @@ def _points(toks, i, fail):
         else:
             break
     if len(pts) == 1:
-        fail.note(j, "a second point",
-                  (f"the trace at column {toks[i].col} has only one point; a trace needs at least 2", toks[i].col))
+        fail.note(
+            j,
+            "a second point",
+            (
+                f"the trace at column {toks[i].col} has only one point; a trace needs at least 2",
+                toks[i].col,
+            ),
+        )
         return
     for c in range(len(pts), 1, -1):
         yield tuple(pts[:c]), ends[c - 1]
@@ -107,7 +124,11 @@ def _points(toks, i, fail):
 def _dirs(toks, i, fail):
     out, ends, j = [], [], i
     while True:
-        k = j + 1 if out and j < len(toks) and (toks[j].kind == "comma" or toks[j].text == "and") else j
+        k = (
+            j + 1
+            if out and j < len(toks) and (toks[j].kind == "comma" or toks[j].text == "and")
+            else j
+        )
         d = _DIR_ALIASES.get(_word(toks, k))
         if d is None:
             if not out:
@@ -115,8 +136,15 @@ def _dirs(toks, i, fail):
             break
         clash = [o for o in out if o in (d, g.OPPOSITE[d])]
         if clash:
-            fail.note(k, "a direction", (f"direction {toks[k].text!r} at column {toks[k].col} "
-                                         f"repeats or contradicts {clash[0]!r}", toks[k].col))
+            fail.note(
+                k,
+                "a direction",
+                (
+                    f"direction {toks[k].text!r} at column {toks[k].col} "
+                    f"repeats or contradicts {clash[0]!r}",
+                    toks[k].col,
+                ),
+            )
             break
         out.append(d)
         j = k + 1
@@ -155,15 +183,30 @@ def _separators(toks, i):
             yield i + len(sep)
 
 
-_MATCHERS = {"phrase": _phrase, "point": _point, "points": _points, "dirs": _dirs, "verb": _verb, "side": _side}
+_MATCHERS = {
+    "phrase": _phrase,
+    "point": _point,
+    "points": _points,
+    "dirs": _dirs,
+    "verb": _verb,
+    "side": _side,
+}
 _POINT_VERBS_LONGEST_FIRST = sorted(g.POINT_VERBS, key=lambda v: -len(v.split()))
 
 
-@lru_cache(maxsize=None)
+@cache
 def _compiled() -> dict[str, list]:
     """Templates as ``(cls, fixed fields, parts)``, indexed by the first word they can start with."""
-    entries = [(g.Subtask, {"skill": s, "form": f}, t) for s, ts in g.SUBTASK_FORMS.items() for f, t in enumerate(ts)]
-    for cls, table in ((g.Point, g.POINT_FORMS), (g.Trace, g.TRACE_FORMS), (g.Combination, g.COMBINATION_FORMS)):
+    entries = [
+        (g.Subtask, {"skill": s, "form": f}, t)
+        for s, ts in g.SUBTASK_FORMS.items()
+        for f, t in enumerate(ts)
+    ]
+    for cls, table in (
+        (g.Point, g.POINT_FORMS),
+        (g.Trace, g.TRACE_FORMS),
+        (g.Combination, g.COMBINATION_FORMS),
+    ):
         entries += [(cls, {"form": f}, t) for f, t in enumerate(table)]
     index: dict[str, list] = {}
     for cls, fixed, template in entries:
@@ -218,8 +261,13 @@ def _match_motion(toks, fail) -> g.Motion | None:
             fail.note(j, "',', 'and' or 'then' before the next motion")
             return None
         i = nxt
-    return g.Motion(directions=fields.get("directions", ()), rotations=tuple(fields["rotations"]),
-                    gripper=fields.get("gripper"), form=fields.get("form", 0), terse=fields.get("terse", False))
+    return g.Motion(
+        directions=fields.get("directions", ()),
+        rotations=tuple(fields["rotations"]),
+        gripper=fields.get("gripper"),
+        form=fields.get("form", 0),
+        terse=fields.get("terse", False),
+    )
 
 
 def _motion_clause(toks, i, fields, fail) -> int | None:
@@ -235,8 +283,14 @@ def _motion_clause(toks, i, fields, fail) -> int | None:
     if pair in _ROT_ALIASES:
         rot = _ROT_ALIASES[pair]
         if rot in fields["rotations"] or g.OPPOSITE[rot] in fields["rotations"]:
-            fail.note(i, "a new rotation",
-                      (f"rotation {rot!r} at column {toks[i].col} repeats or contradicts an earlier one", toks[i].col))
+            fail.note(
+                i,
+                "a new rotation",
+                (
+                    f"rotation {rot!r} at column {toks[i].col} repeats or contradicts an earlier one",
+                    toks[i].col,
+                ),
+            )
             return None
         fields["rotations"].append(rot)
         return i + 2
@@ -254,7 +308,9 @@ def _match_task(toks, fail) -> g.Task | None:
     if len(toks) < 2:
         fail.note(1, "more words after the verb")
         return None
-    if toks[0].text in _MOTION_FIRST and (toks[1].text in _DIR_ALIASES or toks[1].text in ("along", "through")):
+    if toks[0].text in _MOTION_FIRST and (
+        toks[1].text in _DIR_ALIASES or toks[1].text in ("along", "through")
+    ):
         return None  # a malformed motion or trace, not a task
     if toks[-1].kind == "comma" or toks[-1].text in _DANGLING:
         fail.note(len(toks), f"more words after {toks[-1].text!r}")
@@ -265,8 +321,12 @@ def _match_task(toks, fail) -> g.Task | None:
 @lru_cache(maxsize=1)
 def known_first_words() -> frozenset[str]:
     """Every word a command may start with."""
-    return frozenset(_compiled()) | set(g.TASK_VERBS) | {v.split()[0] for v in g.MOTION_VERBS + g.STOP_PHRASES} | {
-        "rotate", "tilt", *g.GRIPPER_ACTIONS}
+    return (
+        frozenset(_compiled())
+        | set(g.TASK_VERBS)
+        | {v.split()[0] for v in g.MOTION_VERBS + g.STOP_PHRASES}
+        | {"rotate", "tilt", *g.GRIPPER_ACTIONS}
+    )
 
 
 def parse(text: str) -> g.Command:
@@ -274,11 +334,15 @@ def parse(text: str) -> g.Command:
     toks = tokenize(text)
     first = toks[0]
     if first.kind != "word":
-        raise CommandSyntaxError(f"a command starts with a verb, found {first.text!r} at column {first.col}", first.col)
+        raise CommandSyntaxError(
+            f"a command starts with a verb, found {first.text!r} at column {first.col}", first.col
+        )
     if first.text not in known_first_words():
         raise CommandSyntaxError(
             f"unknown verb {first.text!r} at column {first.col}; a command starts with one of: "
-            + ", ".join(sorted(known_first_words())), first.col)
+            + ", ".join(sorted(known_first_words())),
+            first.col,
+        )
     fail = _Failure()
     for cls, fixed, parts in _compiled().get(first.text, ()):
         values = _match(parts, 0, toks, 0, {}, fail, cls)

@@ -18,26 +18,44 @@ import numpy as np
 from .features import IN_TARGETS, EpisodeFeatures, Segment
 
 _DONE = {  # past-tense phrase of a finished segment
-    "reach": "reached the {obj}", "grasp": "grasped the {obj}", "lift": "lifted the {obj}",
-    "move": "carried the {obj} {over}", "place": "lowered the {obj} {onto}",
-    "release": "released the {obj}", "retreat": "moved away",
+    "reach": "reached the {obj}",
+    "grasp": "grasped the {obj}",
+    "lift": "lifted the {obj}",
+    "move": "carried the {obj} {over}",
+    "place": "lowered the {obj} {onto}",
+    "release": "released the {obj}",
+    "retreat": "moved away",
 }
 _WHY = {
-    "reach": ("The gripper is empty and the {obj} lies {rel_it}, so the robot first moves to the {obj}.",
-              "Nothing is held yet; to {task}, the gripper must get to the {obj}, which is {rel_it}."),
-    "grasp": ("The gripper is at the {obj} but not holding it; closing it secures the {obj} so it can be carried.",
-              "With the fingers around the {obj}, the next step is to close them on it."),
-    "lift": ("The {obj} is held; raising it clear of the table lets it be carried without dragging.",
-             "Now that the gripper holds the {obj}, lifting it keeps it from bumping into the {others} on the way."),
-    "move": ("The {obj} is lifted and the {target} lies {rel_gripper}, so the robot carries it {over}.",
-             "To {task}, the lifted {obj} must now travel {over}; the {target} is {rel_gripper}."),
-    "place": ("The {obj} is {over}; lowering it {onto} is what the task asks for.",
-              "With the {obj} held {over}, the robot brings it down {onto}."),
-    "release": ("The {obj} rests {onto}; opening the gripper lets go of it.",
-                "The {obj} is in place {onto}, so the gripper opens to release it."),
-    "retreat": ("The {obj} is {onto} and the gripper is open, so the task is done; moving away "
-                "avoids knocking it over.",
-                "Nothing is left to do but back off, leaving the {obj} {onto}."),
+    "reach": (
+        "The gripper is empty and the {obj} lies {rel_it}, so the robot first moves to the {obj}.",
+        "Nothing is held yet; to {task}, the gripper must get to the {obj}, which is {rel_it}.",
+    ),
+    "grasp": (
+        "The gripper is at the {obj} but not holding it; closing it secures the {obj} so it can be carried.",
+        "With the fingers around the {obj}, the next step is to close them on it.",
+    ),
+    "lift": (
+        "The {obj} is held; raising it clear of the table lets it be carried without dragging.",
+        "Now that the gripper holds the {obj}, lifting it keeps it from bumping into the {others} on the way.",
+    ),
+    "move": (
+        "The {obj} is lifted and the {target} lies {rel_gripper}, so the robot carries it {over}.",
+        "To {task}, the lifted {obj} must now travel {over}; the {target} is {rel_gripper}.",
+    ),
+    "place": (
+        "The {obj} is {over}; lowering it {onto} is what the task asks for.",
+        "With the {obj} held {over}, the robot brings it down {onto}.",
+    ),
+    "release": (
+        "The {obj} rests {onto}; opening the gripper lets go of it.",
+        "The {obj} is in place {onto}, so the gripper opens to release it.",
+    ),
+    "retreat": (
+        "The {obj} is {onto} and the gripper is open, so the task is done; moving away "
+        "avoids knocking it over.",
+        "Nothing is left to do but back off, leaving the {obj} {onto}.",
+    ),
 }
 
 
@@ -47,7 +65,10 @@ def _where(seg: Segment) -> dict[str, str]:
     if seg.side:
         beside = f"to the {seg.side} of the {target}"
         return {"over": beside, "onto": beside}
-    return {"over": f"above the {target}", "onto": f"{'in' if target in IN_TARGETS else 'on'} the {target}"}
+    return {
+        "over": f"above the {target}",
+        "onto": f"{'in' if target in IN_TARGETS else 'on'} the {target}",
+    }
 
 
 def relation(delta_xy: np.ndarray, min_dist: float = 0.02) -> str:
@@ -95,7 +116,7 @@ def _progress(segments: list[Segment]) -> str:
     for cycle in cycles:
         obj = cycle[0].obj or "object"
         place = [s for s in cycle if s.skill == "place"]
-        if obj == now_obj or any(c[0].obj == obj for c in cycles[cycles.index(cycle) + 1:]):
+        if obj == now_obj or any(c[0].obj == obj for c in cycles[cycles.index(cycle) + 1 :]):
             parts.append(f"made one attempt with the {obj} that did not finish the job")
         elif place:
             parts.append(f"put the {obj} {_where(place[0])['onto']}")
@@ -106,8 +127,13 @@ def _progress(segments: list[Segment]) -> str:
     return text.strip()
 
 
-def rationale(features: EpisodeFeatures, k: int, rng: np.random.Generator,
-              segments: list[Segment] | None = None, hide: Callable[[str], bool] = lambda name: False) -> str:
+def rationale(
+    features: EpisodeFeatures,
+    k: int,
+    rng: np.random.Generator,
+    segments: list[Segment] | None = None,
+    hide: Callable[[str], bool] = lambda name: False,
+) -> str:
     """Why segment ``k`` of ``segments`` (default: the episode's) is the right next step.
 
     Distractors for which ``hide(name)`` is true (held-out objects) are never mentioned.
@@ -122,10 +148,15 @@ def rationale(features: EpisodeFeatures, k: int, rng: np.random.Generator,
         i = features.object_index(focus)
         rel = relation(features.object_pos[seg.start, i, :2] - features.states[seg.start, :2])
     others = _others(features, segments, hide)
-    values = dict(obj=obj, target=target, task=features.instruction.lower().rstrip("."),
-                  others=" and the ".join(others) or "other objects", **_where(seg),
-                  rel_it=f"{rel} it" if rel == "right below" else f"{rel} of it",
-                  rel_gripper=f"{rel} the gripper" if rel == "right below" else f"{rel} of the gripper")
+    values = dict(
+        obj=obj,
+        target=target,
+        task=features.instruction.lower().rstrip("."),
+        others=" and the ".join(others) or "other objects",
+        **_where(seg),
+        rel_it=f"{rel} it" if rel == "right below" else f"{rel} of it",
+        rel_gripper=f"{rel} the gripper" if rel == "right below" else f"{rel} of the gripper",
+    )
     why = str(rng.choice(_WHY[seg.skill])).format(**values)
     progress = _progress(segments[:k])
     if progress:

@@ -53,9 +53,16 @@ def compute_stats(labels: dict[str, list[dict]], **counters: int) -> LabelStats:
                 if text not in unique:
                     unique.add(text)
                     words.update(_WORD.findall(text))
-    return LabelStats(episodes=len(labels), subtasks=subtasks, detours=detours, commands=commands,
-                      per_style={s: styles.get(s, 0) for s in STYLES}, unique_commands=len(unique),
-                      vocabulary=len(words), **counters)
+    return LabelStats(
+        episodes=len(labels),
+        subtasks=subtasks,
+        detours=detours,
+        commands=commands,
+        per_style={s: styles.get(s, 0) for s in STYLES},
+        unique_commands=len(unique),
+        vocabulary=len(words),
+        **counters,
+    )
 
 
 def format_stats(stats: LabelStats) -> str:
@@ -68,7 +75,9 @@ def format_stats(stats: LabelStats) -> str:
     for style in STYLES:
         n = stats.per_style.get(style, 0)
         lines.append(f"  {style:<12} {n:>9,}  {100 * n / total:5.1f} %")
-    skipped = (f"skipped: {stats.skipped_episodes} episodes, {stats.skipped_segments} empty segments; "
-               f"dropped: {stats.dropped_paraphrases} paraphrases, {stats.dropped_held_out} texts naming held-out objects")
+    skipped = (
+        f"skipped: {stats.skipped_episodes} episodes, {stats.skipped_segments} empty segments; "
+        f"dropped: {stats.dropped_paraphrases} paraphrases, {stats.dropped_held_out} texts naming held-out objects"
+    )
     lines.append(skipped)
     return "\n".join(lines)

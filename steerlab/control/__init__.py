@@ -1,10 +1,10 @@
 """High-level control: who steers the policy, and how: the hierarchical loop, high levels, prompts and the VLM client."""
 
+from steerlab.control.console_logic import ConsoleSession, click_to_pixel, fill_next
 from steerlab.control.factory import make_high_level, register
 from steerlab.control.loop import FixedCommand, HighLevel, Query, Rollout, run_hierarchical
 from steerlab.control.oracle import ORACLE_STYLES, Oracle, Phase
-from steerlab.control.console_logic import ConsoleSession, click_to_pixel, fill_next
-
+from steerlab.control.planner import PLANNER_MODES, Decision, Goal, InContextPlanner
 from steerlab.control.prompts import (
     HISTORY_LIMIT,
     MODES,
@@ -19,10 +19,22 @@ from steerlab.control.prompts import (
     parse_final_command,
     parse_point,
 )
-from steerlab.control.vlm import AskResult, VLMClient, VLMError, VLMResponseError, VLMStats, VLMTransportError
-
-from steerlab.control.scene_parse import Scene, SceneObject, parse_scene, resolve_placeholders, resolve_point, scene_from_env
-from steerlab.control.planner import PLANNER_MODES, Decision, Goal, InContextPlanner
+from steerlab.control.scene_parse import (
+    Scene,
+    SceneObject,
+    parse_scene,
+    resolve_placeholders,
+    resolve_point,
+    scene_from_env,
+)
+from steerlab.control.vlm import (
+    AskResult,
+    VLMClient,
+    VLMError,
+    VLMResponseError,
+    VLMStats,
+    VLMTransportError,
+)
 from steerlab.control.vlm_planner import VLMPlanner, VLMTurn
 
 

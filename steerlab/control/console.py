@@ -28,7 +28,9 @@ from steerlab.control.console_logic import ConsoleSession, mark_points
 def png_bytes(image: np.ndarray, size: int) -> bytes:
     """``image`` (H, W, 3) uint8 upscaled (nearest) to ``size`` x ``size`` pixels, as PNG bytes."""
     buf = io.BytesIO()
-    Image.fromarray(np.asarray(image, dtype=np.uint8)).resize((size, size), Image.NEAREST).save(buf, format="PNG")
+    Image.fromarray(np.asarray(image, dtype=np.uint8)).resize((size, size), Image.NEAREST).save(
+        buf, format="PNG"
+    )
     return buf.getvalue()
 
 
@@ -40,8 +42,18 @@ class SteeringConsole:
     5 Hz). meshcat: add a live 3-D view.
     """
 
-    def __init__(self, env, policy, seed: int = 0, layout=None, size: int = 384, min_gap: int = 10,
-                 burst: int = 1, interval_ms: int = 200, meshcat: bool = False):
+    def __init__(
+        self,
+        env,
+        policy,
+        seed: int = 0,
+        layout=None,
+        size: int = 384,
+        min_gap: int = 10,
+        burst: int = 1,
+        interval_ms: int = 200,
+        meshcat: bool = False,
+    ):
         if int(size) < 64:
             raise ValueError(f"SteeringConsole: size must be at least 64 px, got {size}")
         self.session = ConsoleSession(env, policy, seed=seed, layout=layout, min_gap=min_gap)
@@ -51,12 +63,17 @@ class SteeringConsole:
         self.image.add_class("steerlab-camera")
         self.clicks = Event(source=self.image, watched_events=["click"])
         self.clicks.on_dom_event(self.on_click)
-        self.text = widgets.Text(placeholder="e.g. grasp the carrot at <p>", description="command",
-                                 layout=widgets.Layout(width=f"{self.size + 120}px"))
+        self.text = widgets.Text(
+            placeholder="e.g. grasp the carrot at <p>",
+            description="command",
+            layout=widgets.Layout(width=f"{self.size + 120}px"),
+        )
         self.text.add_class("steerlab-command")
         self.text.observe(lambda change: self.session.set_draft(change["new"]), "value")
-        self.buttons = {name: widgets.Button(description=name, layout=widgets.Layout(width="80px"))
-                        for name in ("send", "run", "pause", "step 2 s", "reset")}
+        self.buttons = {
+            name: widgets.Button(description=name, layout=widgets.Layout(width="80px"))
+            for name in ("send", "run", "pause", "step 2 s", "reset")
+        }
         self.buttons["send"].on_click(lambda _: self.send())
         self.buttons["run"].on_click(lambda _: self.run())
         self.buttons["pause"].on_click(lambda _: self.pause())
@@ -80,13 +97,17 @@ class SteeringConsole:
                 display(self.viewer.show(height=self.size))
             side = [view]
         controls = widgets.HBox(list(self.buttons.values()))
-        self.widget = widgets.VBox([widgets.HBox([self.image, *side]), self.text, controls, self.status, self.message])
+        self.widget = widgets.VBox(
+            [widgets.HBox([self.image, *side]), self.text, controls, self.status, self.message]
+        )
         self.refresh()
 
     # ------------------------------------------------------------------ actions (also callable from Python)
     def on_click(self, event: dict) -> None:
         """ipyevents click handler: ``dataX``/``dataY`` are natural-image pixels of the PNG."""
-        self.session.click(float(event.get("dataX", -1)), float(event.get("dataY", -1)), self.size, self.size)
+        self.session.click(
+            float(event.get("dataX", -1)), float(event.get("dataY", -1)), self.size, self.size
+        )
         self.text.value = self.session.draft
         self.refresh()
 

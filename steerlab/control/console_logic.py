@@ -12,7 +12,7 @@ Taught in notebook 04_steering_by_hand.
 from __future__ import annotations
 
 import math
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -29,14 +29,18 @@ def click_to_pixel(x: float, y: float, width: int, height: int) -> tuple[int, in
         raise ValueError(f"click_to_pixel: picture size must be positive, got {width} x {height}")
     if not (math.isfinite(x) and math.isfinite(y)) or not (0 <= x < width and 0 <= y < height):
         return None
-    return min(COMMAND_RES - 1, math.floor(x * COMMAND_RES / width)), min(COMMAND_RES - 1, math.floor(y * COMMAND_RES / height))
+    return min(COMMAND_RES - 1, math.floor(x * COMMAND_RES / width)), min(
+        COMMAND_RES - 1, math.floor(y * COMMAND_RES / height)
+    )
 
 
 def fill_next(text: str, point: tuple[int, int]) -> str:
     """``text`` with its first ``<...>`` placeholder replaced by ``[x, y]``; unchanged if it has none."""
     if not find_placeholders(text):
         return text
-    head, sep, tail = text.partition(">")  # a placeholder holds no "<" or ">": the first ">" closes the first one
+    head, sep, tail = text.partition(
+        ">"
+    )  # a placeholder holds no "<" or ">": the first ">" closes the first one
     return fill_placeholders(head + sep, [point]) + tail
 
 
@@ -46,7 +50,11 @@ def mark_points(image: np.ndarray, points, radius: int = 2) -> np.ndarray:
     h, w = out.shape[:2]
     for x, y in points:
         cx, cy = int((x + 0.5) * w / COMMAND_RES), int((y + 0.5) * h / COMMAND_RES)
-        out[max(0, cy - radius): cy + radius + 1, max(0, cx - radius): cx + radius + 1] = (255, 40, 40)
+        out[max(0, cy - radius) : cy + radius + 1, max(0, cx - radius) : cx + radius + 1] = (
+            255,
+            40,
+            40,
+        )
     return out
 
 
@@ -60,15 +68,28 @@ class ConsoleSession:
         ``encode_command`` if it has one, else `steerlab.commands.parse`).
     """
 
-    def __init__(self, env, policy, seed: int = 0, layout=None, min_gap: int = 10,
-                 parse: Callable[[str], object] | None = None):
+    def __init__(
+        self,
+        env,
+        policy,
+        seed: int = 0,
+        layout=None,
+        min_gap: int = 10,
+        parse: Callable[[str], object] | None = None,
+    ):
         if int(min_gap) < 1:
             raise ValueError(f"ConsoleSession: min_gap must be >= 1 step, got {min_gap}")
         if parse is None:  # the policy's own gate when it has one: the grammar, then its tokenizer
             parse = getattr(policy, "encode_command", None)
         if parse is None:
             from steerlab.commands import parse
-        self.env, self.policy, self.layout, self.min_gap, self.parse = env, policy, layout, int(min_gap), parse
+        self.env, self.policy, self.layout, self.min_gap, self.parse = (
+            env,
+            policy,
+            layout,
+            int(min_gap),
+            parse,
+        )
         self.seed = int(seed)
         self.reset()
 
@@ -80,17 +101,23 @@ class ConsoleSession:
             self.seed, self.layout = int(seed), None
         options = {"layout": self.layout} if self.layout is not None else None
         self.obs, self.info = self.env.reset(seed=self.seed, options=options)
-        if hasattr(self.policy, "reset"):  # a `steerlab.policy.Policy` remembers its last action and samples
+        if hasattr(
+            self.policy, "reset"
+        ):  # a `steerlab.policy.Policy` remembers its last action and samples
             self.policy.reset(seed=self.seed)
         self.layout = self.env.layout
         self.command = self.env.task.instruction
         self.draft = ""
         self.pending: str | None = None
-        self.points: list[tuple[int, int]] = []  # pixels clicked into the current draft, for display
+        self.points: list[
+            tuple[int, int]
+        ] = []  # pixels clicked into the current draft, for display
         self.queries: list[Query] = [Query(0, self.command, True)]
         self.last_intervention: int | None = None
         self.path = [self.obs["state"].copy()]
-        self.message = "ready: type a command (use <p> for a point, then click the image) and send it"
+        self.message = (
+            "ready: type a command (use <p> for a point, then click the image) and send it"
+        )
         self.done = False
 
     @property
@@ -116,9 +143,13 @@ class ConsoleSession:
             self.draft = fill_next(self.draft, pixel)
             self.points.append(pixel)
             left = len(find_placeholders(self.draft))
-            self.message = f"[{pixel[0]}, {pixel[1]}] filled in" + (f"; {left} placeholder(s) left" if left else "; send it")
+            self.message = f"[{pixel[0]}, {pixel[1]}] filled in" + (
+                f"; {left} placeholder(s) left" if left else "; send it"
+            )
         else:
-            self.message = f"clicked [{pixel[0]}, {pixel[1]}] (no <p> placeholder in the command box to fill)"
+            self.message = (
+                f"clicked [{pixel[0]}, {pixel[1]}] (no <p> placeholder in the command box to fill)"
+            )
         return pixel
 
     def set_draft(self, text: str) -> None:
@@ -136,7 +167,9 @@ class ConsoleSession:
             return False
         holes = find_placeholders(text)
         if holes:
-            self.message = f"click the image to fill {len(holes)} placeholder(s) <{'>, <'.join(holes)}> first"
+            self.message = (
+                f"click the image to fill {len(holes)} placeholder(s) <{'>, <'.join(holes)}> first"
+            )
             return False
         try:
             self.parse(text)
@@ -147,7 +180,9 @@ class ConsoleSession:
         self.pending = text
         self._apply()
         if self.pending is not None:
-            self.message = f"queued: takes over at step {self.next_allowed()} (2 s between interventions)"
+            self.message = (
+                f"queued: takes over at step {self.next_allowed()} (2 s between interventions)"
+            )
         return True
 
     def _apply(self) -> None:
@@ -169,16 +204,23 @@ class ConsoleSession:
             ran += 1
             if terminated or truncated:
                 self.done = True
-                self.message = f"episode over at step {self.steps}: " + ("success" if self.success["success"] else "no success")
+                self.message = f"episode over at step {self.steps}: " + (
+                    "success" if self.success["success"] else "no success"
+                )
         return ran
 
     def status(self) -> str:
         """One status line: step, the command in force, success and partial success."""
         s = self.success
         pending = f" · next: {self.pending!r} at step {self.next_allowed()}" if self.pending else ""
-        return (f"step {self.steps}/{self.env.max_steps} · command: {self.command!r}{pending} · "
-                f"success: {'yes' if s['success'] else 'no'} · grasped: {'yes' if s['partial'] else 'no'}")
+        return (
+            f"step {self.steps}/{self.env.max_steps} · command: {self.command!r}{pending} · "
+            f"success: {'yes' if s['success'] else 'no'} · grasped: {'yes' if s['partial'] else 'no'}"
+        )
 
     def timeline(self) -> list[dict]:
         """The command timeline, as the hierarchical loop records it."""
-        return [{"step": q.step, "command": q.text, "valid": q.valid, "error": q.error} for q in self.queries]
+        return [
+            {"step": q.step, "command": q.text, "valid": q.valid, "error": q.error}
+            for q in self.queries
+        ]

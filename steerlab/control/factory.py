@@ -10,7 +10,7 @@ in ``:learned=<path>`` (``oracle:learned=runs/aff/chooser.json``,
 from __future__ import annotations
 
 import importlib
-from typing import Callable
+from collections.abc import Callable
 
 from steerlab.control.loop import FixedCommand, HighLevel
 

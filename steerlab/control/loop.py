@@ -9,8 +9,9 @@ parse is refused, counted, and the loop keeps the last valid command.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable, Protocol
+from typing import Protocol
 
 import numpy as np
 
@@ -20,7 +21,7 @@ class HighLevel(Protocol):
 
     def reset(self, env) -> None: ...
 
-    def command(self, obs: dict, history: list["Query"]) -> str | None: ...
+    def command(self, obs: dict, history: list[Query]) -> str | None: ...
 
 
 @dataclass
@@ -40,7 +41,7 @@ class Rollout:
 
     success: dict
     queries: list[Query]
-    path: np.ndarray            # (T + 1, 7) states
+    path: np.ndarray  # (T + 1, 7) states
     steps: int
     unstable: bool = False
 
@@ -51,7 +52,10 @@ class Rollout:
 
     def timeline(self) -> list[dict]:
         """The command timeline as JSON-able rows."""
-        return [{"step": q.step, "command": q.text, "valid": q.valid, "error": q.error} for q in self.queries]
+        return [
+            {"step": q.step, "command": q.text, "valid": q.valid, "error": q.error}
+            for q in self.queries
+        ]
 
 
 class FixedCommand:
@@ -123,4 +127,10 @@ def run_hierarchical(
         unstable = bool(info.get("unstable", False))
         if terminated or truncated:
             break
-    return Rollout(success=dict(info["success"]), queries=queries, path=np.array(path), steps=step + 1, unstable=unstable)
+    return Rollout(
+        success=dict(info["success"]),
+        queries=queries,
+        path=np.array(path),
+        steps=step + 1,
+        unstable=unstable,
+    )

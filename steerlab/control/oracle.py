@@ -115,7 +115,9 @@ class Oracle:
             if texts:
                 text = _choose(self._rng, texts)
                 if self._last is not None and text == self._last["text"]:
-                    texts = [t for t in texts if t != text] or texts  # a stalled policy hears other words
+                    texts = [
+                        t for t in texts if t != text
+                    ] or texts  # a stalled policy hears other words
                     text = _choose(self._rng, texts)
                 return self._say(step, phase, style, text, remaining)
         return None
@@ -135,15 +137,22 @@ class Oracle:
         sg = todo[0]
         i = env.object_names.index(sg.obj)
         near = sg.dest[0] == "near"
-        mk = lambda skill: Phase(skill, sg.obj, sg.target if sg.target != "table" else None,  # noqa: E731
-                                 sg.dest[2] if near and skill in ("move", "place", "release", "retreat") else None)
+        mk = lambda skill: Phase(
+            skill,
+            sg.obj,
+            sg.target if sg.target != "table" else None,  # noqa: E731
+            sg.dest[2] if near and skill in ("move", "place", "release", "retreat") else None,
+        )
         self._focus = mk("retreat")
         if sg.dest[0] == "reach":
             return mk("reach"), sg
         tool, closed = priv["tool_pos"], env.state()[6] < CLOSED
         if not priv["grasped"][i]:
             grasp = self._grasp_point(i)
-            at = np.linalg.norm(tool[:2] - grasp[:2]) < GRASP_TOL and abs(tool[2] - grasp[2]) < GRASP_TOL
+            at = (
+                np.linalg.norm(tool[:2] - grasp[:2]) < GRASP_TOL
+                and abs(tool[2] - grasp[2]) < GRASP_TOL
+            )
             tried = closed and self._last is not None and self._last["phase"] == mk("grasp")
             if at:  # at the object: close; closed there without a grasp: open and try again
                 return mk("release" if tried else "grasp"), sg
@@ -180,7 +189,10 @@ class Oracle:
             return is_on(world, sg.obj, sg.dest[1])
         i = world.index(sg.obj)
         if sg.dest[0] == "near":  # beside the target *and* set down, not carried past it
-            return is_near(world, sg.obj, sg.dest[1], sg.dest[2]) and world.bottom[i] < self._rest_bottom[i] + PLACED_GAP
+            return (
+                is_near(world, sg.obj, sg.dest[1], sg.dest[2])
+                and world.bottom[i] < self._rest_bottom[i] + PLACED_GAP
+            )
         return sg.dest[0] == "reach" and evaluate(self.env.task, world)["success"]
 
     # ------------------------------------------------------------------ what comes next
@@ -188,12 +200,18 @@ class Oracle:
         """Where the expert closes the fingers on body ``i`` (m, base frame)."""
         priv = self.env.privileged()
         w, x, y, z = (float(v) for v in priv["object_quat"][i])
-        rot = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+        rot = np.array(
+            [
+                [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+            ]
+        )
         p = priv["object_pos"][i] + rot @ np.asarray(self.env.instances[i].spec.grasp_point)
         if self.env.task.family == "reach":  # just above the centre, the point the predicate reads
-            return np.array([*priv["object_pos"][i, :2], max(priv["object_pos"][i, 2], MIN_TOOL_Z) + 0.014])
+            return np.array(
+                [*priv["object_pos"][i, :2], max(priv["object_pos"][i, 2], MIN_TOOL_Z) + 0.014]
+            )
         return np.array([p[0], p[1], max(p[2] + self._expert.style["grasp_dz"], MIN_TOOL_Z)])
 
     def _spot(self, sg: Subgoal) -> tuple[np.ndarray, float]:
@@ -204,7 +222,11 @@ class Oracle:
         """
         env = self.env
         priv = env.privileged()
-        anchor = priv["object_pos"][env.object_names.index(sg.dest[1])] if sg.dest[0] in ("on", "near") else np.zeros(3)
+        anchor = (
+            priv["object_pos"][env.object_names.index(sg.dest[1])]
+            if sg.dest[0] in ("on", "near")
+            else np.zeros(3)
+        )
         if sg not in self._spots:
             spot, surface = self._expert._destination(env, sg)
             self._spots[sg] = (np.asarray(spot[:2]) - anchor[:2], surface - anchor[2])
@@ -222,18 +244,28 @@ class Oracle:
         held = bool(priv["grasped"][i])
         offset = priv["tool_pos"] - priv["object_pos"][i] if held else grasp - priv["object_pos"][i]
         hang = (priv["tool_pos"][2] if held else grasp[2]) - priv["object_bottom"][i]
-        carry = self._expert._carry_z(env, phase.obj) if held else max(style["carry"], grasp[2] + 0.05)
+        carry = (
+            self._expert._carry_z(env, phase.obj) if held else max(style["carry"], grasp[2] + 0.05)
+        )
         legs: dict[str, list] = {}
-        legs["reach"] = ([(*grasp[:2] + style["approach"], grasp[2] + style["hover"])]
-                         if np.linalg.norm(tool[:2] - grasp[:2]) > GRASP_TOL else []) + [tuple(grasp)]
+        legs["reach"] = (
+            [(*grasp[:2] + style["approach"], grasp[2] + style["hover"])]
+            if np.linalg.norm(tool[:2] - grasp[:2]) > GRASP_TOL
+            else []
+        ) + [tuple(grasp)]
         if sg is not None and sg.dest[0] in ("on", "near", "table"):
             spot, surface = self._spot(sg)
             above = (spot[0] + offset[0], spot[1] + offset[1])
             down = max(surface + style["clearance"] + hang, MIN_TOOL_Z)
             legs.update(lift=[("here", carry)], move=[(*above, carry)], place=[(*above, down)])
-        speeds = {"reach": style["speed"], "lift": style["fine"] * 1.5, "move": style["speed"],
-                  "place": style["fine"], "retreat": style["speed"]}
-        skills = SKILL_ORDER[SKILL_ORDER.index(phase.skill):]
+        speeds = {
+            "reach": style["speed"],
+            "lift": style["fine"] * 1.5,
+            "move": style["speed"],
+            "place": style["fine"],
+            "retreat": style["speed"],
+        }
+        skills = SKILL_ORDER[SKILL_ORDER.index(phase.skill) :]
         if env.task.family == "reach":
             skills = ["reach"]
         path, ends = [tool.copy()], []
@@ -250,7 +282,10 @@ class Oracle:
                 if skill == "retreat":
                     waypoints = [(tool[0], tool[1], tool[2] + 0.06)]
                 else:
-                    waypoints = [(tool[0], tool[1], w[1]) if w[0] == "here" else w for w in legs.get(skill, [])]
+                    waypoints = [
+                        (tool[0], tool[1], w[1]) if w[0] == "here" else w
+                        for w in legs.get(skill, [])
+                    ]
                 for w in waypoints:
                     path += _travel(tool, np.asarray(w, dtype=np.float64), speeds[skill])
             if len(path) == start:  # already there: one still step keeps the segment non-empty
@@ -266,11 +301,18 @@ class Oracle:
         phrases = [object_phrase(n) for n in env.object_names]
         rep = lambda a: np.repeat(np.asarray(a)[None], T + 1, axis=0)  # noqa: E731
         features = EpisodeFeatures(
-            name="oracle", instruction=env.task.instruction, objects=phrases,
-            object_pixels=rep(priv["object_pixels"]), object_boxes=rep(priv["object_boxes"]),
-            object_visible=rep(priv["object_visible"]), object_pos=rep(priv["object_pos"]),
-            gripper_pixels=to_pixels(env.project(states[:, :3])), states=states.astype(np.float32),
-            motions=motion_labels(states), segments=[])
+            name="oracle",
+            instruction=env.task.instruction,
+            objects=phrases,
+            object_pixels=rep(priv["object_pixels"]),
+            object_boxes=rep(priv["object_boxes"]),
+            object_visible=rep(priv["object_visible"]),
+            object_pos=rep(priv["object_pos"]),
+            gripper_pixels=to_pixels(env.project(states[:, :3])),
+            states=states.astype(np.float32),
+            motions=motion_labels(states),
+            segments=[],
+        )
         phrase = lambda n: object_phrase(n) if n else None  # noqa: E731
         seg = Segment(phase.skill, phrase(phase.obj), phrase(phase.target), 0, ends[0], phase.side)
         return segment_pool(features, seg, env.task.to_dict(), self._rng)
@@ -280,7 +322,9 @@ class Oracle:
         """Grammar styles to try, best first, for this situation and this oracle's restriction."""
         skill, split = phase.skill, self.env.task.split
         if self.style == "trace_point":
-            traced = skill in ("lift", "move", "retreat") or (split == "motion" and skill == "place")
+            traced = skill in ("lift", "move", "retreat") or (
+                split == "motion" and skill == "place"
+            )
             return ("trace", "point") if traced else ("point", "trace")
         if self.style != "any":
             return (self.style,)
@@ -289,7 +333,12 @@ class Oracle:
             return tuple(self.chooser.rank_for(self.env, skill, phase.obj, self._stalls, last))
         novel = phase.obj in HELD_OUT_NAMES
         if novel and skill in ("reach", "grasp", "move", "place"):
-            prefs = ("point", "combination", "trace", "motion")  # the name means nothing to the policy
+            prefs = (
+                "point",
+                "combination",
+                "trace",
+                "motion",
+            )  # the name means nothing to the policy
         elif novel and skill in ("lift", "release"):
             prefs = ("motion", "point", "trace")
         elif split == "spatial" and skill in ("move", "place"):
@@ -297,18 +346,33 @@ class Oracle:
         elif split == "motion" and skill in ("lift", "move", "place"):
             prefs = ("trace", "combination", "point", "motion")  # an unusual height: draw the path
         else:
-            prefs = ("subtask", "point", "combination", "trace", "motion")  # familiar: name the skill
+            prefs = (
+                "subtask",
+                "point",
+                "combination",
+                "trace",
+                "motion",
+            )  # familiar: name the skill
         k = min(self._stalls, len(prefs) - 1)  # a stalled policy gets a more specific style
         return prefs[k:] + prefs[:k]
 
     def _say(self, step: int, phase: Phase | None, style: str, text: str, remaining: float) -> str:
         self._last = {"step": step, "phase": phase, "text": text, "remaining": remaining}
-        self.log.append({"step": step, "skill": phase.skill if phase else None, "style": style, "text": text,
-                         "stalls": self._stalls})
+        self.log.append(
+            {
+                "step": step,
+                "skill": phase.skill if phase else None,
+                "style": style,
+                "text": text,
+                "stalls": self._stalls,
+            }
+        )
         return text
 
 
-def _travel(tool: np.ndarray, goal: np.ndarray, speed: float, max_steps: int = 40) -> list[np.ndarray]:
+def _travel(
+    tool: np.ndarray, goal: np.ndarray, speed: float, max_steps: int = 40
+) -> list[np.ndarray]:
     """States stepping ``tool`` (7,) toward ``goal`` (3,) at ``speed`` m per step (updated in place)."""
     out = []
     for _ in range(max_steps):

@@ -25,8 +25,8 @@ PHASES = ("reach", "grasp", "move", "place", "drop")
 STYLE_ORDER = ("subtask", "point", "motion", "combination")
 CONTAINERS = ("bowl", "pot")
 DEAD_ZONE = 0.02  # m on the table plane: smaller displacements need no motion
-NEAR = 0.035      # m: the gripper this close (sideways) to a point is over it
-BESIDE_GAP = 34    # px beyond a target's box where an object set down beside it goes
+NEAR = 0.035  # m: the gripper this close (sideways) to a point is over it
+BESIDE_GAP = 34  # px beyond a target's box where an object set down beside it goes
 
 
 @dataclass(frozen=True)
@@ -113,7 +113,9 @@ def candidates(step: Step, scene: Scene, axes: ViewAxes, subtask_form: int = 0) 
     """
     obj = scene.find(step.obj) if step.phase != "drop" else None
     if step.phase != "drop" and obj is None:
-        raise ValueError(f"candidates: the {step.obj} is not visible; visible: {[o.label for o in scene.objects]}")
+        raise ValueError(
+            f"candidates: the {step.obj} is not visible; visible: {[o.label for o in scene.objects]}"
+        )
     grip = scene.gripper or (obj.point if obj else (128, 128))
     out: dict[str, object] = {}
     if step.phase in ("reach", "grasp"):
@@ -122,8 +124,12 @@ def candidates(step: Step, scene: Scene, axes: ViewAxes, subtask_form: int = 0) 
         dirs = directions(scene, p, axes) if scene.gripper else ()
         out["subtask"] = Subtask(step.phase, obj=step.obj, form=_form(step.phase, subtask_form))
         out["point"] = Point(verb, step.obj, p)
-        out["motion"] = Motion(dirs or ("down",), gripper=None if step.phase == "reach" else "close")
-        out["combination"] = Combination(dirs or ("down",), start=grip, verb=verb, obj=step.obj, point=p, form=1)
+        out["motion"] = Motion(
+            dirs or ("down",), gripper=None if step.phase == "reach" else "close"
+        )
+        out["combination"] = Combination(
+            dirs or ("down",), start=grip, verb=verb, obj=step.obj, point=p, form=1
+        )
     elif step.phase in ("move", "place"):
         d = step.dest
         p = dest_point(d, scene)
@@ -132,9 +138,17 @@ def candidates(step: Step, scene: Scene, axes: ViewAxes, subtask_form: int = 0) 
         if step.phase == "move":
             out["point"] = Point("move next to" if d.beside else "move above", d.phrase(), p)
             out["motion"] = Motion(("up", *dirs) if dirs else ("up",))
-            out["combination"] = Combination(dirs or ("up",), start=grip, obj=d.phrase(), point=p, form=0)
+            out["combination"] = Combination(
+                dirs or ("up",), start=grip, obj=d.phrase(), point=p, form=0
+            )
         else:
-            verb = "place it next to" if d.beside else "put it in" if d.label in CONTAINERS else "put it on"
+            verb = (
+                "place it next to"
+                if d.beside
+                else "put it in"
+                if d.label in CONTAINERS
+                else "put it on"
+            )
             out["point"] = Point(verb, d.phrase(), p)
             out["motion"] = Motion(("down",), gripper="open")
             out["combination"] = Combination(("down",), verb=verb, obj=d.phrase(), point=p, form=5)
@@ -158,11 +172,15 @@ def _dest_subtask(step: Step, k: int) -> Subtask:
     table = SUBTASK_FORMS[step.phase]
     if d.beside:
         forms = [i for i, t in enumerate(table) if "{side}" in t]
-        return Subtask(step.phase, obj=step.obj, target=d.label, side=d.beside, form=forms[k % len(forms)])
+        return Subtask(
+            step.phase, obj=step.obj, target=d.label, side=d.beside, form=forms[k % len(forms)]
+        )
     if step.phase == "move":
         forms = [i for i, t in enumerate(table) if "{side}" not in t]
     else:
-        lo, hi = (PLACE_IN_FIRST, PLACE_SIDE_FIRST) if d.label in CONTAINERS else (0, PLACE_IN_FIRST)
+        lo, hi = (
+            (PLACE_IN_FIRST, PLACE_SIDE_FIRST) if d.label in CONTAINERS else (0, PLACE_IN_FIRST)
+        )
         forms = list(range(lo, hi))
     return Subtask(step.phase, obj=step.obj, target=d.phrase(), form=forms[k % len(forms)])
 

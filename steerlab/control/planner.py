@@ -28,7 +28,15 @@ from dataclasses import dataclass, field
 
 from steerlab.commands import Subtask, render
 from steerlab.control.factory import register
-from steerlab.control.phrasebook import STYLE_ORDER, ViewAxes, Dest, Step, candidates, dest_point, near
+from steerlab.control.phrasebook import (
+    STYLE_ORDER,
+    Dest,
+    Step,
+    ViewAxes,
+    candidates,
+    dest_point,
+    near,
+)
 from steerlab.control.scene_parse import HOLD_OPENING, Scene, scene_from_env
 from steerlab.sim.catalog import get_spec
 
@@ -36,12 +44,16 @@ PLANNER_MODES = ("full", "saycan", "no-reasoning")
 PROGRESS_CM = 1.5  # cm closer that count as progress within a step
 PLACE_REACH = 0.045  # m: a held object this close (sideways) to its place is over it
 _RANK = {"drop": -1, "reach": 0, "grasp": 1, "move": 2, "place": 3}
-_ONLY = re.compile(r"^(?:make|leave) (?:only )?the (?P<obj>.+?) (?:the only object )?on the (?P<dest>.+)$")
+_ONLY = re.compile(
+    r"^(?:make|leave) (?:only )?the (?P<obj>.+?) (?:the only object )?on the (?P<dest>.+)$"
+)
 _SORT = re.compile(r"^sort the food and the toys into the (?P<a>.+) and the (?P<b>.+)$")
 _STACK_ALL = re.compile(r"^stack the blocks on the (?P<dest>.+)$")
 _NEAR = re.compile(r"^move the (?P<obj>.+?) to the (?P<side>left|right) of the (?P<dest>.+)$")
-_PUT = re.compile(r"^(?:put|place|move|stack) the (?P<obj>.+?) (?:on|in|into|onto|to) the "
-                  r"(?:(?P<side>left|right) )?(?P<dest>.+)$")
+_PUT = re.compile(
+    r"^(?:put|place|move|stack) the (?P<obj>.+?) (?:on|in|into|onto|to) the "
+    r"(?:(?P<side>left|right) )?(?P<dest>.+)$"
+)
 
 
 @dataclass(frozen=True)
@@ -52,7 +64,9 @@ class Goal:
     dest: Dest
 
     def text(self) -> str:
-        where = f"beside the {self.dest.label}" if self.dest.beside else f"on the {self.dest.phrase()}"
+        where = (
+            f"beside the {self.dest.label}" if self.dest.beside else f"on the {self.dest.phrase()}"
+        )
         return f"the {self.obj} {where}"
 
 
@@ -64,11 +78,11 @@ class Decision:
     scene: Scene
     goals: list[Goal]
     satisfied: frozenset[int]
-    goal: int | None                 # index of the goal worked on (None: all done / task not understood)
+    goal: int | None  # index of the goal worked on (None: all done / task not understood)
     phase: str
-    metric: float                    # cm still to go within the step
-    judgement: str                   # "progress" | "no progress" | "undone" | "" (first query, or not judged)
-    why: str                         # what the judgement is based on
+    metric: float  # cm still to go within the step
+    judgement: str  # "progress" | "no progress" | "undone" | "" (first query, or not judged)
+    why: str  # what the judgement is based on
     style: str
     command: str
     candidates: dict = field(default_factory=dict)
@@ -102,7 +116,9 @@ class InContextPlanner:
 
     def __init__(self, mode: str = "full", seed: int = 0, chooser=None):
         if mode not in PLANNER_MODES:
-            raise ValueError(f"InContextPlanner: unknown mode {mode!r}; modes: {', '.join(PLANNER_MODES)}")
+            raise ValueError(
+                f"InContextPlanner: unknown mode {mode!r}; modes: {', '.join(PLANNER_MODES)}"
+            )
         self.mode, self.chooser = mode, chooser
         self.seed = seed  # the planner is deterministic; kept for the factory's signature
         self.trace: list[Decision] = []
@@ -122,15 +138,21 @@ class InContextPlanner:
         scene = self._remember(scene_from_env(self._env, obs))
         goals = self._goals(scene)
         if goals is None:  # a task the planner cannot read: say the task itself
-            return self._decide(scene, [], frozenset(), None, "task", 0.0, {"task": self.task}, "task", "", "")
+            return self._decide(
+                scene, [], frozenset(), None, "task", 0.0, {"task": self.task}, "task", "", ""
+            )
         sat = frozenset(i for i, g in enumerate(goals) if self._satisfied(g, scene))
         todo = [i for i in range(len(goals)) if i not in sat]
         if not todo:
             retreat = render(Subtask("retreat"))
-            return self._decide(scene, goals, sat, None, "retreat", 0.0, {"subtask": retreat}, "subtask", "", "")
+            return self._decide(
+                scene, goals, sat, None, "retreat", 0.0, {"subtask": retreat}, "subtask", "", ""
+            )
         gi = todo[0]
         if scene.find(goals[gi].obj) is None:  # never seen: the name alone is all there is
-            return self._decide(scene, goals, sat, None, "task", 0.0, {"task": self.task}, "task", "", "")
+            return self._decide(
+                scene, goals, sat, None, "task", 0.0, {"task": self.task}, "task", "", ""
+            )
         step, metric = self._step(goals[gi], scene)
         judged = self.mode != "no-reasoning" and self.trace
         judgement, why = self._judge(scene, goals, sat, gi, step, metric) if judged else ("", "")
@@ -157,8 +179,14 @@ class InContextPlanner:
             return scene
         holding = scene.holding
         prev = self.trace[-1].scene if self.trace else None
-        if holding is None and prev is not None and prev.holding is not None and scene.opening is not None \
-                and HOLD_OPENING[0] < scene.opening < HOLD_OPENING[1] and any(o.index == prev.holding for o in hidden):
+        if (
+            holding is None
+            and prev is not None
+            and prev.holding is not None
+            and scene.opening is not None
+            and HOLD_OPENING[0] < scene.opening < HOLD_OPENING[1]
+            and any(o.index == prev.holding for o in hidden)
+        ):
             holding = prev.holding
         return dataclasses.replace(scene, objects=scene.objects + hidden, holding=holding)
 
@@ -173,9 +201,18 @@ class InContextPlanner:
         if m:  # anything else that lands on the target must leave too
             dest = goals[-1].dest
             target = scene.find(dest.label)
-            extra = [o.label for o in scene.objects if target is not None and is_graspable(o.label)
-                     and o.label != m["obj"] and target.contains(o.point) and all(g.obj != o.label for g in goals)]
-            goals[-1:-1] = [Goal(x, Dest(dest.label, beside=self._free_side(scene, dest.label))) for x in extra]
+            extra = [
+                o.label
+                for o in scene.objects
+                if target is not None
+                and is_graspable(o.label)
+                and o.label != m["obj"]
+                and target.contains(o.point)
+                and all(g.obj != o.label for g in goals)
+            ]
+            goals[-1:-1] = [
+                Goal(x, Dest(dest.label, beside=self._free_side(scene, dest.label))) for x in extra
+            ]
         return goals
 
     def _read_task(self, scene: Scene) -> list[Goal] | None:
@@ -185,15 +222,24 @@ class InContextPlanner:
             if target is None:
                 return None
             side = self._free_side(scene, m["dest"])
-            others = [o.label for o in graspable if o.label != m["obj"] and target.contains(o.point)]
-            return [Goal(x, Dest(m["dest"], beside=side)) for x in others] + [Goal(m["obj"], Dest(m["dest"]))]
+            others = [
+                o.label for o in graspable if o.label != m["obj"] and target.contains(o.point)
+            ]
+            return [Goal(x, Dest(m["dest"], beside=side)) for x in others] + [
+                Goal(m["obj"], Dest(m["dest"]))
+            ]
         if m := _SORT.match(self.task):
             return [Goal(o.label, Dest(m["a"] if is_food(o.label) else m["b"])) for o in graspable]
         if m := _STACK_ALL.match(self.task):
-            blocks = sorted((o for o in graspable if o.label.endswith("block")), key=lambda o: -o.area)
+            blocks = sorted(
+                (o for o in graspable if o.label.endswith("block")), key=lambda o: -o.area
+            )
             if len(blocks) < 2:
                 return None
-            return [Goal(blocks[0].label, Dest(m["dest"])), Goal(blocks[1].label, Dest(blocks[0].label))]
+            return [
+                Goal(blocks[0].label, Dest(m["dest"])),
+                Goal(blocks[1].label, Dest(blocks[0].label)),
+            ]
         if m := _NEAR.match(self.task):
             return [Goal(m["obj"], Dest(m["dest"], beside=m["side"]))]
         if m := _PUT.match(self.task):
@@ -212,7 +258,11 @@ class InContextPlanner:
         if obj is None or dest is None or _held(scene) == obj:
             return False
         if goal.dest.beside:  # off it, on the named side ("left" is image-left, as the robot's +y)
-            side = obj.point[0] < dest.point[0] if goal.dest.beside == "left" else obj.point[0] > dest.point[0]
+            side = (
+                obj.point[0] < dest.point[0]
+                if goal.dest.beside == "left"
+                else obj.point[0] > dest.point[0]
+            )
             return side and not dest.contains(obj.point, margin=4)
         return dest.contains(obj.point, margin=3 if is_graspable(goal.dest.label) else -2)
 
@@ -227,7 +277,9 @@ class InContextPlanner:
         if held is not None:
             p = dest_point(goal.dest, scene)
             phase = "place" if near(scene, p, self._axes, PLACE_REACH) else "move"
-            return Step(phase, goal.obj, goal.dest), 100 * self._axes.distance(scene, p, horizontal=True)
+            return Step(phase, goal.obj, goal.dest), 100 * self._axes.distance(
+                scene, p, horizontal=True
+            )
         phase = "grasp" if near(scene, obj.point, self._axes) else "reach"
         return Step(phase, goal.obj, goal.dest), 100 * self._axes.distance(scene, obj.point)
 
@@ -242,10 +294,18 @@ class InContextPlanner:
             return "undone", f"{lost[0].text()} is no longer true"
         same = prev.goal is not None and prev.goals[prev.goal] == goals[gi]
         held_before, held_now = _held(prev.scene), _held(scene)
-        if same and held_before is not None and held_before.label == goals[gi].obj and held_now is None:
+        if (
+            same
+            and held_before is not None
+            and held_before.label == goals[gi].obj
+            and held_now is None
+        ):
             return "undone", f"the {held_before.label} slipped out of the gripper"
         if step.phase == "drop" and (held_before is None or held_before.label != held_now.label):
-            return "undone", f"the gripper picked up the {held_now.label} instead of the {goals[gi].obj}"
+            return (
+                "undone",
+                f"the gripper picked up the {held_now.label} instead of the {goals[gi].obj}",
+            )
         gained = [g for g in goals if g in done_now and g not in done_before]
         if gained:
             return "progress", f"{gained[0].text()} now"
@@ -254,16 +314,29 @@ class InContextPlanner:
         if scene.gripper is None:
             return "no progress", "the gripper is out of view"
         if same and prev.phase == step.phase and metric < prev.metric - PROGRESS_CM:
-            gain = "is back in view" if prev.metric == float("inf") else f"got {prev.metric - metric:.0f} cm closer"
+            gain = (
+                "is back in view"
+                if prev.metric == float("inf")
+                else f"got {prev.metric - metric:.0f} cm closer"
+            )
             return "progress", f"the gripper {gain}"
-        return "no progress", f"the {step.phase} step did not get visibly closer ({metric:.0f} cm to go)"
+        return (
+            "no progress",
+            f"the {step.phase} step did not get visibly closer ({metric:.0f} cm to go)",
+        )
 
     def _learn(self, judgement: str) -> None:
         """Credit or blame the previous command's style (and remember where it failed)."""
         prev = self.trace[-1] if self.trace else None
-        if prev is None or prev.goal is None or judgement not in ("progress", "no progress", "undone"):
+        if (
+            prev is None
+            or prev.goal is None
+            or judgement not in ("progress", "no progress", "undone")
+        ):
             return
-        self._score[prev.style] = self._score.get(prev.style, 0) + (1 if judgement == "progress" else -1)
+        self._score[prev.style] = self._score.get(prev.style, 0) + (
+            1 if judgement == "progress" else -1
+        )
         if judgement != "progress":
             self._failed.setdefault((prev.goals[prev.goal], prev.phase), []).append(prev.style)
 
@@ -272,7 +345,9 @@ class InContextPlanner:
         allowed = [s for s in STYLE_ORDER if s in cands]
         if self.chooser is not None:
             last = self.trace[-1].style if self.trace else None
-            return self.chooser.rank_for(self._env, step.phase, step.obj, len(self._failed.get(key, [])), last, allowed)[0]
+            return self.chooser.rank_for(
+                self._env, step.phase, step.obj, len(self._failed.get(key, [])), last, allowed
+            )[0]
         default = self._default_style(allowed, scene, step)
         if self.mode == "no-reasoning" or not self.trace:
             return default
@@ -281,24 +356,45 @@ class InContextPlanner:
         if judgement == "progress" and prev_key == key and prev.style in allowed:
             return prev.style
         failed = self._failed.get(key, [])
-        ranked = sorted(allowed, key=lambda s: (-self._score.get(s, 0), s != default, STYLE_ORDER.index(s)))
+        ranked = sorted(
+            allowed, key=lambda s: (-self._score.get(s, 0), s != default, STYLE_ORDER.index(s))
+        )
         fresh = [s for s in ranked if s not in failed]
         if fresh:
             return fresh[0]
-        counts = {s: failed.count(s) for s in ranked}  # every style failed here: the least-failed, not the last
-        return min((s for s in ranked if s != failed[-1] or len(ranked) == 1), key=lambda s: counts[s])
+        counts = {
+            s: failed.count(s) for s in ranked
+        }  # every style failed here: the least-failed, not the last
+        return min(
+            (s for s in ranked if s != failed[-1] or len(ranked) == 1), key=lambda s: counts[s]
+        )
 
     @staticmethod
     def _default_style(allowed, scene: Scene, step: Step) -> str:
         """Without history: a point when look-alikes make a name ambiguous, else a subtask."""
         labels = [o.label for o in scene.objects]
-        twins = labels.count(step.obj) > 1 or (step.dest is not None and labels.count(step.dest.label) > 1)
+        twins = labels.count(step.obj) > 1 or (
+            step.dest is not None and labels.count(step.dest.label) > 1
+        )
         return "point" if twins and "point" in allowed else allowed[0]
 
     # ---------------------------------------------------------------- output
     def _decide(self, scene, goals, sat, gi, phase, metric, cands, style, judgement, why) -> str:
         command = cands[style]
-        d = Decision(len(self.trace), scene, goals, sat, gi, phase, metric, judgement, why, style, command, cands)
+        d = Decision(
+            len(self.trace),
+            scene,
+            goals,
+            sat,
+            gi,
+            phase,
+            metric,
+            judgement,
+            why,
+            style,
+            command,
+            cands,
+        )
         d.reasoning = self._reasoning(d)
         self.trace.append(d)
         return command
@@ -307,12 +403,21 @@ class InContextPlanner:
         if self.mode == "no-reasoning":
             return f"COMMAND: {d.command}"
         prev = self.trace[-1] if self.trace else None
-        history = "no commands yet." if prev is None else \
-            f"'{prev.command}' ({prev.style}): {d.judgement or 'not judged'}, {d.why or 'nothing to compare'}."
+        history = (
+            "no commands yet."
+            if prev is None
+            else f"'{prev.command}' ({prev.style}): {d.judgement or 'not judged'}, {d.why or 'nothing to compare'}."
+        )
         if d.goal is None:
-            nxt = "the task is done: move away." if d.goals else "I cannot split this task into steps: give the task itself."
+            nxt = (
+                "the task is done: move away."
+                if d.goals
+                else "I cannot split this task into steps: give the task itself."
+            )
         else:
-            verb = {"reach": "reach for", "place": "put down", "drop": "let go of"}.get(d.phase, d.phase)
+            verb = {"reach": "reach for", "place": "put down", "drop": "let go of"}.get(
+                d.phase, d.phase
+            )
             what = d.goals[d.goal].obj if d.phase != "drop" else "wrong object"
             nxt = f"{verb} the {what}, for {d.goals[d.goal].text()} (goal {d.goal + 1} of {len(d.goals)})."
         cands = " | ".join(f"{s}: {c}" for s, c in d.candidates.items())
@@ -329,13 +434,21 @@ class InContextPlanner:
             because = f"{d.style} commands are the most dependable choice here"
         if self.mode == "saycan" and failed:
             because = f"this subtask failed {len(failed)} time(s); only subtasks are available, so reword it"
-        return (f"1. Scene: {d.scene.describe()}.\n2. History: {history}\n3. Next step: {nxt}\n"
-                f"4. Candidates: {cands}\n5. Choice: {d.style}, because {because}.\nCOMMAND: {d.command}")
+        return (
+            f"1. Scene: {d.scene.describe()}.\n2. History: {history}\n3. Next step: {nxt}\n"
+            f"4. Candidates: {cands}\n5. Choice: {d.style}, because {because}.\nCOMMAND: {d.command}"
+        )
 
 
 def _build(arg: str, seed: int):
     """``incontext:offline|saycan|no-reasoning`` (offline planners) or ``incontext:vlm[-saycan|-no-reasoning]``."""
-    offline = {"": "full", "offline": "full", "full": "full", "saycan": "saycan", "no-reasoning": "no-reasoning"}
+    offline = {
+        "": "full",
+        "offline": "full",
+        "full": "full",
+        "saycan": "saycan",
+        "no-reasoning": "no-reasoning",
+    }
     vlm = {"vlm": "full", "vlm-saycan": "saycan", "vlm-no-reasoning": "no_reasoning"}
     if arg in offline:
         return InContextPlanner(offline[arg], seed=seed)
@@ -343,7 +456,9 @@ def _build(arg: str, seed: int):
         from steerlab.control.vlm_planner import VLMPlanner
 
         return VLMPlanner.from_env(mode=vlm[arg], seed=seed)
-    raise ValueError(f"unknown in-context planner {arg!r}; known: {', '.join([*list(offline)[1:], *vlm])}")
+    raise ValueError(
+        f"unknown in-context planner {arg!r}; known: {', '.join([*list(offline)[1:], *vlm])}"
+    )
 
 
 register("incontext", _build)

@@ -65,7 +65,9 @@ def _read(stem: str) -> str:
     try:
         return path.read_text(encoding="utf-8")
     except FileNotFoundError:
-        raise ValueError(f"prompt file prompts/{stem}.txt is missing from the steerlab package") from None
+        raise ValueError(
+            f"prompt file prompts/{stem}.txt is missing from the steerlab package"
+        ) from None
 
 
 def _styles(keys: list[str], where: str) -> str:
@@ -79,7 +81,9 @@ def _styles(keys: list[str], where: str) -> str:
             current.append(line)
     missing = [k for k in keys if k not in sections]
     if missing:
-        raise ValueError(f"{where}: @styles names {missing}, but _styles.txt has only {sorted(sections)}")
+        raise ValueError(
+            f"{where}: @styles names {missing}, but _styles.txt has only {sorted(sections)}"
+        )
     return "\n\n".join("\n".join(sections[k]).strip() for k in keys)
 
 
@@ -96,7 +100,9 @@ def _check_image(image, where: str) -> None:
     if not isinstance(image, np.ndarray):
         raise ValueError(f"{where} must be a numpy array, got {type(image).__name__}")
     if image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != 3 or 0 in image.shape:
-        raise ValueError(f"{where} must be (H, W, 3) uint8 RGB, got shape {image.shape} dtype {image.dtype}")
+        raise ValueError(
+            f"{where} must be (H, W, 3) uint8 RGB, got shape {image.shape} dtype {image.dtype}"
+        )
 
 
 def _text(text: str) -> dict:
@@ -117,12 +123,18 @@ def build_prompt(task: str, history: list[HistoryItem], mode: str, image: np.nda
     if not isinstance(task, str) or not task.strip():
         raise ValueError(f"build_prompt: task must be non-empty text, got {task!r}")
     if not isinstance(history, (list, tuple)):
-        raise ValueError(f"build_prompt: history must be a list of HistoryItem, got {type(history).__name__}")
+        raise ValueError(
+            f"build_prompt: history must be a list of HistoryItem, got {type(history).__name__}"
+        )
     for i, item in enumerate(history):
         if not isinstance(item, HistoryItem):
-            raise ValueError(f"build_prompt: history[{i}] must be a HistoryItem, got {type(item).__name__}")
+            raise ValueError(
+                f"build_prompt: history[{i}] must be a HistoryItem, got {type(item).__name__}"
+            )
         if not isinstance(item.command, str) or not item.command.strip():
-            raise ValueError(f"build_prompt: history[{i}].command must be non-empty text, got {item.command!r}")
+            raise ValueError(
+                f"build_prompt: history[{i}].command must be non-empty text, got {item.command!r}"
+            )
         _check_image(item.image, f"build_prompt: history[{i}].image")
     _check_image(image, "build_prompt: image")
 
@@ -150,7 +162,9 @@ def build_pointing_prompt(description: str, image: np.ndarray) -> list[dict]:
     The answer is in the image's own pixels; `parse_point` maps it to 0..255.
     """
     if not isinstance(description, str) or not description.strip():
-        raise ValueError(f"build_pointing_prompt: description must be non-empty text, got {description!r}")
+        raise ValueError(
+            f"build_pointing_prompt: description must be non-empty text, got {description!r}"
+        )
     _check_image(image, "build_pointing_prompt: image")
     height, width = image.shape[:2]
     text = (
@@ -163,7 +177,9 @@ def build_pointing_prompt(description: str, image: np.ndarray) -> list[dict]:
 
 
 _THINK = re.compile(r"<think>.*?(?:</think>|\Z)", re.DOTALL | re.IGNORECASE)
-_COMMAND_LINE = re.compile(r"^[ \t>#*\-\d.)]*\**(?:final\s+)?command\**\s*:\**(.*)$", re.IGNORECASE | re.MULTILINE)
+_COMMAND_LINE = re.compile(
+    r"^[ \t>#*\-\d.)]*\**(?:final\s+)?command\**\s*:\**(.*)$", re.IGNORECASE | re.MULTILINE
+)
 _WRAPPERS = "\"'`“”‘’*"
 
 
@@ -183,7 +199,7 @@ def parse_final_command(answer_text: str) -> str:
     last = matches[-1]
     command = last.group(1).strip()
     if not command:  # "COMMAND:" alone: take the next non-empty line
-        following = [ln.strip() for ln in text[last.end():].splitlines() if ln.strip()]
+        following = [ln.strip() for ln in text[last.end() :].splitlines() if ln.strip()]
         command = following[0] if following else ""
     command = command.strip().strip(_WRAPPERS).strip()
     if not command:
@@ -215,14 +231,18 @@ def parse_point(answer_text: str, width: int, height: int) -> tuple[int, int]:
         if isinstance(obj, dict) and "x" in obj and "y" in obj:
             point = obj
     if point is None:
-        raise VLMAnswerError(f'the pointing answer has no JSON {{"x": .., "y": ..}}: {_clip(answer_text)!r}')
+        raise VLMAnswerError(
+            f'the pointing answer has no JSON {{"x": .., "y": ..}}: {_clip(answer_text)!r}'
+        )
     out = []
     for key, size in (("x", width), ("y", height)):
         v = point[key]
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
             raise VLMAnswerError(f"the pointing answer's {key!r} is not a number: {v!r}")
         if not 0 <= v <= size:
-            raise VLMAnswerError(f"the pointing answer's {key}={v} is outside the image (0..{size})")
+            raise VLMAnswerError(
+                f"the pointing answer's {key}={v} is outside the image (0..{size})"
+            )
         out.append(min(255, max(0, math.floor(v * 256 / size + 0.5))))
     return out[0], out[1]
 
@@ -239,10 +259,14 @@ def fill_placeholders(command: str, points: list[tuple[int, int]]) -> str:
     """Replace each ``<description>`` in order by ``[x, y]`` from ``points`` (integers 0..255)."""
     found = find_placeholders(command)
     if len(points) != len(found):
-        raise ValueError(f"fill_placeholders: {len(found)} placeholders in {command!r} but {len(points)} points")
+        raise ValueError(
+            f"fill_placeholders: {len(found)} placeholders in {command!r} but {len(points)} points"
+        )
     for i, p in enumerate(points):
         if len(p) != 2 or not all(isinstance(v, (int, np.integer)) and 0 <= v <= 255 for v in p):
-            raise ValueError(f"fill_placeholders: points[{i}] = {p!r} is not [x, y] with integers 0..255")
+            raise ValueError(
+                f"fill_placeholders: points[{i}] = {p!r} is not [x, y] with integers 0..255"
+            )
     it = iter(points)
     return _PLACEHOLDER.sub(lambda m: "[{}, {}]".format(*next(it)), command)
 

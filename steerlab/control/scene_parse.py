@@ -23,7 +23,10 @@ import numpy as np
 from steerlab.control.prompts import fill_placeholders, find_placeholders
 
 FRAME = 256  # the command pixel frame
-HOLD_OPENING = (0.04, 0.85)  # finger opening (0 closed .. 1 open) of fingers stopped by something held
+HOLD_OPENING = (
+    0.04,
+    0.85,
+)  # finger opening (0 closed .. 1 open) of fingers stopped by something held
 HOLD_REACH = 14  # px: the gripper point within this distance of an object's box when it holds it
 _WORDS = re.compile(r"[a-z]+")
 
@@ -34,9 +37,9 @@ class SceneObject:
 
     index: int
     label: str
-    point: tuple[int, int]            # [x, y] in 0..255, on the object's visible part
-    box: tuple[int, int, int, int]    # [x0, y0, x1, y1] in 0..255, inclusive
-    area: float                       # fraction of the image it covers
+    point: tuple[int, int]  # [x, y] in 0..255, on the object's visible part
+    box: tuple[int, int, int, int]  # [x0, y0, x1, y1] in 0..255, inclusive
+    area: float  # fraction of the image it covers
 
     def contains(self, point, margin: int = 0) -> bool:
         """Whether ``point`` lies in this object's box grown by ``margin`` px (shrunk if negative)."""
@@ -57,9 +60,11 @@ class Scene:
 
     objects: tuple[SceneObject, ...]
     gripper: tuple[int, int] | None
-    opening: float | None            # 0 closed .. 1 open
-    holding: int | None              # index of the object held, if any
-    height: float | None = None      # the gripper's height above the table (m), from the robot's own state
+    opening: float | None  # 0 closed .. 1 open
+    holding: int | None  # index of the object held, if any
+    height: float | None = (
+        None  # the gripper's height above the table (m), from the robot's own state
+    )
 
     def find(self, label: str, side: str | None = None) -> SceneObject | None:
         """The visible object named ``label``; with twins, ``side`` ("left"/"right") picks by image column."""
@@ -79,12 +84,18 @@ class Scene:
         lines = [f"the {o.label} at [{o.point[0]}, {o.point[1]}]" for o in self.objects]
         if self.gripper is not None:
             held = self.by_index(self.holding) if self.holding is not None else None
-            state = f"holding the {held.label}" if held else ("open" if (self.opening or 0) > HOLD_OPENING[1] else "empty")
+            state = (
+                f"holding the {held.label}"
+                if held
+                else ("open" if (self.opening or 0) > HOLD_OPENING[1] else "empty")
+            )
             lines.append(f"the gripper at [{self.gripper[0]}, {self.gripper[1]}], {state}")
         return "; ".join(lines)
 
 
-def parse_scene(segmentation, labels, gripper=None, opening=None, height=None, min_pixels: int = 2) -> Scene:
+def parse_scene(
+    segmentation, labels, gripper=None, opening=None, height=None, min_pixels: int = 2
+) -> Scene:
     """A `Scene` from a segmentation image.
 
     segmentation: (H, W) int, body index per pixel (-1 = background or robot).
@@ -95,10 +106,14 @@ def parse_scene(segmentation, labels, gripper=None, opening=None, height=None, m
     """
     seg = np.asarray(segmentation)
     if seg.ndim != 2 or 0 in seg.shape or not np.issubdtype(seg.dtype, np.integer):
-        raise ValueError(f"parse_scene: segmentation must be a non-empty (H, W) integer array, got {seg.shape} {seg.dtype}")
+        raise ValueError(
+            f"parse_scene: segmentation must be a non-empty (H, W) integer array, got {seg.shape} {seg.dtype}"
+        )
     labels = list(labels)
     if seg.max() >= len(labels):
-        raise ValueError(f"parse_scene: segmentation holds body index {int(seg.max())} but only {len(labels)} labels")
+        raise ValueError(
+            f"parse_scene: segmentation holds body index {int(seg.max())} but only {len(labels)} labels"
+        )
     h, w = seg.shape
     objects = []
     for k, label in enumerate(labels):
@@ -108,20 +123,33 @@ def parse_scene(segmentation, labels, gripper=None, opening=None, height=None, m
         # the mask pixel nearest the mask's centroid: on the object even for a banana or a ring
         near = int(np.argmin((rows - rows.mean()) ** 2 + (cols - cols.mean()) ** 2))
         point = (_to_frame(cols[near] + 0.5, w), _to_frame(rows[near] + 0.5, h))
-        box = (_to_frame(cols.min(), w), _to_frame(rows.min(), h),
-               min(FRAME - 1, int((cols.max() + 1) * FRAME / w) - 1), min(FRAME - 1, int((rows.max() + 1) * FRAME / h) - 1))
+        box = (
+            _to_frame(cols.min(), w),
+            _to_frame(rows.min(), h),
+            min(FRAME - 1, int((cols.max() + 1) * FRAME / w) - 1),
+            min(FRAME - 1, int((rows.max() + 1) * FRAME / h) - 1),
+        )
         objects.append(SceneObject(k, str(label), point, box, len(rows) / seg.size))
     if gripper is not None:
         gripper = _check_pixel(gripper, "gripper")
     if opening is not None and not 0.0 - 1e-6 <= float(opening) <= 1.0 + 1e-6:
         raise ValueError(f"parse_scene: opening must be in 0..1, got {opening!r}")
     holding = None
-    if gripper is not None and opening is not None and HOLD_OPENING[0] < float(opening) < HOLD_OPENING[1]:
+    if (
+        gripper is not None
+        and opening is not None
+        and HOLD_OPENING[0] < float(opening) < HOLD_OPENING[1]
+    ):
         small = [o for o in objects if o.distance(gripper) <= HOLD_REACH]
         if small:  # the smallest nearby object: a held block, not the plate under it
             holding = min(small, key=lambda o: (o.area, o.distance(gripper))).index
-    return Scene(tuple(objects), gripper, None if opening is None else float(opening), holding,
-                 None if height is None else float(height))
+    return Scene(
+        tuple(objects),
+        gripper,
+        None if opening is None else float(opening),
+        holding,
+        None if height is None else float(height),
+    )
 
 
 def scene_from_env(env, obs: dict | None = None) -> Scene:
@@ -137,7 +165,9 @@ def scene_from_env(env, obs: dict | None = None) -> Scene:
     seen = np.isfinite(uv).all() and (0 <= uv).all() and (uv < FRAME).all()
     gripper = (int(uv[0]), int(uv[1])) if seen else None  # out of the picture: not seen
     state = obs["state"] if obs is not None else env.state()
-    return parse_scene(env.segmentation(), labels, gripper, float(np.clip(state[6], 0.0, 1.0)), float(state[2]))
+    return parse_scene(
+        env.segmentation(), labels, gripper, float(np.clip(state[6], 0.0, 1.0)), float(state[2])
+    )
 
 
 def resolve_point(description: str, scene: Scene) -> tuple[int, int]:
@@ -151,7 +181,9 @@ def resolve_point(description: str, scene: Scene) -> tuple[int, int]:
         raise ValueError(f"resolve_point: description must be non-empty text, got {description!r}")
     words = set(_WORDS.findall(description.lower()))
     side = "left" if "left" in words else "right" if "right" in words else None
-    labels = sorted({o.label for o in scene.objects if set(o.label.split()) <= words}, key=len, reverse=True)
+    labels = sorted(
+        {o.label for o in scene.objects if set(o.label.split()) <= words}, key=len, reverse=True
+    )
     if labels:
         return scene.find(labels[0], side).point
     if "gripper" in words and scene.gripper is not None:

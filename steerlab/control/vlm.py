@@ -21,8 +21,8 @@ import os
 import time
 import urllib.error
 import urllib.request
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 
@@ -53,7 +53,7 @@ class VLMTransportError(VLMError):
 
     def __init__(self, message: str, status: int | None = None, retry_after: float | None = None):
         super().__init__(message)
-        self.status = status            # the HTTP status, None when no response came
+        self.status = status  # the HTTP status, None when no response came
         self.retry_after = retry_after  # seconds the server asked to wait, if it said
 
 
@@ -65,14 +65,14 @@ class VLMResponseError(VLMError):
 class VLMStats:
     """Counts of what happened on a client since it was made (or since `VLMStats.reset`)."""
 
-    requests: int = 0           # HTTP requests sent, retries included
-    retries: int = 0            # requests repeated after a retryable failure
-    timeouts: int = 0           # requests that timed out
+    requests: int = 0  # HTTP requests sent, retries included
+    retries: int = 0  # requests repeated after a retryable failure
+    timeouts: int = 0  # requests that timed out
     connection_errors: int = 0  # requests that failed to connect or lost the connection
-    http_errors: int = 0        # responses with a non-2xx status
-    bad_bodies: int = 0         # 2xx responses that were not a usable chat completion
-    bad_answers: int = 0        # answers without a valid command or point
-    fallbacks: int = 0          # ask_command calls that returned the fallback command
+    http_errors: int = 0  # responses with a non-2xx status
+    bad_bodies: int = 0  # 2xx responses that were not a usable chat completion
+    bad_answers: int = 0  # answers without a valid command or point
+    fallbacks: int = 0  # ask_command calls that returned the fallback command
 
     def reset(self) -> None:
         for name in self.__dataclass_fields__:
@@ -84,7 +84,7 @@ class AskResult:
     """The outcome of `VLMClient.ask_command`: the command to run and how it was obtained."""
 
     command: str
-    raw_answer: str                 # the last answer text received ("" if none)
+    raw_answer: str  # the last answer text received ("" if none)
     fallback_used: bool
     errors: list[str] = field(default_factory=list)  # one line per failed try, oldest first
 
@@ -147,11 +147,17 @@ class VLMClient:
         if not base_url:
             raise ValueError("VLMClient: no base URL; pass base_url= or set STEERLAB_VLM_BASE_URL")
         if not base_url.startswith(("http://", "https://")):
-            raise ValueError(f"VLMClient: base_url must start with http:// or https://, got {base_url!r}")
+            raise ValueError(
+                f"VLMClient: base_url must start with http:// or https://, got {base_url!r}"
+            )
         if not model:
             raise ValueError("VLMClient: no model; pass model= or set STEERLAB_VLM_MODEL")
-        for name, value in (("timeout", timeout), ("backoff", backoff), ("max_backoff", max_backoff),
-                            ("max_retry_after", max_retry_after)):
+        for name, value in (
+            ("timeout", timeout),
+            ("backoff", backoff),
+            ("max_backoff", max_backoff),
+            ("max_retry_after", max_retry_after),
+        ):
             if not value > 0:
                 raise ValueError(f"VLMClient: {name} must be > 0 seconds, got {value!r}")
         if isinstance(max_retries, bool) or not isinstance(max_retries, int) or max_retries < 0:
@@ -183,14 +189,25 @@ class VLMClient:
         Raises `VLMTransportError` when no 2xx response came (after retries) and
         `VLMResponseError` when the body is not a chat completion with text content.
         """
-        if not isinstance(messages, list) or not messages or not all(isinstance(m, dict) for m in messages):
+        if (
+            not isinstance(messages, list)
+            or not messages
+            or not all(isinstance(m, dict) for m in messages)
+        ):
             raise ValueError("VLMClient.complete: messages must be a non-empty list of dicts")
-        body = {"model": self.model, "messages": messages, "temperature": self.temperature,
-                "stream": False, **self.extra_body}
+        body = {
+            "model": self.model,
+            "messages": messages,
+            "temperature": self.temperature,
+            "stream": False,
+            **self.extra_body,
+        }
         try:
             data = json.dumps(body).encode("utf-8")
         except (TypeError, ValueError) as exc:
-            raise ValueError(f"VLMClient.complete: messages are not JSON-serialisable: {exc}") from None
+            raise ValueError(
+                f"VLMClient.complete: messages are not JSON-serialisable: {exc}"
+            ) from None
         raw = self._post_with_retries(data)
         return self._content(raw)
 
@@ -205,7 +222,9 @@ class VLMClient:
                     raise
                 delay = exc.retry_after
                 if delay is None:
-                    delay = min(self.max_backoff, self.backoff * 2**attempt) * (0.5 + 0.5 * self._rng.random())
+                    delay = min(self.max_backoff, self.backoff * 2**attempt) * (
+                        0.5 + 0.5 * self._rng.random()
+                    )
                 attempt += 1
                 self.stats.retries += 1
                 logger.info("%s; retry %d of %d in %.2f s", exc, attempt, self.max_retries, delay)
@@ -213,8 +232,11 @@ class VLMClient:
 
     def _post(self, data: bytes) -> bytes:
         """One POST; raises `VLMTransportError` (with ``status`` and maybe ``retry_after``)."""
-        headers = {"Content-Type": "application/json", "Accept": "application/json",
-                   "User-Agent": "steerlab-vlm/0.1"}
+        headers = {
+            "Content-Type": "application/json",
+            "Accept": "application/json",
+            "User-Agent": "steerlab-vlm/0.1",
+        }
         if self._key:
             headers["Authorization"] = "Bearer " + self._key.value
         request = urllib.request.Request(self.url, data=data, headers=headers, method="POST")
@@ -229,16 +251,24 @@ class VLMClient:
                 wait = self._retry_after(exc.headers.get("Retry-After"))
             finally:
                 exc.close()
-            raise VLMTransportError(f"HTTP {exc.code} from {self.url}: {detail}", exc.code, wait) from None
+            raise VLMTransportError(
+                f"HTTP {exc.code} from {self.url}: {detail}", exc.code, wait
+            ) from None
         except TimeoutError:
             self.stats.timeouts += 1
-            raise VLMTransportError(f"timed out after {self.timeout:g} s waiting for {self.url}") from None
+            raise VLMTransportError(
+                f"timed out after {self.timeout:g} s waiting for {self.url}"
+            ) from None
         except urllib.error.URLError as exc:
             if isinstance(exc.reason, TimeoutError):
                 self.stats.timeouts += 1
-                raise VLMTransportError(f"timed out after {self.timeout:g} s connecting to {self.url}") from None
+                raise VLMTransportError(
+                    f"timed out after {self.timeout:g} s connecting to {self.url}"
+                ) from None
             self.stats.connection_errors += 1
-            raise VLMTransportError(f"cannot reach {self.url}: {self._redact(str(exc.reason))}") from None
+            raise VLMTransportError(
+                f"cannot reach {self.url}: {self._redact(str(exc.reason))}"
+            ) from None
         except (http.client.HTTPException, OSError) as exc:  # resets, broken reads, TLS
             self.stats.connection_errors += 1
             raise VLMTransportError(
@@ -263,10 +293,13 @@ class VLMClient:
 
     def _content(self, raw: bytes) -> str:
         """``choices[0].message.content`` of a response body, as text."""
+
         def bad(why: str) -> VLMResponseError:
             self.stats.bad_bodies += 1
             snippet = self._redact(raw[:200].decode("utf-8", "replace"))
-            return VLMResponseError(f"unusable response from {self.url}: {why}; body starts {snippet!r}")
+            return VLMResponseError(
+                f"unusable response from {self.url}: {why}; body starts {snippet!r}"
+            )
 
         try:
             body = json.loads(raw)
@@ -348,17 +381,24 @@ class VLMClient:
             except VLMResponseError as exc:  # the pointing query's body, not the answer, was bad
                 errors.append(f"pointing query: {exc}")
                 continue
-            except Exception as exc:  # VLMAnswerError (no command, bad point) or whatever validate raises
+            except (
+                Exception
+            ) as exc:  # VLMAnswerError (no command, bad point) or whatever validate raises
                 self.stats.bad_answers += 1
                 reason = f"{type(exc).__name__}: {self._redact(str(exc))}"
                 errors.append(reason)
                 logger.info("unusable VLM answer (try %d of 2): %s", attempt + 1, reason)
-                conversation = [*conversation, {"role": "assistant", "content": answer},
-                                {"role": "user", "content": CORRECTION.format(reason=reason)}]
+                conversation = [
+                    *conversation,
+                    {"role": "assistant", "content": answer},
+                    {"role": "user", "content": CORRECTION.format(reason=reason)},
+                ]
                 continue
             return AskResult(command=command, raw_answer=raw, fallback_used=False, errors=errors)
         self.stats.fallbacks += 1
-        logger.warning("no usable VLM command (%s); falling back to %r", " | ".join(errors), fallback)
+        logger.warning(
+            "no usable VLM command (%s); falling back to %r", " | ".join(errors), fallback
+        )
         return AskResult(command=fallback, raw_answer=raw, fallback_used=True, errors=errors)
 
 
@@ -377,5 +417,12 @@ def _error_detail(exc: urllib.error.HTTPError) -> str:
     return text[:200].strip() or str(exc.reason)
 
 
-__all__ = ["AskResult", "VLMAnswerError", "VLMClient", "VLMError", "VLMResponseError", "VLMStats",
-           "VLMTransportError"]
+__all__ = [
+    "AskResult",
+    "VLMAnswerError",
+    "VLMClient",
+    "VLMError",
+    "VLMResponseError",
+    "VLMStats",
+    "VLMTransportError",
+]

@@ -38,14 +38,16 @@ class VLMPlanner:
         if mode not in MODES:
             raise ValueError(f"VLMPlanner: unknown mode {mode!r}; modes: {', '.join(MODES)}")
         if not isinstance(history_limit, int) or not 0 <= history_limit <= HISTORY_LIMIT:
-            raise ValueError(f"VLMPlanner: history_limit must be an int in 0..{HISTORY_LIMIT}, got {history_limit!r}")
+            raise ValueError(
+                f"VLMPlanner: history_limit must be an int in 0..{HISTORY_LIMIT}, got {history_limit!r}"
+            )
         self.client = client
         self.mode = mode
         self.history_limit = history_limit
         self.trace: list[VLMTurn] = []
 
     @classmethod
-    def from_env(cls, mode: str = "full", seed: int = 0) -> "VLMPlanner":
+    def from_env(cls, mode: str = "full", seed: int = 0) -> VLMPlanner:
         """A planner whose client reads ``STEERLAB_VLM_BASE_URL``, ``STEERLAB_VLM_MODEL`` and the key from the environment."""
         return cls(VLMClient(seed=seed), mode=mode)
 
@@ -57,9 +59,11 @@ class VLMPlanner:
 
     def command(self, obs: dict, history: list) -> str:
         image = np.ascontiguousarray(obs["image"])
-        recent = self._history[-self.history_limit:] if self.history_limit else []
+        recent = self._history[-self.history_limit :] if self.history_limit else []
         messages = build_prompt(self.task, recent, self.mode, image)
-        result = self.client.ask_command(messages, validate=parse, fallback=self._last_valid, image=image)
+        result = self.client.ask_command(
+            messages, validate=parse, fallback=self._last_valid, image=image
+        )
         self._last_valid = result.command
         self._history.append(HistoryItem(image, result.command))
         self.trace.append(VLMTurn(len(self.trace), result.command, result))

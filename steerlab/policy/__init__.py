@@ -19,7 +19,14 @@ from .frames import (
     noop_steps,
 )
 from .inference import ARM_DECODING, TEMPERATURE, Policy
-from .model import REST_ACTION, ModelConfig, SteerablePolicyNet, pixels_to_unit, prepare_images, unit_to_pixels
+from .model import (
+    REST_ACTION,
+    ModelConfig,
+    SteerablePolicyNet,
+    pixels_to_unit,
+    prepare_images,
+    unit_to_pixels,
+)
 from .synthetic import synthetic_dataset, synthetic_episode
 from .tokens import ActionTokenizer, CommandTokenizer, normalize_command, split_command
 from .training import TrainConfig, split_episodes, train

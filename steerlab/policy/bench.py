@@ -40,20 +40,32 @@ def _threads(n: int):
 def _stand_in_policy(seed: int) -> Policy:
     """An untrained default-size policy with a pool-sized vocabulary and length (speed does not depend on weights)."""
     torch.manual_seed(seed)
-    tok = CommandTokenizer.from_texts([BENCH_COMMAND, *(f"word{i}" for i in range(100))], max_len=48)
+    tok = CommandTokenizer.from_texts(
+        [BENCH_COMMAND, *(f"word{i}" for i in range(100))], max_len=48
+    )
     actions = np.random.default_rng(seed).uniform(-0.05, 0.05, size=(256, 7))
     model = SteerablePolicyNet(ModelConfig(vocab_size=tok.vocab_size, max_len=tok.max_len))
     return Policy(model, tok, ActionTokenizer.fit(actions), parse=lambda text: text)
 
 
-def bench_infer(checkpoint: str | None = None, steps: int = 200, threads: int = 1, render_size: int = 128, seed: int = 0) -> dict:
+def bench_infer(
+    checkpoint: str | None = None,
+    steps: int = 200,
+    threads: int = 1,
+    render_size: int = 128,
+    seed: int = 0,
+) -> dict:
     """Milliseconds per ``Policy.act`` at batch 1 (resize + cached tokens + network + decode).
 
     checkpoint: a trained policy (default: an untrained one of the default size).
     render_size: side of the camera image handed to ``act``.
     """
-    policy = load_policy(checkpoint, parse=lambda text: text) if checkpoint else _stand_in_policy(seed)
-    image = np.random.default_rng(seed).integers(0, 256, size=(render_size, render_size, 3), dtype=np.uint8)
+    policy = (
+        load_policy(checkpoint, parse=lambda text: text) if checkpoint else _stand_in_policy(seed)
+    )
+    image = np.random.default_rng(seed).integers(
+        0, 256, size=(render_size, render_size, 3), dtype=np.uint8
+    )
     state = np.zeros(7, dtype=np.float32)
     times = []
     with _threads(threads):
@@ -75,7 +87,14 @@ def bench_infer(checkpoint: str | None = None, steps: int = 200, threads: int = 
     }
 
 
-def bench_train(data: str | None = None, steps: int = 15, rounds: int = 3, threads: int = 2, seed: int = 0, **config) -> dict:
+def bench_train(
+    data: str | None = None,
+    steps: int = 15,
+    rounds: int = 3,
+    threads: int = 2,
+    seed: int = 0,
+    **config,
+) -> dict:
     """Training samples/s through the real pipeline vs the raw forward+backward ceiling.
 
     data: a dataset folder (default: a synthetic 40-episode set at 128 x 128 in a temp dir).
@@ -85,8 +104,19 @@ def bench_train(data: str | None = None, steps: int = 15, rounds: int = 3, threa
     label = data or "synthetic: 40 episodes x 30 steps, 128 x 128"
     with tempfile.TemporaryDirectory() as tmp, _threads(threads):
         if data is None:
-            data = str(synthetic_dataset(Path(tmp) / "data", num_episodes=40, steps=30, image_size=128, seed=seed))
-        cfg = TrainConfig(data=data, out=str(Path(tmp) / "unused.pt"), seed=seed, progress=False, device="cpu", **config)
+            data = str(
+                synthetic_dataset(
+                    Path(tmp) / "data", num_episodes=40, steps=30, image_size=128, seed=seed
+                )
+            )
+        cfg = TrainConfig(
+            data=data,
+            out=str(Path(tmp) / "unused.pt"),
+            seed=seed,
+            progress=False,
+            device="cpu",
+            **config,
+        )
         setup = prepare_training(cfg)
         model, device = setup.model.train(), torch.device("cpu")
         optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)

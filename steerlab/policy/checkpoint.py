@@ -25,7 +25,15 @@ from .tokens import ActionTokenizer, CommandTokenizer
 
 FORMAT_VERSION = 3  # 2: the previous action as input; 3: the calibrated camera and `decision_order`
 KIND = "steerlab.policy"
-_KEYS = ("model_config", "train_config", "command_tokenizer", "action_tokenizer", "state_dict", "history", "info")
+_KEYS = (
+    "model_config",
+    "train_config",
+    "command_tokenizer",
+    "action_tokenizer",
+    "state_dict",
+    "history",
+    "info",
+)
 
 
 class CheckpointError(ValueError):
@@ -67,9 +75,13 @@ def load_checkpoint(path: str | os.PathLike) -> dict:
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # truncated zip, wrong file type, unpickling refusals
-        raise CheckpointError(f"policy checkpoint {str(path)!r} is corrupt or not a checkpoint: {exc}") from exc
+        raise CheckpointError(
+            f"policy checkpoint {str(path)!r} is corrupt or not a checkpoint: {exc}"
+        ) from exc
     if not isinstance(ckpt, dict) or ckpt.get("kind") != KIND:
-        raise CheckpointError(f"policy checkpoint {str(path)!r} is not a steerlab policy checkpoint")
+        raise CheckpointError(
+            f"policy checkpoint {str(path)!r} is not a steerlab policy checkpoint"
+        )
     if ckpt.get("format_version") != FORMAT_VERSION:
         raise CheckpointError(
             f"policy checkpoint {str(path)!r} has format_version {ckpt.get('format_version')!r}; "
@@ -82,8 +94,11 @@ def load_checkpoint(path: str | os.PathLike) -> dict:
 
 
 def load_policy(
-    path: str | os.PathLike, parse: Callable[[str], object] | None = None, device: str | torch.device = "cpu",
-    temperature: float = TEMPERATURE, arm: str = ARM_DECODING,
+    path: str | os.PathLike,
+    parse: Callable[[str], object] | None = None,
+    device: str | torch.device = "cpu",
+    temperature: float = TEMPERATURE,
+    arm: str = ARM_DECODING,
 ) -> Policy:
     """A ready `Policy` from a checkpoint (``temperature``, ``arm`` as `Policy`); names the path and the problem on
     any failure."""
@@ -93,13 +108,26 @@ def load_policy(
         command_tokenizer = CommandTokenizer.from_state(ckpt["command_tokenizer"])
         action_tokenizer = ActionTokenizer.from_state(ckpt["action_tokenizer"])
     except (TypeError, ValueError, KeyError) as exc:
-        raise CheckpointError(f"policy checkpoint {str(path)!r} has a bad config or tokenizer: {exc}") from exc
+        raise CheckpointError(
+            f"policy checkpoint {str(path)!r} has a bad config or tokenizer: {exc}"
+        ) from exc
     if cfg.vocab_size != command_tokenizer.vocab_size or cfg.max_len != command_tokenizer.max_len:
-        raise CheckpointError(f"policy checkpoint {str(path)!r}: model config and command tokenizer disagree")
+        raise CheckpointError(
+            f"policy checkpoint {str(path)!r}: model config and command tokenizer disagree"
+        )
     model = SteerablePolicyNet(cfg)
     try:
         model.load_state_dict(ckpt["state_dict"], strict=True)
     except RuntimeError as exc:
-        raise CheckpointError(f"policy checkpoint {str(path)!r} does not fit its model config: {exc}") from exc
-    return Policy(model, command_tokenizer, action_tokenizer, parse=parse, device=device, temperature=temperature,
-                  arm=arm)
+        raise CheckpointError(
+            f"policy checkpoint {str(path)!r} does not fit its model config: {exc}"
+        ) from exc
+    return Policy(
+        model,
+        command_tokenizer,
+        action_tokenizer,
+        parse=parse,
+        device=device,
+        temperature=temperature,
+        arm=arm,
+    )

@@ -23,14 +23,25 @@ from steerlab.evaluate import mean_sem
 
 
 def _run(env, policy, command: str, steps: int, seed: int, layout) -> np.ndarray:
-    from ..control import FixedCommand, run_hierarchical  # lazily: training needs neither sim nor control
+    from ..control import (
+        FixedCommand,
+        run_hierarchical,
+    )  # lazily: training needs neither sim nor control
 
-    rollout = run_hierarchical(env, policy, FixedCommand(command), seed=seed, layout=layout, max_steps=steps)
+    rollout = run_hierarchical(
+        env, policy, FixedCommand(command), seed=seed, layout=layout, max_steps=steps
+    )
     return rollout.path[:, :3]
 
 
-def motion_agreement(policy, seeds, family: str = "reach", directions=tuple(AXES), steps: int = 5,
-                     min_move: float = 0.01) -> dict:
+def motion_agreement(
+    policy,
+    seeds,
+    family: str = "reach",
+    directions=tuple(AXES),
+    steps: int = 5,
+    min_move: float = 0.01,
+) -> dict:
     """Share of (start state, direction) runs whose net tool motion follows "move <direction>".
 
     Returns ``agreement`` and its standard error, per-run ``rows`` and ``paths[(seed, direction)]``.
@@ -47,8 +58,15 @@ def motion_agreement(policy, seeds, family: str = "reach", directions=tuple(AXES
                 disp = path[-1] - path[0]
                 along = float(disp @ np.asarray(AXES[d], dtype=float))
                 cosine = along / max(float(np.linalg.norm(disp)), 1e-9)
-                rows.append({"seed": seed, "direction": d, "along_m": along, "cosine": cosine,
-                             "agrees": bool(along >= min_move and cosine >= 0.5)})
+                rows.append(
+                    {
+                        "seed": seed,
+                        "direction": d,
+                        "along_m": along,
+                        "cosine": cosine,
+                        "agrees": bool(along >= min_move and cosine >= 0.5),
+                    }
+                )
                 paths[(seed, d)] = path
         finally:
             env.close()
@@ -56,7 +74,9 @@ def motion_agreement(policy, seeds, family: str = "reach", directions=tuple(AXES
     return {"agreement": rate, "agreement_se": se, "rows": rows, "paths": paths}
 
 
-def point_reaching(policy, seeds, family: str = "put", steps: int = 15, tolerance: float = 0.02) -> dict:
+def point_reaching(
+    policy, seeds, family: str = "put", steps: int = 15, tolerance: float = 0.02
+) -> dict:
     """Share of runs that end within ``tolerance`` m (xy) of the object at the commanded pixel.
 
     The object is drawn (per seed) among the task's visible objects. Returns ``reached``
@@ -73,14 +93,24 @@ def point_reaching(policy, seeds, family: str = "put", steps: int = 15, toleranc
             env.reset(seed=seed, options={"layout": layout})
             priv = env.privileged()
             names = priv["object_names"]
-            movable = [i for i, n in enumerate(names) if n in task.objects and priv["object_visible"][i]]
+            movable = [
+                i for i, n in enumerate(names) if n in task.objects and priv["object_visible"][i]
+            ]
             if not movable:
                 continue
             i = int(rng.choice(movable))
             x, y = (int(v) for v in priv["object_pixels"][i])
             path = _run(env, policy, f"reach for the object at [{x}, {y}]", steps, seed, layout)
             miss = float(np.linalg.norm(path[-1, :2] - env.privileged()["object_pos"][i][:2]))
-            rows.append({"seed": seed, "object": names[i], "pixel": [x, y], "miss_m": miss, "reached": miss <= tolerance})
+            rows.append(
+                {
+                    "seed": seed,
+                    "object": names[i],
+                    "pixel": [x, y],
+                    "miss_m": miss,
+                    "reached": miss <= tolerance,
+                }
+            )
             paths[seed] = path
         finally:
             env.close()

@@ -51,20 +51,26 @@ def load_labels(folder: str | os.PathLike) -> dict[str, list[dict]]:
     """``{episode_name: [segment, ...]}`` from ``folder/labels.json``, structurally checked."""
     path = Path(folder) / LABELS_FILE
     if not path.exists():
-        raise LabelsError(f"labels file {str(path)!r} does not exist (steerable training needs command pools)")
+        raise LabelsError(
+            f"labels file {str(path)!r} does not exist (steerable training needs command pools)"
+        )
     try:
         data = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError) as exc:
         raise LabelsError(f"labels file {str(path)!r} is unreadable: {exc}") from exc
     if not isinstance(data, dict) or data.get("format_version") != LABELS_FORMAT_VERSION:
         version = data.get("format_version") if isinstance(data, dict) else None
-        raise LabelsError(f"labels file {str(path)!r}: format_version {version!r}, expected {LABELS_FORMAT_VERSION}")
+        raise LabelsError(
+            f"labels file {str(path)!r}: format_version {version!r}, expected {LABELS_FORMAT_VERSION}"
+        )
     episodes = data.get("episodes")
     if not isinstance(episodes, dict):
         raise LabelsError(f"labels file {str(path)!r}: 'episodes' must be an object")
     for name, segments in episodes.items():
         if not isinstance(segments, list):
-            raise LabelsError(f"labels file {str(path)!r}: episode {name!r} must map to a list of segments")
+            raise LabelsError(
+                f"labels file {str(path)!r}: episode {name!r} must map to a list of segments"
+            )
         for k, seg in enumerate(segments):
             where = f"labels file {str(path)!r}: episode {name!r} segment {k}"
             if not isinstance(seg, dict):
@@ -75,7 +81,9 @@ def load_labels(folder: str | os.PathLike) -> dict[str, list[dict]]:
             if not all(isinstance(c, str) and c.strip() for c in seg["commands"]):
                 raise LabelsError(f"{where}: 'commands' must be non-empty strings")
             if not 0 <= seg["start"] < seg["end"]:
-                raise LabelsError(f"{where}: want 0 <= start < end, got [{seg['start']}, {seg['end']})")
+                raise LabelsError(
+                    f"{where}: want 0 <= start < end, got [{seg['start']}, {seg['end']})"
+                )
     return episodes
 
 
@@ -89,7 +97,9 @@ def _dedupe(texts: list[str]) -> list[str]:
     return out
 
 
-def frame_pools(episode: Episode, segments: list[dict] | None) -> tuple[list[list[str]], np.ndarray]:
+def frame_pools(
+    episode: Episode, segments: list[dict] | None
+) -> tuple[list[list[str]], np.ndarray]:
     """Command pools of one episode and the pool index of each action step ``(T,)``.
 
     ``segments=None`` means the baseline: one pool holding the task instruction. A detour
@@ -104,11 +114,19 @@ def frame_pools(episode: Episode, segments: list[dict] | None) -> tuple[list[lis
     for k, seg in enumerate(segments):
         start, end = seg["start"], seg["end"]
         if end > T:
-            raise LabelsError(f"labels for episode {episode.name!r}: segment {k} ends at {end} > {T} actions")
+            raise LabelsError(
+                f"labels for episode {episode.name!r}: segment {k} ends at {end} > {T} actions"
+            )
         if covered[start:end].any():
-            raise LabelsError(f"labels for episode {episode.name!r}: segment {k} [{start}, {end}) overlaps another")
+            raise LabelsError(
+                f"labels for episode {episode.name!r}: segment {k} [{start}, {end}) overlaps another"
+            )
         covered[start:end] = True
-        pools.append(_dedupe(seg["commands"] if seg.get("detour") else [task, seg["subtask"], *seg["commands"]]))
+        pools.append(
+            _dedupe(
+                seg["commands"] if seg.get("detour") else [task, seg["subtask"], *seg["commands"]]
+            )
+        )
         pool_of_step[start:end] = len(pools) - 1
     return pools, pool_of_step
 
@@ -170,7 +188,7 @@ def detour_steps(episode: Episode) -> np.ndarray:
     """``(T,)`` bool: the action steps of the episode's steering detour (``meta["detour"]``), if any."""
     out = np.zeros(episode.num_steps, dtype=bool)
     if episode.meta.get("detour"):
-        out[episode.meta["detour"]["start"]:episode.meta["detour"]["end"]] = True
+        out[episode.meta["detour"]["start"] : episode.meta["detour"]["end"]] = True
     return out
 
 
@@ -192,15 +210,22 @@ def frame_keypoints(episode: Episode) -> tuple[np.ndarray, np.ndarray]:
     plate" would give the head the same point to steer by.
     """
     T, names = episode.num_steps, episode.meta["object_names"]
-    subtasks, index = episode.meta["subtasks"], np.asarray(episode["subtask_index"][:T], dtype=np.int64)
+    subtasks, index = (
+        episode.meta["subtasks"],
+        np.asarray(episode["subtask_index"][:T], dtype=np.int64),
+    )
     pixels = np.asarray(episode["object_pixels"][:T], dtype=np.float32)  # (T, N, 2) in 0..255
     visible = np.asarray(episode["object_visible"][:T], dtype=bool)
     points = np.zeros((T, 3, 2), dtype=np.float32)
     valid = np.zeros((T, 3), dtype=bool)
     points[:, 0] = np.asarray(episode["gripper_pixel"][:T], dtype=np.float32)
     valid[:, 0] = True
-    which = {key: np.array([names.index(sub[key]) if sub.get(key) in names else -1 for sub in subtasks])[index]
-             for key in ("object", "target")}
+    which = {
+        key: np.array([names.index(sub[key]) if sub.get(key) in names else -1 for sub in subtasks])[
+            index
+        ]
+        for key in ("object", "target")
+    }
     for slot, key in ((1, "object"), (2, "target")):
         has = which[key] >= 0
         points[has, slot] = pixels[np.flatnonzero(has), which[key][has]]
@@ -208,14 +233,21 @@ def frame_keypoints(episode: Episode) -> tuple[np.ndarray, np.ndarray]:
     if episode.meta["task"]["family"] == "move_near":
         has = (which["target"] >= 0) & (which["object"] >= 0)
         last = episode.num_steps  # the observation after the last action
-        points[has, 2] = np.asarray(episode["object_pixels"][last], dtype=np.float32)[which["object"][has]]
-        valid[has, 2] = np.asarray(episode["object_visible"][last], dtype=bool)[which["object"][has]]
+        points[has, 2] = np.asarray(episode["object_pixels"][last], dtype=np.float32)[
+            which["object"][has]
+        ]
+        valid[has, 2] = np.asarray(episode["object_visible"][last], dtype=bool)[
+            which["object"][has]
+        ]
     valid[detour_steps(episode), 1:] = False
     return pixels_to_unit(points), valid
 
 
 def collect_frames(
-    episodes: list[Episode], labels: dict[str, list[dict]] | None, image_size: int, drop_noops: bool = True
+    episodes: list[Episode],
+    labels: dict[str, list[dict]] | None,
+    image_size: int,
+    drop_noops: bool = True,
 ) -> FrameTable:
     """Gather the frames of ``episodes``; ``labels=None`` gives the task-only baseline.
 
@@ -224,7 +256,16 @@ def collect_frames(
     """
     if not episodes:
         raise ValueError("collect_frames: no episodes given")
-    images, states, actions, last_actions, points, point_valid, pool_idx, ep_idx = [], [], [], [], [], [], [], []
+    images, states, actions, last_actions, points, point_valid, pool_idx, ep_idx = (
+        [],
+        [],
+        [],
+        [],
+        [],
+        [],
+        [],
+        [],
+    )
     pools, has_task = [], []
     for e, ep in enumerate(episodes):
         if labels is not None and ep.name not in labels:
@@ -359,7 +400,9 @@ class FrameDataset(Dataset):
         idx = torch.as_tensor(indices, dtype=torch.long)
         pick = (torch.rand(len(idx), generator=self.generator) * self.pool_size[idx]).long()
         if self.task_share:
-            task = (torch.rand(len(idx), generator=self.generator) < self.task_share) & self.has_task[idx]
+            task = (
+                torch.rand(len(idx), generator=self.generator) < self.task_share
+            ) & self.has_task[idx]
             pick = torch.where(task, 0, pick)
         images, points, last = self.table.images[idx], self.points[idx], self.last_actions[idx]
         if self.forget_last:
@@ -380,7 +423,9 @@ class FrameDataset(Dataset):
         }
         if self.keypoint_forcing:
             forced = torch.rand(len(idx), generator=self.generator)[:, None] < self.keypoint_forcing
-            batch["head_points"] = torch.where((forced & self.point_valid[idx])[..., None], points, torch.nan)
+            batch["head_points"] = torch.where(
+                (forced & self.point_valid[idx])[..., None], points, torch.nan
+            )
         return batch
 
     def __getitem__(self, index: int) -> dict[str, torch.Tensor]:

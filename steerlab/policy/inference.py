@@ -105,17 +105,26 @@ class Policy:
             self._tokens[key] = ids
         return ids
 
-    def logits_batch(self, images: np.ndarray, commands: Sequence[str], states: np.ndarray | None = None,
-                     last_actions: np.ndarray | None = None) -> torch.Tensor:
+    def logits_batch(
+        self,
+        images: np.ndarray,
+        commands: Sequence[str],
+        states: np.ndarray | None = None,
+        last_actions: np.ndarray | None = None,
+    ) -> torch.Tensor:
         """``(B, H, W, 3)`` uint8 images, B commands[, (B, 7) states][, (B, 7) previous actions,
         `REST_ACTION` if omitted] -> ``(B, 7, 256)`` logits."""
         return self._forward(images, commands, states, last_actions)[0]
 
-    def keypoints(self, image: np.ndarray, command: str, state: np.ndarray | None = None) -> np.ndarray:
+    def keypoints(
+        self, image: np.ndarray, command: str, state: np.ndarray | None = None
+    ) -> np.ndarray:
         """Where the network puts the gripper, the object and the target (`steerlab.policy.frames.KEYPOINTS`)
         for one image and command: ``(3, 2)`` float pixel coordinates [x, y] on the 0..255 grid."""
         states = None if state is None else np.asarray(state, dtype=np.float32)[None]
-        points = self._forward(np.asarray(image)[None], [command], states, self._last_action[None])[1][0]
+        points = self._forward(np.asarray(image)[None], [command], states, self._last_action[None])[
+            1
+        ][0]
         return unit_to_pixels(points).clamp(0.0, 255.0).cpu().numpy()
 
     def _inputs(self, images, commands, states, last_actions) -> tuple[torch.Tensor, ...]:
@@ -125,15 +134,25 @@ class Policy:
         x = prepare_images(images, self.image_size).to(self.device).float().div_(255.0)
         if len(commands) != x.shape[0]:
             raise ValueError(f"{x.shape[0]} images but {len(commands)} commands")
-        tokens = torch.as_tensor(np.stack([self.encode_command(c) for c in commands])).to(self.device)
+        tokens = torch.as_tensor(np.stack([self.encode_command(c) for c in commands])).to(
+            self.device
+        )
         s = None
         if self.uses_state:
             if states is None:
                 raise ValueError("this policy takes the 7-D state: pass state / states")
-            s = torch.as_tensor(np.asarray(states, dtype=np.float32).reshape(x.shape[0], 7)).to(self.device)
-        last = np.tile(REST_ACTION, (x.shape[0], 1)) if last_actions is None else np.asarray(last_actions, np.float32)
+            s = torch.as_tensor(np.asarray(states, dtype=np.float32).reshape(x.shape[0], 7)).to(
+                self.device
+            )
+        last = (
+            np.tile(REST_ACTION, (x.shape[0], 1))
+            if last_actions is None
+            else np.asarray(last_actions, np.float32)
+        )
         if last.shape != (x.shape[0], 7) or not np.isfinite(last).all():
-            raise ValueError(f"last_actions must be finite, shape ({x.shape[0]}, 7); got {last.shape}")
+            raise ValueError(
+                f"last_actions must be finite, shape ({x.shape[0]}, 7); got {last.shape}"
+            )
         return x, tokens, s, torch.as_tensor(last).to(self.device)
 
     @torch.inference_mode()
@@ -142,8 +161,13 @@ class Policy:
         return self.model(x, tokens, s, return_points=True, last_actions=last)
 
     @torch.inference_mode()
-    def act_batch(self, images: np.ndarray, commands: Sequence[str], states: np.ndarray | None = None,
-                  last_actions: np.ndarray | None = None) -> np.ndarray:
+    def act_batch(
+        self,
+        images: np.ndarray,
+        commands: Sequence[str],
+        states: np.ndarray | None = None,
+        last_actions: np.ndarray | None = None,
+    ) -> np.ndarray:
         """Actions ``(B, 7)`` float32 for a batch, decoded at the policy's temperature and arm decoding
         (``last_actions`` as in `logits_batch`)."""
         x, tokens, s, last = self._inputs(images, commands, states, last_actions)
@@ -161,20 +185,30 @@ class Policy:
         self._last_action = action.astype(np.float32)
         return action
 
-    def probabilities(self, image: np.ndarray, command: str, state: np.ndarray | None = None) -> np.ndarray:
+    def probabilities(
+        self, image: np.ndarray, command: str, state: np.ndarray | None = None
+    ) -> np.ndarray:
         """Per-dimension bin probabilities ``(7, 256)`` for one image and command (after the remembered action),
         each dimension after the greedy picks of those decided before it."""
         states = None if state is None else np.asarray(state, dtype=np.float32)[None]
-        logits = self.logits_batch(np.asarray(image)[None], [command], states, self._last_action[None])[0]
+        logits = self.logits_batch(
+            np.asarray(image)[None], [command], states, self._last_action[None]
+        )[0]
         return torch.softmax(logits.float(), -1).cpu().numpy()
 
     def reset(self, last_action: np.ndarray | None = None, seed: int | None = None) -> None:
         """Start an episode: forget the last action (`REST_ACTION`), or take ``last_action`` (7,) as
         the one that brought the arm where it is (e.g. when taking over from the expert); ``seed``
         re-seeds the draws (so an episode's actions do not depend on the episodes before it)."""
-        last = REST_ACTION if last_action is None else np.asarray(last_action, dtype=np.float32).reshape(-1)
+        last = (
+            REST_ACTION
+            if last_action is None
+            else np.asarray(last_action, dtype=np.float32).reshape(-1)
+        )
         if last.shape != (7,) or not np.isfinite(last).all():
-            raise ValueError(f"reset: last_action must be a finite (7,) action, got {last_action!r}")
+            raise ValueError(
+                f"reset: last_action must be a finite (7,) action, got {last_action!r}"
+            )
         self._last_action = last.astype(np.float32).copy()
         if seed is not None:
             self.generator.manual_seed(int(seed))

@@ -129,16 +129,28 @@ class ModelConfig:
         self.strides = tuple(int(s) for s in self.strides)
         self.decision_order = tuple(int(d) for d in self.decision_order)
         if sorted(self.decision_order) != list(range(ACTION_DIM)):
-            raise ValueError(f"ModelConfig: decision_order must order 0..6 once each, got {self.decision_order}")
+            raise ValueError(
+                f"ModelConfig: decision_order must order 0..6 once each, got {self.decision_order}"
+            )
         if len(self.channels) < 2:
             raise ValueError("ModelConfig: channels needs a stem and at least one block")
         if len(self.strides) != len(self.channels) - 1:
-            raise ValueError(f"ModelConfig: {len(self.channels)} channels need {len(self.channels) - 1} strides")
-        if self.image_size < 16 or self.vocab_size <= COORD_OFFSET + NUM_COORDS - 1 or self.max_len < 1:
-            raise ValueError(f"ModelConfig: bad sizes image_size={self.image_size} vocab_size={self.vocab_size}")
+            raise ValueError(
+                f"ModelConfig: {len(self.channels)} channels need {len(self.channels) - 1} strides"
+            )
+        if (
+            self.image_size < 16
+            or self.vocab_size <= COORD_OFFSET + NUM_COORDS - 1
+            or self.max_len < 1
+        ):
+            raise ValueError(
+                f"ModelConfig: bad sizes image_size={self.image_size} vocab_size={self.vocab_size}"
+            )
         if self.image_size % (2 * math.prod(self.strides)):
-            raise ValueError(f"ModelConfig: image_size {self.image_size} is not divisible by the total stride "
-                             f"{2 * math.prod(self.strides)}")
+            raise ValueError(
+                f"ModelConfig: image_size {self.image_size} is not divisible by the total stride "
+                f"{2 * math.prod(self.strides)}"
+            )
         if self.max_points < 1:
             raise ValueError("ModelConfig: max_points must be >= 1")
         if self.use_camera and not self.use_state:
@@ -166,11 +178,15 @@ def prepare_images(images: np.ndarray | torch.Tensor, size: int) -> torch.Tensor
     if images.ndim == 3:
         images = images[None]
     if images.ndim != 4 or images.shape[-1] != 3:
-        raise ValueError(f"images must have shape (H, W, 3) or (N, H, W, 3), got {tuple(images.shape)}")
+        raise ValueError(
+            f"images must have shape (H, W, 3) or (N, H, W, 3), got {tuple(images.shape)}"
+        )
     x = images.permute(0, 3, 1, 2)
     if x.shape[-2:] == (size, size):
         return x.contiguous()
-    x = F.interpolate(x.float(), size=(size, size), mode="bilinear", antialias=True, align_corners=False)
+    x = F.interpolate(
+        x.float(), size=(size, size), mode="bilinear", antialias=True, align_corners=False
+    )
     return x.round_().clamp_(0, 255).to(torch.uint8)
 
 
@@ -209,7 +225,9 @@ def command_points(tokens: torch.Tensor, max_points: int) -> tuple[torch.Tensor,
 
 
 @torch.no_grad()
-def coordinate_channels(tokens: torch.Tensor, size: int, max_points: int, sigma: float) -> torch.Tensor:
+def coordinate_channels(
+    tokens: torch.Tensor, size: int, max_points: int, sigma: float
+) -> torch.Tensor:
     """``(B, 4, size, size)``: CoordConv x, y, then the command-point and point-order channels."""
     points, valid = command_points(tokens, max_points)
     used = int(valid.sum(1).max()) if valid.numel() else 0
@@ -220,10 +238,14 @@ def coordinate_channels(tokens: torch.Tensor, size: int, max_points: int, sigma:
     out[:, 0] = grid[None, None, :]
     out[:, 1] = grid[None, :, None]
     if used:
-        gx = torch.exp(-((grid - points[..., :1]) ** 2) / (2 * sigma**2)) * valid[..., None]  # (B, P, S)
+        gx = (
+            torch.exp(-((grid - points[..., :1]) ** 2) / (2 * sigma**2)) * valid[..., None]
+        )  # (B, P, S)
         gy = torch.exp(-((grid - points[..., 1:]) ** 2) / (2 * sigma**2))
         bumps = gy[..., :, None] * gx[..., None, :]  # (B, P, S, S)
-        order = torch.arange(1, used + 1, device=tokens.device) / valid.sum(1, keepdim=True).clamp(min=1)
+        order = torch.arange(1, used + 1, device=tokens.device) / valid.sum(1, keepdim=True).clamp(
+            min=1
+        )
         out[:, 2] = bumps.amax(1)
         out[:, 3] = bumps.mul_(order.clamp_(max=1.0)[..., None, None]).amax(1)
     return out
@@ -236,7 +258,9 @@ class CommandEncoder(nn.Module):
         super().__init__()
         d = cfg.text_dim
         self.embed = nn.Embedding(cfg.vocab_size, d, padding_idx=0)
-        self.register_buffer("freqs", math.pi * 2.0 ** torch.linspace(0, 6, fourier), persistent=False)
+        self.register_buffer(
+            "freqs", math.pi * 2.0 ** torch.linspace(0, 6, fourier), persistent=False
+        )
         self.coord_proj = nn.Linear(2 * fourier, d)
         self.role = nn.Embedding(2, d)
         self.pos = nn.Parameter(torch.randn(cfg.max_len, d) * 0.02)
@@ -302,13 +326,19 @@ class ActionHead(nn.Module):
 
     def __init__(self, features: int, hidden: int, dropout: float, order=tuple(range(ACTION_DIM))):
         super().__init__()
-        self.trunk = nn.Sequential(nn.Linear(features, hidden), nn.ReLU(), nn.Dropout(dropout), nn.Linear(hidden, hidden))
-        self.previous = nn.Embedding(ACTION_DIM * NUM_BINS, hidden)  # (dimension, bin) -> context for later dims
+        self.trunk = nn.Sequential(
+            nn.Linear(features, hidden), nn.ReLU(), nn.Dropout(dropout), nn.Linear(hidden, hidden)
+        )
+        self.previous = nn.Embedding(
+            ACTION_DIM * NUM_BINS, hidden
+        )  # (dimension, bin) -> context for later dims
         self.dimension = nn.Parameter(torch.zeros(ACTION_DIM, hidden))
         self.weight = nn.Parameter(torch.randn(ACTION_DIM, hidden, NUM_BINS) * hidden**-0.5)
         self.bias = nn.Parameter(torch.zeros(ACTION_DIM, NUM_BINS))
         self.register_buffer("offsets", torch.arange(ACTION_DIM) * NUM_BINS, persistent=False)
-        self.register_buffer("bin_index", torch.arange(NUM_BINS, dtype=torch.float32), persistent=False)
+        self.register_buffer(
+            "bin_index", torch.arange(NUM_BINS, dtype=torch.float32), persistent=False
+        )
         self.decisions = tuple(int(d) for d in order)
         order = torch.tensor(self.decisions)
         self.register_buffer("order", order, persistent=False)
@@ -319,12 +349,19 @@ class ActionHead(nn.Module):
             return self.decode(feats)[0]
         h = self.trunk(feats)
         embedded = self.previous(bins + self.offsets)[:, self.order]  # (B, 7, H) in decision order
-        context = (torch.cumsum(embedded, 1) - embedded)[:, self.rank]  # sum over the earlier decisions only
+        context = (torch.cumsum(embedded, 1) - embedded)[
+            :, self.rank
+        ]  # sum over the earlier decisions only
         z = F.relu(h[:, None] + context + self.dimension)
         return torch.einsum("bdh,dhk->bdk", z, self.weight) + self.bias
 
-    def decode(self, feats: torch.Tensor, temperature: float = 0.0, generator: torch.Generator | None = None,
-               arm: str = "draw") -> tuple[torch.Tensor, torch.Tensor]:
+    def decode(
+        self,
+        feats: torch.Tensor,
+        temperature: float = 0.0,
+        generator: torch.Generator | None = None,
+        arm: str = "draw",
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """Pick the bins one dimension at a time: ``(logits (B, 7, 256) along the picks, bins (B, 7))``.
 
         The gripper, and with ``arm="draw"`` every arm dimension, is drawn from
@@ -370,7 +407,9 @@ class SteerablePolicyNet(nn.Module):
         self.text = CommandEncoder(cfg)
         d, ch = cfg.text_dim, cfg.channels
         self.stem = FiLMBlock(3 + 4, ch[0], 5, 2, d)
-        self.blocks = nn.ModuleList(FiLMBlock(a, b, 3, s, d) for a, b, s in zip(ch[:-1], ch[1:], cfg.strides))
+        self.blocks = nn.ModuleList(
+            FiLMBlock(a, b, 3, s, d) for a, b, s in zip(ch[:-1], ch[1:], cfg.strides)
+        )
         self.register_buffer("state_mean", torch.zeros(ACTION_DIM))
         self.register_buffer("state_std", torch.ones(ACTION_DIM))
         self.register_buffer("action_mean", torch.zeros(ACTION_DIM))
@@ -385,10 +424,20 @@ class SteerablePolicyNet(nn.Module):
         grid = cfg.image_size // (2 * math.prod(cfg.strides))
         lifted = 3 * (NUM_KEYPOINTS - 1) * cfg.use_camera
         geometry_in = 2 * NUM_KEYPOINTS + ACTION_DIM * cfg.use_state + lifted
-        self.geometry = nn.Sequential(nn.Linear(geometry_in, GEOMETRY_DIM), nn.ReLU(),
-                                      nn.Linear(GEOMETRY_DIM, GEOMETRY_DIM), nn.ReLU())
-        head_in = (ch[-1] * grid * grid + 2 * NUM_KEYPOINTS + GEOMETRY_DIM + d + lifted
-                   + ACTION_DIM * (cfg.use_state + cfg.use_last_action))
+        self.geometry = nn.Sequential(
+            nn.Linear(geometry_in, GEOMETRY_DIM),
+            nn.ReLU(),
+            nn.Linear(GEOMETRY_DIM, GEOMETRY_DIM),
+            nn.ReLU(),
+        )
+        head_in = (
+            ch[-1] * grid * grid
+            + 2 * NUM_KEYPOINTS
+            + GEOMETRY_DIM
+            + d
+            + lifted
+            + ACTION_DIM * (cfg.use_state + cfg.use_last_action)
+        )
         self.head = ActionHead(head_in, cfg.hidden, cfg.dropout, cfg.decision_order)
 
     def num_parameters(self) -> int:
@@ -406,7 +455,9 @@ class SteerablePolicyNet(nn.Module):
         """Store the fixed camera (`steerlab.sim.Camera`: position, rotation, focal lengths in 256-frame
         pixels) that `lift` uses; a new network holds the sim's `policy_camera`."""
         for name, value in (("pos", camera.pos), ("mat", camera.mat), ("focal", camera.focal)):
-            getattr(self, f"camera_{name}").copy_(torch.as_tensor(np.asarray(value, dtype=np.float32)))
+            getattr(self, f"camera_{name}").copy_(
+                torch.as_tensor(np.asarray(value, dtype=np.float32))
+            )
 
     def lift(self, points: torch.Tensor, tool: torch.Tensor) -> torch.Tensor:
         """Object and target keypoints ``(B, 3, 2)`` in [-1, 1] and tool positions ``(B, 3)`` (m) ->
@@ -414,38 +465,68 @@ class SteerablePolicyNet(nn.Module):
         ``(P - tool) / RELATIVE_SCALE`` for the object, then the target, clipped to +-5. The same ray
         as `steerlab.sim.Camera.unproject` with ``z=``, in torch, so it runs inside the network."""
         uv = unit_to_pixels(points[:, 1:]) + 0.5  # continuous 0..256 coordinates
-        ray = torch.stack([(uv[..., 0] - NUM_COORDS / 2) / self.camera_focal[0],
-                           (NUM_COORDS / 2 - uv[..., 1]) / self.camera_focal[1], -torch.ones_like(uv[..., 0])], -1)
+        ray = torch.stack(
+            [
+                (uv[..., 0] - NUM_COORDS / 2) / self.camera_focal[0],
+                (NUM_COORDS / 2 - uv[..., 1]) / self.camera_focal[1],
+                -torch.ones_like(uv[..., 0]),
+            ],
+            -1,
+        )
         ray = ray @ self.camera_mat.T  # (B, 2, 3) base-frame directions
-        down = torch.clamp(ray[..., 2], max=-1e-3)  # rays at or above the horizon meet the plane far away
+        down = torch.clamp(
+            ray[..., 2], max=-1e-3
+        )  # rays at or above the horizon meet the plane far away
         t = (self.keypoint_heights - self.camera_pos[2]) / down
         where = self.camera_pos + ray * t[..., None]
         return ((where - tool[:, None]) / RELATIVE_SCALE).clamp(-5.0, 5.0).flatten(1)
 
-    def forward(self, images: torch.Tensor, tokens: torch.Tensor, states: torch.Tensor | None = None,
-                bins: torch.Tensor | None = None, return_points: bool = False,
-                last_actions: torch.Tensor | None = None,
-                head_points: torch.Tensor | None = None) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
+    def forward(
+        self,
+        images: torch.Tensor,
+        tokens: torch.Tensor,
+        states: torch.Tensor | None = None,
+        bins: torch.Tensor | None = None,
+        return_points: bool = False,
+        last_actions: torch.Tensor | None = None,
+        head_points: torch.Tensor | None = None,
+    ) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
         feats, points = self.features(images, tokens, states, last_actions, head_points)
         logits = self.head(feats, bins)
         return (logits, points) if return_points else logits
 
-    def sample(self, images: torch.Tensor, tokens: torch.Tensor, states: torch.Tensor | None = None,
-               last_actions: torch.Tensor | None = None, temperature: float = 1.0,
-               generator: torch.Generator | None = None, arm: str = "draw") -> torch.Tensor:
+    def sample(
+        self,
+        images: torch.Tensor,
+        tokens: torch.Tensor,
+        states: torch.Tensor | None = None,
+        last_actions: torch.Tensor | None = None,
+        temperature: float = 1.0,
+        generator: torch.Generator | None = None,
+        arm: str = "draw",
+    ) -> torch.Tensor:
         """Action bins ``(B, 7)`` decoded as `ActionHead.decode` (``temperature`` 0: greedy); inputs as `forward`."""
         feats = self.features(images, tokens, states, last_actions)[0]
         return self.head.decode(feats, temperature, generator, arm)[1]
 
-    def features(self, images: torch.Tensor, tokens: torch.Tensor, states: torch.Tensor | None = None,
-                 last_actions: torch.Tensor | None = None,
-                 head_points: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    def features(
+        self,
+        images: torch.Tensor,
+        tokens: torch.Tensor,
+        states: torch.Tensor | None = None,
+        last_actions: torch.Tensor | None = None,
+        head_points: torch.Tensor | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """The head's input ``(B, F)`` and the network's own keypoints ``(B, 3, 2)``."""
         cfg = self.cfg
         if images.ndim != 4 or images.shape[1:] != (3, cfg.image_size, cfg.image_size):
-            raise ValueError(f"images must be (B, 3, {cfg.image_size}, {cfg.image_size}), got {tuple(images.shape)}")
+            raise ValueError(
+                f"images must be (B, 3, {cfg.image_size}, {cfg.image_size}), got {tuple(images.shape)}"
+            )
         if tokens.ndim != 2 or tokens.shape[0] != images.shape[0] or tokens.shape[1] > cfg.max_len:
-            raise ValueError(f"tokens must be (B, <= {cfg.max_len}) matching images, got {tuple(tokens.shape)}")
+            raise ValueError(
+                f"tokens must be (B, <= {cfg.max_len}) matching images, got {tuple(tokens.shape)}"
+            )
         _, cond = self.text(tokens)
         coords = coordinate_channels(tokens, cfg.image_size, cfg.max_points, cfg.point_sigma)
         x = self.stem(torch.cat([images - 0.5, coords], dim=1), cond)
@@ -454,7 +535,11 @@ class SteerablePolicyNet(nn.Module):
             x = block(x, cond)
             if points is None:
                 points = self.keypoints(x)
-        seen = points if head_points is None else torch.where(torch.isnan(head_points), points, head_points)
+        seen = (
+            points
+            if head_points is None
+            else torch.where(torch.isnan(head_points), points, head_points)
+        )
         feats = [x.flatten(1), seen.flatten(1), cond]
         geometry = [seen.flatten(1)]
         if cfg.use_state:
@@ -468,6 +553,8 @@ class SteerablePolicyNet(nn.Module):
         feats.append(self.geometry(torch.cat(geometry, dim=1)))
         if cfg.use_last_action:
             if last_actions is None:
-                raise ValueError("this policy was trained with use_last_action=True: pass last_actions (B, 7)")
+                raise ValueError(
+                    "this policy was trained with use_last_action=True: pass last_actions (B, 7)"
+                )
             feats.append((last_actions - self.action_mean) / self.action_std)
         return torch.cat(feats, dim=1), points

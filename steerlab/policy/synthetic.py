@@ -33,13 +33,18 @@ def _pixel(xy: np.ndarray) -> np.ndarray:
 def _render(gripper: np.ndarray, blocks: np.ndarray, size: int) -> np.ndarray:
     img = np.full((size, size, 3), 150, dtype=np.uint8)
     r = max(1, size // 16)
-    for (col, row), colour in [*zip(_pixel(blocks), COLOURS.values()), (_pixel(gripper), (20, 20, 20))]:
+    for (col, row), colour in [
+        *zip(_pixel(blocks), COLOURS.values()),
+        (_pixel(gripper), (20, 20, 20)),
+    ]:
         c, w = int(col) * size // 256, int(row) * size // 256
         img[max(0, w - r) : w + r + 1, max(0, c - r) : c + r + 1] = colour
     return img
 
 
-def synthetic_episode(seed: int, steps: int = 12, image_size: int = 32) -> tuple[Episode, list[dict]]:
+def synthetic_episode(
+    seed: int, steps: int = 12, image_size: int = 32
+) -> tuple[Episode, list[dict]]:
     """One reaching episode and its label segments (reach, then grasp), from ``seed``."""
     rng = np.random.default_rng(seed)
     names = list(COLOURS)
@@ -79,14 +84,37 @@ def synthetic_episode(seed: int, steps: int = 12, image_size: int = 32) -> tuple
         "subtask_index": np.where(np.arange(steps) < reach_end, 0, 1).astype(np.int16),
     }
     sizes = {"T": T1, "A": steps, "N": N}
-    for key, (kind, shape) in ARRAY_FIELDS.items():  # fields a flat world has no use for (qpos): zeros
+    for key, (
+        kind,
+        shape,
+    ) in ARRAY_FIELDS.items():  # fields a flat world has no use for (qpos): zeros
         if key not in arrays:
-            arrays[key] = np.zeros([sizes.get(d, 1) if isinstance(d, str) else d for d in shape], dtype=kind)
+            arrays[key] = np.zeros(
+                [sizes.get(d, 1) if isinstance(d, str) else d for d in shape], dtype=kind
+            )
     name = names[target]
-    task = {"family": "reach", "objects": names, "target": name, "instruction": f"reach the {name} block", "split": "train"}
+    task = {
+        "family": "reach",
+        "objects": names,
+        "target": name,
+        "instruction": f"reach the {name} block",
+        "split": "train",
+    }
     subtasks = [
-        {"name": f"reach for the {name} block", "object": name, "target": None, "start": 0, "end": reach_end},
-        {"name": f"grasp the {name} block", "object": name, "target": None, "start": reach_end, "end": steps},
+        {
+            "name": f"reach for the {name} block",
+            "object": name,
+            "target": None,
+            "start": 0,
+            "end": reach_end,
+        },
+        {
+            "name": f"grasp the {name} block",
+            "object": name,
+            "target": None,
+            "start": reach_end,
+            "end": steps,
+        },
     ]
     meta = {
         "format_version": FORMAT_VERSION,
@@ -100,18 +128,32 @@ def synthetic_episode(seed: int, steps: int = 12, image_size: int = 32) -> tuple
     x, y = (int(v) for v in pixels[0, target])
     side = "left" if blocks[target, 1] > start[1] else "right"
     segments = [
-        {"subtask": subtasks[0]["name"], "start": 0, "end": reach_end,
-         "commands": [f"move {side}", f"move to the {name} block at [{x}, {y}]"], "styles": ["motion", "point"],
-         "rationale": f"the {name} block is the target"},
-        {"subtask": subtasks[1]["name"], "start": reach_end, "end": steps,
-         "commands": ["close the gripper", f"grasp the object at [{x}, {y}]"], "styles": ["motion", "point"],
-         "rationale": "the gripper is over the block"},
+        {
+            "subtask": subtasks[0]["name"],
+            "start": 0,
+            "end": reach_end,
+            "commands": [f"move {side}", f"move to the {name} block at [{x}, {y}]"],
+            "styles": ["motion", "point"],
+            "rationale": f"the {name} block is the target",
+        },
+        {
+            "subtask": subtasks[1]["name"],
+            "start": reach_end,
+            "end": steps,
+            "commands": ["close the gripper", f"grasp the object at [{x}, {y}]"],
+            "styles": ["motion", "point"],
+            "rationale": "the gripper is over the block",
+        },
     ]
     return Episode(arrays=arrays, meta=meta, name=f"episode_{seed:04d}"), segments
 
 
 def synthetic_dataset(
-    folder: str | os.PathLike, num_episodes: int = 8, steps: int = 12, image_size: int = 32, seed: int = 0
+    folder: str | os.PathLike,
+    num_episodes: int = 8,
+    steps: int = 12,
+    image_size: int = 32,
+    seed: int = 0,
 ) -> Path:
     """Write ``num_episodes`` synthetic episodes and ``labels.json`` into ``folder``."""
     folder = Path(folder)

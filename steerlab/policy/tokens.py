@@ -50,7 +50,11 @@ class CommandTokenizer:
 
     def __init__(self, words: Iterable[str], max_len: int):
         words = sorted(set(words))
-        bad = [w for w in words if w.isdigit() or w in (PAD, UNK) or not w or any(c.isspace() for c in w)]
+        bad = [
+            w
+            for w in words
+            if w.isdigit() or w in (PAD, UNK) or not w or any(c.isspace() for c in w)
+        ]
         if bad:
             raise ValueError(f"CommandTokenizer: invalid vocabulary words {bad[:5]}")
         if not isinstance(max_len, int) or max_len < 1:
@@ -60,7 +64,9 @@ class CommandTokenizer:
         self._ids = {w: COORD_OFFSET + NUM_COORDS + i for i, w in enumerate(words)}
 
     @classmethod
-    def from_texts(cls, texts: Iterable[str], max_len: int | None = None, margin: int = 8) -> "CommandTokenizer":
+    def from_texts(
+        cls, texts: Iterable[str], max_len: int | None = None, margin: int = 8
+    ) -> CommandTokenizer:
         """Build the vocabulary from training texts; ``max_len`` defaults to the longest + ``margin``."""
         pieces = [split_command(t) for t in texts]
         if not pieces:
@@ -70,7 +76,9 @@ class CommandTokenizer:
         if max_len is None:
             max_len = longest + margin
         elif longest > max_len:
-            raise ValueError(f"CommandTokenizer.from_texts: a training text has {longest} tokens > max_len {max_len}")
+            raise ValueError(
+                f"CommandTokenizer.from_texts: a training text has {longest} tokens > max_len {max_len}"
+            )
         return cls(words, max_len)
 
     @property
@@ -119,7 +127,7 @@ class CommandTokenizer:
         return {"kind": "CommandTokenizer", "words": list(self.words), "max_len": self.max_len}
 
     @classmethod
-    def from_state(cls, state: dict) -> "CommandTokenizer":
+    def from_state(cls, state: dict) -> CommandTokenizer:
         if not isinstance(state, dict) or state.get("kind") != "CommandTokenizer":
             raise ValueError("CommandTokenizer.from_state: not a CommandTokenizer state")
         return cls(state["words"], int(state["max_len"]))
@@ -139,16 +147,22 @@ class ActionTokenizer:
         self.q99 = np.asarray(q99, dtype=np.float64)
         if self.q01.shape != (ACTION_DIM - 1,) or self.q99.shape != (ACTION_DIM - 1,):
             raise ValueError(f"ActionTokenizer: q01/q99 must have shape ({ACTION_DIM - 1},)")
-        if not (np.all(np.isfinite(self.q01)) and np.all(np.isfinite(self.q99)) and np.all(self.q99 >= self.q01)):
+        if not (
+            np.all(np.isfinite(self.q01))
+            and np.all(np.isfinite(self.q99))
+            and np.all(self.q99 >= self.q01)
+        ):
             raise ValueError("ActionTokenizer: q01/q99 must be finite with q99 >= q01")
 
     @classmethod
-    def fit(cls, actions: np.ndarray) -> "ActionTokenizer":
+    def fit(cls, actions: np.ndarray) -> ActionTokenizer:
         """Per-dimension 1 % / 99 % quantiles of ``(N, 7)`` training actions."""
         actions = _check_actions(actions, "ActionTokenizer.fit")
         if len(actions) == 0:
             raise ValueError("ActionTokenizer.fit: no actions given")
-        q01, q99 = np.quantile(actions[:, : ACTION_DIM - 1].astype(np.float64), [0.01, 0.99], axis=0)
+        q01, q99 = np.quantile(
+            actions[:, : ACTION_DIM - 1].astype(np.float64), [0.01, 0.99], axis=0
+        )
         return cls(q01, q99)
 
     def _span(self) -> np.ndarray:
@@ -169,7 +183,9 @@ class ActionTokenizer:
         """``(…, 7)`` bins -> ``(…, 7)`` float32 actions (bin centres)."""
         bins = np.asarray(bins)
         if bins.shape[-1:] != (ACTION_DIM,) or not np.issubdtype(bins.dtype, np.integer):
-            raise ValueError(f"ActionTokenizer.decode: want integer bins of shape (..., 7), got {bins.dtype} {bins.shape}")
+            raise ValueError(
+                f"ActionTokenizer.decode: want integer bins of shape (..., 7), got {bins.dtype} {bins.shape}"
+            )
         if bins.size and (bins.min() < 0 or bins.max() >= NUM_BINS):
             raise ValueError(f"ActionTokenizer.decode: bins must lie in 0..{NUM_BINS - 1}")
         centres = (bins[..., :-1] + 0.5) / NUM_BINS * 2.0 - 1.0
@@ -182,7 +198,7 @@ class ActionTokenizer:
         return {"kind": "ActionTokenizer", "q01": self.q01.tolist(), "q99": self.q99.tolist()}
 
     @classmethod
-    def from_state(cls, state: dict) -> "ActionTokenizer":
+    def from_state(cls, state: dict) -> ActionTokenizer:
         if not isinstance(state, dict) or state.get("kind") != "ActionTokenizer":
             raise ValueError("ActionTokenizer.from_state: not an ActionTokenizer state")
         return cls(state["q01"], state["q99"])
@@ -191,7 +207,9 @@ class ActionTokenizer:
 def _check_actions(actions, where: str) -> np.ndarray:
     actions = np.asarray(actions)
     if actions.shape[-1:] != (ACTION_DIM,):
-        raise ValueError(f"{where}: actions must have shape (..., {ACTION_DIM}), got {actions.shape}")
+        raise ValueError(
+            f"{where}: actions must have shape (..., {ACTION_DIM}), got {actions.shape}"
+        )
     if not np.all(np.isfinite(actions)):
         raise ValueError(f"{where}: actions contain NaN or inf")
     return actions

@@ -21,16 +21,31 @@ from .training import TrainConfig, train
 
 def build_parser() -> argparse.ArgumentParser:
     """Arguments of ``python -m steerlab.policy.train`` (reusable by ``steerlab train``)."""
-    p = argparse.ArgumentParser(description="Train the tiny steerable policy (or the task-only baseline).")
-    p.add_argument("--data", required=True, help="dataset folder with episode_*.npz (+ labels.json)")
+    p = argparse.ArgumentParser(
+        description="Train the tiny steerable policy (or the task-only baseline)."
+    )
+    p.add_argument(
+        "--data", required=True, help="dataset folder with episode_*.npz (+ labels.json)"
+    )
     p.add_argument("--out", required=True, help="checkpoint path to write (.pt)")
-    p.add_argument("--baseline", action="store_true", default=None, help="task instruction only (standard policy)")
+    p.add_argument(
+        "--baseline",
+        action="store_true",
+        default=None,
+        help="task instruction only (standard policy)",
+    )
     p.add_argument("--config", help="JSON file of TrainConfig fields; the flags below override it")
     p.add_argument("--steps", type=int, help=f"optimiser steps (default {TrainConfig.steps})")
-    p.add_argument("--batch-size", type=int, help=f"frames per step, all processes (default {TrainConfig.batch_size})")
+    p.add_argument(
+        "--batch-size",
+        type=int,
+        help=f"frames per step, all processes (default {TrainConfig.batch_size})",
+    )
     p.add_argument("--lr", type=float, help=f"peak learning rate (default {TrainConfig.lr})")
     p.add_argument("--seed", type=int, help=f"default {TrainConfig.seed}")
-    p.add_argument("--image-size", type=int, help=f"network input side (default {TrainConfig.image_size})")
+    p.add_argument(
+        "--image-size", type=int, help=f"network input side (default {TrainConfig.image_size})"
+    )
     p.add_argument("--max-episodes", type=int, help="use at most this many episodes")
     p.add_argument("--device", help="cpu, cuda, cuda:N or auto (default auto: CUDA when available)")
     p.add_argument("--threads", type=int, dest="num_threads", help="torch CPU threads per process")
@@ -48,12 +63,26 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
         except (OSError, json.JSONDecodeError) as exc:
             raise ValueError(f"--config {str(path)!r} is unreadable: {exc}") from exc
         if not isinstance(fields, dict):
-            raise ValueError(f"--config {str(path)!r} must hold a JSON object of TrainConfig fields")
+            raise ValueError(
+                f"--config {str(path)!r} must hold a JSON object of TrainConfig fields"
+            )
         unknown = sorted(set(fields) - set(TrainConfig.__dataclass_fields__))
         if unknown:
             raise ValueError(f"--config {str(path)!r}: unknown TrainConfig fields {unknown}")
-    flags = ("data", "out", "baseline", "steps", "batch_size", "lr", "seed", "image_size", "max_episodes",
-             "device", "num_threads", "progress")
+    flags = (
+        "data",
+        "out",
+        "baseline",
+        "steps",
+        "batch_size",
+        "lr",
+        "seed",
+        "image_size",
+        "max_episodes",
+        "device",
+        "num_threads",
+        "progress",
+    )
     fields.update({k: getattr(args, k) for k in flags if getattr(args, k) is not None})
     return TrainConfig(**fields)
 

@@ -109,12 +109,18 @@ class TrainConfig:
     def __post_init__(self):
         for name in ("steps", "batch_size", "val_every", "log_every", "val_frames"):
             if not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
-                raise ValueError(f"TrainConfig.{name} must be a positive int, got {getattr(self, name)!r}")
+                raise ValueError(
+                    f"TrainConfig.{name} must be a positive int, got {getattr(self, name)!r}"
+                )
         if not 0.0 <= self.val_fraction < 1.0:
-            raise ValueError(f"TrainConfig.val_fraction must lie in [0, 1), got {self.val_fraction}")
+            raise ValueError(
+                f"TrainConfig.val_fraction must lie in [0, 1), got {self.val_fraction}"
+            )
         for name in ("forget_last", "keypoint_forcing", "task_share"):
             if not 0.0 <= getattr(self, name) <= 1.0:
-                raise ValueError(f"TrainConfig.{name} is a chance in [0, 1], got {getattr(self, name)!r}")
+                raise ValueError(
+                    f"TrainConfig.{name} is a chance in [0, 1], got {getattr(self, name)!r}"
+                )
 
 
 def _success(ep) -> bool:
@@ -134,7 +140,9 @@ def _lr_factor(step: int, cfg: TrainConfig) -> float:
     if step < cfg.warmup_steps:
         return (step + 1) / cfg.warmup_steps
     t = (step - cfg.warmup_steps) / max(1, cfg.steps - cfg.warmup_steps)
-    return cfg.final_lr_fraction + (1 - cfg.final_lr_fraction) * 0.5 * (1 + math.cos(math.pi * min(t, 1.0)))
+    return cfg.final_lr_fraction + (1 - cfg.final_lr_fraction) * 0.5 * (
+        1 + math.cos(math.pi * min(t, 1.0))
+    )
 
 
 def _resolve_device(name: str, local_rank: int) -> torch.device:
@@ -143,7 +151,9 @@ def _resolve_device(name: str, local_rank: int) -> torch.device:
     device = torch.device(name)
     if device.type == "cuda":
         if not torch.cuda.is_available():
-            raise ValueError(f"--device {name!r}: CUDA is not available on this machine (use --device cpu)")
+            raise ValueError(
+                f"--device {name!r}: CUDA is not available on this machine (use --device cpu)"
+            )
         if device.index is None:
             device = torch.device("cuda", local_rank)
     elif device.type != "cpu":
@@ -178,17 +188,26 @@ def point_loss(points: torch.Tensor, target: torch.Tensor, valid: torch.Tensor) 
     return (dist * valid).sum() / valid.sum().clamp(min=1)
 
 
-def batch_loss(net, batch: dict[str, torch.Tensor], cfg: "TrainConfig") -> torch.Tensor:
+def batch_loss(net, batch: dict[str, torch.Tensor], cfg: TrainConfig) -> torch.Tensor:
     """The training objective on one batch: action-bin loss + ``point_weight`` x keypoint loss."""
-    logits, points = net(batch["images"], batch["tokens"], batch["states"], bins=batch["bins"], return_points=True,
-                         last_actions=batch["last_actions"], head_points=batch.get("head_points"))
+    logits, points = net(
+        batch["images"],
+        batch["tokens"],
+        batch["states"],
+        bins=batch["bins"],
+        return_points=True,
+        last_actions=batch["last_actions"],
+        head_points=batch.get("head_points"),
+    )
     loss = bin_loss(logits, batch["bins"], cfg.label_sigma)
     if cfg.point_weight:
         loss = loss + cfg.point_weight * point_loss(points, batch["points"], batch["point_valid"])
     return loss
 
 
-def training_step(net, optimizer, batch: dict[str, torch.Tensor], cfg: "TrainConfig", device) -> float:
+def training_step(
+    net, optimizer, batch: dict[str, torch.Tensor], cfg: TrainConfig, device
+) -> float:
     """One optimiser step on a `FrameDataset` batch; returns the loss."""
     batch = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
     loss = batch_loss(net, batch, cfg)
@@ -213,7 +232,9 @@ class _Run:
                 torch.cuda.set_device(self.device)
             dist.init_process_group("nccl" if self.device.type == "cuda" else "gloo")
         if cfg.batch_size % self.world:
-            raise ValueError(f"TrainConfig.batch_size {cfg.batch_size} is not divisible by {self.world} processes")
+            raise ValueError(
+                f"TrainConfig.batch_size {cfg.batch_size} is not divisible by {self.world} processes"
+            )
         local_world = int(os.environ.get("LOCAL_WORLD_SIZE", str(self.world)))
         torch.set_num_threads(cfg.num_threads or max(1, (os.cpu_count() or 1) // local_world))
 
@@ -230,7 +251,7 @@ class _Run:
             dist.destroy_process_group()
 
 
-def _validate(model, setup: "TrainingSetup", run: _Run, cfg: TrainConfig) -> dict:
+def _validate(model, setup: TrainingSetup, run: _Run, cfg: TrainConfig) -> dict:
     """Hard-target bin loss (teacher-forced), arm error (mm, greedy action), gripper accuracy and keypoint error
     (in 0..255 pixel units) on the validation frames.
 
@@ -239,26 +260,43 @@ def _validate(model, setup: "TrainingSetup", run: _Run, cfg: TrainConfig) -> dic
     val_set = setup.val_set
     val_set.generator.manual_seed(cfg.seed)  # same command draws at every pass
     model.eval()
-    sums = np.zeros(6)  # loss * n, xyz abs error (m) summed over dims, gripper hits, n, point error, points
+    sums = np.zeros(
+        6
+    )  # loss * n, xyz abs error (m) summed over dims, gripper hits, n, point error, points
     indices = list(range(min(len(val_set), cfg.val_frames)))[run.rank :: run.world]
     with torch.no_grad():
         for start in range(0, len(indices), 256):
             batch = val_set.__getitems__(indices[start : start + 256])
             batch = {k: v.to(run.device) for k, v in batch.items()}
-            feats, points = model.features(batch["images"], batch["tokens"], batch["states"], batch["last_actions"])
-            logits, greedy = model.head(feats, batch["bins"]), model.head.decode(feats)[1]  # one encoder pass for both
+            feats, points = model.features(
+                batch["images"], batch["tokens"], batch["states"], batch["last_actions"]
+            )
+            logits, greedy = (
+                model.head(feats, batch["bins"]),
+                model.head.decode(feats)[1],
+            )  # one encoder pass for both
             n = len(batch["bins"])
             pred = setup.action_tokenizer.decode(greedy.cpu().numpy())
             true = setup.action_tokenizer.decode(batch["bins"].cpu().numpy())
             dist = torch.linalg.norm(points - batch["points"], dim=-1) * 128.0  # 0..255 pixel units
             valid = batch["point_valid"]
-            sums += [bin_loss(logits, batch["bins"]).item() * n, np.abs(pred[:, :3] - true[:, :3]).mean(1).sum(),
-                     (pred[:, 6] == true[:, 6]).sum(), n, (dist * valid).sum().item(), valid.sum().item()]
+            sums += [
+                bin_loss(logits, batch["bins"]).item() * n,
+                np.abs(pred[:, :3] - true[:, :3]).mean(1).sum(),
+                (pred[:, 6] == true[:, 6]).sum(),
+                n,
+                (dist * valid).sum().item(),
+                valid.sum().item(),
+            ]
     model.train()
     loss, err, hits, n, point_err, n_points = run.sum(*sums)
     n = max(n, 1)
-    return {"loss": loss / n, "xyz_error_mm": 1000 * err / n, "gripper_accuracy": hits / n,
-            "point_error_px": point_err / max(n_points, 1)}
+    return {
+        "loss": loss / n,
+        "xyz_error_mm": 1000 * err / n,
+        "gripper_accuracy": hits / n,
+        "point_error_px": point_err / max(n_points, 1),
+    }
 
 
 def train(config: TrainConfig) -> Path:
@@ -293,17 +331,24 @@ def prepare_training(cfg: TrainConfig, rank: int = 0, world: int = 1) -> Trainin
         episodes = [ep for ep in episodes if _success(ep)]
     episodes = episodes[: cfg.max_episodes]
     if not episodes:
-        raise ValueError(f"dataset {cfg.data!r} has no usable episodes (only_successful={cfg.only_successful})")
+        raise ValueError(
+            f"dataset {cfg.data!r} has no usable episodes (only_successful={cfg.only_successful})"
+        )
     has_labels = not cfg.baseline or (Path(cfg.data) / LABELS_FILE).exists()
     labels = load_labels(cfg.data) if has_labels else None
-    if labels is not None:  # the labeller skips episodes that name held-out objects: so do both policies
+    if (
+        labels is not None
+    ):  # the labeller skips episodes that name held-out objects: so do both policies
         episodes = [ep for ep in episodes if ep.name in labels]
     if not episodes:
         raise ValueError(f"dataset {cfg.data!r}: no episode is both usable and labelled")
     labels = None if cfg.baseline else labels
     train_idx, val_idx = split_episodes([ep.name for ep in episodes], cfg.val_fraction, cfg.seed)
+
     def frames(indices):
-        return collect_frames([episodes[i] for i in indices], labels, cfg.image_size, cfg.drop_noops)
+        return collect_frames(
+            [episodes[i] for i in indices], labels, cfg.image_size, cfg.drop_noops
+        )
 
     train_table = frames(train_idx)
     val_table = frames(val_idx) if val_idx else None
@@ -314,21 +359,41 @@ def prepare_training(cfg: TrainConfig, rank: int = 0, world: int = 1) -> Trainin
 
     torch.manual_seed(cfg.seed)
     model_cfg = ModelConfig(
-        vocab_size=command_tokenizer.vocab_size, max_len=command_tokenizer.max_len, image_size=cfg.image_size, **cfg.model
+        vocab_size=command_tokenizer.vocab_size,
+        max_len=command_tokenizer.max_len,
+        image_size=cfg.image_size,
+        **cfg.model,
     )
     model = SteerablePolicyNet(model_cfg)
     model.set_input_stats(train_table.states, train_table.actions)
 
     augment = None if cfg.augment is None else Augment(**cfg.augment)
-    train_set = FrameDataset(train_table, command_tokenizer, action_tokenizer, cfg.seed + 7919 * (rank + 1), augment,
-                             forget_last=cfg.forget_last, keypoint_forcing=cfg.keypoint_forcing,
-                             task_share=0.0 if cfg.baseline else cfg.task_share)  # the baseline: task only
-    val_set = FrameDataset(val_table, command_tokenizer, action_tokenizer, cfg.seed) if val_table else None
+    train_set = FrameDataset(
+        train_table,
+        command_tokenizer,
+        action_tokenizer,
+        cfg.seed + 7919 * (rank + 1),
+        augment,
+        forget_last=cfg.forget_last,
+        keypoint_forcing=cfg.keypoint_forcing,
+        task_share=0.0 if cfg.baseline else cfg.task_share,
+    )  # the baseline: task only
+    val_set = (
+        FrameDataset(val_table, command_tokenizer, action_tokenizer, cfg.seed)
+        if val_table
+        else None
+    )
     per_rank = cfg.batch_size // world
     if len(train_set) // world < per_rank:
-        raise ValueError(f"dataset {cfg.data!r}: {len(train_set)} training frames is fewer than one batch of {cfg.batch_size}")
-    sampler = DistributedSampler(train_set, num_replicas=world, rank=rank, shuffle=True, seed=cfg.seed, drop_last=True)
-    loader = DataLoader(train_set, batch_size=per_rank, sampler=sampler, collate_fn=collate_batch, drop_last=True)
+        raise ValueError(
+            f"dataset {cfg.data!r}: {len(train_set)} training frames is fewer than one batch of {cfg.batch_size}"
+        )
+    sampler = DistributedSampler(
+        train_set, num_replicas=world, rank=rank, shuffle=True, seed=cfg.seed, drop_last=True
+    )
+    loader = DataLoader(
+        train_set, batch_size=per_rank, sampler=sampler, collate_fn=collate_batch, drop_last=True
+    )
     return TrainingSetup(
         train_names=[episodes[i].name for i in train_idx],
         val_names=[episodes[i].name for i in val_idx],
@@ -350,7 +415,11 @@ def _train(cfg: TrainConfig, run: _Run) -> Path:
     optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: _lr_factor(s, cfg))
     history: dict[str, list] = {"train": [], "val": [], "val_metrics": []}
-    bar = tqdm(total=cfg.steps, desc="baseline" if cfg.baseline else "steerable", disable=not cfg.progress or run.rank)
+    bar = tqdm(
+        total=cfg.steps,
+        desc="baseline" if cfg.baseline else "steerable",
+        disable=not cfg.progress or run.rank,
+    )
     step, epoch, window, window_n = 0, 0, 0.0, 0
     train_started = time.perf_counter()
     while step < cfg.steps:
@@ -391,5 +460,7 @@ def _train(cfg: TrainConfig, run: _Run) -> Path:
             "torch": str(torch.__version__),
             "python": platform.python_version(),
         }
-        save_checkpoint(out, model, setup.command_tokenizer, setup.action_tokenizer, asdict(cfg), history, info)
+        save_checkpoint(
+            out, model, setup.command_tokenizer, setup.action_tokenizer, asdict(cfg), history, info
+        )
     return out

@@ -19,7 +19,14 @@ from .training import ReasonerConfig, token_loss, train_reasoner
 
 _register("reasoner", build_reasoner_high_level)
 
-_EXPERIMENT = ("CONTROLLER_LABELS", "PAPER_AGGREGATE", "available_splits", "controllers", "format_table", "reasoner_experiment")
+_EXPERIMENT = (
+    "CONTROLLER_LABELS",
+    "PAPER_AGGREGATE",
+    "available_splits",
+    "controllers",
+    "format_table",
+    "reasoner_experiment",
+)
 
 
 def __getattr__(name: str):
@@ -30,10 +37,37 @@ def __getattr__(name: str):
         return getattr(experiment, name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
+
 __all__ = [
-    "CONTROLLER_LABELS", "PAPER_AGGREGATE", "answers_figure", "available_splits", "command_marks", "controllers", "format_table",
-    "reasoner_experiment", "CommandTrie", "Decoded", "Reasoner", "ReasonerConfig", "ReasonerDataset", "ReasonerFrames", "ReasonerHighLevel",
-    "ReasonerNet", "ReasonerNetConfig", "ReasonerOutputError", "ReasonerVocab", "STAT_KEYS",
-    "build_reasoner_high_level", "collect_reasoner_frames", "command_templates", "detokenize", "format_output",
-    "generate", "load_reasoner_checkpoint", "save_reasoner", "split_output", "token_loss", "train_reasoner",
+    "CONTROLLER_LABELS",
+    "PAPER_AGGREGATE",
+    "answers_figure",
+    "available_splits",
+    "command_marks",
+    "controllers",
+    "format_table",
+    "reasoner_experiment",
+    "CommandTrie",
+    "Decoded",
+    "Reasoner",
+    "ReasonerConfig",
+    "ReasonerDataset",
+    "ReasonerFrames",
+    "ReasonerHighLevel",
+    "ReasonerNet",
+    "ReasonerNetConfig",
+    "ReasonerOutputError",
+    "ReasonerVocab",
+    "STAT_KEYS",
+    "build_reasoner_high_level",
+    "collect_reasoner_frames",
+    "command_templates",
+    "detokenize",
+    "format_output",
+    "generate",
+    "load_reasoner_checkpoint",
+    "save_reasoner",
+    "split_output",
+    "token_loss",
+    "train_reasoner",
 ]

@@ -61,8 +61,9 @@ def _usable(command: str, parse) -> bool:
     return check_round_trip(command)
 
 
-def collect_reasoner_frames(episodes: list[Episode], labels: dict[str, list[dict]], image_size: int,
-                            parse=None) -> ReasonerFrames:
+def collect_reasoner_frames(
+    episodes: list[Episode], labels: dict[str, list[dict]], image_size: int, parse=None
+) -> ReasonerFrames:
     """Gather the labelled frames of ``episodes``; raises `LabelsError` naming a bad segment."""
     if parse is None:
         from steerlab.commands import parse
@@ -81,8 +82,10 @@ def collect_reasoner_frames(episodes: list[Episode], labels: dict[str, list[dict
             where = f"labels for episode {ep.name!r} segment {k}"
             if not isinstance(seg.get("rationale"), str) or not seg["rationale"].strip():
                 raise LabelsError(f"{where}: field 'rationale' is missing or empty")
-            if seg["end"] > T or (frames[seg["start"]:seg["end"]] >= 0).any():
-                raise LabelsError(f"{where}: [{seg['start']}, {seg['end']}) overlaps another or runs past {T} actions")
+            if seg["end"] > T or (frames[seg["start"] : seg["end"]] >= 0).any():
+                raise LabelsError(
+                    f"{where}: [{seg['start']}, {seg['end']}) overlaps another or runs past {T} actions"
+                )
             seen, pool = set(), []
             for c in seg["commands"]:
                 key = normalize_command(c)
@@ -95,7 +98,7 @@ def collect_reasoner_frames(episodes: list[Episode], labels: dict[str, list[dict
                     dropped += 1
             if not pool:
                 continue
-            frames[seg["start"]:seg["end"]] = len(pools)
+            frames[seg["start"] : seg["end"]] = len(pools)
             pools.append(pool)
             rationales.append(seg["rationale"].strip())
         keep = np.flatnonzero(frames >= 0)
@@ -109,11 +112,21 @@ def collect_reasoner_frames(episodes: list[Episode], labels: dict[str, list[dict
         ep_idx.append(np.full(len(keep), e, dtype=np.int64))
         steps.append(keep)
     if not images:
-        raise LabelsError("collect_reasoner_frames: no episode has a labelled segment with a usable command")
+        raise LabelsError(
+            "collect_reasoner_frames: no episode has a labelled segment with a usable command"
+        )
     return ReasonerFrames(
-        images=torch.cat(images), states=np.concatenate(states), task_of_frame=np.concatenate(task_idx), pool_of_frame=np.concatenate(pool_idx),
-        tasks=tasks, pools=pools, rationales=rationales, episode_of_frame=np.concatenate(ep_idx),
-        step_of_frame=np.concatenate(steps), episode_names=[ep.name for ep in episodes], dropped=dropped,
+        images=torch.cat(images),
+        states=np.concatenate(states),
+        task_of_frame=np.concatenate(task_idx),
+        pool_of_frame=np.concatenate(pool_idx),
+        tasks=tasks,
+        pools=pools,
+        rationales=rationales,
+        episode_of_frame=np.concatenate(ep_idx),
+        step_of_frame=np.concatenate(steps),
+        episode_names=[ep.name for ep in episodes],
+        dropped=dropped,
     )
 
 
@@ -125,13 +138,25 @@ class ReasonerDataset:
     ablation's targets. ``seed`` drives the draws and the colour jitter.
     """
 
-    def __init__(self, frames: ReasonerFrames, vocab: ReasonerVocab, task_len: int, seed: int,
-                 with_rationale: bool = True, augment: Augment | None = None):
+    def __init__(
+        self,
+        frames: ReasonerFrames,
+        vocab: ReasonerVocab,
+        task_len: int,
+        seed: int,
+        with_rationale: bool = True,
+        augment: Augment | None = None,
+    ):
         self.frames, self.augment = frames, augment
         self.generator = torch.Generator().manual_seed(int(seed))
-        self.task_tokens = torch.as_tensor(np.stack([vocab.encode_task(t, task_len) for t in frames.tasks]))
-        targets = [vocab.encode_target(c, r if with_rationale else None)
-                   for pool, r in zip(frames.pools, frames.rationales) for c in pool]
+        self.task_tokens = torch.as_tensor(
+            np.stack([vocab.encode_task(t, task_len) for t in frames.tasks])
+        )
+        targets = [
+            vocab.encode_target(c, r if with_rationale else None)
+            for pool, r in zip(frames.pools, frames.rationales)
+            for c in pool
+        ]
         self.targets = torch.as_tensor(np.stack(targets))
         sizes = np.array([len(p) for p in frames.pools], dtype=np.int64)
         starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
@@ -150,7 +175,9 @@ class ReasonerDataset:
         targets = self.targets[self.pool_start[idx] + pick]
         length = int((targets != 0).sum(1).max())  # padded to the batch's longest target only
         return {
-            "images": self.augment(images, self.generator) if self.augment else images.float() / 255.0,
+            "images": self.augment(images, self.generator)
+            if self.augment
+            else images.float() / 255.0,
             "tasks": self.task_tokens[self.task_of_frame[idx]],
             "states": self.states[idx],
             "targets": targets[:, :length],

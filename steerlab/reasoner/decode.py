@@ -32,8 +32,16 @@ WILDCARD = -1
 
 def command_templates(commands: list[str], vocab: ReasonerVocab) -> torch.Tensor:
     """``(K, L)`` int32 distinct templates: command ids with coordinates as `WILDCARD`, ``<eos>``, 0-padded."""
-    rows = sorted({tuple(WILDCARD if COORD_OFFSET <= i < COORD_OFFSET + NUM_COORDS else i for i in vocab.ids(c))
-                   + (vocab.eos,) for c in commands})
+    rows = sorted(
+        {
+            tuple(
+                WILDCARD if COORD_OFFSET <= i < COORD_OFFSET + NUM_COORDS else i
+                for i in vocab.ids(c)
+            )
+            + (vocab.eos,)
+            for c in commands
+        }
+    )
     if not rows:
         raise ValueError("command_templates: no commands given")
     out = torch.zeros(len(rows), max(map(len, rows)), dtype=torch.int32)
@@ -47,7 +55,9 @@ class CommandTrie:
 
     def __init__(self, templates: torch.Tensor, eos: int):
         if templates.ndim != 2 or not len(templates):
-            raise ValueError(f"CommandTrie: want (K, L) templates, got shape {tuple(templates.shape)}")
+            raise ValueError(
+                f"CommandTrie: want (K, L) templates, got shape {tuple(templates.shape)}"
+            )
         self.root: dict = {}
         self.depth = 0
         for row in templates.tolist():
@@ -99,9 +109,18 @@ def _pick(logits: torch.Tensor, allowed: list[int] | None, temperature: float, g
 
 
 @torch.inference_mode()
-def generate(net: ReasonerNet, vocab: ReasonerVocab, trie: CommandTrie, image: np.ndarray, task: str,
-             state: np.ndarray | None = None, with_rationale: bool = True, generator: torch.Generator | None = None,
-             temperature: float = 1.0, constrained: bool = True) -> Decoded:
+def generate(
+    net: ReasonerNet,
+    vocab: ReasonerVocab,
+    trie: CommandTrie,
+    image: np.ndarray,
+    task: str,
+    state: np.ndarray | None = None,
+    with_rationale: bool = True,
+    generator: torch.Generator | None = None,
+    temperature: float = 1.0,
+    constrained: bool = True,
+) -> Decoded:
     """Decode one answer for one ``(H, W, 3)`` uint8 camera image, the task text and (if the
     network uses it) the ``(7,)`` robot state.
 
@@ -115,7 +134,11 @@ def generate(net: ReasonerNet, vocab: ReasonerVocab, trie: CommandTrie, image: n
     cfg = net.cfg
     x = prepare_images(image, cfg.image_size).float().div_(255.0)
     tasks = torch.as_tensor(vocab.encode_task(task, cfg.task_len))[None]
-    states = None if state is None else torch.as_tensor(np.asarray(state, dtype=np.float32).reshape(1, -1))
+    states = (
+        None
+        if state is None
+        else torch.as_tensor(np.asarray(state, dtype=np.float32).reshape(1, -1))
+    )
     memory, mask, cond = net.encode(x, tasks, states)
     kv = [layer.memory(memory) for layer in net.layers]
     caches = [{} for _ in net.layers]
@@ -145,9 +168,19 @@ def generate(net: ReasonerNet, vocab: ReasonerVocab, trie: CommandTrie, image: n
         logits = net.decode(net.embed_tokens(ids)[:, -1:], kv, mask, cond, caches)[0, -1]
     marker = tokens.index(vocab.command) if vocab.command in tokens else len(tokens)
     rationale = vocab.text(tokens[2:marker]) if with_rationale else None
-    command = vocab.text(tokens[marker + 1:]) if marker < len(tokens) else ""
+    command = vocab.text(tokens[marker + 1 :]) if marker < len(tokens) else ""
     if not in_command:  # free decoding that never wrote <command>: no COMMAND line at all
-        return Decoded(command="", rationale=vocab.text(tokens[2:]), text=f"RATIONALE: {vocab.text(tokens[2:])}",
-                       forced=forced, tokens=tokens)
-    return Decoded(command=command, rationale=rationale, text=format_output(command, rationale), forced=forced,
-                   tokens=tokens)
+        return Decoded(
+            command="",
+            rationale=vocab.text(tokens[2:]),
+            text=f"RATIONALE: {vocab.text(tokens[2:])}",
+            forced=forced,
+            tokens=tokens,
+        )
+    return Decoded(
+        command=command,
+        rationale=rationale,
+        text=format_output(command, rationale),
+        forced=forced,
+        tokens=tokens,
+    )

@@ -29,12 +29,26 @@ from pathlib import Path
 from steerlab.data import write_json
 
 #: split -> task families, after paper Table I (its in-distribution challenge: look-alike objects)
-TABLE_FAMILIES = {"in_distribution": ("put",), "challenge": ("put",), "motion": ("put",), "spatial": ("put",),
-                  "semantic": ("put", "reach")}
+TABLE_FAMILIES = {
+    "in_distribution": ("put",),
+    "challenge": ("put",),
+    "motion": ("put",),
+    "spatial": ("put",),
+    "semantic": ("put", "reach"),
+}
 #: paper Table I aggregate success, % ± s.e. (OpenVLA-based; the task-only steerable run is ours alone)
-PAPER_AGGREGATE = {"reasoner": (84.6, 3.4), "no_reasoning": (66.7, 4.5), "standard": (50.5, 4.7), "steerable_task": None}
-CONTROLLER_LABELS = {"reasoner": "steerable + reasoner", "no_reasoning": "steerable + non-reasoning",
-          "standard": "standard (task-only policy)", "steerable_task": "steerable + task text"}
+PAPER_AGGREGATE = {
+    "reasoner": (84.6, 3.4),
+    "no_reasoning": (66.7, 4.5),
+    "standard": (50.5, 4.7),
+    "steerable_task": None,
+}
+CONTROLLER_LABELS = {
+    "reasoner": "steerable + reasoner",
+    "no_reasoning": "steerable + non-reasoning",
+    "standard": "standard (task-only policy)",
+    "steerable_task": "steerable + task text",
+}
 QUERY_EVERY = 5
 
 
@@ -50,8 +64,12 @@ def make_table_suite(splits: list[str], episodes_per_task: int, seed: int = 10_0
     """`steerlab.evaluate.EpisodeSpec` list: ``episodes_per_task`` seeds per (split, family) of `TABLE_FAMILIES`."""
     from steerlab.evaluate import EpisodeSpec
 
-    return [EpisodeSpec(family, split, seed + i) for split in splits for family in TABLE_FAMILIES[split]
-            for i in range(episodes_per_task)]
+    return [
+        EpisodeSpec(family, split, seed + i)
+        for split in splits
+        for family in TABLE_FAMILIES[split]
+        for i in range(episodes_per_task)
+    ]
 
 
 def controllers(steerable_ckpt, baseline_ckpt, reasoner_ckpt, noreason_ckpt) -> dict[str, dict]:
@@ -67,7 +85,12 @@ def controllers(steerable_ckpt, baseline_ckpt, reasoner_ckpt, noreason_ckpt) -> 
 
     def steered(path):
         digest = file_digest(path) if Path(path).is_file() else None
-        return {"policy": s, "high_level": f"reasoner:{path}", "query_every": QUERY_EVERY, "reasoner_checkpoint": digest}
+        return {
+            "policy": s,
+            "high_level": f"reasoner:{path}",
+            "query_every": QUERY_EVERY,
+            "reasoner_checkpoint": digest,
+        }
 
     return {
         "reasoner": steered(reasoner_ckpt),
@@ -77,10 +100,19 @@ def controllers(steerable_ckpt, baseline_ckpt, reasoner_ckpt, noreason_ckpt) -> 
     }
 
 
-def reasoner_experiment(steerable_ckpt, baseline_ckpt, reasoner_ckpt, noreason_ckpt, episodes_per_task: int = 24,
-                        workers: int = 2, results_dir: str | os.PathLike = "runs/reasoner",
-                        out: str | os.PathLike | None = None, seed: int = 10_000, splits: list[str] | None = None,
-                        progress: bool = True) -> dict:
+def reasoner_experiment(
+    steerable_ckpt,
+    baseline_ckpt,
+    reasoner_ckpt,
+    noreason_ckpt,
+    episodes_per_task: int = 24,
+    workers: int = 2,
+    results_dir: str | os.PathLike = "runs/reasoner",
+    out: str | os.PathLike | None = None,
+    seed: int = 10_000,
+    splits: list[str] | None = None,
+    progress: bool = True,
+) -> dict:
     """Run (or resume) all four controllers on the suite; returns and writes the result dict.
 
     The result holds ``splits`` run, ``missing_splits``, ``episodes_per_task``, per
@@ -96,26 +128,49 @@ def reasoner_experiment(steerable_ckpt, baseline_ckpt, reasoner_ckpt, noreason_c
     """
     from steerlab.evaluate import read_results, run_suite, select
 
-    for name, path in {"steerable": steerable_ckpt, "baseline": baseline_ckpt, "reasoner": reasoner_ckpt,
-                       "noreason": noreason_ckpt}.items():
+    for name, path in {
+        "steerable": steerable_ckpt,
+        "baseline": baseline_ckpt,
+        "reasoner": reasoner_ckpt,
+        "noreason": noreason_ckpt,
+    }.items():
         if not Path(path).is_file():
-            raise FileNotFoundError(f"reasoner_experiment: {name} checkpoint {str(path)!r} does not exist")
+            raise FileNotFoundError(
+                f"reasoner_experiment: {name} checkpoint {str(path)!r} does not exist"
+            )
     if episodes_per_task < 1:
-        raise ValueError(f"reasoner_experiment: episodes_per_task must be >= 1, got {episodes_per_task}")
+        raise ValueError(
+            f"reasoner_experiment: episodes_per_task must be >= 1, got {episodes_per_task}"
+        )
     have, missing = available_splits()
     unknown = sorted(set(splits or []) - set(have))
     if unknown:
-        raise ValueError(f"reasoner_experiment: splits {unknown} are not available; available: {have}")
+        raise ValueError(
+            f"reasoner_experiment: splits {unknown} are not available; available: {have}"
+        )
     splits = [s for s in have if s in splits] if splits else have
     specs = make_table_suite(splits, episodes_per_task, seed)
     results_dir = Path(results_dir)
     from steerlab.evaluate import file_digest
 
-    paths = {"steerable": steerable_ckpt, "baseline": baseline_ckpt, "reasoner": reasoner_ckpt, "noreason": noreason_ckpt}
-    result = {"splits": splits, "missing_splits": missing, "episodes_per_task": episodes_per_task,
-              "query_every": QUERY_EVERY, "controllers": {}, "paper": PAPER_AGGREGATE,
-              "checkpoints": {k: {"path": str(v), "digest": file_digest(v)} for k, v in paths.items()}}
-    for name, controller in controllers(steerable_ckpt, baseline_ckpt, reasoner_ckpt, noreason_ckpt).items():
+    paths = {
+        "steerable": steerable_ckpt,
+        "baseline": baseline_ckpt,
+        "reasoner": reasoner_ckpt,
+        "noreason": noreason_ckpt,
+    }
+    result = {
+        "splits": splits,
+        "missing_splits": missing,
+        "episodes_per_task": episodes_per_task,
+        "query_every": QUERY_EVERY,
+        "controllers": {},
+        "paper": PAPER_AGGREGATE,
+        "checkpoints": {k: {"path": str(v), "digest": file_digest(v)} for k, v in paths.items()},
+    }
+    for name, controller in controllers(
+        steerable_ckpt, baseline_ckpt, reasoner_ckpt, noreason_ckpt
+    ).items():
         path = results_dir / f"{name}.jsonl"
         summary = run_suite(specs, controller, path, workers=workers, progress=progress)
         rows = select(read_results(path), specs, summary["controller"])
@@ -138,10 +193,14 @@ def table_rows(result: dict) -> list[dict]:
         row = {"split": split}
         for name in [n for n in CONTROLLER_LABELS if n in result["controllers"]]:
             summary = result["controllers"][name]
-            mean, sem = summary["success"] if split == "aggregate" else summary["splits"][split]["success"]
+            mean, sem = (
+                summary["success"] if split == "aggregate" else summary["splits"][split]["success"]
+            )
             row[name] = [round(100 * mean, 1), round(100 * sem, 1)]
             if split == "aggregate":
-                row[f"paper_{name}"] = list(PAPER_AGGREGATE[name]) if PAPER_AGGREGATE.get(name) else None
+                row[f"paper_{name}"] = (
+                    list(PAPER_AGGREGATE[name]) if PAPER_AGGREGATE.get(name) else None
+                )
         rows.append(row)
     return rows
 
@@ -149,7 +208,10 @@ def table_rows(result: dict) -> list[dict]:
 def format_table(result: dict) -> str:
     """A Markdown table like paper Table I: success % ± s.e. per split, the paper's aggregates in brackets."""
     names = [n for n in CONTROLLER_LABELS if n in result["controllers"]]
-    lines = ["| split | " + " | ".join(CONTROLLER_LABELS[n] for n in names) + " |", "|---" * (len(names) + 1) + "|"]
+    lines = [
+        "| split | " + " | ".join(CONTROLLER_LABELS[n] for n in names) + " |",
+        "|---" * (len(names) + 1) + "|",
+    ]
     for row in result["table"]:
         cells = []
         for n in names:
@@ -158,12 +220,16 @@ def format_table(result: dict) -> str:
             cells.append(cell + (f" (paper {paper[0]:.1f} ± {paper[1]:.1f})" if paper else ""))
         lines.append(f"| {row['split']} | " + " | ".join(cells) + " |")
     if result["missing_splits"]:
-        lines.append(f"\nnot run (the sim lacks the split or its families): {', '.join(result['missing_splits'])}")
+        lines.append(
+            f"\nnot run (the sim lacks the split or its families): {', '.join(result['missing_splits'])}"
+        )
     return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> dict:
-    p = argparse.ArgumentParser(description="Paper Table I in miniature: reasoner vs ablation vs task-only policies.")
+    p = argparse.ArgumentParser(
+        description="Paper Table I in miniature: reasoner vs ablation vs task-only policies."
+    )
     p.add_argument("--steerable", required=True, help="steerable policy checkpoint")
     p.add_argument("--baseline", required=True, help="task-only (standard) policy checkpoint")
     p.add_argument("--reasoner", required=True, help="reasoner checkpoint")
@@ -173,8 +239,16 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--results-dir", default="runs/reasoner")
     p.add_argument("--out", help="summary JSON (default RESULTS_DIR/reasoner.json)")
     args = p.parse_args(argv)
-    result = reasoner_experiment(args.steerable, args.baseline, args.reasoner, args.noreason, args.episodes_per_task,
-                                 args.workers, args.results_dir, args.out)
+    result = reasoner_experiment(
+        args.steerable,
+        args.baseline,
+        args.reasoner,
+        args.noreason,
+        args.episodes_per_task,
+        args.workers,
+        args.results_dir,
+        args.out,
+    )
     print(format_table(result))
     return result
 

@@ -42,20 +42,43 @@ class Reasoner:
     path: str = ""
 
     @classmethod
-    def load(cls, path: str | os.PathLike) -> "Reasoner":
+    def load(cls, path: str | os.PathLike) -> Reasoner:
         """Load a checkpoint written by `train_reasoner`; raises `CheckpointError` or FileNotFoundError."""
         ckpt, net, vocab = load_reasoner_checkpoint(path)
-        return cls(net, vocab, CommandTrie(ckpt["templates"], vocab.eos), bool(ckpt["with_rationale"]), str(path))
+        return cls(
+            net,
+            vocab,
+            CommandTrie(ckpt["templates"], vocab.eos),
+            bool(ckpt["with_rationale"]),
+            str(path),
+        )
 
     @property
     def uses_state(self) -> bool:
         return self.net.cfg.use_state
 
-    def answer(self, image: np.ndarray, task: str, state: np.ndarray | None = None,
-               generator: torch.Generator | None = None, temperature: float = 1.0, constrained: bool = True) -> Decoded:
+    def answer(
+        self,
+        image: np.ndarray,
+        task: str,
+        state: np.ndarray | None = None,
+        generator: torch.Generator | None = None,
+        temperature: float = 1.0,
+        constrained: bool = True,
+    ) -> Decoded:
         """One decoded answer (greedy when ``generator`` is None); see `steerlab.reasoner.generate`."""
-        return generate(self.net, self.vocab, self.trie, image, task, state, self.with_rationale, generator,
-                        temperature, constrained)
+        return generate(
+            self.net,
+            self.vocab,
+            self.trie,
+            image,
+            task,
+            state,
+            self.with_rationale,
+            generator,
+            temperature,
+            constrained,
+        )
 
 
 class ReasonerHighLevel:
@@ -68,13 +91,26 @@ class ReasonerHighLevel:
     chooser: picks the style of each command (None: whatever the reasoner writes).
     """
 
-    def __init__(self, reasoner: Reasoner, samples: int = 3, temperature: float = 1.0, seed: int = 0,
-                 constrained: bool = True, parse=None, chooser=None):
+    def __init__(
+        self,
+        reasoner: Reasoner,
+        samples: int = 3,
+        temperature: float = 1.0,
+        seed: int = 0,
+        constrained: bool = True,
+        parse=None,
+        chooser=None,
+    ):
         if samples < 0:
             raise ValueError(f"ReasonerHighLevel: samples must be >= 0, got {samples}")
         if parse is None:
             from steerlab.commands import parse
-        self.reasoner, self.samples, self.temperature, self.seed = reasoner, samples, temperature, seed
+        self.reasoner, self.samples, self.temperature, self.seed = (
+            reasoner,
+            samples,
+            temperature,
+            seed,
+        )
         self.constrained, self.parse, self.chooser = constrained, parse, chooser
         self.stats: Counter = Counter({k: 0 for k in STAT_KEYS})
         self.log: list[dict] = []
@@ -82,7 +118,7 @@ class ReasonerHighLevel:
         self._generator = torch.Generator().manual_seed(seed)
 
     @classmethod
-    def load(cls, path: str | os.PathLike, seed: int = 0, **kwargs) -> "ReasonerHighLevel":
+    def load(cls, path: str | os.PathLike, seed: int = 0, **kwargs) -> ReasonerHighLevel:
         return cls(Reasoner.load(path), seed=seed, **kwargs)
 
     def reset(self, env) -> None:
@@ -109,7 +145,9 @@ class ReasonerHighLevel:
         self.stats["queries"] += 1
         tries = [None] + [self._generator] * self.samples
         for k, generator in enumerate(tries):
-            answer = self.reasoner.answer(image, self._task, state, generator, self.temperature, self.constrained)
+            answer = self.reasoner.answer(
+                image, self._task, state, generator, self.temperature, self.constrained
+            )
             self.stats["forced"] += answer.forced
             command = self.check(answer.text)
             if command is not None:
@@ -122,8 +160,12 @@ class ReasonerHighLevel:
 
             answer, command = restyle(self, answer, command, image, state)
         self.stats[source] += 1
-        return {"source": source, "rationale": answer.rationale,
-                "command": command, "text": answer.text}
+        return {
+            "source": source,
+            "rationale": answer.rationale,
+            "command": command,
+            "text": answer.text,
+        }
 
     def command(self, obs: dict, history: list) -> str:
         """The `HighLevel` protocol: a checked command for this observation."""
@@ -138,7 +180,9 @@ _LOADED: dict[str, Reasoner] = {}
 def build_reasoner_high_level(arg: str, seed: int) -> ReasonerHighLevel:
     """Factory builder for ``"reasoner:<checkpoint path>"``; one loaded `Reasoner` per process and path."""
     if not arg:
-        raise ValueError("high level 'reasoner' needs a checkpoint: 'reasoner:<path to reasoner .pt>'")
+        raise ValueError(
+            "high level 'reasoner' needs a checkpoint: 'reasoner:<path to reasoner .pt>'"
+        )
     key = str(Path(arg).resolve())
     if key not in _LOADED:
         _LOADED[key] = Reasoner.load(arg)

@@ -65,12 +65,22 @@ class ReasonerNetConfig:
         self.channels = tuple(int(c) for c in self.channels)
         self.strides = tuple(int(s) for s in self.strides)
         if len(self.strides) != len(self.channels) - 1:
-            raise ValueError(f"ReasonerNetConfig: {len(self.channels)} channels need {len(self.channels) - 1} strides")
+            raise ValueError(
+                f"ReasonerNetConfig: {len(self.channels)} channels need {len(self.channels) - 1} strides"
+            )
         if self.dim % self.heads:
-            raise ValueError(f"ReasonerNetConfig: dim {self.dim} is not divisible by heads {self.heads}")
-        if self.vocab_size <= COORD_OFFSET + NUM_COORDS or min(self.max_len, self.task_len) < 1 or self.image_size < 16:
-            raise ValueError(f"ReasonerNetConfig: bad sizes vocab_size={self.vocab_size} max_len={self.max_len} "
-                             f"task_len={self.task_len} image_size={self.image_size}")
+            raise ValueError(
+                f"ReasonerNetConfig: dim {self.dim} is not divisible by heads {self.heads}"
+            )
+        if (
+            self.vocab_size <= COORD_OFFSET + NUM_COORDS
+            or min(self.max_len, self.task_len) < 1
+            or self.image_size < 16
+        ):
+            raise ValueError(
+                f"ReasonerNetConfig: bad sizes vocab_size={self.vocab_size} max_len={self.max_len} "
+                f"task_len={self.task_len} image_size={self.image_size}"
+            )
 
     @property
     def grid(self) -> int:
@@ -99,7 +109,11 @@ class DecoderBlock(nn.Module):
         self.heads = heads
         self.norm1, self.norm2, self.norm3 = nn.LayerNorm(dim), nn.LayerNorm(dim), nn.LayerNorm(dim)
         self.qkv, self.self_out = nn.Linear(dim, 3 * dim), nn.Linear(dim, dim)
-        self.q, self.kv, self.cross_out = nn.Linear(dim, dim), nn.Linear(dim, 2 * dim), nn.Linear(dim, dim)
+        self.q, self.kv, self.cross_out = (
+            nn.Linear(dim, dim),
+            nn.Linear(dim, 2 * dim),
+            nn.Linear(dim, dim),
+        )
         self.mlp = nn.Sequential(nn.Linear(dim, 4 * dim), nn.GELU(), nn.Linear(4 * dim, dim))
         self.drop = nn.Dropout(dropout)
 
@@ -133,23 +147,38 @@ class ReasonerNet(nn.Module):
         super().__init__()
         self.cfg = cfg
         d, ch = cfg.dim, cfg.channels
-        text_cfg = ModelConfig(vocab_size=cfg.vocab_size, max_len=cfg.task_len, image_size=cfg.image_size, text_dim=d,
-                               text_layers=cfg.task_layers, text_heads=cfg.heads, dropout=cfg.dropout)
+        text_cfg = ModelConfig(
+            vocab_size=cfg.vocab_size,
+            max_len=cfg.task_len,
+            image_size=cfg.image_size,
+            text_dim=d,
+            text_layers=cfg.task_layers,
+            text_heads=cfg.heads,
+            dropout=cfg.dropout,
+        )
         self.task = CommandEncoder(text_cfg)
         self.stem = FiLMBlock(3 + 4, ch[0], 5, 2, d)
-        self.blocks = nn.ModuleList(FiLMBlock(a, b, 3, s, d) for a, b, s in zip(ch[:-1], ch[1:], cfg.strides))
+        self.blocks = nn.ModuleList(
+            FiLMBlock(a, b, 3, s, d) for a, b, s in zip(ch[:-1], ch[1:], cfg.strides)
+        )
         self.cell = nn.Linear(ch[-1], d)
         self.cell_pos = nn.Parameter(torch.randn(cfg.grid * cfg.grid, d) * 0.02)
         self.kind = nn.Embedding(2, d)  # 0 image cell, 1 task token
         self.register_buffer("state_mean", torch.zeros(7))
         self.register_buffer("state_std", torch.ones(7))
-        self.cond = nn.Sequential(nn.Linear(ch[-1] + (7 if cfg.use_state else 0), d), nn.GELU(), nn.Linear(d, d))
+        self.cond = nn.Sequential(
+            nn.Linear(ch[-1] + (7 if cfg.use_state else 0), d), nn.GELU(), nn.Linear(d, d)
+        )
         self.embed = nn.Embedding(cfg.vocab_size, d, padding_idx=0)
         self.pos = nn.Parameter(torch.randn(cfg.max_len, d) * 0.02)
-        self.register_buffer("freqs", math.pi * 2.0 ** torch.linspace(0, 6, fourier), persistent=False)
+        self.register_buffer(
+            "freqs", math.pi * 2.0 ** torch.linspace(0, 6, fourier), persistent=False
+        )
         self.coord_proj = nn.Linear(2 * fourier, d)
         self.role = nn.Embedding(2, d)
-        self.layers = nn.ModuleList(DecoderBlock(d, cfg.heads, cfg.dropout) for _ in range(cfg.layers))
+        self.layers = nn.ModuleList(
+            DecoderBlock(d, cfg.heads, cfg.dropout) for _ in range(cfg.layers)
+        )
         self.norm = nn.LayerNorm(d)
         self.head = nn.Linear(d, cfg.vocab_size)
 
@@ -166,9 +195,13 @@ class ReasonerNet(nn.Module):
         """Memory ``(B, G*G + Lt, D)``, its mask ``(B, 1, 1, G*G + Lt)`` (True = attend), condition ``(B, D)``."""
         cfg = self.cfg
         if images.ndim != 4 or images.shape[1:] != (3, cfg.image_size, cfg.image_size):
-            raise ValueError(f"images must be (B, 3, {cfg.image_size}, {cfg.image_size}), got {tuple(images.shape)}")
+            raise ValueError(
+                f"images must be (B, 3, {cfg.image_size}, {cfg.image_size}), got {tuple(images.shape)}"
+            )
         if tasks.ndim != 2 or tasks.shape[0] != images.shape[0] or tasks.shape[1] > cfg.task_len:
-            raise ValueError(f"tasks must be (B, <= {cfg.task_len}) matching images, got {tuple(tasks.shape)}")
+            raise ValueError(
+                f"tasks must be (B, <= {cfg.task_len}) matching images, got {tuple(tasks.shape)}"
+            )
         task_tokens, pooled = self.task(tasks)
         coords = coordinate_channels(tasks, cfg.image_size, 1, 0.06)
         x = self.stem(torch.cat([images - 0.5, coords], dim=1), pooled)
@@ -176,12 +209,16 @@ class ReasonerNet(nn.Module):
             x = block(x, pooled)
         cells = self.cell(x.flatten(2).transpose(1, 2)) + self.cell_pos + self.kind.weight[0]
         memory = torch.cat([cells, task_tokens + self.kind.weight[1]], dim=1)
-        keep = torch.cat([torch.ones(cells.shape[:2], dtype=torch.bool, device=tasks.device), tasks != 0], dim=1)
+        keep = torch.cat(
+            [torch.ones(cells.shape[:2], dtype=torch.bool, device=tasks.device), tasks != 0], dim=1
+        )
         feats = [x.mean((2, 3))]
         if cfg.use_state:
             if states is None or states.shape != (images.shape[0], 7):
-                raise ValueError(f"this reasoner conditions on the 7-D state: pass states ({images.shape[0]}, 7), "
-                                 f"got {None if states is None else tuple(states.shape)}")
+                raise ValueError(
+                    f"this reasoner conditions on the 7-D state: pass states ({images.shape[0]}, 7), "
+                    f"got {None if states is None else tuple(states.shape)}"
+                )
             feats.append((states - self.state_mean) / self.state_std)
         return memory, keep[:, None, None, :], self.cond(torch.cat(feats, dim=1))
 
@@ -194,18 +231,31 @@ class ReasonerNet(nn.Module):
         angles = value[..., None] * self.freqs
         coord = self.coord_proj(torch.cat([angles.sin(), angles.cos()], -1))
         role = self.role(((torch.cumsum(is_coord.long(), 1) - 1) % 2).clamp(min=0))
-        return self.embed(tokens) + self.pos[: tokens.shape[1]] + (coord + role) * is_coord[..., None]
+        return (
+            self.embed(tokens) + self.pos[: tokens.shape[1]] + (coord + role) * is_coord[..., None]
+        )
 
-    def decode(self, x: torch.Tensor, memory_kv: list, memory_mask: torch.Tensor, cond: torch.Tensor,
-               caches: list | None = None):
+    def decode(
+        self,
+        x: torch.Tensor,
+        memory_kv: list,
+        memory_mask: torch.Tensor,
+        cond: torch.Tensor,
+        caches: list | None = None,
+    ):
         """Run the decoder blocks on embeddings ``x (B, T, D)`` plus ``cond (B, D)`` -> logits ``(B, T, V)``."""
         x = x + cond[:, None]
         for i, layer in enumerate(self.layers):
             x = layer(x, memory_kv[i], memory_mask, None if caches is None else caches[i])
         return self.head(self.norm(x))
 
-    def forward(self, images: torch.Tensor, tasks: torch.Tensor, tokens: torch.Tensor,
-                states: torch.Tensor | None = None) -> torch.Tensor:
+    def forward(
+        self,
+        images: torch.Tensor,
+        tasks: torch.Tensor,
+        tokens: torch.Tensor,
+        states: torch.Tensor | None = None,
+    ) -> torch.Tensor:
         memory, mask, cond = self.encode(images, tasks, states)
         kv = [layer.memory(memory) for layer in self.layers]
         return self.decode(self.embed_tokens(tokens), kv, mask, cond)

@@ -89,13 +89,19 @@ class ReasonerVocab:
     def __init__(self, command_words: Iterable[str], rationale_words: Iterable[str], max_len: int):
         self.command_words = sorted(set(command_words))
         self.rationale_words = sorted(set(rationale_words))
-        self.tokenizer = CommandTokenizer([*self.command_words, *self.rationale_words, *MARKERS], max_len)
+        self.tokenizer = CommandTokenizer(
+            [*self.command_words, *self.rationale_words, *MARKERS], max_len
+        )
         self.max_len = max_len
-        self.bos, self.eos, self.rationale, self.command = (self.tokenizer.token_id(m) for m in MARKERS)
+        self.bos, self.eos, self.rationale, self.command = (
+            self.tokenizer.token_id(m) for m in MARKERS
+        )
         self._piece = {self.tokenizer.token_id(w): w for w in self.tokenizer.words}
 
     @classmethod
-    def from_texts(cls, commands: Iterable[str], rationales: Iterable[str], margin: int = 8) -> "ReasonerVocab":
+    def from_texts(
+        cls, commands: Iterable[str], rationales: Iterable[str], margin: int = 8
+    ) -> ReasonerVocab:
         """Vocabulary of training commands and rationales; ``max_len`` = longest target + ``margin``."""
         commands, rationales = list(commands), list(rationales)
         if not commands:
@@ -127,7 +133,9 @@ class ReasonerVocab:
             ids += [self.rationale, *self.ids(rationale)]
         ids += [self.command, *self.ids(command), self.eos]
         if len(ids) > self.max_len:
-            raise ValueError(f"reasoner target has {len(ids)} tokens > max_len {self.max_len}: {command!r}")
+            raise ValueError(
+                f"reasoner target has {len(ids)} tokens > max_len {self.max_len}: {command!r}"
+            )
         out = np.zeros(self.max_len, dtype=np.int64)
         out[: len(ids)] = ids
         return out
@@ -146,11 +154,15 @@ class ReasonerVocab:
 
     def state_dict(self) -> dict:
         """JSON-serialisable state."""
-        return {"kind": "ReasonerVocab", "command_words": self.command_words,
-                "rationale_words": self.rationale_words, "max_len": self.max_len}
+        return {
+            "kind": "ReasonerVocab",
+            "command_words": self.command_words,
+            "rationale_words": self.rationale_words,
+            "max_len": self.max_len,
+        }
 
     @classmethod
-    def from_state(cls, state: dict) -> "ReasonerVocab":
+    def from_state(cls, state: dict) -> ReasonerVocab:
         if not isinstance(state, dict) or state.get("kind") != "ReasonerVocab":
             raise ValueError("ReasonerVocab.from_state: not a ReasonerVocab state")
         return cls(state["command_words"], state["rationale_words"], int(state["max_len"]))

@@ -83,9 +83,13 @@ class ReasonerConfig:
     def __post_init__(self):
         for name in ("steps", "batch_size", "val_every", "val_frames", "log_every"):
             if not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
-                raise ValueError(f"ReasonerConfig.{name} must be a positive int, got {getattr(self, name)!r}")
+                raise ValueError(
+                    f"ReasonerConfig.{name} must be a positive int, got {getattr(self, name)!r}"
+                )
         if not 0.0 <= self.val_fraction < 1.0:
-            raise ValueError(f"ReasonerConfig.val_fraction must lie in [0, 1), got {self.val_fraction}")
+            raise ValueError(
+                f"ReasonerConfig.val_fraction must lie in [0, 1), got {self.val_fraction}"
+            )
         if self.coord_sigma < 0:
             raise ValueError(f"ReasonerConfig.coord_sigma must be >= 0, got {self.coord_sigma}")
 
@@ -105,7 +109,9 @@ def token_loss(logits: torch.Tensor, targets: torch.Tensor, coord_sigma: float) 
         value = (target[is_coord] - COORD_OFFSET).float()
         grid = torch.arange(NUM_COORDS, dtype=torch.float32)
         soft = torch.softmax(-0.5 * ((grid - value[:, None]) / coord_sigma) ** 2, -1)
-        nll[is_coord] = -(soft * logp[is_coord][:, COORD_OFFSET:COORD_OFFSET + NUM_COORDS]).sum(-1)
+        nll[is_coord] = -(soft * logp[is_coord][:, COORD_OFFSET : COORD_OFFSET + NUM_COORDS]).sum(
+            -1
+        )
     return (nll * keep).sum() / keep.sum().clamp(min=1)
 
 
@@ -113,7 +119,9 @@ def _lr_factor(step: int, cfg: ReasonerConfig) -> float:
     if step < cfg.warmup_steps:
         return (step + 1) / cfg.warmup_steps
     t = (step - cfg.warmup_steps) / max(1, cfg.steps - cfg.warmup_steps)
-    return cfg.final_lr_fraction + (1 - cfg.final_lr_fraction) * 0.5 * (1 + math.cos(math.pi * min(t, 1.0)))
+    return cfg.final_lr_fraction + (1 - cfg.final_lr_fraction) * 0.5 * (
+        1 + math.cos(math.pi * min(t, 1.0))
+    )
 
 
 def _validate(net: ReasonerNet, val_set: ReasonerDataset, cfg: ReasonerConfig) -> float:
@@ -123,7 +131,7 @@ def _validate(net: ReasonerNet, val_set: ReasonerDataset, cfg: ReasonerConfig) -
     indices = list(range(min(len(val_set), cfg.val_frames)))
     with torch.no_grad():
         for start in range(0, len(indices), 128):
-            b = val_set.batch(indices[start:start + 128])
+            b = val_set.batch(indices[start : start + 128])
             logits = net(b["images"], b["tasks"], b["targets"], b["states"])
             total += token_loss(logits, b["targets"], cfg.coord_sigma).item() * len(b["targets"])
             count += len(b["targets"])
@@ -139,44 +147,78 @@ def train_reasoner(config: ReasonerConfig) -> Path:
         torch.set_num_threads(cfg.num_threads)
     episodes = load_episodes(cfg.data)
     labels = load_labels(cfg.data)
-    episodes = [ep for ep in episodes if ep.name in labels and (ep.meta["success"]["success"] or not cfg.only_successful)]
+    episodes = [
+        ep
+        for ep in episodes
+        if ep.name in labels and (ep.meta["success"]["success"] or not cfg.only_successful)
+    ]
     episodes = episodes[: cfg.max_episodes]
     if len(episodes) < 1:
-        raise ValueError(f"dataset {cfg.data!r} has no usable labelled episodes (only_successful={cfg.only_successful})")
+        raise ValueError(
+            f"dataset {cfg.data!r} has no usable labelled episodes (only_successful={cfg.only_successful})"
+        )
     train_idx, val_idx = split_episodes([ep.name for ep in episodes], cfg.val_fraction, cfg.seed)
     train_frames = collect_reasoner_frames([episodes[i] for i in train_idx], labels, cfg.image_size)
-    val_frames = collect_reasoner_frames([episodes[i] for i in val_idx], labels, cfg.image_size) if val_idx else None
+    val_frames = (
+        collect_reasoner_frames([episodes[i] for i in val_idx], labels, cfg.image_size)
+        if val_idx
+        else None
+    )
     commands = train_frames.commands() + (val_frames.commands() if val_frames else [])
     rationales = train_frames.rationales + (val_frames.rationales if val_frames else [])
     vocab = ReasonerVocab.from_texts(train_frames.commands(), train_frames.rationales)
-    vocab = ReasonerVocab(vocab.command_words, vocab.rationale_words,
-                          ReasonerVocab.from_texts(commands, rationales).max_len)
+    vocab = ReasonerVocab(
+        vocab.command_words,
+        vocab.rationale_words,
+        ReasonerVocab.from_texts(commands, rationales).max_len,
+    )
     templates = command_templates(train_frames.commands(), vocab)
     task_len = max(len(vocab.ids(t)) for t in train_frames.tasks) + 4
 
     torch.manual_seed(cfg.seed)
-    net = ReasonerNet(ReasonerNetConfig(vocab_size=vocab.size, max_len=vocab.max_len, task_len=task_len,
-                                        image_size=cfg.image_size, **cfg.net))
+    net = ReasonerNet(
+        ReasonerNetConfig(
+            vocab_size=vocab.size,
+            max_len=vocab.max_len,
+            task_len=task_len,
+            image_size=cfg.image_size,
+            **cfg.net,
+        )
+    )
     net.set_state_stats(train_frames.states)
     augment = None if cfg.augment is None else Augment(**cfg.augment)
-    train_set = ReasonerDataset(train_frames, vocab, task_len, cfg.seed + 7919, cfg.with_rationale, augment)
-    val_set = ReasonerDataset(val_frames, vocab, task_len, cfg.seed, cfg.with_rationale) if val_frames else None
+    train_set = ReasonerDataset(
+        train_frames, vocab, task_len, cfg.seed + 7919, cfg.with_rationale, augment
+    )
+    val_set = (
+        ReasonerDataset(val_frames, vocab, task_len, cfg.seed, cfg.with_rationale)
+        if val_frames
+        else None
+    )
     if len(train_set) < cfg.batch_size:
-        raise ValueError(f"dataset {cfg.data!r}: {len(train_set)} training frames is fewer than one batch of {cfg.batch_size}")
+        raise ValueError(
+            f"dataset {cfg.data!r}: {len(train_set)} training frames is fewer than one batch of {cfg.batch_size}"
+        )
     optimizer = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: _lr_factor(s, cfg))
     order_rng = np.random.default_rng(cfg.seed)
     history: dict[str, list] = {"train": [], "val": []}
-    bar = tqdm(total=cfg.steps, desc="reasoner" if cfg.with_rationale else "no-reasoning", disable=not cfg.progress)
+    bar = tqdm(
+        total=cfg.steps,
+        desc="reasoner" if cfg.with_rationale else "no-reasoning",
+        disable=not cfg.progress,
+    )
     order, cursor, window, window_n = order_rng.permutation(len(train_set)), 0, 0.0, 0
     train_started = time.perf_counter()
     net.train()
     for step in range(1, cfg.steps + 1):
         if cursor + cfg.batch_size > len(order):
             order, cursor = order_rng.permutation(len(train_set)), 0
-        b = train_set.batch(order[cursor:cursor + cfg.batch_size])
+        b = train_set.batch(order[cursor : cursor + cfg.batch_size])
         cursor += cfg.batch_size
-        loss = token_loss(net(b["images"], b["tasks"], b["targets"], b["states"]), b["targets"], cfg.coord_sigma)
+        loss = token_loss(
+            net(b["images"], b["tasks"], b["targets"], b["states"]), b["targets"], cfg.coord_sigma
+        )
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.grad_clip)
@@ -193,11 +235,19 @@ def train_reasoner(config: ReasonerConfig) -> Path:
     bar.close()
     train_seconds = time.perf_counter() - train_started
     info = {
-        "train_frames": len(train_set), "val_frames": len(val_set) if val_set else 0,
-        "train_episodes": [episodes[i].name for i in train_idx], "val_episodes": [episodes[i].name for i in val_idx],
+        "train_frames": len(train_set),
+        "val_frames": len(val_set) if val_set else 0,
+        "train_episodes": [episodes[i].name for i in train_idx],
+        "val_episodes": [episodes[i].name for i in val_idx],
         "dropped_commands": train_frames.dropped + (val_frames.dropped if val_frames else 0),
-        "templates": len(templates), "train_seconds": train_seconds, "total_seconds": time.perf_counter() - started,
-        "threads": torch.get_num_threads(), "num_parameters": net.num_parameters(),
-        "torch": str(torch.__version__), "python": platform.python_version(),
+        "templates": len(templates),
+        "train_seconds": train_seconds,
+        "total_seconds": time.perf_counter() - started,
+        "threads": torch.get_num_threads(),
+        "num_parameters": net.num_parameters(),
+        "torch": str(torch.__version__),
+        "python": platform.python_version(),
     }
-    return save_reasoner(cfg.out, net, vocab, templates, cfg.with_rationale, asdict(cfg), history, info)
+    return save_reasoner(
+        cfg.out, net, vocab, templates, cfg.with_rationale, asdict(cfg), history, info
+    )

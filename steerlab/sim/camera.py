@@ -27,14 +27,18 @@ class Camera:
         self.fovy = float(fovy)
         self.fovx = float(fovx if fovx is not None else fovy)
         # focal lengths in 256-frame pixels
-        self.focal = np.array([0.5 * FRAME / math.tan(math.radians(f) / 2) for f in (self.fovx, self.fovy)])
+        self.focal = np.array(
+            [0.5 * FRAME / math.tan(math.radians(f) / 2) for f in (self.fovx, self.fovy)]
+        )
 
     @classmethod
-    def from_model(cls, model: mujoco.MjModel, name: str = "policy_cam") -> "Camera":
+    def from_model(cls, model: mujoco.MjModel, name: str = "policy_cam") -> Camera:
         """Read a camera fixed to the world body out of a compiled model."""
         cid = model.camera(name).id
         if model.cam_bodyid[cid] != 0:
-            raise ValueError(f"camera {name!r} is attached to a moving body; Camera handles world-fixed cameras only")
+            raise ValueError(
+                f"camera {name!r} is attached to a moving body; Camera handles world-fixed cameras only"
+            )
         mat = np.zeros(9)
         mujoco.mju_quat2Mat(mat, model.cam_quat[cid])
         sensor, focal = model.cam_sensorsize[cid], model.cam_intrinsic[cid, :2]
@@ -52,7 +56,13 @@ class Camera:
         pc = (p - self.pos) @ self.mat
         depth = -pc[:, 2]
         with np.errstate(divide="ignore", invalid="ignore"):
-            uv = np.stack([FRAME / 2 + self.focal[0] * pc[:, 0] / depth, FRAME / 2 - self.focal[1] * pc[:, 1] / depth], axis=1)
+            uv = np.stack(
+                [
+                    FRAME / 2 + self.focal[0] * pc[:, 0] / depth,
+                    FRAME / 2 - self.focal[1] * pc[:, 1] / depth,
+                ],
+                axis=1,
+            )
         uv[depth <= 1e-9] = np.nan
         return uv
 
@@ -64,9 +74,16 @@ class Camera:
         """
         uv = _as_points(pixels, 2, "pixels")
         if (z is None) == (depth is None):
-            raise ValueError("unproject: give exactly one of z (plane height) or depth (along the optical axis)")
+            raise ValueError(
+                "unproject: give exactly one of z (plane height) or depth (along the optical axis)"
+            )
         ray_cam = np.stack(
-            [(uv[:, 0] - FRAME / 2) / self.focal[0], -(uv[:, 1] - FRAME / 2) / self.focal[1], -np.ones(len(uv))], axis=1
+            [
+                (uv[:, 0] - FRAME / 2) / self.focal[0],
+                -(uv[:, 1] - FRAME / 2) / self.focal[1],
+                -np.ones(len(uv)),
+            ],
+            axis=1,
         )
         ray = ray_cam @ self.mat.T  # base-frame direction whose optical-axis depth is 1
         if depth is not None:

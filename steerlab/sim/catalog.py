@@ -70,9 +70,13 @@ class ObjectSpec:
 
     def __post_init__(self):
         if self.role not in ("object", "target"):
-            raise ValueError(f"ObjectSpec {self.name!r}: role must be 'object' or 'target', got {self.role!r}")
+            raise ValueError(
+                f"ObjectSpec {self.name!r}: role must be 'object' or 'target', got {self.role!r}"
+            )
         if self.shape not in _BUILDERS:
-            raise ValueError(f"ObjectSpec {self.name!r}: unknown shape {self.shape!r}; valid: {sorted(_BUILDERS)}")
+            raise ValueError(
+                f"ObjectSpec {self.name!r}: unknown shape {self.shape!r}; valid: {sorted(_BUILDERS)}"
+            )
 
     @property
     def label(self) -> str:
@@ -133,7 +137,15 @@ def _rod(s: ObjectSpec):
     r, hl, al = s.sizes
     parts = [Part("capsule", (r, hl), (-al / 2, 0.0, 0.0), s.rgba, axis="x")]
     if al > 0:
-        parts.append(Part("cylinder", (0.55 * r, al / 2), (hl + r - 0.003, 0.0, 0.0), s.accent or s.rgba, axis="x"))
+        parts.append(
+            Part(
+                "cylinder",
+                (0.55 * r, al / 2),
+                (hl + r - 0.003, 0.0, 0.0),
+                s.accent or s.rgba,
+                axis="x",
+            )
+        )
     return tuple(parts), (-al / 2, 0.0, 0.0)
 
 
@@ -210,11 +222,24 @@ def _dish(s: ObjectSpec):
     for k in range(n):
         a = 2 * math.pi * k / n
         parts.append(
-            Part("box", (wt, seg / 2, wh), ((r - wt) * math.cos(a), (r - wt) * math.sin(a), total - wh), s.accent or s.rgba, yaw=a)
+            Part(
+                "box",
+                (wt, seg / 2, wh),
+                ((r - wt) * math.cos(a), (r - wt) * math.sin(a), total - wh),
+                s.accent or s.rgba,
+                yaw=a,
+            )
         )
     if s.shape == "pot":  # two handles on the sides
         for sign in (1, -1):
-            parts.append(Part("box", (0.008, 0.02, 0.005), (sign * (r + 0.008), 0.0, total - 0.008), s.accent or s.rgba))
+            parts.append(
+                Part(
+                    "box",
+                    (0.008, 0.02, 0.005),
+                    (sign * (r + 0.008), 0.0, total - 0.008),
+                    s.accent or s.rgba,
+                )
+            )
     return tuple(parts), (0.0, 0.0, 0.0)
 
 
@@ -239,28 +264,169 @@ _BUILDERS = {
 _GREEN_LEAF = (0.15, 0.55, 0.15, 1.0)
 
 TRAIN_OBJECTS: tuple[ObjectSpec, ...] = (
-    ObjectSpec("carrot", "object", "rod", (0.018, 0.034, 0.014), (1.0, 0.45, 0.05, 1), 0.040, category="food", accent=_GREEN_LEAF),
-    ObjectSpec("spoon", "object", "handled", (0.037, 0.017, 0.009, 0, 0.024, 0.009, 0.0), (0.75, 0.75, 0.8, 1), 0.035, category="toy"),
-    ObjectSpec("mushroom", "object", "mushroom", (0.012, 0.012, 0.024, 0.010), (0.55, 0.33, 0.18, 1), 0.030, category="food", accent=(0.93, 0.88, 0.75, 1)),
-    ObjectSpec("eggplant", "object", "rod", (0.021, 0.026, 0.012), (0.38, 0.1, 0.5, 1), 0.050, category="food", accent=_GREEN_LEAF),
-    ObjectSpec("corn", "object", "rod", (0.019, 0.030, 0.016), (0.96, 0.74, 0.12, 1), 0.045, category="food", accent=(0.6, 0.8, 0.4, 1)),
-    ObjectSpec("banana", "object", "banana", (0.017, 0.016, 0.35), (0.98, 0.95, 0.45, 1), 0.040, category="food"),
-    ObjectSpec("green_block", "object", "block", (0.018, 0.018, 0.018), COLOURS["green"], 0.040, category="toy"),
-    ObjectSpec("yellow_block", "object", "block", (0.020, 0.020, 0.020), COLOURS["yellow"], 0.050, category="toy"),
+    ObjectSpec(
+        "carrot",
+        "object",
+        "rod",
+        (0.018, 0.034, 0.014),
+        (1.0, 0.45, 0.05, 1),
+        0.040,
+        category="food",
+        accent=_GREEN_LEAF,
+    ),
+    ObjectSpec(
+        "spoon",
+        "object",
+        "handled",
+        (0.037, 0.017, 0.009, 0, 0.024, 0.009, 0.0),
+        (0.75, 0.75, 0.8, 1),
+        0.035,
+        category="toy",
+    ),
+    ObjectSpec(
+        "mushroom",
+        "object",
+        "mushroom",
+        (0.012, 0.012, 0.024, 0.010),
+        (0.55, 0.33, 0.18, 1),
+        0.030,
+        category="food",
+        accent=(0.93, 0.88, 0.75, 1),
+    ),
+    ObjectSpec(
+        "eggplant",
+        "object",
+        "rod",
+        (0.021, 0.026, 0.012),
+        (0.38, 0.1, 0.5, 1),
+        0.050,
+        category="food",
+        accent=_GREEN_LEAF,
+    ),
+    ObjectSpec(
+        "corn",
+        "object",
+        "rod",
+        (0.019, 0.030, 0.016),
+        (0.96, 0.74, 0.12, 1),
+        0.045,
+        category="food",
+        accent=(0.6, 0.8, 0.4, 1),
+    ),
+    ObjectSpec(
+        "banana",
+        "object",
+        "banana",
+        (0.017, 0.016, 0.35),
+        (0.98, 0.95, 0.45, 1),
+        0.040,
+        category="food",
+    ),
+    ObjectSpec(
+        "green_block",
+        "object",
+        "block",
+        (0.018, 0.018, 0.018),
+        COLOURS["green"],
+        0.040,
+        category="toy",
+    ),
+    ObjectSpec(
+        "yellow_block",
+        "object",
+        "block",
+        (0.020, 0.020, 0.020),
+        COLOURS["yellow"],
+        0.050,
+        category="toy",
+    ),
 )
 
 TARGETS: tuple[ObjectSpec, ...] = (
-    ObjectSpec("plate", "target", "plate", (0.065, 0.003, 0.003), (0.95, 0.95, 0.92, 1), 0.15, category="container", accent=(0.8, 0.8, 0.75, 1)),
-    ObjectSpec("bowl", "target", "bowl", (0.075, 0.017, 0.003), (0.45, 0.75, 0.95, 1), 0.20, category="container"),
-    ObjectSpec("pot", "target", "pot", (0.078, 0.024, 0.003), (0.3, 0.3, 0.33, 1), 0.40, category="container", accent=(0.2, 0.2, 0.22, 1)),
-    ObjectSpec("towel", "target", "slab", (0.060, 0.060, 0.003), (0.2, 0.4, 0.9, 1), 0.05, category="container"),
+    ObjectSpec(
+        "plate",
+        "target",
+        "plate",
+        (0.065, 0.003, 0.003),
+        (0.95, 0.95, 0.92, 1),
+        0.15,
+        category="container",
+        accent=(0.8, 0.8, 0.75, 1),
+    ),
+    ObjectSpec(
+        "bowl",
+        "target",
+        "bowl",
+        (0.075, 0.017, 0.003),
+        (0.45, 0.75, 0.95, 1),
+        0.20,
+        category="container",
+    ),
+    ObjectSpec(
+        "pot",
+        "target",
+        "pot",
+        (0.078, 0.024, 0.003),
+        (0.3, 0.3, 0.33, 1),
+        0.40,
+        category="container",
+        accent=(0.2, 0.2, 0.22, 1),
+    ),
+    ObjectSpec(
+        "towel",
+        "target",
+        "slab",
+        (0.060, 0.060, 0.003),
+        (0.2, 0.4, 0.9, 1),
+        0.05,
+        category="container",
+    ),
 )
 
 HELD_OUT_OBJECTS: tuple[ObjectSpec, ...] = (
-    ObjectSpec("watermelon", "object", "sphere", (0.023,), (0.2, 0.6, 0.25, 1), 0.050, held_out=True, category="food"),
-    ObjectSpec("toothbrush", "object", "handled", (0.050, 0.017, 0.008, 1, 0.014, 0.018, 0.013), (0.9, 0.9, 0.95, 1), 0.030, held_out=True, category="tool", accent=(0.2, 0.5, 0.95, 1)),
-    ObjectSpec("screw", "object", "handled", (0.028, 0.018, 0.0, 2, 0.024, 0.006, 0.0), (0.6, 0.6, 0.62, 1), 0.050, held_out=True, category="tool", accent=(0.45, 0.45, 0.5, 1)),
-    ObjectSpec("hammer", "object", "handled", (0.045, 0.017, 0.012, 1, 0.016, 0.036, 0.018), (0.6, 0.4, 0.2, 1), 0.055, held_out=True, category="tool", accent=(0.35, 0.35, 0.4, 1)),
+    ObjectSpec(
+        "watermelon",
+        "object",
+        "sphere",
+        (0.023,),
+        (0.2, 0.6, 0.25, 1),
+        0.050,
+        held_out=True,
+        category="food",
+    ),
+    ObjectSpec(
+        "toothbrush",
+        "object",
+        "handled",
+        (0.050, 0.017, 0.008, 1, 0.014, 0.018, 0.013),
+        (0.9, 0.9, 0.95, 1),
+        0.030,
+        held_out=True,
+        category="tool",
+        accent=(0.2, 0.5, 0.95, 1),
+    ),
+    ObjectSpec(
+        "screw",
+        "object",
+        "handled",
+        (0.028, 0.018, 0.0, 2, 0.024, 0.006, 0.0),
+        (0.6, 0.6, 0.62, 1),
+        0.050,
+        held_out=True,
+        category="tool",
+        accent=(0.45, 0.45, 0.5, 1),
+    ),
+    ObjectSpec(
+        "hammer",
+        "object",
+        "handled",
+        (0.045, 0.017, 0.012, 1, 0.016, 0.036, 0.018),
+        (0.6, 0.4, 0.2, 1),
+        0.055,
+        held_out=True,
+        category="tool",
+        accent=(0.35, 0.35, 0.4, 1),
+    ),
 )
 
 ALL_SPECS: tuple[ObjectSpec, ...] = TRAIN_OBJECTS + TARGETS + HELD_OUT_OBJECTS
@@ -292,7 +458,11 @@ def variant_base(name: str) -> str | None:
     if not isinstance(name, str) or name in _BY_NAME or colour_of(name) is None:
         return None
     base = _BY_NAME.get(name.split("_", 1)[1])
-    return base.name if base is not None and base.role == "object" and colour_of(base.name) is None else None
+    return (
+        base.name
+        if base is not None and base.role == "object" and colour_of(base.name) is None
+        else None
+    )
 
 
 def get_spec(name: str) -> ObjectSpec:

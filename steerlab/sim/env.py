@@ -47,7 +47,13 @@ class SteerEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 5}
 
-    def __init__(self, task: TaskSpec, image_size: int = 128, max_steps: int | None = None, render: bool = True):
+    def __init__(
+        self,
+        task: TaskSpec,
+        image_size: int = 128,
+        max_steps: int | None = None,
+        render: bool = True,
+    ):
         if not isinstance(task, TaskSpec):
             raise ValueError(f"SteerEnv: task must be a TaskSpec, got {type(task).__name__}")
         if not 16 <= int(image_size) <= 640:
@@ -74,8 +80,12 @@ class SteerEnv(gym.Env):
         self._geom_obj = owner[m.geom_bodyid]  # (ngeom,) object index or -1
         self._obj_geoms = np.flatnonzero(self._geom_obj >= 0)
         fingers = [m.body("left_finger_link").id, m.body("right_finger_link").id]
-        self._geom_finger = np.select([m.geom_bodyid == fingers[0], m.geom_bodyid == fingers[1]], [0, 1], -1)
-        self._renderer = mujoco.Renderer(m, self.image_size, self.image_size) if self.render_images else None
+        self._geom_finger = np.select(
+            [m.geom_bodyid == fingers[0], m.geom_bodyid == fingers[1]], [0, 1], -1
+        )
+        self._renderer = (
+            mujoco.Renderer(m, self.image_size, self.image_size) if self.render_images else None
+        )
         n = self.image_size
         self.observation_space = gym.spaces.Dict(
             {
@@ -84,7 +94,8 @@ class SteerEnv(gym.Env):
             }
         )
         self.action_space = gym.spaces.Box(
-            np.concatenate([-MAX_DELTA, [0.0]]).astype(np.float32), np.concatenate([MAX_DELTA, [1.0]]).astype(np.float32)
+            np.concatenate([-MAX_DELTA, [0.0]]).astype(np.float32),
+            np.concatenate([MAX_DELTA, [1.0]]).astype(np.float32),
         )
         self.layout: Layout | None = None
         self._steps = 0
@@ -121,7 +132,11 @@ class SteerEnv(gym.Env):
         self._badqacc = int(d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number)
         self._start_pos = d.xpos[self._bodies].copy()
         self._ever_grasped = self._grasped()
-        return self._observe(), {"success": evaluate(self.task, self.world_state()), "unstable": False, "step": 0}
+        return self._observe(), {
+            "success": evaluate(self.task, self.world_state()),
+            "unstable": False,
+            "step": 0,
+        }
 
     def step(self, action):
         if self.layout is None:
@@ -162,7 +177,13 @@ class SteerEnv(gym.Env):
         if name not in self.object_names:
             raise ValueError(f"place: no body {name!r} in this scene; bodies: {self.object_names}")
         adr = self._free_q[self.object_names.index(name)]
-        self.data.qpos[adr : adr + 7] = [*np.asarray(pos, dtype=np.float64), np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]
+        self.data.qpos[adr : adr + 7] = [
+            *np.asarray(pos, dtype=np.float64),
+            np.cos(yaw / 2),
+            0.0,
+            0.0,
+            np.sin(yaw / 2),
+        ]
         dof = self.model.jnt_dofadr[self.model.joint(name).id]
         self.data.qvel[dof : dof + 6] = 0.0
         mujoco.mj_forward(self.model, self.data)
@@ -179,7 +200,9 @@ class SteerEnv(gym.Env):
 
     def tool_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """Measured tool position (3,) and rotation (3, 3)."""
-        return self.data.site_xpos[self._site].copy(), self.data.site_xmat[self._site].reshape(3, 3).copy()
+        return self.data.site_xpos[self._site].copy(), self.data.site_xmat[self._site].reshape(
+            3, 3
+        ).copy()
 
     def finger_gap(self) -> float:
         """Distance between the finger pads (m), 0.030..0.074."""
@@ -188,7 +211,9 @@ class SteerEnv(gym.Env):
     def state(self) -> np.ndarray:
         """(7,) float32 [x, y, z, roll, pitch, yaw, gripper] of the measured tool."""
         p, r = self.tool_pose()
-        return np.concatenate([p, tool_rpy(r), [finger_gap_to_gripper(self.finger_gap())]]).astype(np.float32)
+        return np.concatenate([p, tool_rpy(r), [finger_gap_to_gripper(self.finger_gap())]]).astype(
+            np.float32
+        )
 
     def object_bottoms(self) -> np.ndarray:
         """(N,) lowest z of each body's geoms (m)."""
@@ -200,7 +225,15 @@ class SteerEnv(gym.Env):
         axial = np.abs(zrow[:, 2])
         cap = axial * size[:, 1] + size[:, 0]
         cyl = axial * size[:, 1] + size[:, 0] * np.sqrt(np.clip(1 - axial**2, 0, 1))
-        ext = np.select([kind == mujoco.mjtGeom.mjGEOM_BOX, kind == mujoco.mjtGeom.mjGEOM_CAPSULE, kind == mujoco.mjtGeom.mjGEOM_CYLINDER], [box, cap, cyl], size[:, 0])
+        ext = np.select(
+            [
+                kind == mujoco.mjtGeom.mjGEOM_BOX,
+                kind == mujoco.mjtGeom.mjGEOM_CAPSULE,
+                kind == mujoco.mjtGeom.mjGEOM_CYLINDER,
+            ],
+            [box, cap, cyl],
+            size[:, 0],
+        )
         low = d.geom_xpos[g, 2] - ext
         out = np.full(len(self._bodies), np.inf)
         np.minimum.at(out, self._geom_obj[g], low)
@@ -327,9 +360,13 @@ def check_action(action) -> np.ndarray:
     try:
         a = np.asarray(action, dtype=np.float64)
     except (TypeError, ValueError) as exc:
-        raise ValueError(f"action must be a 7-D numeric array [dx, dy, dz, droll, dpitch, dyaw, gripper]: {exc}") from None
+        raise ValueError(
+            f"action must be a 7-D numeric array [dx, dy, dz, droll, dpitch, dyaw, gripper]: {exc}"
+        ) from None
     if a.shape != (7,):
-        raise ValueError(f"action must have shape (7,) [dx, dy, dz, droll, dpitch, dyaw, gripper], got shape {a.shape}")
+        raise ValueError(
+            f"action must have shape (7,) [dx, dy, dz, droll, dpitch, dyaw, gripper], got shape {a.shape}"
+        )
     if not np.isfinite(a).all():
         bad = [i for i in range(7) if not np.isfinite(a[i])]
         raise ValueError(f"action has non-finite entries at indices {bad}: {a.tolist()}")

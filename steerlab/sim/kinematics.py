@@ -42,7 +42,11 @@ def mat_to_euler(mat: np.ndarray) -> np.ndarray:
     """(3, 3) rotation -> (3,) roll, pitch, yaw (rad), the inverse of `euler_to_mat`."""
     m = np.asarray(mat)
     return np.array(
-        [np.arctan2(m[2, 1], m[2, 2]), np.arctan2(-m[2, 0], np.hypot(m[0, 0], m[1, 0])), np.arctan2(m[1, 0], m[0, 0])]
+        [
+            np.arctan2(m[2, 1], m[2, 2]),
+            np.arctan2(-m[2, 0], np.hypot(m[0, 0], m[1, 0])),
+            np.arctan2(m[1, 0], m[0, 0]),
+        ]
     )
 
 
@@ -88,7 +92,9 @@ class ArmKinematics:
         """(6,) joint angles -> tool position (3,) and rotation (3, 3) in the base frame."""
         self.data.qpos[self._qadr] = q
         mujoco.mj_kinematics(self.model, self.data)
-        return self.data.site_xpos[self._site].copy(), self.data.site_xmat[self._site].reshape(3, 3).copy()
+        return self.data.site_xpos[self._site].copy(), self.data.site_xmat[self._site].reshape(
+            3, 3
+        ).copy()
 
     def error(self, q, pos, mat) -> np.ndarray:
         """(6,) pose error [position (m); rotation vector (rad)] of ``q`` against the target."""

@@ -67,8 +67,10 @@ def _part_xml(name: str, p: Part, mass: float) -> str:
     # a capsule / cylinder points along its local z: turn it onto the requested axis, then yaw
     c, s = math.cos(p.yaw), math.sin(p.yaw)
     axis = {"x": (c, s, 0.0), "y": (-s, c, 0.0), "z": (0.0, 0.0, 1.0)}[p.axis]
-    orient = f'zaxis="{axis[0]:.6g} {axis[1]:.6g} {axis[2]:.6g}"' if p.kind in ("capsule", "cylinder") else (
-        f'euler="0 0 {p.yaw:.6g}"' if p.yaw else ""
+    orient = (
+        f'zaxis="{axis[0]:.6g} {axis[1]:.6g} {axis[2]:.6g}"'
+        if p.kind in ("capsule", "cylinder")
+        else (f'euler="0 0 {p.yaw:.6g}"' if p.yaw else "")
     )
     return f'<geom name="{name}" type="{p.kind}" size="{size}" pos="{pos}" {orient} rgba="{rgba}" mass="{mass:.6g}" class="obj"/>'
 
@@ -88,7 +90,8 @@ def body_xml(inst: Instance) -> str:
     parts = inst.spec.parts
     vols = [_volume(p) for p in parts]
     geoms = "\n      ".join(
-        _part_xml(f"{inst.name}/{k}", p, inst.spec.mass * v / sum(vols)) for k, (p, v) in enumerate(zip(parts, vols))
+        _part_xml(f"{inst.name}/{k}", p, inst.spec.mass * v / sum(vols))
+        for k, (p, v) in enumerate(zip(parts, vols))
     )
     z = inst.spec.half_extents[2]
     return f'<body name="{inst.name}" pos="0.3 0 {z:.4f}">\n      <freejoint name="{inst.name}"/>\n      {geoms}\n    </body>'
@@ -137,7 +140,9 @@ def scene_xml(instances: list[Instance], pedestal: bool = False) -> str:
 def build_model(instances: list[Instance], pedestal: bool = False) -> mujoco.MjModel:
     """Compile the scene for these instances (the arm MJCF is passed in as an asset)."""
     arm = Path(arm_xml_path()).read_bytes()
-    return mujoco.MjModel.from_xml_string(scene_xml(instances, pedestal), assets={"widowx250.xml": arm})
+    return mujoco.MjModel.from_xml_string(
+        scene_xml(instances, pedestal), assets={"widowx250.xml": arm}
+    )
 
 
 def policy_camera() -> Camera:
@@ -192,7 +197,9 @@ def place_on_table(
                 poses[name] = (float(x), float(y), float(hz + 0.001), yaw)
                 break
         else:
-            raise RuntimeError(f"could not place {name!r} on the table without overlap after {tries} tries")
+            raise RuntimeError(
+                f"could not place {name!r} on the table without overlap after {tries} tries"
+            )
     return poses
 
 

@@ -84,7 +84,9 @@ class TaskSpec:
 
     def __post_init__(self):
         if self.family not in FAMILIES:
-            raise ValueError(f"TaskSpec: unknown family {self.family!r}; valid: {', '.join(FAMILIES)}")
+            raise ValueError(
+                f"TaskSpec: unknown family {self.family!r}; valid: {', '.join(FAMILIES)}"
+            )
         if self.split not in SPLITS:
             raise ValueError(f"TaskSpec: unknown split {self.split!r}; valid: {', '.join(SPLITS)}")
         if self.family not in SPLIT_FAMILIES[self.split]:
@@ -100,14 +102,22 @@ class TaskSpec:
             raise ValueError(f"TaskSpec: side must be one of {SIDES} or None, got {self.side!r}")
         if self.instruction != self.instruction.lower():
             raise ValueError(f"TaskSpec: instruction must be lowercase, got {self.instruction!r}")
-        if self.split != "challenge" and (self.tint is not None or any(map(variant_base, self.objects))):
-            raise ValueError(f"TaskSpec: a tint or a colour variant ({self.objects}) belongs to the challenge split, not {self.split!r}")
+        if self.split != "challenge" and (
+            self.tint is not None or any(map(variant_base, self.objects))
+        ):
+            raise ValueError(
+                f"TaskSpec: a tint or a colour variant ({self.objects}) belongs to the challenge split, not {self.split!r}"
+            )
         if self.tint is not None:
             if self.tint not in COLOURS:
-                raise ValueError(f"TaskSpec: tint must be one of {tuple(COLOURS)} or None, got {self.tint!r}")
+                raise ValueError(
+                    f"TaskSpec: tint must be one of {tuple(COLOURS)} or None, got {self.tint!r}"
+                )
             clash = [n for n in self.objects if colour_of(n) not in (None, self.tint)]
             if clash:
-                raise ValueError(f"TaskSpec: objects {clash} are named for a colour other than the tint {self.tint!r}")
+                raise ValueError(
+                    f"TaskSpec: objects {clash} are named for a colour other than the tint {self.tint!r}"
+                )
         if self.split == "challenge" and self.challenge is None:
             raise ValueError(
                 "TaskSpec: a challenge task needs a tint or two colour variants of one object "
@@ -120,7 +130,7 @@ class TaskSpec:
         return d
 
     @classmethod
-    def from_dict(cls, d: dict) -> "TaskSpec":
+    def from_dict(cls, d: dict) -> TaskSpec:
         d = dict(d)
         d["objects"] = tuple(d["objects"])
         return cls(**d)
@@ -131,18 +141,25 @@ class TaskSpec:
 
     @property
     def challenge(self) -> str | None:
-        """"same_colour" (a tint), "twin" (the named object is a colour variant with a copy in
+        """ "same_colour" (a tint), "twin" (the named object is a colour variant with a copy in
         another colour) or None."""
         if self.tint is not None:
             return "same_colour"
         base = variant_base(self.objects[0])
-        return "twin" if base is not None and any(variant_base(n) == base for n in self.objects[1:]) else None
+        return (
+            "twin"
+            if base is not None and any(variant_base(n) == base for n in self.objects[1:])
+            else None
+        )
 
 
 def scene_instances(task: TaskSpec) -> list[Instance]:
     """The bodies a task's scene holds: its objects (painted the tint, if any), then its
     targets (spatial: two)."""
-    out = [Instance(n, get_spec(n) if task.tint is None else recolour(get_spec(n), task.tint)) for n in task.objects]
+    out = [
+        Instance(n, get_spec(n) if task.tint is None else recolour(get_spec(n), task.tint))
+        for n in task.objects
+    ]
     names = set(task.objects)
     if task.split == "spatial":
         out += [Instance(f"{task.target}_{s}", get_spec(task.target)) for s in SIDES]
@@ -169,7 +186,15 @@ def _label(name: str) -> str:
     return name.replace("_", " ")
 
 
-def make_task(family: str, objects, target=None, second_target=None, split="in_distribution", side=None, tint=None) -> TaskSpec:
+def make_task(
+    family: str,
+    objects,
+    target=None,
+    second_target=None,
+    split="in_distribution",
+    side=None,
+    tint=None,
+) -> TaskSpec:
     """Build a TaskSpec with its instruction text from the family's template."""
     objects = tuple(objects)
     o, t = _label(objects[0]), _label(target) if target else None
@@ -189,15 +214,21 @@ def make_task(family: str, objects, target=None, second_target=None, split="in_d
     else:
         raise ValueError(f"unknown family {family!r}; valid: {', '.join(FAMILIES)}")
     side = side if family == "move_near" or split == "spatial" else None
-    return TaskSpec(family, objects, target, second_target, text, split, side, split == "motion", tint)
+    return TaskSpec(
+        family, objects, target, second_target, text, split, side, split == "motion", tint
+    )
 
 
-def sample_task(family: str, rng: np.random.Generator, split: str = "in_distribution") -> tuple[TaskSpec, Layout]:
+def sample_task(
+    family: str, rng: np.random.Generator, split: str = "in_distribution"
+) -> tuple[TaskSpec, Layout]:
     """A random task of ``family`` in ``split`` and a layout for it, both from ``rng``."""
     if family not in FAMILIES:
         raise ValueError(f"unknown family {family!r}; valid: {', '.join(FAMILIES)}")
     if split not in SPLITS or family not in SPLIT_FAMILIES.get(split, ()):
-        raise ValueError(f"split {split!r} is not defined for family {family!r}; splits: {SPLIT_FAMILIES}")
+        raise ValueError(
+            f"split {split!r} is not defined for family {family!r}; splits: {SPLIT_FAMILIES}"
+        )
     train = list(TRAIN_OBJECT_NAMES)
 
     def pick(pool, k):
@@ -210,7 +241,13 @@ def sample_task(family: str, rng: np.random.Generator, split: str = "in_distribu
     side = str(rng.choice(SIDES))
     if family in ("put", "move_near"):
         pool = ["plate", "bowl", "towel"] if split == "spatial" else list(TARGET_NAMES)
-        task = make_task(family, [main, *pick(others, int(rng.integers(1, 3)))], str(rng.choice(pool)), split=split, side=side)
+        task = make_task(
+            family,
+            [main, *pick(others, int(rng.integers(1, 3)))],
+            str(rng.choice(pool)),
+            split=split,
+            side=side,
+        )
     elif family == "reach":
         task = make_task(family, [main, *pick(others, int(rng.integers(1, 3)))], split=split)
     elif family == "stack":
@@ -219,13 +256,19 @@ def sample_task(family: str, rng: np.random.Generator, split: str = "in_distribu
         task = make_task(family, [a, b, *pick(rest, int(rng.integers(0, 2)))], b)
     elif family == "only_on_plate":
         k = int(rng.integers(1, 3))
-        small = ["mushroom", "green_block", "yellow_block"] if k == 2 else ["mushroom", "green_block", "yellow_block", "eggplant"]
+        small = (
+            ["mushroom", "green_block", "yellow_block"]
+            if k == 2
+            else ["mushroom", "green_block", "yellow_block", "eggplant"]
+        )
         on_plate = pick([n for n in small if n != main], k)
         task = make_task(family, [main, *on_plate], "plate")
     else:  # sort
         n_food, n_toy = [(1, 1), (2, 1), (1, 2)][int(rng.integers(0, 3))]
         first, second = pick(["bowl", "pot"], 2)
-        task = make_task(family, [*pick(list(FOOD), n_food), *pick(list(TOYS), n_toy)], first, second)
+        task = make_task(
+            family, [*pick(list(FOOD), n_food), *pick(list(TOYS), n_toy)], first, second
+        )
     return task, sample_layout(task, rng)
 
 
@@ -242,7 +285,9 @@ def _sample_challenge(family: str, rng: np.random.Generator) -> tuple[TaskSpec, 
         base = str(rng.choice([n for n in TRAIN_OBJECT_NAMES if colour_of(n) is None]))
         colours = [str(c) for c in rng.choice(list(COLOURS), size=2, replace=False)]
         rest = [n for n in TRAIN_OBJECT_NAMES if n != base]
-        objects = [f"{c}_{base}" for c in colours] + [str(x) for x in rng.choice(rest, size=int(rng.integers(0, 2)), replace=False)]
+        objects = [f"{c}_{base}" for c in colours] + [
+            str(x) for x in rng.choice(rest, size=int(rng.integers(0, 2)), replace=False)
+        ]
     task = make_task(family, objects, target, split="challenge", side=side, tint=tint)
     return task, sample_layout(task, rng)
 
@@ -265,13 +310,21 @@ def _layout_once(task: TaskSpec, rng: np.random.Generator) -> Layout:
     targets = [n for n, s in insts.items() if s.role == "target"]
     pedestal = None
     if task.split == "spatial":
-        for name, ys in ((f"{task.target}_left", (0.07, 0.20)), (f"{task.target}_right", (-0.15, -0.03))):
-            poses.update(place_on_table([(name, insts[name])], rng, occupied, region=(WORKSPACE_X, ys)))
+        for name, ys in (
+            (f"{task.target}_left", (0.07, 0.20)),
+            (f"{task.target}_right", (-0.15, -0.03)),
+        ):
+            poses.update(
+                place_on_table([(name, insts[name])], rng, occupied, region=(WORKSPACE_X, ys))
+            )
             occupied.append(footprint_box(insts[name], poses[name]))
     else:
         region = (WORKSPACE_X, WORKSPACE_Y)
         if task.family == "move_near":  # leave room on the commanded side of the target
-            region = (WORKSPACE_X, (WORKSPACE_Y[0], 0.08) if task.side == "left" else (-0.03, WORKSPACE_Y[1]))
+            region = (
+                WORKSPACE_X,
+                (WORKSPACE_Y[0], 0.08) if task.side == "left" else (-0.03, WORKSPACE_Y[1]),
+            )
         poses.update(place_on_table([(n, insts[n]) for n in targets], rng, occupied, region=region))
         occupied += [footprint_box(insts[n], poses[n]) for n in targets]
     if task.raised:
@@ -290,7 +343,12 @@ def _layout_once(task: TaskSpec, rng: np.random.Generator) -> Layout:
             r = 0.0 if len(on_plate) == 1 else 0.035
             a = ang + math.pi * k
             hz = insts[name].half_extents[2]
-            poses[name] = (plate[0] + r * math.cos(a), plate[1] + r * math.sin(a), surface + hz + 0.002, float(rng.uniform(-math.pi, math.pi)))
+            poses[name] = (
+                plate[0] + r * math.cos(a),
+                plate[1] + r * math.sin(a),
+                surface + hz + 0.002,
+                float(rng.uniform(-math.pi, math.pi)),
+            )
         movable = movable[:1]
     if task.family == "stack":  # the bottom block is a target too: place it first
         name = task.target
@@ -357,7 +415,11 @@ def is_near(world: WorldState, obj: str, target: str, side: str) -> bool:
     d = world.pos[i, :2] - world.pos[j, :2]
     lateral = d[1] if side == "left" else -d[1]
     dist = float(np.hypot(*d))
-    return bool(lateral >= abs(d[0]) and NEAR_RANGE[0] <= dist <= NEAR_RANGE[1] and not is_on(world, obj, target))
+    return bool(
+        lateral >= abs(d[0])
+        and NEAR_RANGE[0] <= dist <= NEAR_RANGE[1]
+        and not is_on(world, obj, target)
+    )
 
 
 def goals(task: TaskSpec, world: WorldState) -> list[bool]:
@@ -388,11 +450,19 @@ def evaluate(task: TaskSpec, world: WorldState) -> dict:
     graspable object did), progress (fraction of goals met)."""
     flags = goals(task, world)
     need = movers(task)
-    moved = {n: float(np.linalg.norm(world.pos[world.index(n), :2] - world.start_pos[world.index(n), :2])) > MOVED for n in task.objects}
+    moved = {
+        n: float(
+            np.linalg.norm(world.pos[world.index(n), :2] - world.start_pos[world.index(n), :2])
+        )
+        > MOVED
+        for n in task.objects
+    }
     if task.family == "reach":  # reaching moves nothing
         moved_correct = not any(moved.values())
     else:
-        moved_correct = all(moved[n] for n in need) and not any(moved[n] for n in task.objects if n not in need)
+        moved_correct = all(moved[n] for n in need) and not any(
+            moved[n] for n in task.objects if n not in need
+        )
     return {
         "success": bool(all(flags)),
         "partial": bool(any(world.ever_grasped[world.index(n)] for n in need)),

@@ -59,12 +59,14 @@ class MeshcatServer:
         self.window = window
 
     @classmethod
-    def start(cls, timeout_s: float = 30.0) -> "MeshcatServer":
+    def start(cls, timeout_s: float = 30.0) -> MeshcatServer:
         """Launch the server and wait (at most ``timeout_s``) until it reports its URLs."""
         with tempfile.TemporaryFile() as err:
             proc = subprocess.Popen(
                 [sys.executable, "-u", "-c", _SERVER_SCRIPT, str(os.getpid())],
-                stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=err,
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.PIPE,
+                stderr=err,
                 start_new_session=True,  # a Ctrl-C in the kernel must not take the server down
             )
             urls = {}
@@ -74,7 +76,9 @@ class MeshcatServer:
                 if remaining <= 0 or not select.select([proc.stdout], [], [], remaining)[0]:
                     proc.kill()
                     proc.wait()
-                    raise RuntimeError(f"the meshcat server did not report its URLs within {timeout_s} s")
+                    raise RuntimeError(
+                        f"the meshcat server did not report its URLs within {timeout_s} s"
+                    )
                 line = proc.stdout.readline().decode("utf-8", "replace").strip()
                 key, _, value = line.partition("=")
                 if key in ("zmq_url", "web_url"):

@@ -31,7 +31,7 @@ CAMERA_FOV_DEG = 40.0
 #: default viewing direction (base frame, from the target towards the camera): in front, to the left, above
 CAMERA_DIRECTION = np.array([1.0, 0.7, 0.75])
 
-_LIVE: "weakref.WeakSet[MeshcatViewer]" = weakref.WeakSet()
+_LIVE: weakref.WeakSet[MeshcatViewer] = weakref.WeakSet()
 
 
 def close_all() -> int:
@@ -60,8 +60,14 @@ class MeshcatViewer:
     Use as a context manager, or call `close` when done.
     """
 
-    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData | None = None, *,
-                 groups=DEFAULT_GROUPS, prefix: str = "steerlab"):
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        data: mujoco.MjData | None = None,
+        *,
+        groups=DEFAULT_GROUPS,
+        prefix: str = "steerlab",
+    ):
         if not isinstance(model, mujoco.MjModel):
             raise ValueError(f"model: expected a mujoco.MjModel, got {type(model).__name__}")
         if not prefix or "/" in prefix:
@@ -126,7 +132,9 @@ class MeshcatViewer:
     def _default_camera(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
         """(target, position): the bounding box of the moving geoms (else of all non-plane ones), seen whole."""
         moving = set(self.moving_bodies)
-        solid = [s for s in self.geoms if self.model.geom_type[s.geom_id] != mujoco.mjtGeom.mjGEOM_PLANE]
+        solid = [
+            s for s in self.geoms if self.model.geom_type[s.geom_id] != mujoco.mjtGeom.mjGEOM_PLANE
+        ]
         ids = [s.geom_id for s in solid if s.body_id in moving] or [s.geom_id for s in solid]
         if not ids:
             return np.zeros(3), CAMERA_DIRECTION / np.linalg.norm(CAMERA_DIRECTION)
@@ -165,7 +173,10 @@ class MeshcatViewer:
         """
         cid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
         if cid < 0:
-            names = [mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_CAMERA, i) for i in range(self.model.ncam)]
+            names = [
+                mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_CAMERA, i)
+                for i in range(self.model.ncam)
+            ]
             raise ValueError(f"view_from: no camera {camera!r}; the model has {names}")
         if data is None:
             data = self._scratch
@@ -176,7 +187,9 @@ class MeshcatViewer:
         forward = -data.cam_xmat[cid].reshape(3, 3)[:, 2]  # MuJoCo cameras look along their -z
         depth = float(np.dot(self._target - position, forward))
         distance = depth if depth > 1e-3 else 0.5
-        self.set_camera(position, position + distance * forward, fov=float(self.model.cam_fovy[cid]))
+        self.set_camera(
+            position, position + distance * forward, fov=float(self.model.cam_fovy[cid])
+        )
 
     @property
     def camera(self) -> tuple[np.ndarray, np.ndarray]:
@@ -196,7 +209,8 @@ class MeshcatViewer:
         if xpos is None or xpos.shape != (self.model.nbody, 3):
             raise ValueError(
                 f"data: expected a mujoco.MjData of this model ({self.model.nbody} bodies), "
-                f"got {type(data).__name__}" + ("" if xpos is None else f" with {xpos.shape[0]} bodies")
+                f"got {type(data).__name__}"
+                + ("" if xpos is None else f" with {xpos.shape[0]} bodies")
             )
 
     def body_transforms(self, data: mujoco.MjData, bodies=None) -> dict[int, np.ndarray]:
@@ -224,7 +238,7 @@ class MeshcatViewer:
 
     # ----- animation ---------------------------------------------------------------
 
-    def recording(self, fps: float = 5.0, loop: bool = True) -> "Recording":
+    def recording(self, fps: float = 5.0, loop: bool = True) -> Recording:
         """A context that collects poses with ``rec.add(data)`` and plays them as an animation on exit."""
         return Recording(self, fps=fps, loop=loop)
 
@@ -236,7 +250,9 @@ class MeshcatViewer:
         """
         frames = np.asarray(qpos_frames, dtype=float)
         if frames.ndim != 2 or frames.shape[1] != self.model.nq or len(frames) == 0:
-            raise ValueError(f"qpos_frames: expected shape (T >= 1, nq={self.model.nq}), got {frames.shape}")
+            raise ValueError(
+                f"qpos_frames: expected shape (T >= 1, nq={self.model.nq}), got {frames.shape}"
+            )
         bad = np.flatnonzero(~np.all(np.isfinite(frames), axis=1))
         if bad.size:
             raise ValueError(f"qpos_frames: frame {bad[0]} holds NaN or inf")
@@ -269,7 +285,11 @@ class MeshcatViewer:
         """
         if int(height) <= 0:
             raise ValueError(f"height {height}: must be a positive number of pixels")
-        return self.vis.render_static(height=int(height)) if static else self.vis.jupyter_cell(height=int(height))
+        return (
+            self.vis.render_static(height=int(height))
+            if static
+            else self.vis.jupyter_cell(height=int(height))
+        )
 
     def close(self) -> None:
         """Kill the server process and release its ports; using the viewer again starts a fresh one."""
@@ -279,7 +299,7 @@ class MeshcatViewer:
             server.close()
         _LIVE.discard(self)
 
-    def __enter__(self) -> "MeshcatViewer":
+    def __enter__(self) -> MeshcatViewer:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -321,10 +341,11 @@ class Recording:
                     frame["bodies"][names[b]].set_transform(T)
         return anim
 
-    def __enter__(self) -> "Recording":
+    def __enter__(self) -> Recording:
         return self
 
     def __exit__(self, exc_type, *exc) -> None:
         if exc_type is None and self.frames:
-            self.viewer.vis.set_animation(self.animation(), play=True,
-                                          repetitions=float("inf") if self.loop else 1)
+            self.viewer.vis.set_animation(
+                self.animation(), play=True, repetitions=float("inf") if self.loop else 1
+            )

@@ -50,13 +50,15 @@ class GeomSpec:
     geom_id: int
     name: str
     body_id: int
-    local: np.ndarray                      # 4x4, geom frame in its body frame
-    parts: list[tuple[str, g.Geometry]]    # (part name, geometry already in the geom frame)
-    color: int                             # 0xRRGGBB
-    opacity: float                         # 0..1
+    local: np.ndarray  # 4x4, geom frame in its body frame
+    parts: list[tuple[str, g.Geometry]]  # (part name, geometry already in the geom frame)
+    color: int  # 0xRRGGBB
+    opacity: float  # 0..1
 
     def material(self) -> g.MeshPhongMaterial:
-        return g.MeshPhongMaterial(color=self.color, opacity=self.opacity, transparent=self.opacity < 1.0)
+        return g.MeshPhongMaterial(
+            color=self.color, opacity=self.opacity, transparent=self.opacity < 1.0
+        )
 
 
 def rgba_to_color(rgba) -> tuple[int, float]:
@@ -94,7 +96,9 @@ def geom_parts(model: mujoco.MjModel, gid: int) -> list[tuple[str, g.Geometry]] 
     if kind == T.mjGEOM_ELLIPSOID:
         return [("shape", g.Ellipsoid(size[:3].copy()))]
     if kind == T.mjGEOM_CYLINDER:
-        return [("shape", _Posed(g.Cylinder(height=2 * float(size[1]), radius=float(size[0])), _Y_TO_Z))]
+        return [
+            ("shape", _Posed(g.Cylinder(height=2 * float(size[1]), radius=float(size[0])), _Y_TO_Z))
+        ]
     if kind == T.mjGEOM_CAPSULE:
         radius, half = float(size[0]), float(size[1])
         return [
@@ -123,7 +127,7 @@ def _mesh_geometry(model: mujoco.MjModel, mesh_id: int) -> g.TriangularMeshGeome
     """The compiled mesh: vertices are already centred in the geom frame (geom_pos absorbs the offset)."""
     v0, nv = model.mesh_vertadr[mesh_id], model.mesh_vertnum[mesh_id]
     f0, nf = model.mesh_faceadr[mesh_id], model.mesh_facenum[mesh_id]
-    return g.TriangularMeshGeometry(model.mesh_vert[v0:v0 + nv], model.mesh_face[f0:f0 + nf])
+    return g.TriangularMeshGeometry(model.mesh_vert[v0 : v0 + nv], model.mesh_face[f0 : f0 + nf])
 
 
 def _hfield_geometry(model: mujoco.MjModel, hid: int) -> g.TriangularMeshGeometry:
@@ -131,12 +135,14 @@ def _hfield_geometry(model: mujoco.MjModel, hid: int) -> g.TriangularMeshGeometr
     nrow, ncol = int(model.hfield_nrow[hid]), int(model.hfield_ncol[hid])
     rx, ry, top, _ = model.hfield_size[hid]
     adr = model.hfield_adr[hid]
-    heights = model.hfield_data[adr:adr + nrow * ncol].reshape(nrow, ncol) * top
+    heights = model.hfield_data[adr : adr + nrow * ncol].reshape(nrow, ncol) * top
     ys, xs = np.meshgrid(np.linspace(-ry, ry, nrow), np.linspace(-rx, rx, ncol), indexing="ij")
     vertices = np.stack([xs, ys, heights], axis=-1).reshape(-1, 3)
     idx = np.arange(nrow * ncol).reshape(nrow, ncol)
     a, b, c, d = idx[:-1, :-1], idx[:-1, 1:], idx[1:, :-1], idx[1:, 1:]
-    faces = np.concatenate([np.stack([a, b, d], -1).reshape(-1, 3), np.stack([a, d, c], -1).reshape(-1, 3)])
+    faces = np.concatenate(
+        [np.stack([a, b, d], -1).reshape(-1, 3), np.stack([a, d, c], -1).reshape(-1, 3)]
+    )
     return g.TriangularMeshGeometry(vertices, faces)
 
 
@@ -170,9 +176,15 @@ def visible_geoms(model: mujoco.MjModel, groups=DEFAULT_GROUPS) -> list[GeomSpec
         if parts is None:
             continue
         color, opacity = rgba_to_color(rgba)
-        specs.append(GeomSpec(
-            geom_id=gid, name=names[gid], body_id=int(model.geom_bodyid[gid]),
-            local=pose_matrix(model.geom_pos[gid], model.geom_quat[gid]),
-            parts=parts, color=color, opacity=opacity,
-        ))
+        specs.append(
+            GeomSpec(
+                geom_id=gid,
+                name=names[gid],
+                body_id=int(model.geom_bodyid[gid]),
+                local=pose_matrix(model.geom_pos[gid], model.geom_quat[gid]),
+                parts=parts,
+                color=color,
+                opacity=opacity,
+            )
+        )
     return specs

@@ -16,7 +16,18 @@ from PIL import Image, ImageDraw, ImageFont
 COMMAND_RES = 256  # command pixel coordinates run over 0..255
 
 #: overlay colours, cycled per item (tab10)
-PALETTE = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf"]
+PALETTE = [
+    "#1f77b4",
+    "#ff7f0e",
+    "#2ca02c",
+    "#d62728",
+    "#9467bd",
+    "#8c564b",
+    "#e377c2",
+    "#7f7f7f",
+    "#bcbd22",
+    "#17becf",
+]
 TRACE_COLOR = "#ff00ff"
 MOTION_COLOR = "#00e5ff"
 
@@ -41,7 +52,9 @@ def command_points(points, name: str = "points") -> np.ndarray:
         raise ValueError(f"{name}: expected [x, y] pairs, got shape {arr.shape}")
     bad = np.flatnonzero(~np.all(np.isfinite(arr) & (arr >= 0) & (arr <= COMMAND_RES - 1), axis=1))
     if bad.size:
-        raise ValueError(f"{name}[{bad[0]}] = {arr[bad[0]].tolist()}: coordinates must lie in 0..{COMMAND_RES - 1}")
+        raise ValueError(
+            f"{name}[{bad[0]}] = {arr[bad[0]].tolist()}: coordinates must lie in 0..{COMMAND_RES - 1}"
+        )
     return arr
 
 
@@ -70,7 +83,9 @@ def _box_coords(boxes, image_shape, name: str = "boxes") -> tuple[int, np.ndarra
     command_points(corners.reshape(-1, 2), name)
     flipped = np.flatnonzero((corners[:, 2] < corners[:, 0]) | (corners[:, 3] < corners[:, 1]))
     if flipped.size:
-        raise ValueError(f"{name}[{kept[flipped[0]]}] = {corners[flipped[0]].tolist()}: want x0 <= x1 and y0 <= y1")
+        raise ValueError(
+            f"{name}[{kept[flipped[0]]}] = {corners[flipped[0]].tolist()}: want x0 <= x1 and y0 <= y1"
+        )
     height, width = image_shape[:2]
     scale = np.array([width, height, width, height]) / COMMAND_RES
     return len(arr), kept, (corners + [0, 0, 1, 1]) * scale - 0.5
@@ -89,7 +104,9 @@ def _shape_of(ax, image_shape):
     if image_shape is not None:
         return tuple(image_shape)
     if not ax.images:
-        raise ValueError("image_shape: the axes show no image; imshow the frame first or pass image_shape=(H, W)")
+        raise ValueError(
+            "image_shape: the axes show no image; imshow the frame first or pass image_shape=(H, W)"
+        )
     return ax.images[-1].get_array().shape
 
 
@@ -103,11 +120,24 @@ def draw_points(ax, points, labels=None, image_shape=None, colors=None, size: fl
     artists = []
     for i, ((x, y), label) in enumerate(zip(xy, labels)):
         color = colors[i % len(colors)] if colors else PALETTE[i % len(PALETTE)]
-        artists.append(ax.scatter([x], [y], s=size, facecolors="none", edgecolors=color, linewidths=2, zorder=3))
+        artists.append(
+            ax.scatter(
+                [x], [y], s=size, facecolors="none", edgecolors=color, linewidths=2, zorder=3
+            )
+        )
         artists.append(ax.scatter([x], [y], s=size / 8, color=color, zorder=3))
         if label:
-            artists.append(ax.annotate(label, (x, y), xytext=(6, -6), textcoords="offset points", fontsize=8,
-                                       color="black", bbox=dict(boxstyle="round,pad=0.2", fc=color, alpha=0.8, lw=0)))
+            artists.append(
+                ax.annotate(
+                    label,
+                    (x, y),
+                    xytext=(6, -6),
+                    textcoords="offset points",
+                    fontsize=8,
+                    color="black",
+                    bbox=dict(boxstyle="round,pad=0.2", fc=color, alpha=0.8, lw=0),
+                )
+            )
     return artists
 
 
@@ -118,8 +148,16 @@ def draw_trace(ax, trace, image_shape=None, color: str = TRACE_COLOR, width: flo
     for p, q in zip(xy[:-1], xy[1:]):
         if np.allclose(p, q):
             continue
-        artists.append(ax.annotate("", xy=q, xytext=p, arrowprops=dict(arrowstyle="-|>", color=color, lw=width,
-                                                                        shrinkA=0, shrinkB=0, mutation_scale=12)))
+        artists.append(
+            ax.annotate(
+                "",
+                xy=q,
+                xytext=p,
+                arrowprops=dict(
+                    arrowstyle="-|>", color=color, lw=width, shrinkA=0, shrinkB=0, mutation_scale=12
+                ),
+            )
+        )
     return artists
 
 
@@ -130,22 +168,58 @@ def draw_boxes(ax, boxes, labels=None, image_shape=None, colors=None, width: flo
     artists = []
     for i, (left, top, right, bottom) in zip(kept, edges):
         color = colors[i % len(colors)] if colors else PALETTE[i % len(PALETTE)]
-        rect = Rectangle((left, top), right - left, bottom - top, fill=False, edgecolor=color, linewidth=width, zorder=3)
+        rect = Rectangle(
+            (left, top),
+            right - left,
+            bottom - top,
+            fill=False,
+            edgecolor=color,
+            linewidth=width,
+            zorder=3,
+        )
         artists.append(ax.add_patch(rect))
         if labels[i]:
-            artists.append(ax.text(left, top, labels[i], fontsize=7, va="bottom", color="black",
-                                   bbox=dict(boxstyle="square,pad=0.1", fc=color, alpha=0.8, lw=0)))
+            artists.append(
+                ax.text(
+                    left,
+                    top,
+                    labels[i],
+                    fontsize=7,
+                    va="bottom",
+                    color="black",
+                    bbox=dict(boxstyle="square,pad=0.1", fc=color, alpha=0.8, lw=0),
+                )
+            )
     return artists
 
 
-def draw_motion(ax, start, end, label: str | None = None, image_shape=None, color: str = MOTION_COLOR) -> list:
+def draw_motion(
+    ax, start, end, label: str | None = None, image_shape=None, color: str = MOTION_COLOR
+) -> list:
     """A bold arrow from ``start`` to ``end`` (command pixels), e.g. an atomic motion, with an optional label."""
     (p, q) = to_image_coords([start, end], _shape_of(ax, image_shape), "motion")
-    artists = [ax.annotate("", xy=q, xytext=p, arrowprops=dict(arrowstyle="simple", color=color, alpha=0.9,
-                                                                shrinkA=0, shrinkB=0, mutation_scale=18))]
+    artists = [
+        ax.annotate(
+            "",
+            xy=q,
+            xytext=p,
+            arrowprops=dict(
+                arrowstyle="simple", color=color, alpha=0.9, shrinkA=0, shrinkB=0, mutation_scale=18
+            ),
+        )
+    ]
     if label:
-        artists.append(ax.annotate(label, p, xytext=(0, 8), textcoords="offset points", ha="center", fontsize=8,
-                                   bbox=dict(boxstyle="round,pad=0.2", fc=color, alpha=0.8, lw=0)))
+        artists.append(
+            ax.annotate(
+                label,
+                p,
+                xytext=(0, 8),
+                textcoords="offset points",
+                ha="center",
+                fontsize=8,
+                bbox=dict(boxstyle="round,pad=0.2", fc=color, alpha=0.8, lw=0),
+            )
+        )
     return artists
 
 
@@ -174,7 +248,7 @@ def _font(px: int):
 
 def _rgb(color: str) -> tuple[int, int, int]:
     color = color.lstrip("#")
-    return tuple(int(color[i:i + 2], 16) for i in (0, 2, 4))
+    return tuple(int(color[i : i + 2], 16) for i in (0, 2, 4))
 
 
 def _text(draw: ImageDraw.ImageDraw, xy, text: str, fill, font) -> None:
@@ -195,8 +269,16 @@ def _arrow(draw: ImageDraw.ImageDraw, p, q, fill, width: int, head: float) -> No
     draw.polygon([tuple(q), tuple(base + 0.5 * head * n), tuple(base - 0.5 * head * n)], fill=fill)
 
 
-def annotate(image, points=None, labels=None, trace=None, boxes=None, box_labels=None, motions=None,
-             size=None) -> np.ndarray:
+def annotate(
+    image,
+    points=None,
+    labels=None,
+    trace=None,
+    boxes=None,
+    box_labels=None,
+    motions=None,
+    size=None,
+) -> np.ndarray:
     """A copy of ``image`` (uint8 H x W x 3) with overlays drawn in; command pixel coordinates throughout.
 
     ``points`` (N, 2) with optional ``labels``; ``trace`` (M, 2) drawn as arrows in order;

@@ -46,7 +46,9 @@ def frame_grid(images, titles=None, ncols: int = 8, tile_inches: float = 1.6) ->
         raise ValueError(f"titles: {len(titles)} titles for {len(images)} images")
     ncols = min(int(ncols), len(images))
     nrows = math.ceil(len(images) / ncols)
-    fig = PlotFigure(figsize=(tile_inches * ncols, (tile_inches + 0.2) * nrows), layout="constrained")
+    fig = PlotFigure(
+        figsize=(tile_inches * ncols, (tile_inches + 0.2) * nrows), layout="constrained"
+    )
     axes = np.atleast_1d(fig.subplots(nrows, ncols, squeeze=False)).ravel()
     for i, ax in enumerate(axes):
         ax.set_axis_off()
@@ -66,8 +68,15 @@ def plot_gripper_paths(paths_xy, labels=None, ax=None, title: str | None = None)
     paths = []
     for i, p in enumerate(paths_xy):
         arr = np.asarray(p, dtype=float)
-        if arr.ndim != 2 or arr.shape[1] < 2 or len(arr) == 0 or not np.all(np.isfinite(arr[:, :2])):
-            raise ValueError(f"paths_xy[{i}]: expected a finite (T >= 1, >= 2) array of x, y, got shape {arr.shape}")
+        if (
+            arr.ndim != 2
+            or arr.shape[1] < 2
+            or len(arr) == 0
+            or not np.all(np.isfinite(arr[:, :2]))
+        ):
+            raise ValueError(
+                f"paths_xy[{i}]: expected a finite (T >= 1, >= 2) array of x, y, got shape {arr.shape}"
+            )
         paths.append(arr[:, :2])
     if labels is not None and len(labels) != len(paths):
         raise ValueError(f"labels: {len(labels)} labels for {len(paths)} paths")
@@ -75,7 +84,13 @@ def plot_gripper_paths(paths_xy, labels=None, ax=None, title: str | None = None)
     ax.scatter([0], [0], marker="^", s=80, color="black", label="robot base")
     for i, path in enumerate(paths):
         color = PALETTE[i % len(PALETTE)]
-        ax.plot(path[:, 1], path[:, 0], color=color, lw=1.5, label=None if labels is None else str(labels[i]))
+        ax.plot(
+            path[:, 1],
+            path[:, 0],
+            color=color,
+            lw=1.5,
+            label=None if labels is None else str(labels[i]),
+        )
         ax.scatter(path[:1, 1], path[:1, 0], marker="o", s=25, color=color)
         ax.scatter(path[-1:, 1], path[-1:, 0], marker="x", s=40, color=color)
     ax.set_xlabel("y (m, left is +)")
@@ -97,18 +112,23 @@ def _check_results(results) -> tuple[list[str], list[str]]:
     splits: list[str] = []
     for method, per_split in results.items():
         if not isinstance(per_split, Mapping):
-            raise ValueError(f"results[{method!r}]: expected {{split: (mean, sem)}}, got {type(per_split).__name__}")
+            raise ValueError(
+                f"results[{method!r}]: expected {{split: (mean, sem)}}, got {type(per_split).__name__}"
+            )
         for split, value in per_split.items():
             pair = np.asarray(value, dtype=float)
             if pair.shape != (2,) or not np.all(np.isfinite(pair)) or pair[1] < 0:
-                raise ValueError(f"results[{method!r}][{split!r}] = {value!r}: expected finite (mean, sem) with sem >= 0")
+                raise ValueError(
+                    f"results[{method!r}][{split!r}] = {value!r}: expected finite (mean, sem) with sem >= 0"
+                )
             if split not in splits:
                 splits.append(split)
     return list(results), splits
 
 
-def bar_chart_with_errors(results, title: str | None = None, paper=None, ax=None,
-                          ylabel: str = "success rate") -> PlotFigure:
+def bar_chart_with_errors(
+    results, title: str | None = None, paper=None, ax=None, ylabel: str = "success rate"
+) -> PlotFigure:
     """Grouped bars: one group per split, one bar per method, ±1 standard error whiskers.
 
     ``results`` is ``{method: {split: (mean, sem)}}``; ``paper`` (optional) is
@@ -118,9 +138,13 @@ def bar_chart_with_errors(results, title: str | None = None, paper=None, ax=None
     for method, per_split in (paper or {}).items():
         for split, value in per_split.items():
             if method not in results or split not in results[method]:
-                raise ValueError(f"paper[{method!r}][{split!r}]: no measured bar to compare it with")
+                raise ValueError(
+                    f"paper[{method!r}][{split!r}]: no measured bar to compare it with"
+                )
             if not np.isfinite(float(value)):
-                raise ValueError(f"paper[{method!r}][{split!r}] = {value!r}: must be a finite number")
+                raise ValueError(
+                    f"paper[{method!r}][{split!r}] = {value!r}: must be a finite number"
+                )
     fig, ax = _figure(ax, (max(4.0, 1.1 * len(splits) * max(1, len(methods)) ** 0.5 + 2), 3.2))
     width = 0.8 / len(methods)
     centres = np.arange(len(splits))
@@ -132,12 +156,29 @@ def bar_chart_with_errors(results, title: str | None = None, paper=None, ax=None
         means = [float(v[0]) for _, v in here]
         sems = [float(v[1]) for _, v in here]
         color = PALETTE[m % len(PALETTE)]
-        ax.bar(xs, means, width * 0.95, yerr=sems, capsize=3, color=color, label=str(method),
-               error_kw=dict(lw=1, ecolor="black"))
+        ax.bar(
+            xs,
+            means,
+            width * 0.95,
+            yerr=sems,
+            capsize=3,
+            color=color,
+            label=str(method),
+            error_kw=dict(lw=1, ecolor="black"),
+        )
         for x, split in zip(offsets, splits):
             if paper and split in paper.get(method, {}):
-                ax.scatter([x], [float(paper[method][split])], marker="D", s=40, facecolors="none",
-                           edgecolors="black", linewidths=1.5, zorder=4, label=None if paper_drawn else "paper")
+                ax.scatter(
+                    [x],
+                    [float(paper[method][split])],
+                    marker="D",
+                    s=40,
+                    facecolors="none",
+                    edgecolors="black",
+                    linewidths=1.5,
+                    zorder=4,
+                    label=None if paper_drawn else "paper",
+                )
                 paper_drawn = True
     ax.set_xticks(centres, [str(s) for s in splits])
     ax.set_ylabel(ylabel)
@@ -158,7 +199,9 @@ def _series(history) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], str]
         ys = {str(k): np.asarray(v, dtype=float) for k, v in history.items()}
         for k, v in ys.items():
             if v.ndim != 1:
-                raise ValueError(f"history[{k!r}]: expected a 1-D sequence of numbers, got shape {v.shape}")
+                raise ValueError(
+                    f"history[{k!r}]: expected a 1-D sequence of numbers, got shape {v.shape}"
+                )
         return {k: np.arange(len(v)) for k, v in ys.items()}, ys, "step"
     if isinstance(history, Sequence) and history and all(isinstance(r, Mapping) for r in history):
         x_key = next((k for k in ("step", "epoch") if all(k in r for r in history)), None)
@@ -173,11 +216,19 @@ def _series(history) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], str]
                     raise ValueError(f"history[{i}][{k!r}] = {v!r}: not a number") from None
                 xs.setdefault(k, []).append(float(record[x_key]) if x_key else i)
                 ys.setdefault(k, []).append(value)
-        return ({k: np.asarray(v) for k, v in xs.items()}, {k: np.asarray(v) for k, v in ys.items()}, x_key or "record")
-    raise ValueError("history: expected {name: [values]} or a non-empty list of {name: value} records")
+        return (
+            {k: np.asarray(v) for k, v in xs.items()},
+            {k: np.asarray(v) for k, v in ys.items()},
+            x_key or "record",
+        )
+    raise ValueError(
+        "history: expected {name: [values]} or a non-empty list of {name: value} records"
+    )
 
 
-def loss_curves(history, keys=None, ax=None, log: bool = False, title: str | None = None) -> PlotFigure:
+def loss_curves(
+    history, keys=None, ax=None, log: bool = False, title: str | None = None
+) -> PlotFigure:
     """Training curves: ``history`` is ``{name: [value per step]}`` or a list of per-step/epoch
     records ``[{"epoch": 0, "train_loss": ..., "val_loss": ...}, ...]`` (``step``/``epoch`` is the x axis).
 
@@ -192,8 +243,15 @@ def loss_curves(history, keys=None, ax=None, log: bool = False, title: str | Non
         raise ValueError("log: every plotted value must be positive for a log axis")
     fig, ax = _figure(ax, (5.0, 3.2))
     for i, k in enumerate(keys):
-        ax.plot(xs[k], ys[k], color=PALETTE[i % len(PALETTE)], lw=1.5, label=k,
-                marker="o" if len(ys[k]) < 30 else None, ms=3)
+        ax.plot(
+            xs[k],
+            ys[k],
+            color=PALETTE[i % len(PALETTE)],
+            lw=1.5,
+            label=k,
+            marker="o" if len(ys[k]) < 30 else None,
+            ms=3,
+        )
     if log:
         ax.set_yscale("log")
     ax.set_xlabel(x_label)
