@@ -14,11 +14,8 @@ alone. Taught in notebook 04_steering_by_hand.
 
 from __future__ import annotations
 
-import hashlib
 import json
-import math
 import os
-import subprocess
 import time
 from collections import Counter
 from collections.abc import Callable
@@ -27,7 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from steerlab.data import read_json, write_json
+from steerlab.io import code_version, file_digest, read_json, write_json
+from steerlab.stats import mean_sem
 
 #: split -> task families evaluated on it (SimplerEnv runs >= 24 episodes per task)
 SUITE_FAMILIES = {
@@ -74,51 +72,6 @@ def make_suite(
                 )
             specs += [EpisodeSpec(family, split, seed + i) for i in range(episodes_per_task)]
     return specs
-
-
-def mean_sem(values) -> tuple[float, float]:
-    """Mean and standard error of the mean (0 for fewer than two values, nan for none)."""
-    x = np.asarray(values, dtype=float)
-    if x.size == 0:
-        return float("nan"), float("nan")
-    sem = float(x.std(ddof=1) / math.sqrt(x.size)) if x.size > 1 else 0.0
-    return float(x.mean()), sem
-
-
-def code_version() -> str:
-    """The git commit of the steerlab checkout (``+dirty`` with local edits), or the package version."""
-    try:
-        here = Path(__file__).parent
-        out = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"],
-            cwd=here,
-            capture_output=True,
-            text=True,
-            timeout=5,
-        )
-        if out.returncode == 0:
-            dirty = subprocess.run(
-                ["git", "status", "--porcelain", "--untracked-files=no"],
-                cwd=here,
-                capture_output=True,
-                text=True,
-                timeout=5,
-            ).stdout.strip()
-            return out.stdout.strip() + ("+dirty" if dirty else "")
-    except (OSError, subprocess.SubprocessError):
-        pass
-    from steerlab import __version__
-
-    return __version__
-
-
-def file_digest(path: str | os.PathLike) -> str:
-    """First 12 hex digits of the SHA-256 of a file (names a checkpoint in results)."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()[:12]
 
 
 # --------------------------------------------------------------------- workers

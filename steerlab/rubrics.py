@@ -28,17 +28,10 @@ from pathlib import Path
 
 import numpy as np
 
-from steerlab.data import write_json
-from steerlab.evaluate import (
-    cached_policy,
-    code_version,
-    controller_key,
-    file_digest,
-    mean_sem,
-    run_suite,
-    styles_of,
-)
+from steerlab.evaluate import cached_policy, controller_key, run_suite, styles_of
+from steerlab.io import code_version, file_digest, write_json
 from steerlab.sim.tasks import FOOD, TOYS, TaskSpec, WorldState, is_on, make_task, sample_layout
+from steerlab.stats import mean_sem
 
 QUERY_EVERY = 20  # control steps per high-level query
 INTERACT = 0.02  # m: an object moved this far from its start has been interacted with

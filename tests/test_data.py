@@ -6,15 +6,8 @@ import os
 import numpy as np
 import pytest
 
-from steerlab.data import (
-    FORMAT_VERSION,
-    Episode,
-    EpisodeError,
-    atomic_write,
-    episode_paths,
-    load_episodes,
-    write_json,
-)
+from steerlab.data import FORMAT_VERSION, Episode, EpisodeError, episode_paths, load_episodes
+from steerlab.io import atomic_write, write_json
 
 
 def make_episode(T=4, N=2, H=16, W=16):

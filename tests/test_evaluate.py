@@ -13,7 +13,6 @@ from steerlab.evaluate import (
     EpisodeSpec,
     bar_data,
     make_suite,
-    mean_sem,
     oracle_experiment,
     read_results,
     run_suite,
@@ -26,6 +25,7 @@ from steerlab.policy import (
     SteerablePolicyNet,
     save_checkpoint,
 )
+from steerlab.stats import mean_sem
 
 
 @pytest.fixture(scope="module")

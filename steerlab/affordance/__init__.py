@@ -12,9 +12,9 @@ compares it with their hand-written rules. ``steerlab learn-affordances`` = `cli
 Taught in notebook 07_learning_which_abstraction.
 """
 
-from .chooser import ARMS, ChooserError, StyleChooser
-from .cli import cli_main
-from .experiment import (
+from steerlab.affordance.chooser import ARMS, ChooserError, StyleChooser
+from steerlab.affordance.cli import cli_main
+from steerlab.affordance.experiment import (
     CONTROLLERS,
     PAPER_PATTERN,
     affordance_experiment,
@@ -24,9 +24,15 @@ from .experiment import (
     heatmap_data,
     paper_pattern,
 )
-from .learning import REFERENCES, choice_values, improve_online, learning_curve, split_rows
-from .plots import heatmap, learning_curve_figure
-from .rollouts import (
+from steerlab.affordance.learning import (
+    REFERENCES,
+    choice_values,
+    improve_online,
+    learning_curve,
+    split_rows,
+)
+from steerlab.affordance.plots import heatmap, learning_curve_figure
+from steerlab.affordance.rollouts import (
     STATE_SEED,
     AffordanceDataError,
     StateSpec,
@@ -37,8 +43,8 @@ from .rollouts import (
     trial_settings,
     trials,
 )
-from .situation import FLAGS, Situation, context_label, known, observe, skill_of
-from .synthetic import paper_rates, synthetic_online, synthetic_trials
+from steerlab.affordance.situation import FLAGS, Situation, context_label, known, observe, skill_of
+from steerlab.affordance.synthetic import paper_rates, synthetic_online, synthetic_trials
 
 __all__ = [
     "ARMS",

@@ -200,14 +200,14 @@ class StyleChooser:
 
     def save(self, path: str | os.PathLike) -> Path:
         """Write the chooser as JSON, atomically."""
-        from steerlab.data import write_json
+        from steerlab.io import write_json
 
         return write_json(path, self.to_dict())
 
     @classmethod
     def load(cls, path: str | os.PathLike, explore: bool = False, seed: int = 0) -> StyleChooser:
         """Read a chooser written by `save`; raises FileNotFoundError or `ChooserError` naming the file."""
-        from steerlab.data import read_json
+        from steerlab.io import read_json
 
         d = read_json(path, "style chooser", ChooserError)
         return cls.from_dict(d, explore, seed, where=f"style chooser {str(path)!r}")

@@ -34,14 +34,13 @@ from steerlab.affordance.situation import context_label
 from steerlab.evaluate import (
     SPLIT_NAMES,
     cached_policy,
-    code_version,
-    file_digest,
     make_suite,
-    mean_sem,
     read_results,
     run_suite,
     select,
 )
+from steerlab.io import code_version, file_digest
+from steerlab.stats import mean_sem
 
 ONLINE_SEED = STATE_SEED + 10_000  # the online trials' states: none of them is an offline state
 #: context -> (the style the paper reports winning there, its finding)
@@ -223,7 +222,7 @@ def affordance_experiment(
     high-level steps each (None: the paper's); seed: another seed draws other states (the closed-loop
     suites keep theirs). The defaults take about 15 minutes on two cores.
     """
-    from steerlab.data import write_json
+    from steerlab.io import write_json
 
     out, clock, t0 = Path(out), {}, time.perf_counter()
     settings = trial_settings(policy_ckpt, ARMS, steps, warm_steps)

@@ -23,7 +23,8 @@ import numpy as np
 from steerlab.affordance.chooser import StyleChooser
 from steerlab.affordance.rollouts import StateSpec, collect_affordances, trials
 from steerlab.affordance.situation import Situation
-from steerlab.evaluate import file_digest, mean_sem
+from steerlab.io import file_digest
+from steerlab.stats import mean_sem
 
 REFERENCES = ("rules", "single style", "random style", "best possible")
 

@@ -29,7 +29,8 @@ import numpy as np
 
 from steerlab.affordance.chooser import ARMS, StyleChooser
 from steerlab.affordance.situation import Situation, observe
-from steerlab.evaluate import cached_policy, controller_key, file_digest, run_jobs, select
+from steerlab.evaluate import cached_policy, controller_key, run_jobs, select
+from steerlab.io import file_digest
 
 FORMAT_VERSION = 1
 STATE_SEED = 30_000  # first episode seed of the states: far from training (0..), evaluation (10_000..), rubrics (20_000..)

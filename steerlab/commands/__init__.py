@@ -7,7 +7,7 @@ statistics per segment; `label_dataset` writes ``labels.json``; `export_lerobot`
 LeRobot v3.0 dataset.
 """
 
-from .features import (
+from steerlab.commands.features import (
     EpisodeFeatures,
     MotionThresholds,
     Segment,
@@ -18,8 +18,8 @@ from .features import (
     segment_subtasks,
     window_diffs,
 )
-from .generate import detour_pool, segment_pool
-from .grammar import (
+from steerlab.commands.generate import detour_pool, segment_pool
+from steerlab.commands.grammar import (
     AXES,
     DIRECTIONS,
     POINT_VERBS,
@@ -37,7 +37,7 @@ from .grammar import (
     render,
     style_of,
 )
-from .labels import (
+from steerlab.commands.labels import (
     LABELS_FILE,
     HeldOutFilter,
     frame_commands,
@@ -46,17 +46,22 @@ from .labels import (
     label_episodes,
     read_labels,
 )
-from .lexer import CommandSyntaxError
-from .paraphrase import Paraphraser, TemplateParaphraser, paraphrase_pool, surface_variants
-from .parser import parse
-from .rationales import rationale
-from .stats import LabelStats, compute_stats, format_stats
+from steerlab.commands.lexer import CommandSyntaxError
+from steerlab.commands.paraphrase import (
+    Paraphraser,
+    TemplateParaphraser,
+    paraphrase_pool,
+    surface_variants,
+)
+from steerlab.commands.parser import parse
+from steerlab.commands.rationales import rationale
+from steerlab.commands.stats import LabelStats, compute_stats, format_stats
 
 
 def __getattr__(name: str):
     """`export_lerobot` is imported on first use: it pulls in pandas and pyarrow."""
     if name == "export_lerobot":
-        from .lerobot_export import export_lerobot
+        from steerlab.commands.lerobot_export import export_lerobot
 
         return export_lerobot
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

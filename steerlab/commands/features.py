@@ -23,8 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..data import Episode, EpisodeError
-from .grammar import (
+from steerlab.commands.grammar import (
     PLACE_IN_FIRST,
     PLACE_SIDE_FIRST,
     SIDES,
@@ -34,6 +33,7 @@ from .grammar import (
     Subtask,
     check_phrase,
 )
+from steerlab.data import Episode, EpisodeError
 
 WINDOW = 4
 #: targets that things go *in* rather than *on*

@@ -17,8 +17,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from .features import IN_TARGETS, WINDOW, EpisodeFeatures, Segment, net_motion
-from .grammar import (
+from steerlab.commands.features import IN_TARGETS, WINDOW, EpisodeFeatures, Segment, net_motion
+from steerlab.commands.grammar import (
     MOTION_VERBS,
     Combination,
     Command,

@@ -22,8 +22,8 @@ import re
 from dataclasses import dataclass
 from typing import Union
 
-from .lexer import COORD_MAX, format_point
-from .templates import (  # noqa: F401  (re-exported: the grammar's vocabulary)
+from steerlab.commands.lexer import COORD_MAX, format_point
+from steerlab.commands.templates import (  # noqa: F401  (re-exported: the grammar's vocabulary)
     ARTICLES,
     AXES,
     COMBINATION_FORMS,

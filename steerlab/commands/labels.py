@@ -26,15 +26,16 @@ from pathlib import Path
 
 import numpy as np
 
-from ..data import Episode, EpisodeError, load_episodes, read_json, write_json
-from .features import MotionThresholds, extract_features
-from .generate import detour_pool, segment_pool
-from .grammar import render
-from .lexer import CommandSyntaxError
-from .paraphrase import Paraphraser, paraphrase_pool
-from .parser import parse
-from .rationales import rationale
-from .stats import LabelStats, compute_stats
+from steerlab.commands.features import MotionThresholds, extract_features
+from steerlab.commands.generate import detour_pool, segment_pool
+from steerlab.commands.grammar import render
+from steerlab.commands.lexer import CommandSyntaxError
+from steerlab.commands.paraphrase import Paraphraser, paraphrase_pool
+from steerlab.commands.parser import parse
+from steerlab.commands.rationales import rationale
+from steerlab.commands.stats import LabelStats, compute_stats
+from steerlab.data import Episode, EpisodeError, load_episodes
+from steerlab.io import read_json, write_json
 
 LABELS_FILE = "labels.json"
 FORMAT_VERSION = 1
@@ -42,7 +43,7 @@ FORMAT_VERSION = 1
 
 def default_held_out() -> tuple[str, ...]:
     """Names of the semantic split's held-out objects, from the sim catalogue."""
-    from ..sim.catalog import HELD_OUT_NAMES
+    from steerlab.sim.catalog import HELD_OUT_NAMES
 
     return tuple(HELD_OUT_NAMES)
 

@@ -27,8 +27,9 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from PIL import Image
 
-from ..data import load_episodes, write_json
-from .labels import episode_rng, frame_commands, read_labels
+from steerlab.commands.labels import episode_rng, frame_commands, read_labels
+from steerlab.data import load_episodes
+from steerlab.io import write_json
 
 CODEBASE_VERSION = "v3.0"
 IMAGE_KEY = "observation.images.image"

@@ -19,7 +19,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from .grammar import (
+from steerlab.commands.grammar import (
     MOTION_VERBS,
     Command,
     Motion,
@@ -30,8 +30,8 @@ from .grammar import (
     render,
     style_of,
 )
-from .lexer import CommandSyntaxError
-from .parser import parse
+from steerlab.commands.lexer import CommandSyntaxError
+from steerlab.commands.parser import parse
 
 
 @runtime_checkable

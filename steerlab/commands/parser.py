@@ -23,8 +23,8 @@ from __future__ import annotations
 import re
 from functools import cache, lru_cache
 
-from . import grammar as g
-from .lexer import CommandSyntaxError, Token, tokenize
+from steerlab.commands import grammar as g
+from steerlab.commands.lexer import CommandSyntaxError, Token, tokenize
 
 _DIR_ALIASES, _ROT_ALIASES = g.DIRECTION_ALIASES, g.ROTATION_ALIASES
 _SEPARATORS = ((",", "then"), (",", "and"), ("and", "then"), (",",), ("and",), ("then",))

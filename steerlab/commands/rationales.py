@@ -15,7 +15,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from .features import IN_TARGETS, EpisodeFeatures, Segment
+from steerlab.commands.features import IN_TARGETS, EpisodeFeatures, Segment
 
 _DONE = {  # past-tense phrase of a finished segment
     "reach": "reached the {obj}",

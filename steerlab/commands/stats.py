@@ -12,7 +12,7 @@ import re
 from collections import Counter
 from dataclasses import asdict, dataclass, field
 
-from .grammar import STYLES
+from steerlab.commands.grammar import STYLES
 
 _WORD = re.compile(r"[a-z][a-z'-]*")
 

@@ -3,9 +3,14 @@
 Taught in notebook 03_training_a_steerable_policy.
 """
 
-from .checkpoint import CheckpointError, load_checkpoint, load_policy, save_checkpoint
-from .closed_loop import motion_agreement, point_reaching
-from .frames import (
+from steerlab.policy.checkpoint import (
+    CheckpointError,
+    load_checkpoint,
+    load_policy,
+    save_checkpoint,
+)
+from steerlab.policy.closed_loop import motion_agreement, point_reaching
+from steerlab.policy.frames import (
     KEYPOINTS,
     Augment,
     FrameDataset,
@@ -18,8 +23,8 @@ from .frames import (
     load_labels,
     noop_steps,
 )
-from .inference import ARM_DECODING, TEMPERATURE, Policy
-from .model import (
+from steerlab.policy.inference import ARM_DECODING, TEMPERATURE, Policy
+from steerlab.policy.model import (
     REST_ACTION,
     ModelConfig,
     SteerablePolicyNet,
@@ -27,9 +32,14 @@ from .model import (
     prepare_images,
     unit_to_pixels,
 )
-from .synthetic import synthetic_dataset, synthetic_episode
-from .tokens import ActionTokenizer, CommandTokenizer, normalize_command, split_command
-from .training import TrainConfig, split_episodes, train
+from steerlab.policy.synthetic import synthetic_dataset, synthetic_episode
+from steerlab.policy.tokens import (
+    ActionTokenizer,
+    CommandTokenizer,
+    normalize_command,
+    split_command,
+)
+from steerlab.policy.training import TrainConfig, split_episodes, train
 
 __all__ = [
     "ARM_DECODING",

@@ -17,12 +17,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .checkpoint import load_policy
-from .inference import Policy
-from .model import ModelConfig, SteerablePolicyNet
-from .synthetic import synthetic_dataset
-from .tokens import ActionTokenizer, CommandTokenizer
-from .training import TrainConfig, prepare_training, training_step
+from steerlab.policy.checkpoint import load_policy
+from steerlab.policy.inference import Policy
+from steerlab.policy.model import ModelConfig, SteerablePolicyNet
+from steerlab.policy.synthetic import synthetic_dataset
+from steerlab.policy.tokens import ActionTokenizer, CommandTokenizer
+from steerlab.policy.training import TrainConfig, prepare_training, training_step
 
 BENCH_COMMAND = "move along [82, 78], [97, 97], [121, 134], [178, 118] toward the red block"
 

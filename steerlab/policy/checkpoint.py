@@ -18,10 +18,10 @@ from pathlib import Path
 
 import torch
 
-from ..data import atomic_write
-from .inference import ARM_DECODING, TEMPERATURE, Policy
-from .model import ModelConfig, SteerablePolicyNet
-from .tokens import ActionTokenizer, CommandTokenizer
+from steerlab.io import atomic_write
+from steerlab.policy.inference import ARM_DECODING, TEMPERATURE, Policy
+from steerlab.policy.model import ModelConfig, SteerablePolicyNet
+from steerlab.policy.tokens import ActionTokenizer, CommandTokenizer
 
 FORMAT_VERSION = 3  # 2: the previous action as input; 3: the calibrated camera and `decision_order`
 KIND = "steerlab.policy"

@@ -19,14 +19,14 @@ from __future__ import annotations
 import numpy as np
 
 from steerlab.commands.grammar import AXES
-from steerlab.evaluate import mean_sem
+from steerlab.stats import mean_sem
 
 
 def _run(env, policy, command: str, steps: int, seed: int, layout) -> np.ndarray:
-    from ..control import (
+    from steerlab.control import (  # lazily: training needs neither sim nor control
         FixedCommand,
         run_hierarchical,
-    )  # lazily: training needs neither sim nor control
+    )
 
     rollout = run_hierarchical(
         env, policy, FixedCommand(command), seed=seed, layout=layout, max_steps=steps
@@ -46,7 +46,7 @@ def motion_agreement(
 
     Returns ``agreement`` and its standard error, per-run ``rows`` and ``paths[(seed, direction)]``.
     """
-    from .. import sim
+    from steerlab import sim
 
     rows, paths = [], {}
     for seed in seeds:
@@ -82,7 +82,7 @@ def point_reaching(
     The object is drawn (per seed) among the task's visible objects. Returns ``reached``
     and its standard error, per-run ``rows`` and ``paths[seed]``.
     """
-    from .. import sim
+    from steerlab import sim
 
     rows, paths = [], {}
     for seed in seeds:

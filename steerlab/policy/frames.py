@@ -35,9 +35,9 @@ import torch
 import torch.nn.functional as F
 from torch.utils.data import Dataset
 
-from ..data import Episode
-from .model import REST_ACTION, pixels_to_unit, prepare_images
-from .tokens import ActionTokenizer, CommandTokenizer, normalize_command
+from steerlab.data import Episode
+from steerlab.policy.model import REST_ACTION, pixels_to_unit, prepare_images
+from steerlab.policy.tokens import ActionTokenizer, CommandTokenizer, normalize_command
 
 LABELS_FILE = "labels.json"
 LABELS_FORMAT_VERSION = 1

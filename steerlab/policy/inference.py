@@ -34,8 +34,14 @@ from collections.abc import Callable, Sequence
 import numpy as np
 import torch
 
-from .model import ARM_DECODINGS, REST_ACTION, SteerablePolicyNet, prepare_images, unit_to_pixels
-from .tokens import ActionTokenizer, CommandTokenizer, normalize_command
+from steerlab.policy.model import (
+    ARM_DECODINGS,
+    REST_ACTION,
+    SteerablePolicyNet,
+    prepare_images,
+    unit_to_pixels,
+)
+from steerlab.policy.tokens import ActionTokenizer, CommandTokenizer, normalize_command
 
 _CACHE_SIZE = 4096
 TEMPERATURE = 1.0  # default sampling temperature of `Policy` (0: greedy)
@@ -43,7 +49,7 @@ ARM_DECODING = "mean"  # default arm decoding of `Policy`: "mean" or "draw" (`Ac
 
 
 def _default_parse(text: str):
-    from ..commands import parse  # imported lazily: the grammar knows nothing of torch
+    from steerlab.commands import parse  # imported lazily: the grammar knows nothing of torch
 
     return parse(text)
 

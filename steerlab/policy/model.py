@@ -71,8 +71,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from ..sim.scene import policy_camera
-from .tokens import ACTION_DIM, COORD_OFFSET, NUM_BINS, NUM_COORDS
+from steerlab.policy.tokens import ACTION_DIM, COORD_OFFSET, NUM_BINS, NUM_COORDS
+from steerlab.sim.scene import policy_camera
 
 NUM_KEYPOINTS = 3  # gripper, object, target: `steerlab.policy.frames.KEYPOINTS`
 GEOMETRY_DIM = 128  # width of the keypoints + state MLP

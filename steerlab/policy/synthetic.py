@@ -15,8 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..data import ARRAY_FIELDS, FORMAT_VERSION, Episode, write_json
-from .frames import LABELS_FILE, LABELS_FORMAT_VERSION
+from steerlab.data import ARRAY_FIELDS, FORMAT_VERSION, Episode
+from steerlab.io import write_json
+from steerlab.policy.frames import LABELS_FILE, LABELS_FORMAT_VERSION
 
 COLOURS = {"red": (220, 40, 40), "green": (40, 200, 60)}
 _HALF = 0.15  # the world spans [-_HALF, _HALF] metres in x and y

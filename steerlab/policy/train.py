@@ -16,7 +16,7 @@ import json
 import os
 from pathlib import Path
 
-from .training import TrainConfig, train
+from steerlab.policy.training import TrainConfig, train
 
 
 def build_parser() -> argparse.ArgumentParser:

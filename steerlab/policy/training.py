@@ -27,11 +27,18 @@ from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader, DistributedSampler
 from tqdm.auto import tqdm
 
-from ..data import load_episodes
-from .checkpoint import save_checkpoint
-from .frames import LABELS_FILE, Augment, FrameDataset, collate_batch, collect_frames, load_labels
-from .model import ModelConfig, SteerablePolicyNet
-from .tokens import NUM_BINS, ActionTokenizer, CommandTokenizer, split_command
+from steerlab.data import load_episodes
+from steerlab.policy.checkpoint import save_checkpoint
+from steerlab.policy.frames import (
+    LABELS_FILE,
+    Augment,
+    FrameDataset,
+    collate_batch,
+    collect_frames,
+    load_labels,
+)
+from steerlab.policy.model import ModelConfig, SteerablePolicyNet
+from steerlab.policy.tokens import NUM_BINS, ActionTokenizer, CommandTokenizer, split_command
 
 
 @dataclass

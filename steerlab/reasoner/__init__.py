@@ -7,15 +7,25 @@ Taught in notebook 05_embodied_reasoner.
 """
 
 from steerlab.control import register as _register
-
-from .checkpoint import load_reasoner_checkpoint, save_reasoner
-from .data import ReasonerDataset, ReasonerFrames, collect_reasoner_frames
-from .decode import CommandTrie, Decoded, command_templates, generate
-from .high_level import STAT_KEYS, Reasoner, ReasonerHighLevel, build_reasoner_high_level
-from .model import ReasonerNet, ReasonerNetConfig
-from .show import answers_figure, command_marks
-from .text import ReasonerOutputError, ReasonerVocab, detokenize, format_output, split_output
-from .training import ReasonerConfig, token_loss, train_reasoner
+from steerlab.reasoner.checkpoint import load_reasoner_checkpoint, save_reasoner
+from steerlab.reasoner.data import ReasonerDataset, ReasonerFrames, collect_reasoner_frames
+from steerlab.reasoner.decode import CommandTrie, Decoded, command_templates, generate
+from steerlab.reasoner.high_level import (
+    STAT_KEYS,
+    Reasoner,
+    ReasonerHighLevel,
+    build_reasoner_high_level,
+)
+from steerlab.reasoner.model import ReasonerNet, ReasonerNetConfig
+from steerlab.reasoner.show import answers_figure, command_marks
+from steerlab.reasoner.text import (
+    ReasonerOutputError,
+    ReasonerVocab,
+    detokenize,
+    format_output,
+    split_output,
+)
+from steerlab.reasoner.training import ReasonerConfig, token_loss, train_reasoner
 
 _register("reasoner", build_reasoner_high_level)
 
@@ -32,7 +42,7 @@ _EXPERIMENT = (
 def __getattr__(name: str):
     """The experiment's names load on first use, so ``python -m steerlab.reasoner.experiment`` runs cleanly."""
     if name in _EXPERIMENT:
-        from . import experiment
+        from steerlab.reasoner import experiment
 
         return getattr(experiment, name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

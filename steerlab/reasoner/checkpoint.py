@@ -18,11 +18,10 @@ from pathlib import Path
 
 import torch
 
-from steerlab.data import atomic_write
+from steerlab.io import atomic_write
 from steerlab.policy import CheckpointError
-
-from .model import ReasonerNet, ReasonerNetConfig
-from .text import ReasonerVocab
+from steerlab.reasoner.model import ReasonerNet, ReasonerNetConfig
+from steerlab.reasoner.text import ReasonerVocab
 
 FORMAT_VERSION = 1
 KIND = "steerlab.reasoner"

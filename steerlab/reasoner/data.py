@@ -20,8 +20,7 @@ import torch
 
 from steerlab.data import Episode
 from steerlab.policy import Augment, LabelsError, normalize_command, prepare_images
-
-from .text import ReasonerVocab, check_round_trip
+from steerlab.reasoner.text import ReasonerVocab, check_round_trip
 
 
 @dataclass

@@ -22,9 +22,8 @@ import torch
 
 from steerlab.policy import prepare_images
 from steerlab.policy.tokens import COORD_OFFSET, NUM_COORDS
-
-from .model import ReasonerNet
-from .text import ReasonerVocab, format_output
+from steerlab.reasoner.model import ReasonerNet
+from steerlab.reasoner.text import ReasonerVocab, format_output
 
 #: placeholder id of a coordinate slot in a template
 WILDCARD = -1

@@ -26,7 +26,7 @@ import os
 from collections import Counter
 from pathlib import Path
 
-from steerlab.data import write_json
+from steerlab.io import write_json
 
 #: split -> task families, after paper Table I (its in-distribution challenge: look-alike objects)
 TABLE_FAMILIES = {
@@ -79,7 +79,7 @@ def controllers(steerable_ckpt, baseline_ckpt, reasoner_ckpt, noreason_ckpt) -> 
     results of a retrained reasoner at the same path are never mixed with older ones
     (`steerlab.evaluate.run_suite` pins the policy's the same way).
     """
-    from steerlab.evaluate import file_digest
+    from steerlab.io import file_digest
 
     s, b = str(steerable_ckpt), str(baseline_ckpt)
 
@@ -151,7 +151,7 @@ def reasoner_experiment(
     splits = [s for s in have if s in splits] if splits else have
     specs = make_table_suite(splits, episodes_per_task, seed)
     results_dir = Path(results_dir)
-    from steerlab.evaluate import file_digest
+    from steerlab.io import file_digest
 
     paths = {
         "steerable": steerable_ckpt,

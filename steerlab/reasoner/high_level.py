@@ -23,10 +23,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .checkpoint import load_reasoner_checkpoint
-from .decode import CommandTrie, Decoded, generate
-from .model import ReasonerNet
-from .text import ReasonerOutputError, ReasonerVocab, split_output
+from steerlab.reasoner.checkpoint import load_reasoner_checkpoint
+from steerlab.reasoner.decode import CommandTrie, Decoded, generate
+from steerlab.reasoner.model import ReasonerNet
+from steerlab.reasoner.text import ReasonerOutputError, ReasonerVocab, split_output
 
 STAT_KEYS = ("queries", "greedy", "sampled", "task_fallback", "forced", "no_command", "unparsed")
 

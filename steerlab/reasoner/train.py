@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .training import ReasonerConfig, train_reasoner
+from steerlab.reasoner.training import ReasonerConfig, train_reasoner
 
 
 def build_parser() -> argparse.ArgumentParser:

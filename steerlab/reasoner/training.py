@@ -25,12 +25,11 @@ from tqdm.auto import tqdm
 from steerlab.data import load_episodes
 from steerlab.policy import Augment, load_labels, split_episodes
 from steerlab.policy.tokens import COORD_OFFSET, NUM_COORDS
-
-from .checkpoint import save_reasoner
-from .data import ReasonerDataset, collect_reasoner_frames
-from .decode import command_templates
-from .model import ReasonerNet, ReasonerNetConfig
-from .text import ReasonerVocab
+from steerlab.reasoner.checkpoint import save_reasoner
+from steerlab.reasoner.data import ReasonerDataset, collect_reasoner_frames
+from steerlab.reasoner.decode import command_templates
+from steerlab.reasoner.model import ReasonerNet, ReasonerNetConfig
+from steerlab.reasoner.text import ReasonerVocab
 
 
 @dataclass

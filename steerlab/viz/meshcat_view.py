@@ -22,7 +22,7 @@ import mujoco
 import numpy as np
 from meshcat.animation import Animation
 
-from steerlab.data import atomic_write
+from steerlab.io import atomic_write
 from steerlab.viz.meshcat_server import MeshcatServer
 from steerlab.viz.mujoco_geoms import DEFAULT_GROUPS, node_names, visible_geoms
 
