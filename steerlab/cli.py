@@ -253,9 +253,9 @@ def eval_reasoner(
 def eval_incontext(
     policy, baseline, out: Path, workers: int, episodes=None, planner=None, tasks=None, queries=None
 ) -> dict:
-    """`steerlab.rubrics.incontext_experiment` (one planner, or Table II's four controllers);
+    """`steerlab.incontext.rubrics.incontext_experiment` (one planner, or Table II's four controllers);
     ``scores``: task progress % ± s.e. per (controller, task)."""
-    from steerlab.rubrics import PLANNERS, incontext_experiment
+    from steerlab.incontext.rubrics import PLANNERS, incontext_experiment
 
     if planner == "vlm":
         from steerlab.control import VLMClient
@@ -358,7 +358,7 @@ def cmd_eval(args) -> dict:
 
             print(format_table(doc))
         elif args.suite == "incontext":
-            from steerlab.rubrics import format_table2
+            from steerlab.incontext.rubrics import format_table2
 
             print(format_table2(doc["table"]))
         else:
@@ -638,7 +638,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=positive_int, help="optimiser steps (default: ReasonerConfig's)")
     p.add_argument("--seed", type=int, default=0)
 
-    from steerlab.rubrics import PLANNERS, SUITE_TASKS
+    from steerlab.incontext.rubrics import PLANNERS, SUITE_TASKS
 
     p = add(
         "eval", cmd_eval, "an experiment's suite: the oracle, the reasoner or in-context steering"

@@ -6,7 +6,7 @@ JSON-able dict naming the low-level checkpoint and the high level (see
 processes (or, with ``backend="ray"``, as Ray tasks on a local instance or a cluster),
 appends each finished episode to a JSONL file at once (an interrupted run keeps what it
 finished and resumes where it stopped), then summarises mean ± standard error per split.
-Other suites (`steerlab.rubrics`) reuse the runner with their own episode function and
+Other suites (`steerlab.incontext.rubrics`) reuse the runner with their own episode function and
 summary. `oracle_experiment` is the paper's first experiment on top of it: the same suite
 under the all-styles scripted oracle, under each single style and under the task command
 alone. Taught in notebook 04_steering_by_hand.

@@ -15,8 +15,8 @@ from steerlab.control import (
     run_hierarchical,
     scene_from_env,
 )
-from steerlab.control.phrasebook import PHASES, Dest, Step, ViewAxes, candidates, directions
 from steerlab.expert import ScriptedExpert
+from steerlab.incontext.phrasebook import PHASES, Dest, Step, ViewAxes, candidates, directions
 from steerlab.sim import SteerEnv, make_task, sample_layout
 
 

@@ -9,7 +9,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 from PIL import Image
 
-from steerlab.control.prompts import (
+from steerlab.commands.placeholders import fill_placeholders, find_placeholders
+from steerlab.incontext.prompts import (
     HISTORY_LIMIT,
     MODES,
     PROMPT_NAMES,
@@ -17,8 +18,6 @@ from steerlab.control.prompts import (
     VLMAnswerError,
     build_pointing_prompt,
     build_prompt,
-    fill_placeholders,
-    find_placeholders,
     image_part,
     load_prompt,
     parse_final_command,

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from steerlab.control.prompts import HistoryItem, build_prompt
-from steerlab.control.vlm import AskResult, VLMClient, VLMResponseError, VLMTransportError
+from steerlab.incontext.prompts import HistoryItem, build_prompt
+from steerlab.incontext.vlm import AskResult, VLMClient, VLMResponseError, VLMTransportError
 
 KEY = "sk-test-5ecret-DO-NOT-LEAK-0123456789"
 TASK = "put the carrot on the plate"

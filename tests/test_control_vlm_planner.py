@@ -5,7 +5,7 @@ import pytest
 from test_control_vlm import KEY, Reply, Server, answer  # the loopback server of the client's tests
 
 from steerlab.control import VLMPlanner, make_high_level, run_hierarchical
-from steerlab.control.vlm import VLMClient
+from steerlab.incontext.vlm import VLMClient
 from steerlab.sim import SteerEnv, make_task, sample_layout
 
 

@@ -9,7 +9,7 @@ import pytest
 
 from steerlab import evaluate, rubrics
 from steerlab.commands import parse
-from steerlab.rubrics import (
+from steerlab.incontext.rubrics import (
     PAPER_TABLE2,
     SUITE_TASKS,
     RubricItem,

@@ -116,7 +116,12 @@ def compare(
 ) -> dict:
     """Closed-loop comparison of `CONTROLLERS` on the oracle splits (success) and, for the planner, on the
     rubric suite (task progress, %); rows go to ``results_dir/{episodes,rubrics}.jsonl`` (resumable)."""
-    from steerlab.rubrics import QUERY_EVERY, SUITE_TASKS, make_rubric_suite, run_rubric_suite
+    from steerlab.incontext.rubrics import (
+        QUERY_EVERY,
+        SUITE_TASKS,
+        make_rubric_suite,
+        run_rubric_suite,
+    )
 
     results_dir = Path(results_dir)
     learned, sha = f":learned={chooser_path}", file_digest(chooser_path)

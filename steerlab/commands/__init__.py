@@ -54,6 +54,7 @@ from steerlab.commands.paraphrase import (
     surface_variants,
 )
 from steerlab.commands.parser import parse
+from steerlab.commands.placeholders import fill_placeholders, find_placeholders
 from steerlab.commands.rationales import rationale
 from steerlab.commands.stats import LabelStats, compute_stats, format_stats
 

@@ -1,11 +1,12 @@
 """High-level control: who steers the policy, and how: the hierarchical loop, high levels, prompts and the VLM client."""
 
+from steerlab.commands.placeholders import fill_placeholders, find_placeholders
 from steerlab.control.console_logic import ConsoleSession, click_to_pixel, fill_next
 from steerlab.control.factory import make_high_level, register
 from steerlab.control.loop import FixedCommand, HighLevel, Query, Rollout, run_hierarchical
 from steerlab.control.oracle import ORACLE_STYLES, Oracle, Phase
-from steerlab.control.planner import PLANNER_MODES, Decision, Goal, InContextPlanner
-from steerlab.control.prompts import (
+from steerlab.incontext.planner import PLANNER_MODES, Decision, Goal, InContextPlanner
+from steerlab.incontext.prompts import (
     HISTORY_LIMIT,
     MODES,
     PROMPT_NAMES,
@@ -13,13 +14,11 @@ from steerlab.control.prompts import (
     VLMAnswerError,
     build_pointing_prompt,
     build_prompt,
-    fill_placeholders,
-    find_placeholders,
     load_prompt,
     parse_final_command,
     parse_point,
 )
-from steerlab.control.scene_parse import (
+from steerlab.incontext.scene_parse import (
     Scene,
     SceneObject,
     parse_scene,
@@ -27,7 +26,7 @@ from steerlab.control.scene_parse import (
     resolve_point,
     scene_from_env,
 )
-from steerlab.control.vlm import (
+from steerlab.incontext.vlm import (
     AskResult,
     VLMClient,
     VLMError,
@@ -35,7 +34,7 @@ from steerlab.control.vlm import (
     VLMStats,
     VLMTransportError,
 )
-from steerlab.control.vlm_planner import VLMPlanner, VLMTurn
+from steerlab.incontext.vlm_planner import VLMPlanner, VLMTurn
 
 
 def __getattr__(name: str):

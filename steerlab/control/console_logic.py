@@ -16,8 +16,8 @@ from collections.abc import Callable
 
 import numpy as np
 
+from steerlab.commands.placeholders import fill_placeholders, find_placeholders
 from steerlab.control.loop import Query
-from steerlab.control.prompts import fill_placeholders, find_placeholders
 
 COMMAND_RES = 256  # command pixels are integers 0..255 whatever the image size
 

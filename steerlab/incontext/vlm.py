@@ -26,11 +26,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from steerlab.control.prompts import (
+from steerlab.commands.placeholders import fill_placeholders, find_placeholders
+from steerlab.incontext.prompts import (
     VLMAnswerError,
     build_pointing_prompt,
-    fill_placeholders,
-    find_placeholders,
     parse_final_command,
     parse_point,
 )

@@ -18,8 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from steerlab.commands import parse
-from steerlab.control.prompts import HISTORY_LIMIT, MODES, HistoryItem, build_prompt
-from steerlab.control.vlm import AskResult, VLMClient
+from steerlab.incontext.prompts import HISTORY_LIMIT, MODES, HistoryItem, build_prompt
+from steerlab.incontext.vlm import AskResult, VLMClient
 
 
 @dataclass

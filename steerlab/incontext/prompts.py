@@ -247,29 +247,5 @@ def parse_point(answer_text: str, width: int, height: int) -> tuple[int, int]:
     return out[0], out[1]
 
 
-_PLACEHOLDER = re.compile(r"<([^<>]*)>")
-
-
-def find_placeholders(command: str) -> list[str]:
-    """The ``<description>`` texts in a command, in order (``[]`` if none)."""
-    return [m.group(1).strip() for m in _PLACEHOLDER.finditer(command)]
-
-
-def fill_placeholders(command: str, points: list[tuple[int, int]]) -> str:
-    """Replace each ``<description>`` in order by ``[x, y]`` from ``points`` (integers 0..255)."""
-    found = find_placeholders(command)
-    if len(points) != len(found):
-        raise ValueError(
-            f"fill_placeholders: {len(found)} placeholders in {command!r} but {len(points)} points"
-        )
-    for i, p in enumerate(points):
-        if len(p) != 2 or not all(isinstance(v, (int, np.integer)) and 0 <= v <= 255 for v in p):
-            raise ValueError(
-                f"fill_placeholders: points[{i}] = {p!r} is not [x, y] with integers 0..255"
-            )
-    it = iter(points)
-    return _PLACEHOLDER.sub(lambda m: "[{}, {}]".format(*next(it)), command)
-
-
 def _clip(text: str, n: int = 120) -> str:
     return text if len(text) <= n else text[: n - 3] + "..."

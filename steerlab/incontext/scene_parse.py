@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from steerlab.control.prompts import fill_placeholders, find_placeholders
+from steerlab.commands.placeholders import fill_placeholders, find_placeholders
 
 FRAME = 256  # the command pixel frame
 HOLD_OPENING = (

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 
 from steerlab.commands import Subtask, render
 from steerlab.control.factory import register
-from steerlab.control.phrasebook import (
+from steerlab.incontext.phrasebook import (
     STYLE_ORDER,
     Dest,
     Step,
@@ -37,7 +37,7 @@ from steerlab.control.phrasebook import (
     dest_point,
     near,
 )
-from steerlab.control.scene_parse import HOLD_OPENING, Scene, scene_from_env
+from steerlab.incontext.scene_parse import HOLD_OPENING, Scene, scene_from_env
 from steerlab.sim.catalog import get_spec
 
 PLANNER_MODES = ("full", "saycan", "no-reasoning")
@@ -453,7 +453,7 @@ def _build(arg: str, seed: int):
     if arg in offline:
         return InContextPlanner(offline[arg], seed=seed)
     if arg in vlm:
-        from steerlab.control.vlm_planner import VLMPlanner
+        from steerlab.incontext.vlm_planner import VLMPlanner
 
         return VLMPlanner.from_env(mode=vlm[arg], seed=seed)
     raise ValueError(

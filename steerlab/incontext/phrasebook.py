@@ -19,7 +19,7 @@ import numpy as np
 
 from steerlab.commands import Combination, Motion, Point, Subtask, render
 from steerlab.commands.templates import PLACE_IN_FIRST, PLACE_SIDE_FIRST, SUBTASK_FORMS
-from steerlab.control.scene_parse import Scene, resolve_point
+from steerlab.incontext.scene_parse import Scene, resolve_point
 
 PHASES = ("reach", "grasp", "move", "place", "drop")
 STYLE_ORDER = ("subtask", "point", "motion", "combination")
