@@ -2,7 +2,7 @@
 
 A VLM reads object names and positions off the camera image; offline, the renderer's
 segmentation image stands in for that (as SAM 2 masks stand in for it in the paper's
-labelling, DESIGN.md). `parse_scene` turns an ``(H, W)`` map of body indices plus the
+labelling, docs/design.md). `parse_scene` turns an ``(H, W)`` map of body indices plus the
 bodies' visible names into a `Scene`: per visible object a point on the object and a
 box, in the 0..255 pixel frame of every command. The gripper's pixel (the stand-in for a
 gripper detector: the tool point projected into the camera), its finger opening and its
