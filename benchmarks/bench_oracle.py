@@ -2,7 +2,7 @@
 
     python benchmarks/bench_oracle.py [--policy CKPT] [--episodes 24] [--workers 2] [--out DIR] [--json]
 
-Runs `steerlab.evaluate.oracle_experiment` at its default configuration (all four splits,
+Runs `steerlab.control.oracle_experiment` at its default configuration (all four splits,
 24 episodes per task, six methods: task, subtask, motion, trace/point, combination, all
 styles) into a fresh results folder, and prints the wall time, the episode count and the
 per-episode CPU cost. The results JSON it writes is the one shipped as
@@ -17,7 +17,7 @@ import time
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from steerlab.evaluate import oracle_experiment  # noqa: E402
+from steerlab.control import oracle_experiment  # noqa: E402
 
 BUDGET_S = 15 * 60
 

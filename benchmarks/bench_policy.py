@@ -13,7 +13,7 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from steerlab.policy.bench import bench_infer, bench_train  # noqa: E402
+from steerlab.bench.policy import bench_infer, bench_train  # noqa: E402
 
 
 def main() -> None:

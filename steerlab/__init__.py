@@ -27,8 +27,7 @@ _MODULES = (
     "policy",
     "control",
     "reasoner",
-    "evaluate",
-    "rubrics",
+    "incontext",
     "affordance",
     "cli",
 )

@@ -70,30 +70,20 @@ def cmd_export_lerobot(args) -> dict:
 
 
 def cmd_train(args) -> dict:
+    """`steerlab.policy.train` on the `TrainConfig` of ``--config`` and the flags given (under
+    ``torchrun --no-python steerlab train`` too: each process runs it)."""
     import torch
 
-    from steerlab.policy.train import main as train_main
+    from steerlab.policy.trainer import config_from
+    from steerlab.policy.training import TrainConfig, train
 
-    argv = [
-        "--data",
-        args.data,
-        "--out",
-        args.out,
-        "--device",
-        args.device,
-        "--seed",
-        str(args.seed),
-    ]
-    argv += (["--baseline"] if args.baseline else []) + (
-        ["--steps", str(args.steps)] if args.steps else []
-    )
     t0 = time.perf_counter()
-    path = train_main(argv)
+    path = train(config_from(TrainConfig, vars(args)))
     ckpt = torch.load(path, map_location="cpu", weights_only=True)
     val = ckpt["history"].get("val_metrics") or [[None, {}]]
     return {
         "checkpoint": str(path),
-        "baseline": args.baseline,
+        "baseline": ckpt["train_config"]["baseline"],
         "steps": ckpt["train_config"]["steps"],
         "val": {k: round(v, 3) for k, v in val[-1][1].items()},
         "minutes": round((time.perf_counter() - t0) / 60, 2),
@@ -102,9 +92,10 @@ def cmd_train(args) -> dict:
 
 def cmd_eval_policy(args) -> dict:
     """Task success of a policy given the task command, and its steerability."""
-    from steerlab.evaluate import make_suite, run_suite
+    from steerlab.control.runner import run_suite
+    from steerlab.control.steerability import motion_agreement, point_reaching
+    from steerlab.control.suites import make_suite
     from steerlab.policy import ARM_DECODING, TEMPERATURE, load_policy
-    from steerlab.policy.closed_loop import motion_agreement, point_reaching
 
     specs = make_suite(["in_distribution"], episodes_per_task=args.episodes, families=args.families)
     temperature = TEMPERATURE if args.temperature is None else args.temperature
@@ -130,10 +121,10 @@ def cmd_eval_policy(args) -> dict:
 
 def cmd_bench(args) -> dict:
     if args.what == "env":
-        from steerlab.sim import bench_env
+        from steerlab.bench import bench_env
 
         return bench_env(seconds=args.seconds)
-    from steerlab.policy import bench
+    from steerlab import bench
 
     if args.what == "infer":
         return bench.bench_infer(checkpoint=args.checkpoint)
@@ -148,17 +139,15 @@ def cmd_learn_affordances(args) -> dict:
 
 
 def cmd_train_reasoner(args) -> dict:
-    """The embodied reasoner (or its non-reasoning ablation), via `steerlab.reasoner.train`."""
+    """The embodied reasoner (or its non-reasoning ablation): `steerlab.reasoner.train_reasoner`
+    on the `ReasonerConfig` of the flags given."""
     import torch
 
-    from steerlab.reasoner.train import main as train_main
+    from steerlab.policy.trainer import config_from
+    from steerlab.reasoner.training import ReasonerConfig, train_reasoner
 
-    argv = ["--data", args.data, "--out", args.out, "--seed", str(args.seed)]
-    argv += (["--steps", str(args.steps)] if args.steps else []) + (
-        ["--no-reasoning"] if args.no_reasoning else []
-    )
     t0 = time.perf_counter()
-    path = train_main(argv)
+    path = train_reasoner(config_from(ReasonerConfig, vars(args)))
     ckpt = torch.load(path, map_location="cpu", weights_only=True)
     val = ckpt["history"].get("val") or [[None, None]]
     return {
@@ -200,8 +189,8 @@ def _given(**kwargs) -> dict:
 def eval_oracle(
     policy, out: Path, workers: int, episodes=None, styles=None, splits=None, chooser=None
 ) -> dict:
-    """`steerlab.evaluate.oracle_experiment`; ``scores``: success % ± s.e. per (method, split)."""
-    from steerlab.evaluate import bar_data, oracle_experiment
+    """`steerlab.control.oracle_experiment`; ``scores``: success % ± s.e. per (method, split)."""
+    from steerlab.control.experiment import bar_data, oracle_experiment
 
     methods = [oracle_style_names()[s] for s in styles] if styles else None
     if chooser is not None and not Path(chooser).is_file():
@@ -253,12 +242,12 @@ def eval_reasoner(
 def eval_incontext(
     policy, baseline, out: Path, workers: int, episodes=None, planner=None, tasks=None, queries=None
 ) -> dict:
-    """`steerlab.incontext.rubrics.incontext_experiment` (one planner, or Table II's four controllers);
+    """`steerlab.incontext.incontext_experiment` (one planner, or Table II's four controllers);
     ``scores``: task progress % ± s.e. per (controller, task)."""
-    from steerlab.incontext.rubrics import PLANNERS, incontext_experiment
+    from steerlab.incontext.experiment import PLANNERS, incontext_experiment
 
     if planner == "vlm":
-        from steerlab.control import VLMClient
+        from steerlab.incontext import VLMClient
 
         VLMClient()  # a missing endpoint or model fails here, not in every worker
     doc = incontext_experiment(
@@ -286,8 +275,8 @@ def eval_incontext(
 
 
 def oracle_style_names() -> dict[str, str]:
-    """``--style`` name -> `steerlab.evaluate.ORACLE_METHODS` label: each label, or its oracle style (``any``...)."""
-    from steerlab.evaluate import ORACLE_METHODS
+    """``--style`` name -> `steerlab.control.ORACLE_METHODS` label: each label, or its oracle style (``any``...)."""
+    from steerlab.control.experiment import ORACLE_METHODS
 
     return {
         **{m: m for m in ORACLE_METHODS},
@@ -358,7 +347,7 @@ def cmd_eval(args) -> dict:
 
             print(format_table(doc))
         elif args.suite == "incontext":
-            from steerlab.incontext.rubrics import format_table2
+            from steerlab.incontext.experiment import format_table2
 
             print(format_table2(doc["table"]))
         else:
@@ -618,12 +607,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
 
     p = add("train", cmd_train, "train the steerable policy (or the task-only baseline)")
-    p.add_argument("--data", required=True, help="a labelled dataset folder")
+    p.add_argument("--data", required=True, help="dataset folder: episode_*.npz (+ labels.json)")
     p.add_argument("--out", required=True, help="checkpoint to write (.pt)")
-    p.add_argument("--baseline", action="store_true", help="train on the task instruction only")
+    p.add_argument(
+        "--baseline",
+        action="store_true",
+        default=None,
+        help="train on the task instruction only (the standard policy)",
+    )
+    p.add_argument("--config", help="JSON file of TrainConfig fields; the flags below override it")
     p.add_argument("--steps", type=positive_int, help="optimiser steps (default: TrainConfig's)")
-    p.add_argument("--device", default="auto", help="cpu, cuda or auto")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--batch-size", type=positive_int, help="frames per step, all processes")
+    p.add_argument("--lr", type=float, help="peak learning rate")
+    p.add_argument("--seed", type=int, help="seeds the split, weights and draws (default 0)")
+    p.add_argument("--image-size", type=positive_int, help="network input side in pixels")
+    p.add_argument("--max-episodes", type=positive_int, help="use at most this many episodes")
+    p.add_argument("--device", help="cpu, cuda, cuda:N or auto (default: CUDA when available)")
+    p.add_argument("--no-progress", action="store_false", dest="progress", default=None)
 
     p = add(
         "train-reasoner",
@@ -633,12 +633,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--data", required=True, help="a labelled dataset folder (with rationales)")
     p.add_argument("--out", required=True, help="checkpoint to write (.pt)")
     p.add_argument(
-        "--no-reasoning", action="store_true", help="the ablation: emit the command alone"
+        "--no-reasoning",
+        "--no-rationale",
+        action="store_false",
+        dest="with_rationale",
+        default=None,
+        help="the ablation: emit the command alone",
     )
     p.add_argument("--steps", type=positive_int, help="optimiser steps (default: ReasonerConfig's)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--batch-size", type=positive_int, help="frames per step")
+    p.add_argument("--lr", type=float, help="peak learning rate")
+    p.add_argument("--seed", type=int, help="seeds the split, weights and draws (default 0)")
+    p.add_argument("--max-episodes", type=positive_int, help="use at most this many episodes")
+    p.add_argument("--no-progress", action="store_false", dest="progress", default=None)
 
-    from steerlab.incontext.rubrics import PLANNERS, SUITE_TASKS
+    from steerlab.incontext.experiment import PLANNERS
+    from steerlab.incontext.rubrics import SUITE_TASKS
 
     p = add(
         "eval", cmd_eval, "an experiment's suite: the oracle, the reasoner or in-context steering"

@@ -2,8 +2,9 @@
 
 One episode is one ``.npz`` file. Arrays are indexed by time; observations have
 ``T + 1`` entries (the state before each action and the final one), actions ``T``.
-Pixel coordinates follow the command convention: integers 0..255, ``[x, y]`` = (column
-from the left, row from the top) of the policy camera image, whatever the render size.
+Pixel coordinates follow the command convention (`steerlab.conventions`): integers 0..255,
+``[x, y]`` = (column from the left, row from the top) of the policy camera image, whatever the
+render size.
 
 Taught in notebook 01_scripted_demonstrations.
 """
@@ -18,6 +19,14 @@ from typing import Any
 
 import numpy as np
 
+from steerlab.conventions import (
+    ACTION_DIM,
+    AXES,
+    GRIPPER_CLOSED,
+    GRIPPER_OPEN,
+    MAX_TRANSLATION,
+    STATE_DIM,
+)
 from steerlab.io import atomic_write
 
 FORMAT_VERSION = 1
@@ -25,8 +34,8 @@ FORMAT_VERSION = 1
 #: name -> (dtype kind, shape with "T" for T+1 observations, "A" for T actions, "N" objects)
 ARRAY_FIELDS: dict[str, tuple[str, tuple]] = {
     "images": ("u1", ("T", "H", "W", 3)),  # policy camera, uint8 RGB
-    "states": ("f4", ("T", 7)),  # [x, y, z, roll, pitch, yaw, gripper]
-    "actions": ("f4", ("A", 7)),  # Bridge 7-D deltas + absolute gripper (the expert's, unperturbed)
+    "states": ("f4", ("T", STATE_DIM)),  # STATE_NAMES: [x, y, z, roll, pitch, yaw, gripper]
+    "actions": ("f4", ("A", ACTION_DIM)),  # ACTION_NAMES (the expert's, unperturbed)
     "object_pos": ("f4", ("T", "N", 3)),  # base frame, metres
     "object_quat": ("f4", ("T", "N", 4)),  # wxyz
     "object_pixels": ("i2", ("T", "N", 2)),  # [x, y] in 0..255
@@ -169,8 +178,6 @@ class _LazyArrays(dict):
         return [(k, self[k]) for k in self._keys]
 
 
-
-
 def episode_paths(folder: str | os.PathLike) -> list[Path]:
     """Episode files in ``folder``, sorted by name; raises if the folder is missing or empty."""
     folder = Path(folder)
@@ -234,7 +241,7 @@ def perturb_action(action: np.ndarray, std: float, rng: np.random.Generator) -> 
     ):
         return action
     out = action.copy()
-    out[:3] = np.clip(out[:3] + rng.normal(0.0, std, size=3), -0.05, 0.05)
+    out[:3] = np.clip(out[:3] + rng.normal(0.0, std, size=3), -MAX_TRANSLATION, MAX_TRANSLATION)
     return out
 
 
@@ -245,7 +252,6 @@ def detour_actions(state: np.ndarray, rng: np.random.Generator) -> tuple[str, np
     tool stays `DETOUR_MARGIN` inside the target clamp box and `DETOUR_FLOOR` above the table;
     a millimetre of noise per axis, no rotation, the hand kept as it is.
     """
-    from steerlab.commands.grammar import AXES
     from steerlab.sim.env import TARGET_HIGH, TARGET_LOW
 
     word = str(rng.choice(list(AXES)))
@@ -258,7 +264,7 @@ def detour_actions(state: np.ndarray, rng: np.random.Generator) -> tuple[str, np
     speed = min(rng.uniform(*DETOUR_SPEED), max(float(room), 0.0) / k)
     actions = np.zeros((k, 7), dtype=np.float32)
     actions[:, :3] = speed * axis + rng.normal(0.0, 0.001, size=(k, 3))
-    actions[:, 6] = 1.0 if state[6] > 0.5 else 0.0
+    actions[:, 6] = GRIPPER_OPEN if state[6] > 0.5 else GRIPPER_CLOSED
     return word, actions
 
 

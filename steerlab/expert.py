@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from steerlab.conventions import ACTION_HIGH, ACTION_LOW, GRIPPER_CLOSED, GRIPPER_OPEN
 from steerlab.sim.kinematics import GAP_RANGE
 from steerlab.sim.scene import WORKSPACE_X, WORKSPACE_Y, footprint_box, place_on_table
 from steerlab.sim.tasks import FOOD, evaluate, is_on, target_instance
@@ -97,7 +98,7 @@ class ScriptedExpert:
         }
         self._gen = self._episode(env)
         self.done = False
-        self._grip = 1.0
+        self._grip = GRIPPER_OPEN
         self._subtask = {
             "name": "reach",
             "object": env.task.objects[0],
@@ -140,48 +141,56 @@ class ScriptedExpert:
                 return
             self._set("grasp")
             for _ in range(self.style["close_steps"]):
-                yield self._hold(env, grip=0.0)
+                yield self._hold(env, grip=GRIPPER_CLOSED)
             self._set("lift")
             tool = env.privileged()["tool_pos"]
             yield from self._goto(
                 env,
-                [tool[0], tool[1], self._carry_z(env, sg.obj)],
+                [tool[0], tool[1], self.carry_height(env, sg.obj)],
                 None,
-                0.0,
+                GRIPPER_CLOSED,
                 self.style["fine"] * 1.5,
             )
             if env.privileged()["grasped"][env.object_names.index(sg.obj)]:
                 break
             self._set("release")
-            yield self._hold(env, grip=1.0)  # missed: open and try again
+            yield self._hold(env, grip=GRIPPER_OPEN)  # missed: open and try again
         else:
             return
         i = env.object_names.index(sg.obj)
         priv = env.privileged()
         offset = priv["tool_pos"] - priv["object_pos"][i]  # tool relative to the held object
         hang = priv["tool_pos"][2] - priv["object_bottom"][i]
-        spot, surface = self._destination(env, sg)
+        spot, surface = self.destination(env, sg)
         self._set("move")
-        carry = self._carry_z(env, sg.obj)
+        carry = self.carry_height(env, sg.obj)
         yield from self._goto(
-            env, [spot[0] + offset[0], spot[1] + offset[1], carry], None, 0.0, self.style["speed"]
+            env,
+            [spot[0] + offset[0], spot[1] + offset[1], carry],
+            None,
+            GRIPPER_CLOSED,
+            self.style["speed"],
         )
         if not env.privileged()["grasped"][i]:
             return  # dropped on the way: the re-plan picks it up again
         self._set("place")
         z = max(surface + self.style["clearance"] + hang, MIN_TOOL_Z)
         yield from self._goto(
-            env, [spot[0] + offset[0], spot[1] + offset[1], z], None, 0.0, self.style["fine"]
+            env,
+            [spot[0] + offset[0], spot[1] + offset[1], z],
+            None,
+            GRIPPER_CLOSED,
+            self.style["fine"],
         )
-        yield from self._settle(env, 0.0)
+        yield from self._settle(env, GRIPPER_CLOSED)
         # open while starting up: then an open hand low over an object always means "close next"
         # (a one-frame policy cannot tell "about to grasp" from "just let go" otherwise)
         self._set("release")
         tool, _ = env.target_pose
-        yield self._action(env, np.array([0.0, 0.0, RELEASE_RISE]), 0.0, 1.0, noise=False)
+        yield self._action(env, np.array([0.0, 0.0, RELEASE_RISE]), 0.0, GRIPPER_OPEN, noise=False)
         self._set("retreat")
         up = tool[2] + self.rng.uniform(0.04, 0.08)
-        yield from self._goto(env, [tool[0], tool[1], up], None, 1.0, self.style["speed"])
+        yield from self._goto(env, [tool[0], tool[1], up], None, GRIPPER_OPEN, self.style["speed"])
 
     def _reach(self, env, sg: Subgoal):
         self._set("reach")
@@ -201,17 +210,19 @@ class ScriptedExpert:
                 env, i, [centre[0], centre[1], z + self.style["hover"]], yaw
             )
             yield from self._travel(env, [centre[0], centre[1], z + self.style["hover"]], yaw)
-            yield from self._goto(env, [centre[0], centre[1], z], yaw, 1.0, self.style["fine"])
-            yield from self._settle(env, 1.0)
+            yield from self._goto(
+                env, [centre[0], centre[1], z], yaw, GRIPPER_OPEN, self.style["fine"]
+            )
+            yield from self._settle(env, GRIPPER_OPEN)
             return
         z = max(grasp[2] + self.style["grasp_dz"], MIN_TOOL_Z)
         ax, ay = self.style["approach"]
         hover = [grasp[0] + ax, grasp[1] + ay, z + self.style["hover"]]
         yield from self._clear_path(env, i, hover, yaw)
         yield from self._travel(env, hover, yaw)
-        yield from self._pause(env, 1.0)
-        yield from self._goto(env, [grasp[0], grasp[1], z], yaw, 1.0, self.style["fine"])
-        yield from self._settle(env, 1.0)
+        yield from self._pause(env, GRIPPER_OPEN)
+        yield from self._goto(env, [grasp[0], grasp[1], z], yaw, GRIPPER_OPEN, self.style["fine"])
+        yield from self._settle(env, GRIPPER_OPEN)
 
     # ---------------------------------------------------------------- geometry
     def _grasp_yaw(self, env, i: int, grasp: np.ndarray) -> float:
@@ -270,9 +281,11 @@ class ScriptedExpert:
             if (
                 up - start[2] > 0.002
             ):  # straight up; the turn happens on the way over, never on the spot
-                yield from self._goto(env, [start[0], start[1], up], None, 1.0, self.style["speed"])
+                yield from self._goto(
+                    env, [start[0], start[1], up], None, GRIPPER_OPEN, self.style["speed"]
+                )
             yield from self._goto(
-                env, [goal[0], goal[1], max(up, goal[2])], yaw, 1.0, self.style["speed"]
+                env, [goal[0], goal[1], max(up, goal[2])], yaw, GRIPPER_OPEN, self.style["speed"]
             )
 
     def _travel(self, env, goal, yaw):
@@ -281,11 +294,11 @@ class ScriptedExpert:
         own height instead of off where the object is)."""
         tool, _ = env.target_pose
         yield from self._goto(
-            env, [goal[0], goal[1], max(tool[2], goal[2])], yaw, 1.0, self.style["speed"]
+            env, [goal[0], goal[1], max(tool[2], goal[2])], yaw, GRIPPER_OPEN, self.style["speed"]
         )
-        yield from self._goto(env, goal, yaw, 1.0, self.style["speed"])
+        yield from self._goto(env, goal, yaw, GRIPPER_OPEN, self.style["speed"])
 
-    def _carry_z(self, env, obj: str) -> float:
+    def carry_height(self, env, obj: str) -> float:
         """Tool height that keeps the carried object 3 cm above everything else."""
         priv = env.privileged()
         i = env.object_names.index(obj)
@@ -297,7 +310,7 @@ class ScriptedExpert:
         ]
         return float(min(max(self.style["carry"], max(tops, default=0.0) + 0.03 + hang), 0.28))
 
-    def _destination(self, env, sg: Subgoal) -> tuple[np.ndarray, float]:
+    def destination(self, env, sg: Subgoal) -> tuple[np.ndarray, float]:
         """(xy where the object's centre should go, support-surface height)."""
         priv = env.privileged()
         names = env.object_names
@@ -394,7 +407,7 @@ class ScriptedExpert:
         a[3], a[4] = -rpy[0], -rpy[1]  # keep the gripper pointing down
         a[5] = 0.0 if dyaw is None else dyaw
         a[6] = grip
-        return np.clip(a, [-0.05] * 3 + [-0.25] * 3 + [0.0], [0.05] * 3 + [0.25] * 3 + [1.0])
+        return np.clip(a, ACTION_LOW, ACTION_HIGH)
 
 
 def _wrap(a: float) -> float:

@@ -5,8 +5,10 @@ import json
 import numpy as np
 import pytest
 
-from steerlab import affordance, evaluate, rubrics
+from steerlab import affordance
 from steerlab.affordance import experiment, rollouts
+from steerlab.control import runner
+from steerlab.incontext import rubrics
 
 
 class StillPolicy:
@@ -25,7 +27,7 @@ def result(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("affordance")
     policy = StillPolicy()
     with pytest.MonkeyPatch.context() as mp:
-        for module in (rollouts, experiment, evaluate, rubrics):
+        for module in (rollouts, experiment, runner, rubrics):
             mp.setattr(module, "cached_policy", lambda path, temperature=None, arm=None: policy)
         ckpt = tmp / "policy.pt"
         ckpt.write_bytes(b"a stand-in checkpoint")

@@ -7,7 +7,8 @@ from steerlab.affordance import StyleChooser
 from steerlab.affordance.restyle import style_tries
 from steerlab.affordance.synthetic import synthetic_trials
 from steerlab.commands import parse, style_of
-from steerlab.control import InContextPlanner, Oracle, make_high_level, run_hierarchical
+from steerlab.control import Oracle, make_high_level, run_hierarchical
+from steerlab.incontext import InContextPlanner
 from steerlab.sim import SteerEnv, sample_task
 
 REASONER = "data_samples/checkpoints/reasoner.pt"

@@ -5,7 +5,7 @@ import shutil
 
 import pytest
 from reasoner_tiny import make_folder, train_tiny
-from test_evaluate import ckpt  # noqa: F401  (a tiny untrained policy: the mechanics under test need no good one)
+from test_control_runner import ckpt  # noqa: F401  (a tiny untrained policy: the mechanics under test need no good one)
 
 from steerlab import cli
 from steerlab.policy import synthetic_dataset

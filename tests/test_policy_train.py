@@ -1,4 +1,5 @@
-"""Training: the loss falls, runs are seeded, the baseline needs no labels, DDP matches one process."""
+"""Training: the loss falls, runs are seeded, the baseline needs no labels, DDP matches one
+process."""
 
 import json
 import os
@@ -9,6 +10,7 @@ import numpy as np
 import pytest
 import torch
 
+from steerlab.cli import build_parser
 from steerlab.data import load_episodes
 from steerlab.policy import (
     LabelsError,
@@ -20,7 +22,7 @@ from steerlab.policy import (
     synthetic_dataset,
     train,
 )
-from steerlab.policy.train import build_parser, config_from_args
+from steerlab.policy.trainer import config_from
 
 TINY_MODEL = {
     "text_dim": 32,
@@ -123,6 +125,7 @@ def test_command_line_config_file_and_flags(folder, tmp_path):
     (tmp_path / "c.json").write_text(json.dumps({"model": TINY_MODEL, "steps": 3, "lr": 0.5}))
     args = build_parser().parse_args(
         [
+            "train",
             "--data",
             str(folder),
             "--out",
@@ -134,15 +137,15 @@ def test_command_line_config_file_and_flags(folder, tmp_path):
             "--baseline",
         ]
     )
-    cfg = config_from_args(args)
+    cfg = config_from(TrainConfig, vars(args))
     assert (cfg.steps, cfg.lr, cfg.baseline, cfg.model) == (7, 0.5, True, TINY_MODEL)
     (tmp_path / "c.json").write_text(json.dumps({"stepz": 3}))
     with pytest.raises(ValueError, match=r"unknown TrainConfig fields \['stepz'\]"):
-        config_from_args(args)
+        config_from(TrainConfig, vars(args))
 
 
 def test_torchrun_two_processes_match_one_process_in_expectation(folder, tmp_path):
-    """DDP (gloo, 2 CPU processes) via torchrun on the unchanged script vs a single process."""
+    """DDP (gloo, 2 CPU processes) via torchrun on ``steerlab train`` vs a single process."""
     steps = 40
     config = tmp_path / "tiny.json"
     config.write_text(
@@ -177,7 +180,8 @@ def test_torchrun_two_processes_match_one_process_in_expectation(folder, tmp_pat
         "--nproc_per_node",
         "2",
         "-m",
-        "steerlab.policy.train",
+        "steerlab.cli",
+        "train",
         "--out",
         str(tmp_path / "ddp.pt"),
         *common,
@@ -185,15 +189,8 @@ def test_torchrun_two_processes_match_one_process_in_expectation(folder, tmp_pat
     result = subprocess.run(launch, capture_output=True, text=True, env=env, timeout=240)
     assert result.returncode == 0, result.stderr[-3000:]
     ddp = load_checkpoint(tmp_path / "ddp.pt")
-    single = load_checkpoint(
-        train(
-            config_from_args(
-                build_parser().parse_args(
-                    [*common, "--out", str(tmp_path / "one.pt"), "--threads", "1"]
-                )
-            )
-        )
-    )
+    args = build_parser().parse_args(["train", *common, "--out", str(tmp_path / "one.pt")])
+    single = load_checkpoint(train(config_from(TrainConfig, {**vars(args), "num_threads": 1})))
     assert ddp["info"]["world_size"] == 2 and single["info"]["world_size"] == 1
     first_ddp, first_one = ddp["history"]["train"][0][1], single["history"]["train"][0][1]
     assert abs(first_ddp - first_one) < 0.1  # same initial weights; both near ln(256)
@@ -205,7 +202,7 @@ def test_torchrun_two_processes_match_one_process_in_expectation(folder, tmp_pat
 
 
 def test_bench_train_times_the_pipeline_against_the_raw_ceiling():
-    from steerlab.policy.bench import bench_train
+    from steerlab.bench.policy import bench_train
 
     out = bench_train(steps=1, rounds=1, threads=1, batch_size=8, image_size=32, model=TINY_MODEL)
     assert (

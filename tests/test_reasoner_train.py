@@ -1,13 +1,15 @@
-"""Reasoner training: the loss falls, runs are seeded, checkpoints fail loudly, the ablation has no rationale."""
+"""Reasoner training: the loss falls, runs are seeded, checkpoints fail loudly, the ablation has
+no rationale."""
 
 import pytest
 import torch
 from reasoner_tiny import make_folder, train_tiny
 
+from steerlab.cli import build_parser
 from steerlab.policy import CheckpointError, LabelsError, load_labels
-from steerlab.reasoner import load_reasoner_checkpoint, token_loss
+from steerlab.policy.trainer import config_from
+from steerlab.reasoner import ReasonerConfig, load_reasoner_checkpoint, token_loss
 from steerlab.reasoner.checkpoint import FORMAT_VERSION
-from steerlab.reasoner.train import build_parser, config_from_args
 
 
 @pytest.fixture(scope="module")
@@ -99,17 +101,12 @@ def test_labels_without_rationales_are_refused(folder, tmp_path):
 
 
 def test_command_line_flags():
-    cfg = config_from_args(
-        build_parser().parse_args(
-            ["--data", "d", "--out", "o.pt", "--no-rationale", "--steps", "7"]
-        )
-    )
+    def config(*flags):
+        args = build_parser().parse_args(["train-reasoner", "--data", "d", "--out", "o.pt", *flags])
+        return config_from(ReasonerConfig, vars(args))
+
+    cfg = config("--no-rationale", "--steps", "7")
     assert cfg.with_rationale is False and cfg.steps == 7
-    assert (
-        config_from_args(build_parser().parse_args(["--data", "d", "--out", "o.pt"])).with_rationale
-        is True
-    )
-    with pytest.raises(ValueError, match="steps"):
-        config_from_args(
-            build_parser().parse_args(["--data", "d", "--out", "o.pt", "--steps", "0"])
-        )
+    assert config().with_rationale is True
+    with pytest.raises(ValueError, match="steps"):  # the CLI refuses it sooner (positive_int)
+        config_from(ReasonerConfig, {"data": "d", "out": "o.pt", "steps": 0})

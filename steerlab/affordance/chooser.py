@@ -134,6 +134,13 @@ class StyleChooser:
         )
 
     # ------------------------------------------------------------------ what it learned
+    def restyle(self, reasoner, answer, command: str, image, state=None):
+        """A reasoner high level's checked (answer, command), rewritten in the style this chooser
+        ranks first (`steerlab.affordance.restyle.restyle`)."""
+        from steerlab.affordance.restyle import restyle
+
+        return restyle(reasoner, answer, command, image, state)
+
     def contexts(self) -> list[str]:
         """Context keys seen in the data, most trials first."""
         n: dict[str, int] = {}

@@ -11,7 +11,7 @@ from steerlab import runtime  # noqa: F401  (sets MUJOCO_GL before mujoco loads)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from steerlab.evaluate import SPLIT_NAMES
+    from steerlab.control.suites import SPLIT_NAMES
     from steerlab.incontext.rubrics import SUITE_TASKS
 
     p = argparse.ArgumentParser(

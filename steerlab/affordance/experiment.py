@@ -31,14 +31,8 @@ from steerlab.affordance.rollouts import (
     trials,
 )
 from steerlab.affordance.situation import context_label
-from steerlab.evaluate import (
-    SPLIT_NAMES,
-    cached_policy,
-    make_suite,
-    read_results,
-    run_suite,
-    select,
-)
+from steerlab.control.runner import cached_policy, read_results, run_suite, select
+from steerlab.control.suites import SPLIT_NAMES, make_suite
 from steerlab.io import code_version, file_digest
 from steerlab.stats import mean_sem
 

@@ -57,14 +57,14 @@ def restyle(high, answer, command: str, image, state=None):
     reasoner can write; the given pair when it already has that style or the new answer fails the checks."""
     tries = style_tries(high.reasoner)
     last = style_of(parse(high.log[-1]["command"])) if high.log else None
-    env = high._env
+    env = high.env
     ranked = high.chooser.rank_for(
         env, skill_of(command), env.task.objects[0], 0, last, allowed=list(tries)
     )
     if style_of(parse(command)) == ranked[0]:
         return answer, command
     other = dataclasses.replace(high.reasoner, trie=tries[ranked[0]]).answer(
-        image, high._task, state
+        image, high.task, state
     )
     checked = high.check(other.text)
     return (other, checked) if checked is not None else (answer, command)

@@ -10,7 +10,7 @@ that style says the current subtask once, the policy follows it for up to ``step
 control steps, and the trial succeeds if the subtask tracker moves past the subtask
 (a later skill or a later subgoal) within them. The fixed rules' choice there
 (`Oracle("any")`) is recorded beside. `collect_affordances` runs states with
-`steerlab.evaluate.run_jobs` (spawned worker processes or Ray) and appends one JSON line
+`steerlab.control.run_jobs` (spawned worker processes or Ray) and appends one JSON line
 per state, all its trials in it, as it finishes; an interrupted run resumes where it
 stopped; `read_affordances` checks every line.
 
@@ -29,7 +29,7 @@ import numpy as np
 
 from steerlab.affordance.chooser import ARMS, StyleChooser
 from steerlab.affordance.situation import Situation, observe
-from steerlab.evaluate import cached_policy, controller_key, run_jobs, select
+from steerlab.control.runner import cached_policy, controller_key, run_jobs, select
 from steerlab.io import file_digest
 
 FORMAT_VERSION = 1
@@ -85,10 +85,10 @@ class StateSpec:
 def make_states(
     n: int, seed: int = STATE_SEED, splits=None, warm_fraction: float = 0.3, arms=ARMS
 ) -> list[StateSpec]:
-    """``n`` seeded specs cycling over the (split, family) pairs of `steerlab.evaluate.SUITE_FAMILIES`;
+    """``n`` seeded specs cycling over the (split, family) pairs of `steerlab.control.SUITE_FAMILIES`;
     episode seeds ``seed + i``, skills in turn,
     a warm-up of a random arm on a ``warm_fraction`` of them."""
-    from steerlab.evaluate import SPLIT_NAMES, SUITE_FAMILIES
+    from steerlab.control.suites import SPLIT_NAMES, SUITE_FAMILIES
 
     if not isinstance(n, int) or n < 1:
         raise ValueError(f"make_states: n must be a positive int, got {n!r}")

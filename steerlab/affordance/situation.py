@@ -132,7 +132,7 @@ def observe(
     task = env.task.instruction
     objects = visible = point = None
     if env.render_images:
-        from steerlab.control import scene_from_env
+        from steerlab.incontext import scene_from_env
 
         scene = scene_from_env(env, obs)
         objects = len(scene.objects)

@@ -33,6 +33,7 @@ from steerlab.commands.grammar import (
     Subtask,
     check_phrase,
 )
+from steerlab.conventions import STATE_NAMES
 from steerlab.data import Episode, EpisodeError
 
 WINDOW = 4
@@ -361,4 +362,4 @@ def diff_distribution(episodes: list[Episode], window: int = WINDOW) -> dict[str
     if not episodes:
         raise ValueError("diff_distribution: no episodes given")
     d = np.abs(np.concatenate([window_diffs(np.asarray(ep["states"]), window) for ep in episodes]))
-    return {k: d[:, i] for i, k in enumerate(("x", "y", "z", "roll", "pitch", "yaw", "gripper"))}
+    return {k: d[:, i] for i, k in enumerate(STATE_NAMES)}

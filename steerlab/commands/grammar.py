@@ -22,7 +22,7 @@ import re
 from dataclasses import dataclass
 from typing import Union
 
-from steerlab.commands.lexer import COORD_MAX, format_point
+from steerlab.commands.lexer import format_point
 from steerlab.commands.templates import (  # noqa: F401  (re-exported: the grammar's vocabulary)
     ARTICLES,
     AXES,
@@ -47,6 +47,7 @@ from steerlab.commands.templates import (  # noqa: F401  (re-exported: the gramm
     TASK_VERBS,
     TRACE_FORMS,
 )
+from steerlab.conventions import COORD_MAX
 
 Pixel = tuple[int, int]
 _SLOT_RE = re.compile(r"\{(\w+)\}")

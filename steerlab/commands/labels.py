@@ -203,16 +203,15 @@ def label_dataset(
 
 
 def read_labels(folder: str | os.PathLike) -> dict:
-    """The labels.json document of ``folder``; raises if it is missing or of another format."""
+    """The labels.json document of ``folder``: FileNotFoundError if it is missing, ValueError if it
+    is not JSON or of another format (both name the file)."""
     path = Path(folder) / LABELS_FILE
     doc = read_json(path, "labels file", hint=f"; run label_dataset({str(folder)!r}) first")
-    if (
-        not isinstance(doc, dict)
-        or doc.get("format_version") != FORMAT_VERSION
-        or not isinstance(doc.get("episodes"), dict)
-    ):
+    version = doc.get("format_version") if isinstance(doc, dict) else None
+    if version != FORMAT_VERSION or not isinstance(doc.get("episodes"), dict):
         raise ValueError(
-            f"{str(path)!r}: want format_version {FORMAT_VERSION} and an 'episodes' object"
+            f"labels file {str(path)!r} has format_version {version!r}: want format_version "
+            f"{FORMAT_VERSION} and an 'episodes' object"
         )
     return doc
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-COORD_MAX = 255  # pixel coordinates are integers 0..255
+from steerlab.conventions import COORD_MAX
 
 
 class CommandSyntaxError(ValueError):

@@ -11,18 +11,11 @@ from __future__ import annotations
 
 import re
 
+from steerlab.conventions import AXES
+
 STYLES = ("task", "subtask", "motion", "trace", "point", "combination")
 SKILLS = ("reach", "grasp", "lift", "move", "place", "release", "retreat")
-DIRECTIONS = ("forward", "backward", "left", "right", "up", "down")
-#: unit vector of each direction word in the robot base frame (x forward, y left, z up)
-AXES = {
-    "forward": (1, 0, 0),
-    "backward": (-1, 0, 0),
-    "left": (0, 1, 0),
-    "right": (0, -1, 0),
-    "up": (0, 0, 1),
-    "down": (0, 0, -1),
-}
+DIRECTIONS = tuple(AXES)  # forward, backward, left, right, up, down (`steerlab.conventions.AXES`)
 ROTATIONS = ("rotate clockwise", "rotate counterclockwise", "tilt up", "tilt down")
 GRIPPER_ACTIONS = ("open", "close")
 #: sides of a target ("to the left of the towel"); also the adjective of a target's twin ("the left plate")

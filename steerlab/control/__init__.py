@@ -1,40 +1,35 @@
-"""High-level control: who steers the policy, and how: the hierarchical loop, high levels, prompts and the VLM client."""
+"""High-level control: the hierarchical loop, every high level by name, the scripted oracle, the
+human console, the shared episode runner and the oracle experiment (notebook 04)."""
 
 from steerlab.commands.placeholders import fill_placeholders, find_placeholders
 from steerlab.control.console_logic import ConsoleSession, click_to_pixel, fill_next
-from steerlab.control.factory import make_high_level, register
+from steerlab.control.experiment import (
+    LEARNED_METHOD,
+    ORACLE_METHODS,
+    bar_data,
+    load_results,
+    oracle_experiment,
+    oracle_trend,
+    plot_experiment,
+)
+from steerlab.control.high_levels import HIGH_LEVELS, make_high_level
 from steerlab.control.loop import FixedCommand, HighLevel, Query, Rollout, run_hierarchical
 from steerlab.control.oracle import ORACLE_STYLES, Oracle, Phase
-from steerlab.incontext.planner import PLANNER_MODES, Decision, Goal, InContextPlanner
-from steerlab.incontext.prompts import (
-    HISTORY_LIMIT,
-    MODES,
-    PROMPT_NAMES,
-    HistoryItem,
-    VLMAnswerError,
-    build_pointing_prompt,
-    build_prompt,
-    load_prompt,
-    parse_final_command,
-    parse_point,
+from steerlab.control.runner import (
+    BACKENDS,
+    cached_policy,
+    controller_key,
+    pin_checkpoint,
+    read_results,
+    run_episode,
+    run_jobs,
+    run_suite,
+    select,
+    styles_of,
+    summarize,
 )
-from steerlab.incontext.scene_parse import (
-    Scene,
-    SceneObject,
-    parse_scene,
-    resolve_placeholders,
-    resolve_point,
-    scene_from_env,
-)
-from steerlab.incontext.vlm import (
-    AskResult,
-    VLMClient,
-    VLMError,
-    VLMResponseError,
-    VLMStats,
-    VLMTransportError,
-)
-from steerlab.incontext.vlm_planner import VLMPlanner, VLMTurn
+from steerlab.control.steerability import motion_agreement, point_reaching
+from steerlab.control.suites import SPLIT_NAMES, SUITE_FAMILIES, EpisodeSpec, make_suite
 
 
 def __getattr__(name: str):

@@ -18,20 +18,18 @@ import numpy as np
 
 from steerlab.commands.placeholders import fill_placeholders, find_placeholders
 from steerlab.control.loop import Query
-
-COMMAND_RES = 256  # command pixels are integers 0..255 whatever the image size
+from steerlab.conventions import frame_to_image, image_to_pixels
 
 
 def click_to_pixel(x: float, y: float, width: int, height: int) -> tuple[int, int] | None:
     """A click at natural-image pixel ``(x, y)`` of a ``width`` x ``height`` picture -> command pixel
-    ``(x, y)`` in 0..255 (``floor(u * 256 / W)``), or None when the click is outside the picture."""
+    ``(x, y)`` in 0..255 (`steerlab.conventions.image_to_pixels`), or None when the click is outside
+    the picture."""
     if width <= 0 or height <= 0:
         raise ValueError(f"click_to_pixel: picture size must be positive, got {width} x {height}")
     if not (math.isfinite(x) and math.isfinite(y)) or not (0 <= x < width and 0 <= y < height):
         return None
-    return min(COMMAND_RES - 1, math.floor(x * COMMAND_RES / width)), min(
-        COMMAND_RES - 1, math.floor(y * COMMAND_RES / height)
-    )
+    return int(image_to_pixels(x, width)), int(image_to_pixels(y, height))
 
 
 def fill_next(text: str, point: tuple[int, int]) -> str:
@@ -49,7 +47,7 @@ def mark_points(image: np.ndarray, points, radius: int = 2) -> np.ndarray:
     out = np.array(image, dtype=np.uint8, copy=True)
     h, w = out.shape[:2]
     for x, y in points:
-        cx, cy = int((x + 0.5) * w / COMMAND_RES), int((y + 0.5) * h / COMMAND_RES)
+        cx, cy = int(frame_to_image(x + 0.5, w)), int(frame_to_image(y + 0.5, h))
         out[max(0, cy - radius) : cy + radius + 1, max(0, cx - radius) : cx + radius + 1] = (
             255,
             40,

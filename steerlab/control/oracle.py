@@ -29,7 +29,6 @@ import numpy as np
 
 from steerlab.commands import EpisodeFeatures, Segment, motion_labels, segment_pool
 from steerlab.commands.features import object_phrase
-from steerlab.control.factory import register
 from steerlab.expert import MIN_TOOL_Z, ScriptedExpert, Subgoal, plan
 from steerlab.sim import HELD_OUT_NAMES, evaluate, to_pixels
 from steerlab.sim.tasks import is_near, is_on
@@ -228,7 +227,7 @@ class Oracle:
             else np.zeros(3)
         )
         if sg not in self._spots:
-            spot, surface = self._expert._destination(env, sg)
+            spot, surface = self._expert.destination(env, sg)
             self._spots[sg] = (np.asarray(spot[:2]) - anchor[:2], surface - anchor[2])
         dxy, dz = self._spots[sg]
         return anchor[:2] + dxy, float(anchor[2] + dz)
@@ -245,7 +244,7 @@ class Oracle:
         offset = priv["tool_pos"] - priv["object_pos"][i] if held else grasp - priv["object_pos"][i]
         hang = (priv["tool_pos"][2] if held else grasp[2]) - priv["object_bottom"][i]
         carry = (
-            self._expert._carry_z(env, phase.obj) if held else max(style["carry"], grasp[2] + 0.05)
+            self._expert.carry_height(env, phase.obj) if held else max(style["carry"], grasp[2] + 0.05)
         )
         legs: dict[str, list] = {}
         legs["reach"] = (
@@ -385,4 +384,6 @@ def _travel(
     return out
 
 
-register("oracle", lambda arg, seed: Oracle(style=arg or "any", seed=seed))
+def build_oracle(arg: str, seed: int) -> Oracle:
+    """``oracle[:<style>]``: the scripted oracle, any style unless one is named."""
+    return Oracle(style=arg or "any", seed=seed)

@@ -27,7 +27,6 @@ import re
 from dataclasses import dataclass, field
 
 from steerlab.commands import Subtask, render
-from steerlab.control.factory import register
 from steerlab.incontext.phrasebook import (
     STYLE_ORDER,
     Dest,
@@ -440,7 +439,7 @@ class InContextPlanner:
         )
 
 
-def _build(arg: str, seed: int):
+def build_planner(arg: str, seed: int):
     """``incontext:offline|saycan|no-reasoning`` (offline planners) or ``incontext:vlm[-saycan|-no-reasoning]``."""
     offline = {
         "": "full",
@@ -460,5 +459,3 @@ def _build(arg: str, seed: int):
         f"unknown in-context planner {arg!r}; known: {', '.join([*list(offline)[1:], *vlm])}"
     )
 
-
-register("incontext", _build)

@@ -24,6 +24,8 @@ from importlib import resources
 import numpy as np
 from PIL import Image
 
+from steerlab.conventions import COORD_MAX, FRAME
+
 MODES = ("full", "no_reasoning", "saycan")
 PROMPT_NAMES = (*MODES, "pointing")
 HISTORY_LIMIT = 10  # (image, command) pairs shown to the VLM, most recent last
@@ -214,7 +216,7 @@ def parse_point(answer_text: str, width: int, height: int) -> tuple[int, int]:
     """The last JSON ``{"x": .., "y": ..}`` in a pointing answer, mapped to ``(x, y)`` in 0..255.
 
     ``x``, ``y`` are pixels of a ``width`` x ``height`` image; each maps as
-    ``round(v * 256 / size)`` (halves up), clipped to 0..255. Raises `VLMAnswerError`
+    ``round(v * FRAME / size)`` (halves up), clipped to 0..COORD_MAX. Raises `VLMAnswerError`
     on garbage or a point outside the image.
     """
     for name, size in (("width", width), ("height", height)):
@@ -243,7 +245,7 @@ def parse_point(answer_text: str, width: int, height: int) -> tuple[int, int]:
             raise VLMAnswerError(
                 f"the pointing answer's {key}={v} is outside the image (0..{size})"
             )
-        out.append(min(255, max(0, math.floor(v * 256 / size + 0.5))))
+        out.append(min(COORD_MAX, max(0, math.floor(v * FRAME / size + 0.5))))
     return out[0], out[1]
 
 

@@ -9,9 +9,9 @@ success/fail from the sim state at every high-level query and at the end; credit
 revoked when progress is undone, except for first interactions and pick-ups, which keep
 it. Once every step holds, the score is frozen (the paper stops the episode there). Task
 progress is the mean of the final credits. 20 high-level steps (25 for long horizon 2) of
-20 control steps each. `run_rubric_suite` runs episodes with `steerlab.evaluate.run_suite`
-(spawned processes, appended to a resumable JSONL file); `incontext_experiment` runs the
-four controllers of Table II.
+20 control steps each. `run_rubric_suite` runs episodes with `steerlab.control.run_suite`
+(spawned processes, appended to a resumable JSONL file); `steerlab.incontext.incontext_experiment`
+runs the four controllers of Table II on it.
 
 Taught in notebook 06_in_context_steering.
 """
@@ -21,15 +21,12 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import os
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
-from steerlab.evaluate import cached_policy, controller_key, run_suite, styles_of
-from steerlab.io import code_version, file_digest, write_json
+from steerlab.control.runner import cached_policy, controller_key, run_suite, styles_of
 from steerlab.sim.tasks import FOOD, TOYS, TaskSpec, WorldState, is_on, make_task, sample_layout
 from steerlab.stats import mean_sem
 
@@ -350,129 +347,4 @@ def summarize_rubrics(rows: list[dict]) -> dict:
 
 # ------------------------------------------------------------------ Table II
 
-#: the four controllers of Table II: name -> (checkpoint role, high level)
-CONTROLLERS = {
-    "full": ("steerable", "incontext:offline"),
-    "no_reasoning": ("steerable", "incontext:no-reasoning"),
-    "saycan": ("steerable", "incontext:saycan"),
-    "task_only": ("baseline", "task"),
-}
-#: every controller `incontext_experiment` runs: Table II's and the real VLM (an endpoint; see `VLMClient`)
-ALL_CONTROLLERS = {**CONTROLLERS, "vlm": ("steerable", "incontext:vlm")}
-#: planner names of ``steerlab eval --suite incontext --planner`` -> controller names
-PLANNERS = {"offline": "full", "no-reasoning": "no_reasoning", "saycan": "saycan", "vlm": "vlm"}
-#: the paper's Table II, task progress (%) per (task, prompt) and aggregate (mean, s.e.)
-PAPER_TABLE2 = {
-    "long_horizon_1/0": {"task_only": 35.0, "saycan": 70.0, "no_reasoning": 80.0, "full": 100.0},
-    "long_horizon_1/1": {"task_only": 30.0, "saycan": 65.0, "no_reasoning": 90.0, "full": 80.0},
-    "long_horizon_2/0": {"task_only": 50.0, "saycan": 36.7, "no_reasoning": 53.3, "full": 66.7},
-    "long_horizon_2/1": {"task_only": 43.3, "saycan": 63.3, "no_reasoning": 80.0, "full": 76.7},
-    "motion/0": {"task_only": 45.0, "saycan": 85.0, "no_reasoning": 55.0, "full": 95.0},
-    "motion/1": {"task_only": 40.0, "saycan": 60.0, "no_reasoning": 90.0, "full": 65.0},
-    "spatial/0": {"task_only": 60.0, "saycan": 80.0, "no_reasoning": 90.0, "full": 100.0},
-    "spatial/1": {"task_only": 80.0, "saycan": 90.0, "no_reasoning": 100.0, "full": 100.0},
-    "semantic/0": {"task_only": 40.0, "saycan": 60.0, "no_reasoning": 70.0, "full": 80.0},
-    "semantic/1": {"task_only": 60.0, "saycan": 30.0, "no_reasoning": 70.0, "full": 80.0},
-    "aggregate": {
-        "task_only": (48.0, 5.1),
-        "saycan": (64.0, 5.5),
-        "no_reasoning": (78.0, 4.0),
-        "full": (84.0, 3.7),
-    },
-}
 
-
-def table2(summaries: dict[str, dict]) -> list[dict]:
-    """Rows like the paper's Table II: per (task, prompt) and aggregate, ours (mean, s.e.) beside the paper's."""
-    rows = []
-    for key in PAPER_TABLE2:
-        row = {"row": key}
-        for name in CONTROLLERS:
-            s = summaries.get(name)
-            ours = None
-            if s is not None:
-                ours = (
-                    s["progress"]
-                    if key == "aggregate"
-                    else s["prompts"].get(key, {}).get("progress")
-                )
-                if key != "aggregate" and key in s["prompts"]:
-                    row["instruction"] = s["prompts"][key]["instruction"]
-            row[name] = ours
-            row[f"paper_{name}"] = PAPER_TABLE2[key][name]
-        rows.append(row)
-    return rows
-
-
-def format_table2(rows: list[dict]) -> str:
-    """`table2` rows as a fixed-width text table: ours / paper per controller."""
-
-    def cell(v):
-        if v is None:
-            return "-"
-        if isinstance(v, (tuple, list)):
-            return f"{v[0]:.0f}±{v[1]:.0f}" if not np.isnan(v[0]) else "-"
-        return f"{v:.0f}"
-
-    head = f"{'row':<18}" + "".join(f"{n + ' ours/paper':>26}" for n in CONTROLLERS)
-    lines = [head, "-" * len(head)]
-    for r in rows:
-        lines.append(
-            f"{r['row']:<18}"
-            + "".join(f"{cell(r[n]) + ' / ' + cell(r['paper_' + n]):>26}" for n in CONTROLLERS)
-        )
-    return "\n".join(lines)
-
-
-def incontext_experiment(
-    steerable_ckpt,
-    baseline_ckpt,
-    episodes: int = 10,
-    workers: int = 2,
-    results_dir="runs/incontext",
-    controllers=tuple(CONTROLLERS),
-    tasks=SUITE_TASKS,
-    queries: int | None = None,
-    progress: bool = True,
-    out: str | os.PathLike | None = None,
-) -> dict:
-    """Run the multi-step suite for the Table II controllers; writes ``results_dir/incontext.jsonl``
-    and ``out`` (default ``results_dir/incontext.json``).
-
-    ``controllers``: names of `ALL_CONTROLLERS`; ``episodes`` per task (split between its
-    two prompts); ``tasks`` and ``queries`` (high-level steps per episode instead of the
-    paper's 20/25) shrink quick runs. Returns
-    ``{"summaries", "table", "seconds", "episodes_per_task", "code_version", "checkpoints"}``; an
-    interrupted run resumes from the JSONL file.
-    """
-    ckpt = {"steerable": str(steerable_ckpt), "baseline": str(baseline_ckpt)}
-    results_dir = Path(results_dir)
-    specs = make_rubric_suite(episodes, tasks=tasks)
-    t0 = time.perf_counter()
-    summaries = {}
-    for name in controllers:
-        if name not in ALL_CONTROLLERS:
-            raise ValueError(
-                f"incontext_experiment: unknown controller {name!r}; known: {', '.join(ALL_CONTROLLERS)}"
-            )
-        role, high = ALL_CONTROLLERS[name]
-        controller = {"policy": ckpt[role], "high_level": high, "query_every": QUERY_EVERY}
-        if queries is not None:
-            controller["queries"] = int(queries)
-        summaries[name] = run_rubric_suite(
-            specs, controller, results_dir / "incontext.jsonl", workers, progress
-        )
-    doc = {
-        "summaries": summaries,
-        "table": table2(summaries),
-        "seconds": round(time.perf_counter() - t0, 1),
-        "episodes_per_task": int(episodes),
-        "code_version": code_version(),
-        "checkpoints": {
-            role: {"path": p, "sha256": file_digest(p)}
-            for role, p in ckpt.items()
-            if Path(p).exists()
-        },
-    }
-    write_json(out or results_dir / "incontext.json", doc)
-    return doc

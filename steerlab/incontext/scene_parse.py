@@ -21,8 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from steerlab.commands.placeholders import fill_placeholders, find_placeholders
+from steerlab.conventions import COORD_MAX, FRAME, image_box_to_pixels, image_to_pixels
 
-FRAME = 256  # the command pixel frame
 HOLD_OPENING = (
     0.04,
     0.85,
@@ -122,13 +122,11 @@ def parse_scene(
             continue
         # the mask pixel nearest the mask's centroid: on the object even for a banana or a ring
         near = int(np.argmin((rows - rows.mean()) ** 2 + (cols - cols.mean()) ** 2))
-        point = (_to_frame(cols[near] + 0.5, w), _to_frame(rows[near] + 0.5, h))
-        box = (
-            _to_frame(cols.min(), w),
-            _to_frame(rows.min(), h),
-            min(FRAME - 1, int((cols.max() + 1) * FRAME / w) - 1),
-            min(FRAME - 1, int((rows.max() + 1) * FRAME / h) - 1),
+        point = (
+            int(image_to_pixels(cols[near] + 0.5, w)),
+            int(image_to_pixels(rows[near] + 0.5, h)),
         )
+        box = image_box_to_pixels((cols.min(), rows.min(), cols.max(), rows.max()), w, h)
         objects.append(SceneObject(k, str(label), point, box, len(rows) / seg.size))
     if gripper is not None:
         gripper = _check_pixel(gripper, "gripper")
@@ -197,16 +195,11 @@ def resolve_placeholders(command: str, scene: Scene) -> str:
     return fill_placeholders(command, [resolve_point(d, scene) for d in find_placeholders(command)])
 
 
-def _to_frame(u: float, size: int) -> int:
-    """Continuous image coordinate ``u`` in [0, size) -> integer pixel 0..255."""
-    return int(min(FRAME - 1, max(0, np.floor(u * FRAME / size))))
-
-
 def _check_pixel(p, what: str) -> tuple[int, int]:
     try:
         x, y = (int(v) for v in p)
     except (TypeError, ValueError):
         raise ValueError(f"parse_scene: {what} must be [x, y], got {p!r}") from None
     if not (0 <= x < FRAME and 0 <= y < FRAME):
-        raise ValueError(f"parse_scene: {what} {p!r} is outside 0..255")
+        raise ValueError(f"parse_scene: {what} {p!r} is outside 0..{COORD_MAX}")
     return x, y

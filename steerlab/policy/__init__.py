@@ -3,13 +3,8 @@
 Taught in notebook 03_training_a_steerable_policy.
 """
 
-from steerlab.policy.checkpoint import (
-    CheckpointError,
-    load_checkpoint,
-    load_policy,
-    save_checkpoint,
-)
-from steerlab.policy.closed_loop import motion_agreement, point_reaching
+from steerlab.conventions import REST_ACTION, pixels_to_unit, unit_to_pixels
+from steerlab.policy.checkpoint import load_checkpoint, load_policy, save_checkpoint
 from steerlab.policy.frames import (
     KEYPOINTS,
     Augment,
@@ -24,14 +19,7 @@ from steerlab.policy.frames import (
     noop_steps,
 )
 from steerlab.policy.inference import ARM_DECODING, TEMPERATURE, Policy
-from steerlab.policy.model import (
-    REST_ACTION,
-    ModelConfig,
-    SteerablePolicyNet,
-    pixels_to_unit,
-    prepare_images,
-    unit_to_pixels,
-)
+from steerlab.policy.model import ModelConfig, SteerablePolicyNet, prepare_images
 from steerlab.policy.synthetic import synthetic_dataset, synthetic_episode
 from steerlab.policy.tokens import (
     ActionTokenizer,
@@ -39,7 +27,8 @@ from steerlab.policy.tokens import (
     normalize_command,
     split_command,
 )
-from steerlab.policy.training import TrainConfig, split_episodes, train
+from steerlab.policy.trainer import CheckpointError, split_episodes
+from steerlab.policy.training import TrainConfig, train
 
 __all__ = [
     "ARM_DECODING",
@@ -64,11 +53,9 @@ __all__ = [
     "load_checkpoint",
     "load_labels",
     "load_policy",
-    "motion_agreement",
     "noop_steps",
     "normalize_command",
     "pixels_to_unit",
-    "point_reaching",
     "prepare_images",
     "save_checkpoint",
     "split_command",

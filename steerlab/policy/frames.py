@@ -25,7 +25,6 @@ Taught in notebook 03_training_a_steerable_policy.
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,12 +34,13 @@ import torch
 import torch.nn.functional as F
 from torch.utils.data import Dataset
 
+# LABELS_FORMAT_VERSION: the labels format's version under the name policy.synthetic imports
+from steerlab.commands.labels import FORMAT_VERSION as LABELS_FORMAT_VERSION  # noqa: F401
+from steerlab.commands.labels import LABELS_FILE, read_labels
+from steerlab.conventions import REST_ACTION, pixels_to_unit
 from steerlab.data import Episode
-from steerlab.policy.model import REST_ACTION, pixels_to_unit, prepare_images
+from steerlab.policy.model import prepare_images
 from steerlab.policy.tokens import ActionTokenizer, CommandTokenizer, normalize_command
-
-LABELS_FILE = "labels.json"
-LABELS_FORMAT_VERSION = 1
 
 
 class LabelsError(ValueError):
@@ -48,24 +48,15 @@ class LabelsError(ValueError):
 
 
 def load_labels(folder: str | os.PathLike) -> dict[str, list[dict]]:
-    """``{episode_name: [segment, ...]}`` from ``folder/labels.json``, structurally checked."""
-    path = Path(folder) / LABELS_FILE
-    if not path.exists():
-        raise LabelsError(
-            f"labels file {str(path)!r} does not exist (steerable training needs command pools)"
-        )
+    """``{episode_name: [segment, ...]}`` from ``folder/labels.json``, read by
+    `steerlab.commands.read_labels` and structurally checked."""
     try:
-        data = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise LabelsError(f"labels file {str(path)!r} is unreadable: {exc}") from exc
-    if not isinstance(data, dict) or data.get("format_version") != LABELS_FORMAT_VERSION:
-        version = data.get("format_version") if isinstance(data, dict) else None
-        raise LabelsError(
-            f"labels file {str(path)!r}: format_version {version!r}, expected {LABELS_FORMAT_VERSION}"
-        )
-    episodes = data.get("episodes")
-    if not isinstance(episodes, dict):
-        raise LabelsError(f"labels file {str(path)!r}: 'episodes' must be an object")
+        episodes = read_labels(folder)["episodes"]
+    except FileNotFoundError as exc:
+        raise LabelsError(f"{exc} (steerable training needs command pools)") from None
+    except (OSError, ValueError) as exc:
+        raise LabelsError(f"unreadable labels: {exc}") from None
+    path = Path(folder) / LABELS_FILE
     for name, segments in episodes.items():
         if not isinstance(segments, list):
             raise LabelsError(

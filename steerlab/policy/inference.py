@@ -14,10 +14,9 @@ Why: the arg-max of a spread-out distribution is its tallest spike, and a policy
 "stand still" (or "keep the hand open") sees the same frame again and picks it again, for
 ever; drawing every bin breaks those loops but adds a step's worth of noise to every motion,
 which lands the last carry step beside a block instead of on it. The mean keeps the arm
-moving and precise, the drawn gripper keeps the hand deciding. On the same 72 seeded episodes
-(`steerlab eval-policy`) session 6's steerable checkpoint finished 30 with the mean arm, 20 with
-every bin drawn (`--arm draw`), 2 greedy (``--arm draw --temperature 0``); its baseline 50, 38
-and 30. The shipped pair: steerable 51 mean, 33 drawn; baseline 57 and 51.
+moving and precise, the drawn gripper keeps the hand deciding. ``steerlab eval-policy --arm``
+and ``--temperature`` compare the decodings on seeded episodes; `data_samples/README.md`
+records how the shipped checkpoints fare under each.
 
 The one thing a policy remembers is its last action, which the network reads
 (``use_last_action``): `Policy.act` feeds it back and `Policy.reset` starts an episode (with
@@ -34,13 +33,8 @@ from collections.abc import Callable, Sequence
 import numpy as np
 import torch
 
-from steerlab.policy.model import (
-    ARM_DECODINGS,
-    REST_ACTION,
-    SteerablePolicyNet,
-    prepare_images,
-    unit_to_pixels,
-)
+from steerlab.conventions import COORD_MAX, REST_ACTION, unit_to_pixels
+from steerlab.policy.model import ARM_DECODINGS, SteerablePolicyNet, prepare_images
 from steerlab.policy.tokens import ActionTokenizer, CommandTokenizer, normalize_command
 
 _CACHE_SIZE = 4096
@@ -125,13 +119,14 @@ class Policy:
     def keypoints(
         self, image: np.ndarray, command: str, state: np.ndarray | None = None
     ) -> np.ndarray:
-        """Where the network puts the gripper, the object and the target (`steerlab.policy.frames.KEYPOINTS`)
-        for one image and command: ``(3, 2)`` float pixel coordinates [x, y] on the 0..255 grid."""
+        """Where the network puts the gripper, the object and the target
+        (`steerlab.policy.frames.KEYPOINTS`) for one image and command: ``(3, 2)`` float pixel
+        coordinates [x, y] on the 0..255 grid."""
         states = None if state is None else np.asarray(state, dtype=np.float32)[None]
         points = self._forward(np.asarray(image)[None], [command], states, self._last_action[None])[
             1
         ][0]
-        return unit_to_pixels(points).clamp(0.0, 255.0).cpu().numpy()
+        return unit_to_pixels(points).clamp(0.0, COORD_MAX).cpu().numpy()
 
     def _inputs(self, images, commands, states, last_actions) -> tuple[torch.Tensor, ...]:
         """Checked network inputs: images, tokens, states (or None), previous actions."""
@@ -174,15 +169,15 @@ class Policy:
         states: np.ndarray | None = None,
         last_actions: np.ndarray | None = None,
     ) -> np.ndarray:
-        """Actions ``(B, 7)`` float32 for a batch, decoded at the policy's temperature and arm decoding
-        (``last_actions`` as in `logits_batch`)."""
+        """Actions ``(B, 7)`` float32 for a batch, decoded at the policy's temperature and arm
+        decoding (``last_actions`` as in `logits_batch`)."""
         x, tokens, s, last = self._inputs(images, commands, states, last_actions)
         bins = self.model.sample(x, tokens, s, last, self.temperature, self.generator, self.arm)
         return self.action_tokenizer.decode(bins.cpu().numpy())
 
     def act(self, image: np.ndarray, command: str, state: np.ndarray | None = None) -> np.ndarray:
-        """Action ``(7,)`` for one ``(H, W, 3)`` uint8 image and one command (as `act_batch`); remembered as
-        the next step's previous action."""
+        """Action ``(7,)`` for one ``(H, W, 3)`` uint8 image and one command (as `act_batch`);
+        remembered as the next step's previous action."""
         image = np.asarray(image)
         if image.ndim != 3:
             raise ValueError(f"act: image must be (H, W, 3) uint8, got shape {image.shape}")
@@ -194,8 +189,8 @@ class Policy:
     def probabilities(
         self, image: np.ndarray, command: str, state: np.ndarray | None = None
     ) -> np.ndarray:
-        """Per-dimension bin probabilities ``(7, 256)`` for one image and command (after the remembered action),
-        each dimension after the greedy picks of those decided before it."""
+        """Per-dimension bin probabilities ``(7, 256)`` for one image and command (after the
+        remembered action), each dimension after the greedy picks of those decided before it."""
         states = None if state is None else np.asarray(state, dtype=np.float32)[None]
         logits = self.logits_batch(
             np.asarray(image)[None], [command], states, self._last_action[None]

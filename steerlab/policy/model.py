@@ -1,44 +1,45 @@
-"""The tiny steerable policy network: a command-conditioned CNN predicting 7 x 256 action-bin logits.
+"""The tiny steerable policy network: a command-conditioned CNN giving 7 x 256 action-bin logits.
 
 Architecture (``ModelConfig`` holds every size):
 
 * **Command encoder.** Token embeddings; coordinate tokens also get Fourier features of
-  their value and an x/y role embedding, so ``[144, 123]`` carries its numbers, not just
-  two arbitrary symbols. A small pre-norm transformer; masked mean pooling.
+  their value and an x/y role embedding (`CoordinateTokens`), so ``[144, 123]`` carries its
+  numbers, not just two arbitrary symbols. A small pre-norm transformer; masked mean pooling.
 * **Coordinate grounding.** Two CoordConv channels (pixel x, y in [-1, 1]) and two
   *command-point* channels: every ``[x, y]`` in the command is drawn as a Gaussian bump at
   its place in the image (one channel with all points, one weighted by their order so a
   trace has a direction). Points and image pixels thus share one frame before any learning.
-* **Image encoder.** A strided CNN whose blocks are FiLM-modulated by the pooled command,
-  down to a small grid (4 x 4 for a 64 x 64 input) that is *flattened*, not pooled, so the
-  head still knows where each feature is: where the gripper, the object and the pointed
-  spot lie is what the action depends on. (A spatial-softmax + average-pool trunk, the
-  first design, could not even memorise 256 frames in 300 steps; this one does in 150.)
+* **Image encoder.** A strided CNN whose blocks are FiLM-modulated by the pooled command
+  (`FiLMTrunk`, shared with the reasoner), down to a small grid (4 x 4 for a 64 x 64 input)
+  that is *flattened*, not pooled, so the head still knows where each feature is: where the
+  gripper, the object and the pointed spot lie is what the action depends on, and an
+  average-pooled trunk leaves the head to find it again.
 * **Keypoints.** A spatial softmax on the stride-4 map (16 x 16) gives the expected image
   position of the gripper, the current subtask's object and its target, the place the object
   is going (`steerlab.policy.frames.KEYPOINTS`, `frame_keypoints`); training supervises them
   with the sim's pixel truth (an auxiliary loss: a dense "where is it" signal that a few
-  minutes of CPU behavioural cloning alone does not find) and the head reads them. On a share of the
-  training frames the head reads the *true* keypoints instead (``head_points``,
+  minutes of CPU behavioural cloning alone does not find) and the head reads them. On a
+  share of the training frames the head reads the *true* keypoints instead (``head_points``,
   `steerlab.policy.TrainConfig.keypoint_forcing`): trained on its own early, poor keypoints
-  only, the head learned to look past them (moving the object keypoint by 1 cm moved
-  the action by under 1 mm).
-* **Geometry.** A small MLP on the keypoints, the state and the lifted positions alone: where the object lies
-  relative to where the hand is is the quantity behind most actions, and among the
-  thousands of grid features a plain linear layer was slow to pick those 13 numbers out.
+  only, the head learns to look past them.
+* **Geometry.** A small MLP on the keypoints, the state and the lifted positions alone: where
+  the object lies relative to where the hand is is the quantity behind most actions, and
+  among the thousands of grid features a plain linear layer is slow to pick those 13 numbers
+  out.
 * **Calibrated camera** (``use_camera=True``). Bridge's camera is fixed and its pose is
   published, so the network holds it (buffers saved with the weights, `set_camera`) and
   lifts the object and target keypoints onto their table planes: their positions
   *relative to the tool* in metres, from the keypoints and the state, with no learning
-  in between. Without it the head had to learn the camera's perspective from a few
-  thousand frames, and stopped its approach 2 cm beside objects whose keypoints it had
-  found to 1 px.
+  in between. Without it the head has to learn the camera's perspective from the
+  demonstrations, and what it gets wrong there stops the hand beside an object whose
+  keypoint it found.
 * **Head.** An MLP on [flattened grid, keypoints, geometry, pooled command (, state, lifted
   positions)], then the seven action dimensions one after another, as OpenVLA's
-  autoregressive action tokens are (`ActionHead`): each dimension's 256 logits also see the bins picked for the
-  dimensions before it, so the picks form one action. (Seven independent arg-maxes of a
-  frame where the expert sometimes still travels and sometimes already descends give
-  "travel 0, descend 0": the arm stands still, sees the same frame, and stays.) The
+  autoregressive action tokens are (`ActionHead`): each dimension's 256 logits also see the
+  bins picked for the dimensions before it, so the picks form one action. (Seven independent
+  arg-maxes of a frame where the expert sometimes still travels and sometimes already
+  descends give "travel 0, descend 0": the arm stands still, sees the same frame, and
+  stays.) The
   gripper is decided *first* (``decision_order``), unlike OpenVLA's token order: last, it
   was picked after the arm's "descend a little more", and given a descent the demos
   always keep the hand open, so the policy sat at grasp height and never closed.
@@ -54,9 +55,8 @@ copying it); `Policy.act` its own last command.
 The normalised 7-D state (tool pose and gripper opening) is fed to the head by default
 (``use_state=True``), unlike the paper's 7B policies. Ours sees a 64 x 64 image rendered
 without shadows, where the tool's height and whether the fingers are shut are a pixel or
-two; with the state the same 1,500-step run reaches 4.5 mm validation translation error
-and 99 % gripper accuracy, against 5.6 mm and 94 % without (1,000 demonstrations;
-``use_state=False`` keeps the image-only variant, for measuring the choice).
+two, and the state gives the head both directly (``use_state=False`` keeps the image-only
+variant, for measuring the choice).
 
 Taught in notebook 03_training_a_steerable_policy.
 """
@@ -64,6 +64,7 @@ Taught in notebook 03_training_a_steerable_policy.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -76,8 +77,9 @@ from steerlab.sim.scene import policy_camera
 
 NUM_KEYPOINTS = 3  # gripper, object, target: `steerlab.policy.frames.KEYPOINTS`
 GEOMETRY_DIM = 128  # width of the keypoints + state MLP
-#: heights (m) of the planes the object and target keypoints are lifted onto (`SteerablePolicyNet.lift`):
-#: graspable objects' centres rest 1.8-2.1 cm above the table, the targets' 0.3-2 cm
+#: heights (m) of the planes the object and target keypoints are lifted onto
+#: (`SteerablePolicyNet.lift`): graspable objects' centres rest 1.8-2.1 cm above the table,
+#: the targets' 0.3-2 cm
 KEYPOINT_HEIGHTS = (0.02, 0.01)
 RELATIVE_SCALE = 0.1  # m: lifted keypoint minus tool position is fed in units of 10 cm
 GRIPPER = ACTION_DIM - 1  # index of the gripper in an action
@@ -95,8 +97,8 @@ class ModelConfig:
     channels: CNN widths; the first is a stride-2 5x5 stem, then 3x3 blocks whose
         ``strides`` give their strides. The last map, ``image_size / (2 * prod(strides))``
         on a side, is flattened into the head.
-    hidden: head MLP width. dropout: in the head (the
-        command transformer has none: its random masks cost ~6 % of a CPU training step).
+    hidden: head MLP width. dropout: in the head (the command transformer has none: its
+        random masks would slow every CPU training step).
     max_points: command points drawn into the point channels (extra ones are ignored).
     point_sigma: Gaussian radius of a drawn point in normalised image units ([-1, 1] wide).
     use_state: feed the normalised 7-D state to the head.
@@ -166,7 +168,8 @@ class ModelConfig:
 
 
 def prepare_images(images: np.ndarray | torch.Tensor, size: int) -> torch.Tensor:
-    """``(H, W, 3)`` or ``(N, H, W, 3)`` uint8 RGB -> ``(N, 3, size, size)`` uint8, antialiased resize.
+    """``(H, W, 3)`` or ``(N, H, W, 3)`` uint8 RGB -> ``(N, 3, size, size)`` uint8, antialiased
+    resize.
 
     Training frames and `Policy.act` both go through this, so they see identical pixels.
     """
@@ -191,7 +194,8 @@ def prepare_images(images: np.ndarray | torch.Tensor, size: int) -> torch.Tensor
 
 
 def pixels_to_unit(pixels):
-    """Pixel coordinates on the 0..255 command grid -> normalised image units [-1, 1] (pixel centres).
+    """Pixel coordinates on the 0..255 command grid -> normalised image units [-1, 1] (pixel
+    centres).
 
     Works on numpy arrays and torch tensors alike; `unit_to_pixels` is its inverse.
     """
@@ -199,7 +203,8 @@ def pixels_to_unit(pixels):
 
 
 def unit_to_pixels(unit):
-    """Normalised image units [-1, 1] -> pixel coordinates on the 0..255 grid (inverse of `pixels_to_unit`)."""
+    """Normalised image units [-1, 1] -> pixel coordinates on the 0..255 grid (inverse of
+    `pixels_to_unit`)."""
     return (unit + 1.0) * (NUM_COORDS / 2) - 0.5
 
 
@@ -251,18 +256,40 @@ def coordinate_channels(
     return out
 
 
-class CommandEncoder(nn.Module):
+class CoordinateTokens(nn.Module):
+    """Base of the token embeddings: a coordinate token also gets Fourier features of its value
+    and an x/y role embedding, so ``[144, 123]`` carries its numbers, not two arbitrary symbols.
+
+    A base class rather than a submodule, so that its layers keep their checkpoint names
+    (``coord_proj``, ``role``).
+    """
+
+    def init_coordinates(self, dim: int, fourier: int) -> None:
+        """Create the layers (``freqs`` buffer, ``coord_proj``, ``role``) for width ``dim``."""
+        self.register_buffer(
+            "freqs", math.pi * 2.0 ** torch.linspace(0, 6, fourier), persistent=False
+        )
+        self.coord_proj = nn.Linear(2 * fourier, dim)
+        self.role = nn.Embedding(2, dim)
+
+    def coordinate_embedding(self, tokens: torch.Tensor) -> torch.Tensor:
+        """``(B, L)`` ids -> ``(B, L, D)``: value features + role on coordinate tokens, else 0."""
+        is_coord = (tokens >= COORD_OFFSET) & (tokens < COORD_OFFSET + NUM_COORDS)
+        value = (tokens - COORD_OFFSET).clamp(0, NUM_COORDS - 1).float() / (NUM_COORDS - 1)
+        angles = value[..., None] * self.freqs
+        coord = self.coord_proj(torch.cat([angles.sin(), angles.cos()], -1))
+        role = self.role(((torch.cumsum(is_coord.long(), 1) - 1) % 2).clamp(min=0))
+        return (coord + role) * is_coord[..., None]
+
+
+class CommandEncoder(CoordinateTokens):
     """``(B, L)`` ids -> token features ``(B, L, D)`` and pooled ``(B, D)``."""
 
     def __init__(self, cfg: ModelConfig, fourier: int = 16):
         super().__init__()
         d = cfg.text_dim
         self.embed = nn.Embedding(cfg.vocab_size, d, padding_idx=0)
-        self.register_buffer(
-            "freqs", math.pi * 2.0 ** torch.linspace(0, 6, fourier), persistent=False
-        )
-        self.coord_proj = nn.Linear(2 * fourier, d)
-        self.role = nn.Embedding(2, d)
+        self.init_coordinates(d, fourier)
         self.pos = nn.Parameter(torch.randn(cfg.max_len, d) * 0.02)
         layer = nn.TransformerEncoderLayer(
             d, cfg.text_heads, 2 * d, 0.0, activation="gelu", batch_first=True, norm_first=True
@@ -271,12 +298,7 @@ class CommandEncoder(nn.Module):
         self.norm = nn.LayerNorm(d)
 
     def forward(self, tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        is_coord = (tokens >= COORD_OFFSET) & (tokens < COORD_OFFSET + NUM_COORDS)
-        value = (tokens - COORD_OFFSET).clamp(0, NUM_COORDS - 1).float() / (NUM_COORDS - 1)
-        angles = value[..., None] * self.freqs
-        coord = self.coord_proj(torch.cat([angles.sin(), angles.cos()], -1))
-        role = self.role(((torch.cumsum(is_coord.long(), 1) - 1) % 2).clamp(min=0))
-        x = self.embed(tokens) + self.pos[: tokens.shape[1]] + (coord + role) * is_coord[..., None]
+        x = self.embed(tokens) + self.pos[: tokens.shape[1]] + self.coordinate_embedding(tokens)
         pad = tokens == 0
         x = self.norm(self.encoder(x, src_key_padding_mask=pad))
         keep = (~pad).float()[..., None]
@@ -300,6 +322,53 @@ class FiLMBlock(nn.Module):
         return F.relu(torch.addcmul(beta, self.norm(self.conv(x)), 1.0 + gamma))
 
 
+class FiLMTrunk(nn.Module):
+    """Base of the networks that see the image through `FiLMBlock` s conditioned on their text.
+
+    ``stem``: a stride-2 5x5 block over RGB and the 4 `coordinate_channels`; ``blocks``: one 3x3
+    block per stride. A base class rather than a submodule, so that its layers keep their
+    checkpoint names (``stem.*``, ``blocks.*``). The subclass's ``cfg`` has ``image_size``.
+    """
+
+    def init_trunk(self, channels: Sequence[int], strides: Sequence[int], cond_dim: int) -> None:
+        """Create ``stem`` and ``blocks``: ``channels`` widths, conditioned on ``cond_dim``."""
+        self.stem = FiLMBlock(3 + 4, channels[0], 5, 2, cond_dim)
+        self.blocks = nn.ModuleList(
+            FiLMBlock(a, b, 3, s, cond_dim) for a, b, s in zip(channels[:-1], channels[1:], strides)
+        )
+
+    def check_inputs(self, images: torch.Tensor, tokens: torch.Tensor, max_len: int, name: str):
+        """Raise ValueError unless ``images`` are ``(B, 3, S, S)``, ``tokens (B, <= max_len)``."""
+        size = self.cfg.image_size
+        if images.ndim != 4 or images.shape[1:] != (3, size, size):
+            raise ValueError(f"images must be (B, 3, {size}, {size}), got {tuple(images.shape)}")
+        if tokens.ndim != 2 or tokens.shape[0] != images.shape[0] or tokens.shape[1] > max_len:
+            raise ValueError(
+                f"{name} must be (B, <= {max_len}) matching images, got {tuple(tokens.shape)}"
+            )
+
+    def trunk(
+        self,
+        images: torch.Tensor,
+        tokens: torch.Tensor,
+        cond: torch.Tensor,
+        max_points: int,
+        point_sigma: float,
+    ) -> list[torch.Tensor]:
+        """The feature map after each of ``blocks``, for images ``(B, 3, S, S)`` in [0, 1], the
+        ``(B, L)`` tokens whose points are drawn (`coordinate_channels`) and ``cond (B, D)``."""
+        coords = coordinate_channels(tokens, self.cfg.image_size, max_points, point_sigma)
+        x = self.stem(torch.cat([images - 0.5, coords], dim=1), cond)
+        maps = []
+        for block in self.blocks:
+            x = block(x, cond)
+            maps.append(x)
+        return maps
+
+    def num_parameters(self) -> int:
+        return sum(p.numel() for p in self.parameters())
+
+
 class SpatialSoftmax(nn.Module):
     """``(B, C, H, W)`` -> ``(B, K, 2)`` expected (x, y) in [-1, 1] of K learned 1x1 heat maps."""
 
@@ -316,8 +385,8 @@ class SpatialSoftmax(nn.Module):
 
 
 class ActionHead(nn.Module):
-    """Features ``(B, F)`` -> bin logits ``(B, 7, 256)``, each dimension conditioned on the bins of the
-    dimensions decided before it in ``order`` (`ModelConfig.decision_order`).
+    """Features ``(B, F)`` -> bin logits ``(B, 7, 256)``, each dimension conditioned on the bins of
+    the dimensions decided before it in ``order`` (`ModelConfig.decision_order`).
 
     With ``bins (B, 7)`` (training: teacher forcing) every dimension sees the given earlier
     bins, in one pass; without, the greedy bins are picked one dimension at a time and the
@@ -362,7 +431,8 @@ class ActionHead(nn.Module):
         generator: torch.Generator | None = None,
         arm: str = "draw",
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """Pick the bins one dimension at a time: ``(logits (B, 7, 256) along the picks, bins (B, 7))``.
+        """Pick the bins one dimension at a time: ``(logits (B, 7, 256) along the picks,
+        bins (B, 7))``.
 
         The gripper, and with ``arm="draw"`` every arm dimension, is drawn from
         ``softmax(logits / temperature)`` with ``generator`` (temperature 0: the arg-max). With
@@ -391,7 +461,7 @@ class ActionHead(nn.Module):
 REST_ACTION = np.array([0, 0, 0, 0, 0, 0, 1], dtype=np.float32)
 
 
-class SteerablePolicyNet(nn.Module):
+class SteerablePolicyNet(FiLMTrunk):
     """``(images (B,3,S,S) float in [0,1], tokens (B,L) int64[, states (B,7)][, last_actions (B,7)])
     -> logits (B, 7, 256)``.
 
@@ -406,10 +476,7 @@ class SteerablePolicyNet(nn.Module):
         self.cfg = cfg
         self.text = CommandEncoder(cfg)
         d, ch = cfg.text_dim, cfg.channels
-        self.stem = FiLMBlock(3 + 4, ch[0], 5, 2, d)
-        self.blocks = nn.ModuleList(
-            FiLMBlock(a, b, 3, s, d) for a, b, s in zip(ch[:-1], ch[1:], cfg.strides)
-        )
+        self.init_trunk(ch, cfg.strides, d)
         self.register_buffer("state_mean", torch.zeros(ACTION_DIM))
         self.register_buffer("state_std", torch.ones(ACTION_DIM))
         self.register_buffer("action_mean", torch.zeros(ACTION_DIM))
@@ -440,9 +507,6 @@ class SteerablePolicyNet(nn.Module):
         )
         self.head = ActionHead(head_in, cfg.hidden, cfg.dropout, cfg.decision_order)
 
-    def num_parameters(self) -> int:
-        return sum(p.numel() for p in self.parameters())
-
     def set_input_stats(self, states: np.ndarray, actions: np.ndarray) -> None:
         """Store the mean / std of ``(N, 7)`` training states and actions, which normalise the
         state and previous-action inputs."""
@@ -452,8 +516,8 @@ class SteerablePolicyNet(nn.Module):
             getattr(self, f"{name}_std").copy_(values.std(0).clamp(min=1e-3))
 
     def set_camera(self, camera) -> None:
-        """Store the fixed camera (`steerlab.sim.Camera`: position, rotation, focal lengths in 256-frame
-        pixels) that `lift` uses; a new network holds the sim's `policy_camera`."""
+        """Store the fixed camera (`steerlab.sim.Camera`: position, rotation, focal lengths in
+        256-frame pixels) that `lift` uses; a new network holds the sim's `policy_camera`."""
         for name, value in (("pos", camera.pos), ("mat", camera.mat), ("focal", camera.focal)):
             getattr(self, f"camera_{name}").copy_(
                 torch.as_tensor(np.asarray(value, dtype=np.float32))
@@ -462,8 +526,9 @@ class SteerablePolicyNet(nn.Module):
     def lift(self, points: torch.Tensor, tool: torch.Tensor) -> torch.Tensor:
         """Object and target keypoints ``(B, 3, 2)`` in [-1, 1] and tool positions ``(B, 3)`` (m) ->
         ``(B, 6)``: each keypoint's ray meets its `KEYPOINT_HEIGHTS` plane at P; returns
-        ``(P - tool) / RELATIVE_SCALE`` for the object, then the target, clipped to +-5. The same ray
-        as `steerlab.sim.Camera.unproject` with ``z=``, in torch, so it runs inside the network."""
+        ``(P - tool) / RELATIVE_SCALE`` for the object, then the target, clipped to +-5. The same
+        ray as `steerlab.sim.Camera.unproject` with ``z=``, in torch, so it runs inside the
+        network."""
         uv = unit_to_pixels(points[:, 1:]) + 0.5  # continuous 0..256 coordinates
         ray = torch.stack(
             [
@@ -505,7 +570,8 @@ class SteerablePolicyNet(nn.Module):
         generator: torch.Generator | None = None,
         arm: str = "draw",
     ) -> torch.Tensor:
-        """Action bins ``(B, 7)`` decoded as `ActionHead.decode` (``temperature`` 0: greedy); inputs as `forward`."""
+        """Action bins ``(B, 7)`` decoded as `ActionHead.decode` (``temperature`` 0: greedy);
+        inputs as `forward`."""
         feats = self.features(images, tokens, states, last_actions)[0]
         return self.head.decode(feats, temperature, generator, arm)[1]
 
@@ -519,22 +585,10 @@ class SteerablePolicyNet(nn.Module):
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """The head's input ``(B, F)`` and the network's own keypoints ``(B, 3, 2)``."""
         cfg = self.cfg
-        if images.ndim != 4 or images.shape[1:] != (3, cfg.image_size, cfg.image_size):
-            raise ValueError(
-                f"images must be (B, 3, {cfg.image_size}, {cfg.image_size}), got {tuple(images.shape)}"
-            )
-        if tokens.ndim != 2 or tokens.shape[0] != images.shape[0] or tokens.shape[1] > cfg.max_len:
-            raise ValueError(
-                f"tokens must be (B, <= {cfg.max_len}) matching images, got {tuple(tokens.shape)}"
-            )
+        self.check_inputs(images, tokens, cfg.max_len, "tokens")
         _, cond = self.text(tokens)
-        coords = coordinate_channels(tokens, cfg.image_size, cfg.max_points, cfg.point_sigma)
-        x = self.stem(torch.cat([images - 0.5, coords], dim=1), cond)
-        points = None
-        for block in self.blocks:
-            x = block(x, cond)
-            if points is None:
-                points = self.keypoints(x)
+        maps = self.trunk(images, tokens, cond, cfg.max_points, cfg.point_sigma)
+        x, points = maps[-1], self.keypoints(maps[0])
         seen = (
             points
             if head_points is None

@@ -18,12 +18,13 @@ from collections.abc import Iterable
 
 import numpy as np
 
+from steerlab.conventions import ACTION_DIM, FRAME
+
 PAD, UNK = "<pad>", "<unk>"
 #: id of the first coordinate token; coordinate value v has id ``COORD_OFFSET + v``
 COORD_OFFSET = 2
-NUM_COORDS = 256
-NUM_BINS = 256
-ACTION_DIM = 7
+NUM_COORDS = FRAME  # one token per pixel coordinate 0..COORD_MAX
+NUM_BINS = 256  # bins per action dimension (OpenVLA's count; not the pixel frame)
 
 _TOKEN_RE = re.compile(r"\d+|[a-z]+(?:'[a-z]+)*|\S")
 

@@ -2,20 +2,20 @@
 
 ``train(TrainConfig(...))`` reads a dataset folder, holds out whole episodes for
 validation, trains with cross-entropy over the 7 x 256 action bins and writes one
-checkpoint. The same code runs single-process or under ``torchrun`` (PyTorch DDP; gloo
-on CPU, NCCL on CUDA): each rank reads ``batch_size / world_size`` frames per step from a
-``DistributedSampler`` shard, so the global batch and the schedule do not depend on the
-number of processes. The command line lives in `steerlab.policy.train`.
+checkpoint; the loop, schedule and file are `steerlab.policy.trainer`'s. The same code runs
+single-process or under ``torchrun`` (PyTorch DDP; gloo on CPU, NCCL on CUDA): each rank
+reads ``batch_size / world_size`` frames per step from a ``DistributedSampler`` shard, so the
+global batch and the schedule do not depend on the number of processes. The command line is
+``steerlab train`` (``torchrun --nproc_per_node 2 --no-python steerlab train ...`` for two).
 
 Taught in notebook 03_training_a_steerable_policy.
 """
 
 from __future__ import annotations
 
-import math
 import os
-import platform
 import time
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -25,9 +25,9 @@ import torch.distributed as dist
 import torch.nn.functional as F
 from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader, DistributedSampler
-from tqdm.auto import tqdm
 
 from steerlab.data import load_episodes
+from steerlab.policy import trainer
 from steerlab.policy.checkpoint import save_checkpoint
 from steerlab.policy.frames import (
     LABELS_FILE,
@@ -42,87 +42,53 @@ from steerlab.policy.tokens import NUM_BINS, ActionTokenizer, CommandTokenizer, 
 
 
 @dataclass
-class TrainConfig:
-    """Everything a training run depends on; stored in the checkpoint.
+class TrainConfig(trainer.RunConfig):
+    """Everything a policy training run depends on; stored in the checkpoint.
 
-    data: dataset folder (``episode_*.npz`` and, unless ``baseline``, ``labels.json``);
-        when ``labels.json`` exists both policies train on its episodes only (the
-        labeller leaves out episodes naming held-out objects).
-    out: checkpoint path to write.
+    The `trainer.RunConfig` fields (data, out, steps, batch_size, lr, ...; defaults below), and:
+
+    data: as there; ``labels.json`` is needed unless ``baseline``, and when it exists both
+        policies train on its episodes only (the labeller leaves out episodes naming
+        held-out objects).
     baseline: train on the task instruction only (the standard, non-steerable policy).
-    steps: optimiser steps. batch_size: frames per step over all processes.
-    lr, weight_decay: AdamW; the rate warms up linearly for ``warmup_steps``, then
-        follows a cosine down to ``lr * final_lr_fraction``. grad_clip: max grad norm.
     label_sigma: std (in bins) of the Gaussian targets of the arm dimensions (`bin_loss`);
         0 gives plain one-hot cross-entropy.
     point_weight: weight of the auxiliary keypoint loss (`point_loss`); 0 turns it off.
     forget_last: chance that a training frame's previous action is replaced by the rest action
         (`FrameDataset`).
     keypoint_forcing: chance that a training frame's head reads the true keypoints instead of
-        its own (`FrameDataset`): without it the head learned to all but ignore them (moving
-        the object keypoint by 1 cm moved the action by under 1 mm).
+        its own (`FrameDataset`): trained on its own early, poor keypoints alone, the head
+        learns to look past them.
     task_share: chance that a frame gets its task instruction rather than a uniform draw from
-        its pool (`FrameDataset`); 0 is the paper's uniform draw. Under it the task label, the
-        least informative command, got one frame in ~13 and the steerable policy finished 34 /
-        72 task-command episodes; with 0.25, 45; with 0.5, 51 (the baseline, 57). The baseline
-        ignores it (its only command is the task).
-    seed: seeds the split, initialisation, command draws and augmentation.
-    val_fraction: share of episodes held out (at least one when there are two or more).
-    val_every: steps between validation passes (one always runs at the end);
-        val_frames: at most this many validation frames per pass.
-    log_every: steps between training-loss records in the history.
-    image_size: side of the square network input in pixels.
+        its pool (`FrameDataset`); 0 is the paper's uniform draw, under which the task label,
+        the least informative command, is one draw among a whole pool's and the policy follows
+        it poorly. The baseline ignores it (its only command is the task).
     model: `ModelConfig` overrides (e.g. ``{"use_state": True}``).
-    augment: `Augment` overrides; ``None`` turns augmentation off.
-    only_successful: train on successful demonstrations only.
     drop_noops: leave out the steps that neither move the arm nor change the gripper, but
         the episode's final ones (`steerlab.policy.frames.dropped_steps`).
-    max_episodes: use at most this many episodes (first by name), for quick runs.
     device: "cpu", "cuda", "cuda:1" or "auto" (CUDA when available).
-    num_threads: torch CPU threads per process (default: cores / local processes).
-    progress: show a tqdm progress bar (rank 0 only).
+    num_threads: as there; None gives each process the cores over the local processes.
     """
 
-    data: str
-    out: str
-    baseline: bool = False
     steps: int = 3000
     batch_size: int = 64
     lr: float = 3e-3
-    weight_decay: float = 0.01
     warmup_steps: int = 100
-    final_lr_fraction: float = 0.1
-    grad_clip: float = 1.0
+    val_every: int = 250
+    val_frames: int = 2048
+    augment: dict | None = field(default_factory=dict)
+    baseline: bool = False
     label_sigma: float = 6.0
     point_weight: float = 10.0
     forget_last: float = 0.3
     keypoint_forcing: float = 0.5
     task_share: float = 0.5
-    seed: int = 0
-    val_fraction: float = 0.1
-    val_every: int = 250
-    val_frames: int = 2048
-    log_every: int = 10
-    image_size: int = 64
     model: dict = field(default_factory=dict)
-    augment: dict | None = field(default_factory=dict)
-    only_successful: bool = True
     drop_noops: bool = True
-    max_episodes: int | None = None
     device: str = "auto"
-    num_threads: int | None = None
-    progress: bool = True
 
     def __post_init__(self):
-        for name in ("steps", "batch_size", "val_every", "log_every", "val_frames"):
-            if not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
-                raise ValueError(
-                    f"TrainConfig.{name} must be a positive int, got {getattr(self, name)!r}"
-                )
-        if not 0.0 <= self.val_fraction < 1.0:
-            raise ValueError(
-                f"TrainConfig.val_fraction must lie in [0, 1), got {self.val_fraction}"
-            )
+        super().__post_init__()
         for name in ("forget_last", "keypoint_forcing", "task_share"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(
@@ -133,23 +99,6 @@ class TrainConfig:
 def _success(ep) -> bool:
     result = ep.meta.get("success")
     return bool(result.get("success", False)) if isinstance(result, dict) else bool(result)
-
-
-def split_episodes(names: list[str], val_fraction: float, seed: int) -> tuple[list[int], list[int]]:
-    """Seeded split of episode indices into (train, validation); whole episodes are held out."""
-    n = len(names)
-    n_val = 0 if n < 2 or val_fraction == 0 else min(n - 1, max(1, round(n * val_fraction)))
-    order = np.random.default_rng(seed).permutation(n)
-    return sorted(order[n_val:].tolist()), sorted(order[:n_val].tolist())
-
-
-def _lr_factor(step: int, cfg: TrainConfig) -> float:
-    if step < cfg.warmup_steps:
-        return (step + 1) / cfg.warmup_steps
-    t = (step - cfg.warmup_steps) / max(1, cfg.steps - cfg.warmup_steps)
-    return cfg.final_lr_fraction + (1 - cfg.final_lr_fraction) * 0.5 * (
-        1 + math.cos(math.pi * min(t, 1.0))
-    )
 
 
 def _resolve_device(name: str, local_rank: int) -> torch.device:
@@ -216,13 +165,13 @@ def training_step(
     net, optimizer, batch: dict[str, torch.Tensor], cfg: TrainConfig, device
 ) -> float:
     """One optimiser step on a `FrameDataset` batch; returns the loss."""
-    batch = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
-    loss = batch_loss(net, batch, cfg)
-    optimizer.zero_grad(set_to_none=True)
-    loss.backward()
-    torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.grad_clip)
-    optimizer.step()
-    return loss.item()
+    return trainer.optimiser_step(
+        net, optimizer, batch_loss(net, _on(batch, device), cfg), cfg.grad_clip
+    )
+
+
+def _on(batch: dict[str, torch.Tensor], device) -> dict[str, torch.Tensor]:
+    return {k: v.to(device, non_blocking=True) for k, v in batch.items()}
 
 
 class _Run:
@@ -240,10 +189,12 @@ class _Run:
             dist.init_process_group("nccl" if self.device.type == "cuda" else "gloo")
         if cfg.batch_size % self.world:
             raise ValueError(
-                f"TrainConfig.batch_size {cfg.batch_size} is not divisible by {self.world} processes"
+                f"TrainConfig.batch_size {cfg.batch_size} is not divisible by {self.world} "
+                "processes"
             )
-        local_world = int(os.environ.get("LOCAL_WORLD_SIZE", str(self.world)))
-        torch.set_num_threads(cfg.num_threads or max(1, (os.cpu_count() or 1) // local_world))
+        trainer.set_threads(
+            cfg.num_threads, int(os.environ.get("LOCAL_WORLD_SIZE", str(self.world)))
+        )
 
     def sum(self, *values: float) -> list[float]:
         """Sum of each value over all processes."""
@@ -259,43 +210,35 @@ class _Run:
 
 
 def _validate(model, setup: TrainingSetup, run: _Run, cfg: TrainConfig) -> dict:
-    """Hard-target bin loss (teacher-forced), arm error (mm, greedy action), gripper accuracy and keypoint error
-    (in 0..255 pixel units) on the validation frames.
+    """Hard-target bin loss (teacher-forced), arm error (mm, greedy action), gripper accuracy and
+    keypoint error (in 0..255 pixel units) on the validation frames.
 
     Each rank takes a share of the first ``val_frames`` frames; sums go over ranks.
     """
-    val_set = setup.val_set
-    val_set.generator.manual_seed(cfg.seed)  # same command draws at every pass
-    model.eval()
-    sums = np.zeros(
-        6
-    )  # loss * n, xyz abs error (m) summed over dims, gripper hits, n, point error, points
-    indices = list(range(min(len(val_set), cfg.val_frames)))[run.rank :: run.world]
-    with torch.no_grad():
-        for start in range(0, len(indices), 256):
-            batch = val_set.__getitems__(indices[start : start + 256])
-            batch = {k: v.to(run.device) for k, v in batch.items()}
-            feats, points = model.features(
-                batch["images"], batch["tokens"], batch["states"], batch["last_actions"]
-            )
-            logits, greedy = (
-                model.head(feats, batch["bins"]),
-                model.head.decode(feats)[1],
-            )  # one encoder pass for both
-            n = len(batch["bins"])
-            pred = setup.action_tokenizer.decode(greedy.cpu().numpy())
-            true = setup.action_tokenizer.decode(batch["bins"].cpu().numpy())
-            dist = torch.linalg.norm(points - batch["points"], dim=-1) * 128.0  # 0..255 pixel units
-            valid = batch["point_valid"]
-            sums += [
-                bin_loss(logits, batch["bins"]).item() * n,
-                np.abs(pred[:, :3] - true[:, :3]).mean(1).sum(),
-                (pred[:, 6] == true[:, 6]).sum(),
-                n,
-                (dist * valid).sum().item(),
-                valid.sum().item(),
-            ]
-    model.train()
+
+    def measure(indices: list[int]) -> list[float]:
+        """loss * n, xyz abs error (m) summed over dims, gripper hits, n, point error, points."""
+        batch = _on(setup.val_set.__getitems__(indices), run.device)
+        feats, points = model.features(
+            batch["images"], batch["tokens"], batch["states"], batch["last_actions"]
+        )
+        logits = model.head(feats, batch["bins"])  # one encoder pass for both
+        greedy = model.head.decode(feats)[1]
+        n = len(batch["bins"])
+        pred = setup.action_tokenizer.decode(greedy.cpu().numpy())
+        true = setup.action_tokenizer.decode(batch["bins"].cpu().numpy())
+        dist = torch.linalg.norm(points - batch["points"], dim=-1) * 128.0  # 0..255 pixel units
+        valid = batch["point_valid"]
+        return [
+            bin_loss(logits, batch["bins"]).item() * n,
+            np.abs(pred[:, :3] - true[:, :3]).mean(1).sum(),
+            (pred[:, 6] == true[:, 6]).sum(),
+            n,
+            (dist * valid).sum().item(),
+            valid.sum().item(),
+        ]
+
+    sums = trainer.validation_sums(model, setup.val_set, cfg, measure, 6, 256, run.rank, run.world)
     loss, err, hits, n, point_err, n_points = run.sum(*sums)
     n = max(n, 1)
     return {
@@ -332,7 +275,8 @@ class TrainingSetup:
 
 
 def prepare_training(cfg: TrainConfig, rank: int = 0, world: int = 1) -> TrainingSetup:
-    """Load and split the data, fit the tokenizers, build the seeded network and this rank's loader."""
+    """Load and split the data, fit the tokenizers, build the seeded network and this rank's
+    loader."""
     episodes = load_episodes(cfg.data)
     if cfg.only_successful:
         episodes = [ep for ep in episodes if _success(ep)]
@@ -343,14 +287,14 @@ def prepare_training(cfg: TrainConfig, rank: int = 0, world: int = 1) -> Trainin
         )
     has_labels = not cfg.baseline or (Path(cfg.data) / LABELS_FILE).exists()
     labels = load_labels(cfg.data) if has_labels else None
-    if (
-        labels is not None
-    ):  # the labeller skips episodes that name held-out objects: so do both policies
+    if labels is not None:  # the labeller skips episodes naming held-out objects: so do both
         episodes = [ep for ep in episodes if ep.name in labels]
     if not episodes:
         raise ValueError(f"dataset {cfg.data!r}: no episode is both usable and labelled")
     labels = None if cfg.baseline else labels
-    train_idx, val_idx = split_episodes([ep.name for ep in episodes], cfg.val_fraction, cfg.seed)
+    train_idx, val_idx = trainer.split_episodes(
+        [ep.name for ep in episodes], cfg.val_fraction, cfg.seed
+    )
 
     def frames(indices):
         return collect_frames(
@@ -379,7 +323,7 @@ def prepare_training(cfg: TrainConfig, rank: int = 0, world: int = 1) -> Trainin
         train_table,
         command_tokenizer,
         action_tokenizer,
-        cfg.seed + 7919 * (rank + 1),
+        trainer.train_seed(cfg.seed, rank),
         augment,
         forget_last=cfg.forget_last,
         keypoint_forcing=cfg.keypoint_forcing,
@@ -391,10 +335,7 @@ def prepare_training(cfg: TrainConfig, rank: int = 0, world: int = 1) -> Trainin
         else None
     )
     per_rank = cfg.batch_size // world
-    if len(train_set) // world < per_rank:
-        raise ValueError(
-            f"dataset {cfg.data!r}: {len(train_set)} training frames is fewer than one batch of {cfg.batch_size}"
-        )
+    trainer.check_batch(cfg, len(train_set), world)
     sampler = DistributedSampler(
         train_set, num_replicas=world, rank=rank, shuffle=True, seed=cfg.seed, drop_last=True
     )
@@ -414,59 +355,52 @@ def prepare_training(cfg: TrainConfig, rank: int = 0, world: int = 1) -> Trainin
     )
 
 
+def _batches(setup: TrainingSetup) -> Iterator[dict[str, torch.Tensor]]:
+    """This rank's training batches, epoch after epoch (the sampler reshuffles each)."""
+    epoch = 0
+    while True:
+        setup.sampler.set_epoch(epoch)
+        yield from setup.loader
+        epoch += 1
+
+
 def _train(cfg: TrainConfig, run: _Run) -> Path:
     started = time.perf_counter()
     setup = prepare_training(cfg, run.rank, run.world)
     model = setup.model.to(run.device)
     net = DistributedDataParallel(model) if run.world > 1 else model
-    optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: _lr_factor(s, cfg))
-    history: dict[str, list] = {"train": [], "val": [], "val_metrics": []}
-    bar = tqdm(
-        total=cfg.steps,
+    val_metrics = []
+
+    def validate(step: int) -> float:
+        metrics = _validate(model, setup, run, cfg)
+        val_metrics.append([step, metrics])
+        return metrics["loss"]
+
+    history, train_seconds = trainer.fit(
+        cfg,
+        model,
+        lambda batch: batch_loss(net, _on(batch, run.device), cfg),
+        _batches(setup),
+        validate if setup.val_set is not None else None,
         desc="baseline" if cfg.baseline else "steerable",
-        disable=not cfg.progress or run.rank,
+        rank=run.rank,
+        reduce=run.sum,
     )
-    step, epoch, window, window_n = 0, 0, 0.0, 0
-    train_started = time.perf_counter()
-    while step < cfg.steps:
-        setup.sampler.set_epoch(epoch)
-        for batch in setup.loader:
-            loss = training_step(net, optimizer, batch, cfg, run.device)
-            scheduler.step()
-            window, window_n = window + loss, window_n + 1
-            step += 1
-            if step == 1 or step % cfg.log_every == 0 or step == cfg.steps:
-                total, n = run.sum(window, window_n)
-                history["train"].append([step, total / n])
-                bar.set_postfix(loss=f"{total / n:.3f}")
-                window, window_n = 0.0, 0
-            if setup.val_set is not None and (step % cfg.val_every == 0 or step == cfg.steps):
-                metrics = _validate(model, setup, run, cfg)
-                history["val"].append([step, metrics["loss"]])
-                history["val_metrics"].append([step, metrics])
-            bar.update(1)
-            if step >= cfg.steps:
-                break
-        epoch += 1
-    bar.close()
-    train_seconds = time.perf_counter() - train_started
     out = Path(cfg.out)
     if run.rank == 0:
-        info = {
-            "train_frames": len(setup.train_set),
-            "val_frames": len(setup.val_set) if setup.val_set else 0,
-            "train_episodes": setup.train_names,
-            "val_episodes": setup.val_names,
-            "world_size": run.world,
-            "device": str(run.device),
-            "train_seconds": train_seconds,
-            "total_seconds": time.perf_counter() - started,
-            "samples_per_second": cfg.steps * cfg.batch_size / train_seconds,
-            "num_parameters": model.num_parameters(),
-            "torch": str(torch.__version__),
-            "python": platform.python_version(),
-        }
+        info = trainer.run_info(
+            model,
+            started,
+            train_seconds,
+            train_frames=len(setup.train_set),
+            val_frames=len(setup.val_set) if setup.val_set else 0,
+            train_episodes=setup.train_names,
+            val_episodes=setup.val_names,
+            world_size=run.world,
+            device=str(run.device),
+            samples_per_second=cfg.steps * cfg.batch_size / train_seconds,
+        )
+        history = {**history, "val_metrics": val_metrics}
         save_checkpoint(
             out, model, setup.command_tokenizer, setup.action_tokenizer, asdict(cfg), history, info
         )

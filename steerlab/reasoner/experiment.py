@@ -10,18 +10,14 @@ object; a split runs when the sim offers it):
 * ``steerable_task``: the steerable policy given the task instruction alone.
 
 Each controller's episodes go to ``results_dir/<name>.jsonl`` (resumable, see
-`steerlab.evaluate.run_suite`); the summary, the per-split table and the paper's
-aggregate numbers beside ours go to one JSON file. Run it as::
-
-    python -m steerlab.reasoner.experiment --steerable S.pt --baseline B.pt --reasoner R.pt \\
-        --noreason N.pt --episodes-per-task 24 --workers 2 --out data_samples/results/reasoner.json
+`steerlab.control.run_suite`); the summary, the per-split table and the paper's
+aggregate numbers beside ours go to one JSON file. Run it as ``steerlab eval --suite reasoner``.
 
 Taught in notebook 05_embodied_reasoner.
 """
 
 from __future__ import annotations
 
-import argparse
 import os
 from collections import Counter
 from pathlib import Path
@@ -61,8 +57,8 @@ def available_splits() -> tuple[list[str], list[str]]:
 
 
 def make_table_suite(splits: list[str], episodes_per_task: int, seed: int = 10_000) -> list:
-    """`steerlab.evaluate.EpisodeSpec` list: ``episodes_per_task`` seeds per (split, family) of `TABLE_FAMILIES`."""
-    from steerlab.evaluate import EpisodeSpec
+    """`steerlab.control.EpisodeSpec` list: ``episodes_per_task`` seeds per (split, family) of `TABLE_FAMILIES`."""
+    from steerlab.control.suites import EpisodeSpec
 
     return [
         EpisodeSpec(family, split, seed + i)
@@ -77,7 +73,7 @@ def controllers(steerable_ckpt, baseline_ckpt, reasoner_ckpt, noreason_ckpt) -> 
 
     A reasoner controller carries its checkpoint's digest (``reasoner_checkpoint``), so
     results of a retrained reasoner at the same path are never mixed with older ones
-    (`steerlab.evaluate.run_suite` pins the policy's the same way).
+    (`steerlab.control.run_suite` pins the policy's the same way).
     """
     from steerlab.io import file_digest
 
@@ -116,7 +112,7 @@ def reasoner_experiment(
     """Run (or resume) all four controllers on the suite; returns and writes the result dict.
 
     The result holds ``splits`` run, ``missing_splits``, ``episodes_per_task``, per
-    controller the `steerlab.evaluate.run_suite` summary (``styles``: command styles that
+    controller the `steerlab.control.run_suite` summary (``styles``: command styles that
     reached the policy) plus ``refused`` (commands the loop's gate refused) and
     ``high_level_stats`` (reasoner fallbacks, when the rows carry them),
     ``table`` (rows for `format_table`), ``paper`` (Table I aggregates) and
@@ -126,7 +122,7 @@ def reasoner_experiment(
     worker processes by name (``"reasoner:<ckpt>"``; `steerlab.control.make_high_level`
     imports ``steerlab.reasoner`` there). Also ``steerlab eval --suite reasoner``.
     """
-    from steerlab.evaluate import read_results, run_suite, select
+    from steerlab.control.runner import read_results, run_suite, select
 
     for name, path in {
         "steerable": steerable_ckpt,
@@ -224,34 +220,3 @@ def format_table(result: dict) -> str:
             f"\nnot run (the sim lacks the split or its families): {', '.join(result['missing_splits'])}"
         )
     return "\n".join(lines)
-
-
-def main(argv: list[str] | None = None) -> dict:
-    p = argparse.ArgumentParser(
-        description="Paper Table I in miniature: reasoner vs ablation vs task-only policies."
-    )
-    p.add_argument("--steerable", required=True, help="steerable policy checkpoint")
-    p.add_argument("--baseline", required=True, help="task-only (standard) policy checkpoint")
-    p.add_argument("--reasoner", required=True, help="reasoner checkpoint")
-    p.add_argument("--noreason", required=True, help="non-reasoning ablation checkpoint")
-    p.add_argument("--episodes-per-task", type=int, default=24)
-    p.add_argument("--workers", type=int, default=2)
-    p.add_argument("--results-dir", default="runs/reasoner")
-    p.add_argument("--out", help="summary JSON (default RESULTS_DIR/reasoner.json)")
-    args = p.parse_args(argv)
-    result = reasoner_experiment(
-        args.steerable,
-        args.baseline,
-        args.reasoner,
-        args.noreason,
-        args.episodes_per_task,
-        args.workers,
-        args.results_dir,
-        args.out,
-    )
-    print(format_table(result))
-    return result
-
-
-if __name__ == "__main__":
-    main()

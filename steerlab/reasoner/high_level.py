@@ -8,7 +8,7 @@ sampled answers, then falls back to the task text, and counts what happened
 Every decision of the episode is kept in ``log`` (query, source, rationale, command, text).
 Registered as ``make_high_level("reasoner:<checkpoint>")``; evaluation runs query it
 every N = 5 steps, as the paper does. With a ``chooser`` (a `steerlab.affordance.StyleChooser`)
-a checked answer is rewritten in the style the chooser ranks first (`steerlab.affordance.restyle`).
+a checked answer is rewritten in the style the chooser ranks first (``chooser.restyle``).
 
 Taught in notebook 05_embodied_reasoner.
 """
@@ -114,7 +114,7 @@ class ReasonerHighLevel:
         self.constrained, self.parse, self.chooser = constrained, parse, chooser
         self.stats: Counter = Counter({k: 0 for k in STAT_KEYS})
         self.log: list[dict] = []
-        self._task = ""
+        self.env, self.task = None, ""  # the episode's env and task instruction, set by `reset`
         self._generator = torch.Generator().manual_seed(seed)
 
     @classmethod
@@ -123,7 +123,7 @@ class ReasonerHighLevel:
 
     def reset(self, env) -> None:
         """Start an episode: remember the task, clear the log, reseed the sampler (stats accumulate)."""
-        self._env, self._task, self.log = env, env.task.instruction, []
+        self.env, self.task, self.log = env, env.task.instruction, []
         self._generator.manual_seed(self.seed)
 
     def check(self, text: str) -> str | None:
@@ -146,7 +146,7 @@ class ReasonerHighLevel:
         tries = [None] + [self._generator] * self.samples
         for k, generator in enumerate(tries):
             answer = self.reasoner.answer(
-                image, self._task, state, generator, self.temperature, self.constrained
+                image, self.task, state, generator, self.temperature, self.constrained
             )
             self.stats["forced"] += answer.forced
             command = self.check(answer.text)
@@ -154,11 +154,9 @@ class ReasonerHighLevel:
                 source = "greedy" if k == 0 else "sampled"
                 break
         else:
-            command, source = self._task, "task_fallback"
+            command, source = self.task, "task_fallback"
         if self.chooser is not None and source != "task_fallback":
-            from steerlab.affordance.restyle import restyle
-
-            answer, command = restyle(self, answer, command, image, state)
+            answer, command = self.chooser.restyle(self, answer, command, image, state)
         self.stats[source] += 1
         return {
             "source": source,

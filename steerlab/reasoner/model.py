@@ -1,18 +1,19 @@
-"""The tiny embodied reasoner: a causal transformer decoder over reasoner tokens, conditioned on image and task.
+"""The tiny embodied reasoner: a causal transformer decoder of reasoner tokens, on image and task.
 
 Architecture (`ReasonerNetConfig` holds every size):
 
 * **Task encoder.** The policy's `CommandEncoder` (token + coordinate embeddings, a small
   transformer) over the task text.
-* **Image encoder.** The policy's FiLM CNN blocks (modulated by the pooled task, with
-  CoordConv channels), ending in a ``G x G`` feature map; each cell becomes one memory
-  token with a learned 2-D position embedding.
+* **Image encoder.** The policy's FiLM CNN (`steerlab.policy.model.FiLMTrunk`, modulated by
+  the pooled task, with CoordConv channels), ending in a ``G x G`` feature map; each cell
+  becomes one memory token with a learned 2-D position embedding.
 * **Global condition.** The pooled image features and (``use_state``) the normalised
   7-D robot state, projected to one vector added to every decoder input, so the scene
   reaches each token directly and not only through attention.
 * **Decoder.** Pre-norm blocks of causal self-attention (with a key/value cache for
   decoding), cross-attention to [image cells, task tokens] and an MLP. Coordinate tokens
-  also get Fourier features of their value and an x/y role embedding, as in the policy.
+  also get Fourier features of their value and an x/y role embedding, as in the policy
+  (`steerlab.policy.model.CoordinateTokens`).
 * **Head.** Logits over the whole `ReasonerVocab`.
 
 Taught in notebook 05_embodied_reasoner.
@@ -27,8 +28,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from steerlab.policy import ModelConfig
-from steerlab.policy.model import CommandEncoder, FiLMBlock, coordinate_channels
+from steerlab.policy.model import CommandEncoder, CoordinateTokens, FiLMTrunk, ModelConfig
 from steerlab.policy.tokens import COORD_OFFSET, NUM_COORDS
 
 
@@ -66,7 +66,8 @@ class ReasonerNetConfig:
         self.strides = tuple(int(s) for s in self.strides)
         if len(self.strides) != len(self.channels) - 1:
             raise ValueError(
-                f"ReasonerNetConfig: {len(self.channels)} channels need {len(self.channels) - 1} strides"
+                f"ReasonerNetConfig: {len(self.channels)} channels need "
+                f"{len(self.channels) - 1} strides"
             )
         if self.dim % self.heads:
             raise ValueError(
@@ -102,7 +103,7 @@ def _heads(x: torch.Tensor, heads: int) -> torch.Tensor:
 
 
 class DecoderBlock(nn.Module):
-    """Causal self-attention (optionally cached) -> cross-attention to memory -> MLP, all pre-norm."""
+    """Causal self-attention (optionally cached) -> cross-attention to memory -> MLP, pre-norm."""
 
     def __init__(self, dim: int, heads: int, dropout: float):
         super().__init__()
@@ -118,12 +119,13 @@ class DecoderBlock(nn.Module):
         self.drop = nn.Dropout(dropout)
 
     def memory(self, memory: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Cross-attention keys and values ``(B, H, M, D/H)`` of the memory, computed once per query."""
+        """Cross-attention keys and values ``(B, H, M, D/H)`` of the memory, once per query."""
         k, v = self.kv(memory).chunk(2, dim=-1)
         return _heads(k, self.heads), _heads(v, self.heads)
 
     def forward(self, x, memory_kv, memory_mask, cache: dict | None = None) -> torch.Tensor:
-        """x ``(B, T, D)``; memory_mask ``(B, 1, 1, M)`` bool (True = attend); ``cache`` grows by T."""
+        """x ``(B, T, D)``; memory_mask ``(B, 1, 1, M)`` bool (True = attend); ``cache`` grows by
+        T."""
         q, k, v = (_heads(t, self.heads) for t in self.qkv(self.norm1(x)).chunk(3, dim=-1))
         causal = True
         if cache is not None:
@@ -140,8 +142,9 @@ class DecoderBlock(nn.Module):
         return x + self.drop(self.mlp(self.norm3(x)))
 
 
-class ReasonerNet(nn.Module):
-    """``(images (B,3,S,S) float in [0,1], tasks (B,Lt), tokens (B,T)[, states (B,7)]) -> logits (B, T, V)``."""
+class ReasonerNet(FiLMTrunk, CoordinateTokens):
+    """``(images (B,3,S,S) float in [0,1], tasks (B,Lt), tokens (B,T)[, states (B,7)])
+    -> logits (B, T, V)``."""
 
     def __init__(self, cfg: ReasonerNetConfig, fourier: int = 16):
         super().__init__()
@@ -157,10 +160,7 @@ class ReasonerNet(nn.Module):
             dropout=cfg.dropout,
         )
         self.task = CommandEncoder(text_cfg)
-        self.stem = FiLMBlock(3 + 4, ch[0], 5, 2, d)
-        self.blocks = nn.ModuleList(
-            FiLMBlock(a, b, 3, s, d) for a, b, s in zip(ch[:-1], ch[1:], cfg.strides)
-        )
+        self.init_trunk(ch, cfg.strides, d)
         self.cell = nn.Linear(ch[-1], d)
         self.cell_pos = nn.Parameter(torch.randn(cfg.grid * cfg.grid, d) * 0.02)
         self.kind = nn.Embedding(2, d)  # 0 image cell, 1 task token
@@ -171,19 +171,12 @@ class ReasonerNet(nn.Module):
         )
         self.embed = nn.Embedding(cfg.vocab_size, d, padding_idx=0)
         self.pos = nn.Parameter(torch.randn(cfg.max_len, d) * 0.02)
-        self.register_buffer(
-            "freqs", math.pi * 2.0 ** torch.linspace(0, 6, fourier), persistent=False
-        )
-        self.coord_proj = nn.Linear(2 * fourier, d)
-        self.role = nn.Embedding(2, d)
+        self.init_coordinates(d, fourier)
         self.layers = nn.ModuleList(
             DecoderBlock(d, cfg.heads, cfg.dropout) for _ in range(cfg.layers)
         )
         self.norm = nn.LayerNorm(d)
         self.head = nn.Linear(d, cfg.vocab_size)
-
-    def num_parameters(self) -> int:
-        return sum(p.numel() for p in self.parameters())
 
     def set_state_stats(self, states) -> None:
         """Store the mean / std of ``(N, 7)`` training states used to normalise the state input."""
@@ -192,21 +185,12 @@ class ReasonerNet(nn.Module):
         self.state_std.copy_(states.std(0).clamp(min=1e-3))
 
     def encode(self, images: torch.Tensor, tasks: torch.Tensor, states: torch.Tensor | None = None):
-        """Memory ``(B, G*G + Lt, D)``, its mask ``(B, 1, 1, G*G + Lt)`` (True = attend), condition ``(B, D)``."""
+        """Memory ``(B, G*G + Lt, D)``, its mask ``(B, 1, 1, G*G + Lt)`` (True = attend) and the
+        condition ``(B, D)``."""
         cfg = self.cfg
-        if images.ndim != 4 or images.shape[1:] != (3, cfg.image_size, cfg.image_size):
-            raise ValueError(
-                f"images must be (B, 3, {cfg.image_size}, {cfg.image_size}), got {tuple(images.shape)}"
-            )
-        if tasks.ndim != 2 or tasks.shape[0] != images.shape[0] or tasks.shape[1] > cfg.task_len:
-            raise ValueError(
-                f"tasks must be (B, <= {cfg.task_len}) matching images, got {tuple(tasks.shape)}"
-            )
+        self.check_inputs(images, tasks, cfg.task_len, "tasks")
         task_tokens, pooled = self.task(tasks)
-        coords = coordinate_channels(tasks, cfg.image_size, 1, 0.06)
-        x = self.stem(torch.cat([images - 0.5, coords], dim=1), pooled)
-        for block in self.blocks:
-            x = block(x, pooled)
+        x = self.trunk(images, tasks, pooled, 1, 0.06)[-1]
         cells = self.cell(x.flatten(2).transpose(1, 2)) + self.cell_pos + self.kind.weight[0]
         memory = torch.cat([cells, task_tokens + self.kind.weight[1]], dim=1)
         keep = torch.cat(
@@ -216,8 +200,8 @@ class ReasonerNet(nn.Module):
         if cfg.use_state:
             if states is None or states.shape != (images.shape[0], 7):
                 raise ValueError(
-                    f"this reasoner conditions on the 7-D state: pass states ({images.shape[0]}, 7), "
-                    f"got {None if states is None else tuple(states.shape)}"
+                    "this reasoner conditions on the 7-D state: pass states "
+                    f"({images.shape[0]}, 7), got {None if states is None else tuple(states.shape)}"
                 )
             feats.append((states - self.state_mean) / self.state_std)
         return memory, keep[:, None, None, :], self.cond(torch.cat(feats, dim=1))
@@ -226,14 +210,7 @@ class ReasonerNet(nn.Module):
         """``(B, T)`` ids -> ``(B, T, D)`` input embeddings (positions count from 0)."""
         if tokens.shape[1] > self.cfg.max_len:
             raise ValueError(f"tokens: {tokens.shape[1]} > max_len {self.cfg.max_len}")
-        is_coord = (tokens >= COORD_OFFSET) & (tokens < COORD_OFFSET + NUM_COORDS)
-        value = (tokens - COORD_OFFSET).clamp(0, NUM_COORDS - 1).float() / (NUM_COORDS - 1)
-        angles = value[..., None] * self.freqs
-        coord = self.coord_proj(torch.cat([angles.sin(), angles.cos()], -1))
-        role = self.role(((torch.cumsum(is_coord.long(), 1) - 1) % 2).clamp(min=0))
-        return (
-            self.embed(tokens) + self.pos[: tokens.shape[1]] + (coord + role) * is_coord[..., None]
-        )
+        return self.embed(tokens) + self.pos[: tokens.shape[1]] + self.coordinate_embedding(tokens)
 
     def decode(
         self,
@@ -243,7 +220,8 @@ class ReasonerNet(nn.Module):
         cond: torch.Tensor,
         caches: list | None = None,
     ):
-        """Run the decoder blocks on embeddings ``x (B, T, D)`` plus ``cond (B, D)`` -> logits ``(B, T, V)``."""
+        """Run the decoder blocks on embeddings ``x (B, T, D)`` plus ``cond (B, D)`` -> logits
+        ``(B, T, V)``."""
         x = x + cond[:, None]
         for i, layer in enumerate(self.layers):
             x = layer(x, memory_kv[i], memory_mask, None if caches is None else caches[i])

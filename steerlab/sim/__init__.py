@@ -1,7 +1,6 @@
 """The simulated world: WidowX arm, tabletop scene, policy camera, env and task predicates."""
 
-from steerlab.sim.bench import bench_env
-from steerlab.sim.camera import FRAME, Camera, to_pixels
+from steerlab.sim.camera import Camera, to_pixels
 from steerlab.sim.catalog import (
     ALL_SPECS,
     COLOURS,
@@ -39,8 +38,6 @@ from steerlab.sim.tasks import (
 )
 
 __all__ = [
-    "bench_env",
-    "FRAME",
     "Camera",
     "to_pixels",
     "ALL_SPECS",

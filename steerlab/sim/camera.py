@@ -1,10 +1,10 @@
-"""The policy camera's pinhole geometry: base-frame points to 0..256 pixel coordinates and back.
+"""The policy camera's pinhole geometry: base-frame points to frame coordinates and back.
 
 MuJoCo cameras look along their local -z with x right and y up. The policy camera has a
 4:3 sensor (Bridge's 640x480 webcam) rendered into a square image, so its horizontal and
 vertical focal lengths differ, as in Bridge's 256x256 resize. Coordinates are continuous
-in a 256 x 256 frame whatever the render size: ``u`` grows to the right, ``v`` downward,
-and the integer pixel is ``floor`` of them.
+frame coordinates (`steerlab.conventions`) whatever the render size: ``u`` grows to the
+right, ``v`` downward, and `to_pixels` floors them to the integer pixel.
 """
 
 from __future__ import annotations
@@ -14,7 +14,8 @@ import math
 import mujoco
 import numpy as np
 
-FRAME = 256  # the pixel frame of every command and label, whatever the render size
+from steerlab.conventions import FRAME
+from steerlab.conventions import to_pixels as to_pixels  # the camera's integer pixels
 
 
 class Camera:
@@ -26,7 +27,7 @@ class Camera:
         self.mat = np.asarray(mat, dtype=np.float64).reshape(3, 3)
         self.fovy = float(fovy)
         self.fovx = float(fovx if fovx is not None else fovy)
-        # focal lengths in 256-frame pixels
+        # focal lengths in frame pixels
         self.focal = np.array(
             [0.5 * FRAME / math.tan(math.radians(f) / 2) for f in (self.fovx, self.fovy)]
         )
@@ -48,7 +49,7 @@ class Camera:
         return cls(model.cam_pos[cid], mat.reshape(3, 3), model.cam_fovy[cid])
 
     def project(self, points) -> np.ndarray:
-        """(K, 3) base-frame points (m) -> (K, 2) continuous [u, v] in the 0..256 frame.
+        """(K, 3) base-frame points (m) -> (K, 2) frame coordinates [u, v].
 
         Points behind the camera come back as NaN.
         """
@@ -67,7 +68,7 @@ class Camera:
         return uv
 
     def unproject(self, pixels, z=None, depth=None) -> np.ndarray:
-        """(K, 2) [u, v] in the 0..256 frame -> (K, 3) base-frame points.
+        """(K, 2) frame coordinates [u, v] -> (K, 3) base-frame points.
 
         Give exactly one of ``z`` (the height of a horizontal plane, m: scalar or (K,))
         or ``depth`` (distance along the optical axis, m: scalar or (K,)).
@@ -94,14 +95,6 @@ class Camera:
                 t = (zz - self.pos[2]) / ray[:, 2]
             t = np.where(t > 0, t, np.nan)  # the plane lies behind the camera along this ray
         return self.pos + ray * t[:, None]
-
-
-def to_pixels(uv) -> np.ndarray:
-    """Continuous 0..256 coordinates -> int16 pixels clipped to 0..255 (NaN -> -1)."""
-    uv = np.asarray(uv, dtype=np.float64)
-    out = np.clip(np.floor(np.nan_to_num(uv, nan=-1.0)), 0, FRAME - 1).astype(np.int16)
-    out[np.isnan(uv).any(axis=-1)] = -1
-    return out
 
 
 def _as_points(a, dim: int, what: str) -> np.ndarray:

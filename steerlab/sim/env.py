@@ -15,7 +15,18 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from steerlab.sim.camera import Camera, to_pixels
+from steerlab.conventions import (
+    ACTION_DIM,
+    ACTION_HIGH,
+    ACTION_LOW,
+    ACTION_NAMES,
+    COORD_MAX,
+    FRAME,
+    GRIPPER_CLOSED,
+    GRIPPER_OPEN,
+    to_pixels,
+)
+from steerlab.sim.camera import Camera
 from steerlab.sim.kinematics import (
     ARM_JOINTS,
     ArmKinematics,
@@ -29,7 +40,6 @@ from steerlab.sim.scene import Layout, build_model
 from steerlab.sim.tasks import TaskSpec, WorldState, evaluate, sample_layout, scene_instances
 
 SUBSTEPS = 100  # 500 Hz physics per 5 Hz control step
-MAX_DELTA = np.array([0.05, 0.05, 0.05, 0.25, 0.25, 0.25])  # m, rad per step
 TARGET_LOW = np.array([0.08, -0.32, 0.0])  # clamp on the target tool position (m)
 TARGET_HIGH = np.array([0.52, 0.34, 0.32])
 RPY_LIMIT = np.array([1.0, 1.0, 1.75])  # clamp on the target's |roll|, |pitch|, |yaw| (rad)
@@ -94,8 +104,7 @@ class SteerEnv(gym.Env):
             }
         )
         self.action_space = gym.spaces.Box(
-            np.concatenate([-MAX_DELTA, [0.0]]).astype(np.float32),
-            np.concatenate([MAX_DELTA, [1.0]]).astype(np.float32),
+            ACTION_LOW.astype(np.float32), ACTION_HIGH.astype(np.float32)
         )
         self.layout: Layout | None = None
         self._steps = 0
@@ -123,7 +132,7 @@ class SteerEnv(gym.Env):
         self._q_target = q
         d.qpos[self._arm_q] = q
         d.qpos[self._lf], d.qpos[self._rf] = 0.037, -0.037
-        d.ctrl[:6], d.ctrl[6] = q, gripper_to_finger(1.0)
+        d.ctrl[:6], d.ctrl[6] = q, gripper_to_finger(GRIPPER_OPEN)
         mujoco.mj_forward(m, d)
         mujoco.mj_step(m, d, nstep=SETTLE_STEPS)
         self.layout = layout
@@ -142,8 +151,8 @@ class SteerEnv(gym.Env):
         if self.layout is None:
             raise RuntimeError("SteerEnv.step called before reset")
         a = check_action(action)  # raises before anything changes
-        delta = np.clip(a[:6], -MAX_DELTA, MAX_DELTA)
-        grip = float(np.clip(a[6], 0.0, 1.0))
+        delta = np.clip(a[:6], ACTION_LOW[:6], ACTION_HIGH[:6])
+        grip = float(np.clip(a[6], GRIPPER_CLOSED, GRIPPER_OPEN))
         self._target_pos = np.clip(self._target_pos + delta[:3], TARGET_LOW, TARGET_HIGH)
         rpy = np.clip(tool_rpy(euler_to_mat(delta[3:]) @ self._target_mat), -RPY_LIMIT, RPY_LIMIT)
         self._target_mat = tool_mat(rpy)
@@ -283,11 +292,11 @@ class SteerEnv(gym.Env):
 
     # ----------------------------------------------------------------- camera
     def project(self, points) -> np.ndarray:
-        """(K, 3) base-frame points -> (K, 2) float pixel coordinates in the 0..256 frame."""
+        """(K, 3) base-frame points -> (K, 2) frame coordinates (`steerlab.conventions`)."""
         return self.camera.project(points)
 
     def unproject(self, pixels, z=None, depth=None) -> np.ndarray:
-        """(K, 2) 0..256 pixel coordinates -> (K, 3) points on the plane ``z`` or at ``depth``."""
+        """(K, 2) frame coordinates -> (K, 3) points on the plane ``z`` or at ``depth``."""
         return self.camera.unproject(pixels, z=z, depth=depth)
 
     def segmentation(self) -> np.ndarray:
@@ -316,9 +325,11 @@ class SteerEnv(gym.Env):
         n = len(self._bodies)
         boxes = np.full((n, 4), -1, np.int16)
         if self._renderer is None:
-            return (pixels >= 0).all(1) & (pixels < 256).all(1), boxes
+            return (pixels >= 0).all(1) & (pixels < FRAME).all(1), boxes
         seg = self.segmentation()
-        scale = 256 / self.image_size
+        # c * (FRAME / n), not `image_box_to_pixels`'s c * FRAME / n: at sizes such as 49 or 98
+        # a few right and bottom edges come out 1 px smaller here
+        scale = FRAME / self.image_size
         visible = np.zeros(n, bool)
         for k in range(n):
             rows, cols = np.nonzero(seg == k)
@@ -327,8 +338,8 @@ class SteerEnv(gym.Env):
                 boxes[k] = [
                     int(cols.min() * scale),
                     int(rows.min() * scale),
-                    min(255, int((cols.max() + 1) * scale) - 1),
-                    min(255, int((rows.max() + 1) * scale) - 1),
+                    min(COORD_MAX, int((cols.max() + 1) * scale) - 1),
+                    min(COORD_MAX, int((rows.max() + 1) * scale) - 1),
                 ]
         return visible, boxes
 
@@ -357,17 +368,14 @@ class SteerEnv(gym.Env):
 
 def check_action(action) -> np.ndarray:
     """The action as a float64 (7,) array; `ValueError` for a wrong shape or NaN/inf."""
+    layout = f"[{', '.join(ACTION_NAMES)}]"
     try:
         a = np.asarray(action, dtype=np.float64)
     except (TypeError, ValueError) as exc:
-        raise ValueError(
-            f"action must be a 7-D numeric array [dx, dy, dz, droll, dpitch, dyaw, gripper]: {exc}"
-        ) from None
-    if a.shape != (7,):
-        raise ValueError(
-            f"action must have shape (7,) [dx, dy, dz, droll, dpitch, dyaw, gripper], got shape {a.shape}"
-        )
+        raise ValueError(f"action must be a {ACTION_DIM}-D numeric array {layout}: {exc}") from None
+    if a.shape != (ACTION_DIM,):
+        raise ValueError(f"action must have shape ({ACTION_DIM},) {layout}, got shape {a.shape}")
     if not np.isfinite(a).all():
-        bad = [i for i in range(7) if not np.isfinite(a[i])]
+        bad = [i for i in range(ACTION_DIM) if not np.isfinite(a[i])]
         raise ValueError(f"action has non-finite entries at indices {bad}: {a.tolist()}")
     return a

@@ -1,8 +1,8 @@
 """Camera-frame overlays: points, boxes, gripper traces and motion arrows in command pixel coordinates.
 
-Inputs use the command convention: integers 0..255 written ``[x, y]`` (column from the
-left, row from the top) whatever the image size. Pixel ``p`` covers image columns
-``[p W/256, (p+1) W/256)``; marks go to its centre. Each overlay exists twice: as a
+Inputs use the command convention (`steerlab.conventions`): integers 0..255 written ``[x, y]``
+(column from the left, row from the top) whatever the image size. Pixel ``p`` covers image
+columns ``[p W/256, (p+1) W/256)``; marks go to its centre. Each overlay exists twice: as a
 matplotlib helper drawing on an ``Axes`` that shows the image (``draw_*``) and inside
 `annotate`, which returns a new uint8 image drawn with PIL (for widgets).
 """
@@ -13,7 +13,7 @@ import numpy as np
 from matplotlib.patches import Rectangle
 from PIL import Image, ImageDraw, ImageFont
 
-COMMAND_RES = 256  # command pixel coordinates run over 0..255
+from steerlab.conventions import COORD_MAX, frame_to_image
 
 #: overlay colours, cycled per item (tab10)
 PALETTE = [
@@ -50,10 +50,10 @@ def command_points(points, name: str = "points") -> np.ndarray:
         arr = arr[None]
     if arr.ndim != 2 or arr.shape[1] != 2:
         raise ValueError(f"{name}: expected [x, y] pairs, got shape {arr.shape}")
-    bad = np.flatnonzero(~np.all(np.isfinite(arr) & (arr >= 0) & (arr <= COMMAND_RES - 1), axis=1))
+    bad = np.flatnonzero(~np.all(np.isfinite(arr) & (arr >= 0) & (arr <= COORD_MAX), axis=1))
     if bad.size:
         raise ValueError(
-            f"{name}[{bad[0]}] = {arr[bad[0]].tolist()}: coordinates must lie in 0..{COMMAND_RES - 1}"
+            f"{name}[{bad[0]}] = {arr[bad[0]].tolist()}: coordinates must lie in 0..{COORD_MAX}"
         )
     return arr
 
@@ -65,7 +65,7 @@ def to_image_coords(points, image_shape, name: str = "points") -> np.ndarray:
     """
     pts = command_points(points, name)
     height, width = image_shape[:2]
-    return (pts + 0.5) * np.array([width, height]) / COMMAND_RES - 0.5
+    return frame_to_image(pts + 0.5, np.array([width, height])) - 0.5
 
 
 def _box_coords(boxes, image_shape, name: str = "boxes") -> tuple[int, np.ndarray, np.ndarray]:
@@ -87,8 +87,8 @@ def _box_coords(boxes, image_shape, name: str = "boxes") -> tuple[int, np.ndarra
             f"{name}[{kept[flipped[0]]}] = {corners[flipped[0]].tolist()}: want x0 <= x1 and y0 <= y1"
         )
     height, width = image_shape[:2]
-    scale = np.array([width, height, width, height]) / COMMAND_RES
-    return len(arr), kept, (corners + [0, 0, 1, 1]) * scale - 0.5
+    edges = frame_to_image(corners + [0, 0, 1, 1], np.array([width, height, width, height]))
+    return len(arr), kept, edges - 0.5
 
 
 def _labels(labels, count: int, name: str) -> list[str | None]:

@@ -4,18 +4,17 @@ import numpy as np
 import pytest
 
 from steerlab.commands import parse, style_of
-from steerlab.control import (
+from steerlab.control import make_high_level, run_hierarchical
+from steerlab.expert import ScriptedExpert
+from steerlab.incontext import (
     InContextPlanner,
     Scene,
     SceneObject,
-    make_high_level,
     parse_scene,
     resolve_placeholders,
     resolve_point,
-    run_hierarchical,
     scene_from_env,
 )
-from steerlab.expert import ScriptedExpert
 from steerlab.incontext.phrasebook import PHASES, Dest, Step, ViewAxes, candidates, directions
 from steerlab.sim import SteerEnv, make_task, sample_layout
 
@@ -286,7 +285,7 @@ def test_planner_is_deterministic_and_built_by_name():
 
 def test_wrong_grasp_and_slip_are_judged_undone(monkeypatch):
     """Scripted scenes (as the segmentation would show them): wrong object in hand, then the right one slips."""
-    from steerlab.control import planner as planner_module
+    from steerlab.incontext import planner as planner_module
 
     env, _ = put_env()
     try:

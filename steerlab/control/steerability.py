@@ -7,7 +7,7 @@
   "object", never the object's name) of one scene object; a run succeeds when the tool
   ends within ``tolerance`` (2 cm) of that object horizontally.
 
-Task success under the task command is `steerlab.evaluate.run_suite` with the ``"task"``
+Task success under the task command is `steerlab.control.run_suite` with the ``"task"``
 high level. Rollouts go through `steerlab.control.run_hierarchical` with a
 `steerlab.control.FixedCommand`, so the grammar gate and the loop are the ones every
 experiment uses. Each check returns the tool paths (``(T + 1, 3)`` m, base frame) for
@@ -18,16 +18,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from steerlab import sim
 from steerlab.commands.grammar import AXES
+from steerlab.control.loop import FixedCommand, run_hierarchical
 from steerlab.stats import mean_sem
 
 
 def _run(env, policy, command: str, steps: int, seed: int, layout) -> np.ndarray:
-    from steerlab.control import (  # lazily: training needs neither sim nor control
-        FixedCommand,
-        run_hierarchical,
-    )
-
     rollout = run_hierarchical(
         env, policy, FixedCommand(command), seed=seed, layout=layout, max_steps=steps
     )
@@ -46,7 +43,6 @@ def motion_agreement(
 
     Returns ``agreement`` and its standard error, per-run ``rows`` and ``paths[(seed, direction)]``.
     """
-    from steerlab import sim
 
     rows, paths = [], {}
     for seed in seeds:
@@ -82,7 +78,6 @@ def point_reaching(
     The object is drawn (per seed) among the task's visible objects. Returns ``reached``
     and its standard error, per-run ``rows`` and ``paths[seed]``.
     """
-    from steerlab import sim
 
     rows, paths = [], {}
     for seed in seeds:

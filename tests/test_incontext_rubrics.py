@@ -7,21 +7,20 @@ import mujoco
 import numpy as np
 import pytest
 
-from steerlab import evaluate, rubrics
+from steerlab import incontext
 from steerlab.commands import parse
+from steerlab.control import runner
+from steerlab.incontext.experiment import PAPER_TABLE2, format_table2, table2
 from steerlab.incontext.rubrics import (
-    PAPER_TABLE2,
     SUITE_TASKS,
     RubricItem,
     RubricSpec,
     RubricTracker,
-    format_table2,
     make_rubric_suite,
     run_rubric_episode,
     run_rubric_suite,
     suite_task,
     summarize_rubrics,
-    table2,
 )
 from steerlab.sim import SteerEnv, sample_layout
 
@@ -151,7 +150,7 @@ def test_episode_row_scores_every_query_and_the_end():
 def test_run_rubric_suite_appends_resumes_and_summarises(tmp_path, monkeypatch):
     ckpt = tmp_path / "still.pt"
     ckpt.write_bytes(b"")
-    monkeypatch.setitem(evaluate._POLICIES, (str(ckpt), None, None), StillPolicy())
+    monkeypatch.setitem(runner._POLICIES, (str(ckpt), None, None), StillPolicy())
     controller = {"policy": str(ckpt), "high_level": "task", "queries": 1}
     specs = make_rubric_suite(2, tasks=["semantic", "spatial"])
     out = tmp_path / "r.jsonl"
@@ -197,8 +196,8 @@ def test_incontext_experiment_writes_the_table(tmp_path, monkeypatch):
     for role in ("steerable", "baseline"):
         paths[role] = tmp_path / f"{role}.pt"
         paths[role].write_bytes(role.encode())
-        monkeypatch.setitem(evaluate._POLICIES, (str(paths[role]), None, None), StillPolicy())
-    out = rubrics.incontext_experiment(
+        monkeypatch.setitem(runner._POLICIES, (str(paths[role]), None, None), StillPolicy())
+    out = incontext.incontext_experiment(
         paths["steerable"],
         paths["baseline"],
         episodes=2,
@@ -208,14 +207,14 @@ def test_incontext_experiment_writes_the_table(tmp_path, monkeypatch):
         queries=1,
         progress=False,
     )
-    assert set(out["summaries"]) == set(rubrics.CONTROLLERS) and out["episodes_per_task"] == 2
+    assert set(out["summaries"]) == set(incontext.CONTROLLERS) and out["episodes_per_task"] == 2
     assert out["checkpoints"]["baseline"]["path"] == str(paths["baseline"])
     saved = json.loads((tmp_path / "ic" / "incontext.json").read_text())
     assert (
         saved["table"][-1]["row"] == "aggregate"
         and len((tmp_path / "ic" / "incontext.jsonl").read_text().splitlines()) == 8
     )
-    one = rubrics.incontext_experiment(
+    one = incontext.incontext_experiment(
         paths["steerable"],
         paths["baseline"],
         episodes=1,
@@ -224,15 +223,15 @@ def test_incontext_experiment_writes_the_table(tmp_path, monkeypatch):
         queries=1,
         results_dir=tmp_path / "one",
         out=tmp_path / "one.json",
-        controllers=[rubrics.PLANNERS["saycan"]],
+        controllers=[incontext.PLANNERS["saycan"]],
         progress=False,
     )
     assert (
         list(one["summaries"]) == ["saycan"]
         and json.loads((tmp_path / "one.json").read_text())["episodes_per_task"] == 1
     )
-    assert set(rubrics.PLANNERS.values()) <= set(rubrics.ALL_CONTROLLERS)
+    assert set(incontext.PLANNERS.values()) <= set(incontext.ALL_CONTROLLERS)
     with pytest.raises(ValueError, match="unknown controller 'oracle'"):
-        rubrics.incontext_experiment(
+        incontext.incontext_experiment(
             paths["steerable"], paths["baseline"], results_dir=tmp_path, controllers=["oracle"]
         )

@@ -1,15 +1,12 @@
-"""Evaluation: seeded suites over the four splits, a parallel episode runner, statistics, the oracle experiment.
+"""The parallel, resumable episode runner every experiment shares.
 
-A *suite* is a list of `EpisodeSpec` (family, split, seed); a *controller* is a
-JSON-able dict naming the low-level checkpoint and the high level (see
-`steerlab.control.make_high_level`). `run_suite` runs episodes in spawned worker
+A *controller* is a JSON-able dict naming the low-level checkpoint and the high level (see
+`steerlab.control.make_high_level`). `run_suite` runs a suite's episodes in spawned worker
 processes (or, with ``backend="ray"``, as Ray tasks on a local instance or a cluster),
 appends each finished episode to a JSONL file at once (an interrupted run keeps what it
 finished and resumes where it stopped), then summarises mean ± standard error per split.
-Other suites (`steerlab.incontext.rubrics`) reuse the runner with their own episode function and
-summary. `oracle_experiment` is the paper's first experiment on top of it: the same suite
-under the all-styles scripted oracle, under each single style and under the task command
-alone. Taught in notebook 04_steering_by_hand.
+Other suites (`steerlab.incontext.rubrics`) reuse it with their own episode function and
+summary.
 """
 
 from __future__ import annotations
@@ -19,62 +16,19 @@ import os
 import time
 from collections import Counter
 from collections.abc import Callable
-from dataclasses import asdict, astuple, dataclass, fields
+from dataclasses import asdict, astuple, fields
 from pathlib import Path
 
 import numpy as np
 
-from steerlab.io import code_version, file_digest, read_json, write_json
+from steerlab.control.high_levels import make_high_level
+from steerlab.control.loop import run_hierarchical
+from steerlab.control.suites import EpisodeSpec
+from steerlab.io import code_version, file_digest
 from steerlab.stats import mean_sem
 
-#: split -> task families evaluated on it (SimplerEnv runs >= 24 episodes per task)
-SUITE_FAMILIES = {
-    "in_distribution": ("put", "move_near", "stack"),
-    "motion": ("put",),
-    "spatial": ("put",),
-    "semantic": ("put",),
-}
-SPLIT_NAMES = tuple(SUITE_FAMILIES)
 BACKENDS = ("process", "ray")
 
-
-@dataclass(frozen=True)
-class EpisodeSpec:
-    """One evaluation episode: which task family, which split, which seed."""
-
-    family: str
-    split: str
-    seed: int
-
-
-def make_suite(
-    splits=SPLIT_NAMES, episodes_per_task: int = 24, seed: int = 10_000, families=None
-) -> list[EpisodeSpec]:
-    """Seeded episode specs, ``episodes_per_task`` per (split, family); seeds start far from
-    the training seeds (0..) on purpose, and every split reuses the same seeds."""
-    if isinstance(splits, str):
-        splits = (splits,)
-    if not isinstance(episodes_per_task, int) or episodes_per_task < 1:
-        raise ValueError(
-            f"make_suite: episodes_per_task must be a positive int, got {episodes_per_task!r}"
-        )
-    specs = []
-    for split in splits:
-        if split not in SUITE_FAMILIES:
-            raise ValueError(f"make_suite: unknown split {split!r}; splits: {list(SUITE_FAMILIES)}")
-        from steerlab.sim import SPLIT_FAMILIES
-
-        for family in families or SUITE_FAMILIES[split]:
-            if family not in SPLIT_FAMILIES[split]:
-                raise ValueError(
-                    f"make_suite: family {family!r} is not defined on split {split!r}; "
-                    f"defined: {SPLIT_FAMILIES[split]}"
-                )
-            specs += [EpisodeSpec(family, split, seed + i) for i in range(episodes_per_task)]
-    return specs
-
-
-# --------------------------------------------------------------------- workers
 
 _POLICIES: dict = {}
 
@@ -104,7 +58,6 @@ def styles_of(queries) -> dict[str, int]:
 
 def run_episode(spec: EpisodeSpec, controller: dict) -> dict:
     """Run one evaluation episode; returns its JSON-able result row (timeline included)."""
-    from steerlab.control import make_high_level, run_hierarchical
     from steerlab.sim import SteerEnv, sample_task
 
     t0 = time.perf_counter()
@@ -346,165 +299,4 @@ def summarize(rows: list[dict]) -> dict:
     out["styles"] = dict(
         sorted(sum((Counter(r.get("styles", {})) for r in rows), Counter()).items())
     )
-    return out
-
-
-# --------------------------------------------------------------------- the oracle experiment
-
-#: bar label -> high level, in the order of the paper's figure (task-level language first)
-ORACLE_METHODS = {
-    "task": "task",
-    "subtask": "oracle:subtask",
-    "motion": "oracle:motion",
-    "trace/point": "oracle:trace_point",
-    "combination": "oracle:combination",
-    "all styles": "oracle:any",
-}
-#: the method `oracle_experiment` adds when given a style chooser
-LEARNED_METHOD = "learned chooser"
-
-
-def oracle_experiment(
-    policy_ckpt: str | os.PathLike,
-    splits=SPLIT_NAMES,
-    episodes_per_task: int = 24,
-    workers: int = 2,
-    results_dir: str | os.PathLike = "runs/oracle",
-    methods=None,
-    seed: int = 10_000,
-    query_every: int = 10,
-    backend: str = "process",
-    ray_address: str | None = None,
-    progress: bool = True,
-    out: str | os.PathLike | None = None,
-    chooser: str | os.PathLike | None = None,
-) -> dict:
-    """Success per split of the scripted oracle with any style, with each style alone, and of the
-    task command alone, all on the same seeded episodes (paper Fig. "command-type results").
-
-    Episodes go to ``results_dir/episodes.jsonl`` (resumable); the returned dict is also
-    written to ``out`` (default ``results_dir/oracle.json``). ``methods``: labels of `ORACLE_METHODS` to run.
-    ``chooser``: a saved `steerlab.affordance.StyleChooser`; adds the method "learned chooser",
-    the any-style oracle asking it which style to use.
-    """
-    methods = (
-        list(ORACLE_METHODS)
-        if methods is None
-        else [methods]
-        if isinstance(methods, str)
-        else list(methods)
-    )
-    unknown = [m for m in methods if m not in ORACLE_METHODS]
-    if unknown:
-        raise ValueError(
-            f"oracle_experiment: unknown methods {unknown}; methods: {list(ORACLE_METHODS)}"
-        )
-    specs = make_suite(splits, episodes_per_task, seed)
-    base = pin_checkpoint({"policy": str(policy_ckpt), "query_every": int(query_every)})
-    controllers = {m: {**base, "high_level": ORACLE_METHODS[m]} for m in methods}
-    if chooser is not None:
-        controllers[LEARNED_METHOD] = {
-            **base,
-            "high_level": f"{ORACLE_METHODS['all styles']}:learned={chooser}",
-            "chooser": file_digest(chooser),
-        }
-        methods.append(LEARNED_METHOD)
-    results_dir = Path(results_dir)
-    episodes = results_dir / "episodes.jsonl"
-    t0 = time.perf_counter()
-    # interleave methods so that every method has results early on, whatever stops the run
-    jobs = [(s, controllers[m]) for s in specs for m in methods]
-    ran = run_jobs(jobs, episodes, workers, backend, ray_address, progress)
-    rows = read_results(episodes)
-    doc = {
-        "experiment": "oracle",
-        "code_version": code_version(),
-        "checkpoints": {"policy": {"path": str(policy_ckpt), "sha256_12": base["checkpoint"]}},
-        "suite": {
-            "splits": list(dict.fromkeys([splits] if isinstance(splits, str) else splits)),
-            "episodes_per_task": episodes_per_task,
-            "seed": seed,
-            "families": {s: list(SUITE_FAMILIES[s]) for s in SUITE_FAMILIES},
-            "query_every": int(query_every),
-        },
-        "run": {
-            "workers": workers,
-            "backend": backend,
-            "episodes_run": ran,
-            "cpu_count": os.cpu_count(),
-            "seconds": round(time.perf_counter() - t0, 1),
-            "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-        },
-        "methods": {
-            m: {
-                "high_level": controllers[m]["high_level"],
-                **summarize(select(rows, specs, controllers[m])),
-            }
-            for m in methods
-        },
-    }
-    write_json(out or results_dir / "oracle.json", doc)
-    return doc
-
-
-def load_results(path: str | os.PathLike) -> dict:
-    """An experiment's results JSON (e.g. ``data_samples/results/oracle.json``); clear errors if not one."""
-    doc = read_json(path, "results file")
-    if not isinstance(doc, dict) or not isinstance(doc.get("methods"), dict):
-        raise ValueError(
-            f"{str(path)!r}: want an object with a 'methods' object (written by oracle_experiment)"
-        )
-    return doc
-
-
-def bar_data(experiment: dict, metric: str = "success") -> dict:
-    """``{method: {split: (mean, sem)}}`` of an experiment, for `steerlab.viz.bar_chart_with_errors`,
-    in the paper's order (methods as in `ORACLE_METHODS`, splits as in `SPLIT_NAMES`)."""
-    if metric not in ("success", "partial"):
-        raise ValueError(f"bar_data: metric must be 'success' or 'partial', got {metric!r}")
-    rank = lambda order: lambda k: (order.index(k) if k in order else len(order), k)  # noqa: E731  (JSON sorts keys)
-    methods = sorted(experiment["methods"], key=rank(list(ORACLE_METHODS)))
-    return {
-        m: {
-            s: tuple(experiment["methods"][m]["splits"][s][metric])
-            for s in sorted(experiment["methods"][m]["splits"], key=rank(list(SPLIT_NAMES)))
-        }
-        for m in methods
-    }
-
-
-def plot_experiment(experiment: dict, metric: str = "success", title: str | None = None, ax=None):
-    """The paper-style grouped bar chart (±1 s.e.) of an experiment; returns a `PlotFigure`."""
-    from steerlab.viz import bar_chart_with_errors
-
-    n = experiment.get("suite", {}).get("episodes_per_task", "?")
-    title = title or f"oracle steering: {metric} ({n} episodes per task)"
-    return bar_chart_with_errors(
-        bar_data(experiment, metric), title=title, ax=ax, ylabel=f"{metric} rate"
-    )
-
-
-def oracle_trend(bars: dict) -> dict[str, bool]:
-    """The paper's reported trend, claim by claim, checked on `bar_data` of an oracle experiment."""
-    singles = [m for m in ("subtask", "motion", "trace/point", "combination") if m in bars]
-    splits = sorted(set.intersection(*(set(v) for v in bars.values()))) if bars else []
-    at = lambda method, split: bars[method][split][0]  # noqa: E731
-    out = {}
-    if "all styles" in bars:
-        out["all styles nearly saturate (>= 0.8 on every split)"] = all(
-            at("all styles", s) >= 0.8 for s in splits
-        )
-        out["all styles >= every single style, on every split"] = all(
-            at("all styles", s) >= at(m, s) for m in singles for s in splits
-        )
-    if "task" in bars and singles:
-        out["every single style beats the task command alone"] = all(
-            at(m, s) > at("task", s) for m in singles for s in splits
-        )
-    for style, split in (("trace/point", "semantic"), ("motion", "spatial")):
-        if style in bars and split in splits:
-            others = [at(m, split) for m in singles if m != style]
-            out[f"{style} leads the single styles on {split}"] = at(style, split) > max(
-                others, default=-1.0
-            )
     return out

@@ -5,7 +5,7 @@ import pytest
 
 pytest.importorskip("mujoco")
 
-from steerlab.policy.closed_loop import AXES, motion_agreement, point_reaching  # noqa: E402
+from steerlab.control.steerability import AXES, motion_agreement, point_reaching  # noqa: E402
 
 
 class Scripted:

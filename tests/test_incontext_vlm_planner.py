@@ -2,9 +2,15 @@
 
 import numpy as np
 import pytest
-from test_control_vlm import KEY, Reply, Server, answer  # the loopback server of the client's tests
+from test_incontext_vlm import (  # the loopback server of the client's tests
+    KEY,
+    Reply,
+    Server,
+    answer,
+)
 
-from steerlab.control import VLMPlanner, make_high_level, run_hierarchical
+from steerlab.control import make_high_level, run_hierarchical
+from steerlab.incontext import VLMPlanner
 from steerlab.incontext.vlm import VLMClient
 from steerlab.sim import SteerEnv, make_task, sample_layout
 

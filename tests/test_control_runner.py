@@ -1,4 +1,4 @@
-"""Evaluation: suites, statistics, the JSONL runner (append, resume, workers), the oracle experiment's JSON."""
+"""The shared runner: suites, statistics, the JSONL runner (append, resume, workers), the oracle experiment's JSON."""
 
 import dataclasses
 import json
@@ -8,16 +8,11 @@ import numpy as np
 import pytest
 import torch
 
-import steerlab.evaluate as ev
-from steerlab.evaluate import (
-    EpisodeSpec,
-    bar_data,
-    make_suite,
-    oracle_experiment,
-    read_results,
-    run_suite,
-    summarize,
-)
+import steerlab.control.runner as runner
+from steerlab import control
+from steerlab.control.experiment import bar_data, oracle_experiment
+from steerlab.control.runner import read_results, run_suite, summarize
+from steerlab.control.suites import EpisodeSpec, make_suite
 from steerlab.policy import (
     ActionTokenizer,
     CommandTokenizer,
@@ -97,7 +92,7 @@ def test_run_suite_appends_rows_and_resumes_after_an_interruption(ckpt, tmp_path
     specs = make_suite(episodes_per_task=3, **REACH)
     controller = {"policy": str(ckpt), "high_level": "oracle:point"}
     results = tmp_path / "r.jsonl"
-    real, calls = ev.run_episode, []
+    real, calls = runner.run_episode, []
 
     def dies_on_the_second(spec, ctrl):
         calls.append(spec.seed)
@@ -105,13 +100,13 @@ def test_run_suite_appends_rows_and_resumes_after_an_interruption(ckpt, tmp_path
             raise KeyboardInterrupt
         return real(spec, ctrl)
 
-    monkeypatch.setattr(ev, "run_episode", dies_on_the_second)
+    monkeypatch.setattr(runner, "run_episode", dies_on_the_second)
     with pytest.raises(KeyboardInterrupt):
         run_suite(specs, controller, results, workers=1, progress=False)
     assert [r["seed"] for r in read_results(results)] == [10_000]  # the finished episode was kept
     with open(results, "a") as f:
         f.write('{"torn": ')  # a crash mid-append
-    monkeypatch.setattr(ev, "run_episode", real)
+    monkeypatch.setattr(runner, "run_episode", real)
     summary = run_suite(specs, controller, results, workers=1, progress=False)
     rows = read_results(results)
     assert sorted(r["seed"] for r in rows) == [10_000, 10_001, 10_002]  # only the missing ones ran
@@ -162,7 +157,7 @@ def toss(spec, controller):
     """An episode function (top level: spawned workers import it by name)."""
     return {
         **dataclasses.asdict(spec),
-        "controller": ev.controller_key(controller),
+        "controller": control.controller_key(controller),
         "heads": spec.seed % 2 == 0,
     }
 
@@ -202,7 +197,7 @@ def test_run_suite_refuses_a_missing_checkpoint_and_a_bad_backend(ckpt, tmp_path
 
 
 def test_oracle_experiment_writes_its_json(ckpt, tmp_path, monkeypatch):
-    monkeypatch.setitem(ev.SUITE_FAMILIES, "in_distribution", ("reach",))
+    monkeypatch.setitem(control.SUITE_FAMILIES, "in_distribution", ("reach",))
     out = oracle_experiment(
         ckpt,
         splits=["in_distribution"],
@@ -212,28 +207,28 @@ def test_oracle_experiment_writes_its_json(ckpt, tmp_path, monkeypatch):
         methods=["task", "all styles"],
         progress=False,
     )
-    doc = ev.load_results(tmp_path / "oracle.json")
+    doc = control.load_results(tmp_path / "oracle.json")
     assert doc == json.loads(json.dumps(out))
     assert set(doc["methods"]) == {"task", "all styles"}
     assert doc["methods"]["all styles"]["high_level"] == "oracle:any"
-    assert doc["checkpoints"]["policy"]["sha256_12"] == ev.file_digest(ckpt)
+    assert doc["checkpoints"]["policy"]["sha256_12"] == control.experiment.file_digest(ckpt)
     assert (
         doc["suite"]["episodes_per_task"] == 1 and doc["code_version"] and doc["run"]["seconds"] > 0
     )
     bars = bar_data(doc)
     assert list(bars) == ["task", "all styles"]  # the paper's order, though JSON sorted the keys
     assert set(bars["task"]) == {"in_distribution"} and len(bars["task"]["in_distribution"]) == 2
-    assert len(ev.plot_experiment(doc).axes[0].patches) == 2  # one bar per method
+    assert len(control.plot_experiment(doc).axes[0].patches) == 2  # one bar per method
     with pytest.raises(ValueError, match="unknown methods"):
         oracle_experiment(ckpt, methods=["telepathy"], results_dir=tmp_path)
 
 
 def test_load_results_names_the_problem(tmp_path):
     with pytest.raises(FileNotFoundError, match="missing.json"):
-        ev.load_results(tmp_path / "missing.json")
+        control.load_results(tmp_path / "missing.json")
     (tmp_path / "bad.json").write_text("{}")
     with pytest.raises(ValueError, match="'methods'"):
-        ev.load_results(tmp_path / "bad.json")
+        control.load_results(tmp_path / "bad.json")
 
 
 @pytest.mark.slow
@@ -255,10 +250,10 @@ def test_oracle_trend_checks_each_claim():
         "trace/point": {"semantic": (0.6, 0), "spatial": (0.5, 0)},
         "all styles": {"semantic": (0.9, 0), "spatial": (0.85, 0)},
     }
-    assert all(ev.oracle_trend(bars).values()) and len(ev.oracle_trend(bars)) == 5
+    assert all(control.oracle_trend(bars).values()) and len(control.oracle_trend(bars)) == 5
     bars["trace/point"]["semantic"] = (0.3, 0)  # a tie does not lead
-    assert not ev.oracle_trend(bars)["trace/point leads the single styles on semantic"]
+    assert not control.oracle_trend(bars)["trace/point leads the single styles on semantic"]
     bars["motion"]["spatial"] = (0.1, 0)
-    trend = ev.oracle_trend(bars)
+    trend = control.oracle_trend(bars)
     assert not trend["motion leads the single styles on spatial"]
     assert not trend["every single style beats the task command alone"]

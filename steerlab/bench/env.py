@@ -13,13 +13,13 @@ import time
 import mujoco
 import numpy as np
 
+from steerlab.expert import ScriptedExpert
 from steerlab.sim.env import SUBSTEPS, SteerEnv
 from steerlab.sim.tasks import sample_task
 
 
 def _demo_actions(seed: int) -> tuple:
     """A task, its layout, and one expert episode's actions (recorded without rendering)."""
-    from steerlab.expert import ScriptedExpert  # the expert builds on the sim: import it late
 
     rng = np.random.default_rng(seed)
     task, layout = sample_task("put", rng)

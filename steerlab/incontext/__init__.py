@@ -1,0 +1,57 @@
+"""In-context steering (notebook 06): a planner that reads the scene and its history and picks
+the abstraction of the next command, its prompts, the offline scene parser, the
+OpenAI-compatible VLM client, the rubric suite and the Table-II experiment."""
+
+from steerlab.incontext.experiment import (
+    ALL_CONTROLLERS,
+    CONTROLLERS,
+    PAPER_TABLE2,
+    PLANNERS,
+    format_table2,
+    incontext_experiment,
+    table2,
+)
+from steerlab.incontext.planner import PLANNER_MODES, Decision, Goal, InContextPlanner
+from steerlab.incontext.prompts import (
+    HISTORY_LIMIT,
+    MODES,
+    PROMPT_NAMES,
+    HistoryItem,
+    VLMAnswerError,
+    build_pointing_prompt,
+    build_prompt,
+    load_prompt,
+    parse_final_command,
+    parse_point,
+)
+from steerlab.incontext.rubrics import (
+    HIGH_LEVEL_STEPS,
+    QUERY_EVERY,
+    SUITE_TASKS,
+    RubricItem,
+    RubricSpec,
+    RubricTracker,
+    ScoredHighLevel,
+    make_rubric_suite,
+    run_rubric_episode,
+    run_rubric_suite,
+    suite_task,
+    summarize_rubrics,
+)
+from steerlab.incontext.scene_parse import (
+    Scene,
+    SceneObject,
+    parse_scene,
+    resolve_placeholders,
+    resolve_point,
+    scene_from_env,
+)
+from steerlab.incontext.vlm import (
+    AskResult,
+    VLMClient,
+    VLMError,
+    VLMResponseError,
+    VLMStats,
+    VLMTransportError,
+)
+from steerlab.incontext.vlm_planner import VLMPlanner, VLMTurn
