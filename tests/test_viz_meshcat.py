@@ -1,4 +1,5 @@
-"""The meshcat 3-D view: geom conversion, a real server, live updates, animation, HTML export, shutdown."""
+"""The meshcat 3-D view: geom conversion, a real server, live updates, animation, HTML export,
+shutdown, loopback-only listening."""
 
 import base64
 import os
@@ -14,6 +15,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import mujoco
 import numpy as np
+import psutil
 import pytest
 import umsgpack
 
@@ -24,7 +26,8 @@ EVERY_GEOM_XML = """
 <mujoco model="every_geom">
   <asset>
     <mesh name="tetra" vertex="0 0 0  0.05 0 0  0 0.05 0  0 0 0.05"/>
-    <hfield name="bumps" nrow="3" ncol="4" size="0.1 0.1 0.02 0.01" elevation="0 1 0 1  1 0 1 0  0 1 0 1"/>
+    <hfield name="bumps" nrow="3" ncol="4" size="0.1 0.1 0.02 0.01"
+            elevation="0 1 0 1  1 0 1 0  0 1 0 1"/>
     <material name="red" rgba="0.9 0.1 0.1 1"/>
   </asset>
   <worldbody>
@@ -302,7 +305,7 @@ def test_bad_input_raises_clear_errors(model, viewer):
 
 def test_close_kills_the_server_and_frees_its_ports(model):
     with MeshcatViewer(model) as v:
-        v.url
+        assert v.url  # starts the server
         proc = v.server.proc
         zmq_port, web_port = ports(v)
         assert not port_is_free(web_port)
@@ -313,10 +316,26 @@ def test_close_kills_the_server_and_frees_its_ports(model):
     v.close()
     assert v.server is None  # ... which closes the same way
     a, b = MeshcatViewer(model), MeshcatViewer(model)
-    a.url, b.url
+    assert a.url and b.url
     procs = [a.server.proc, b.server.proc]
     assert close_all() >= 2
     assert all(p.poll() is not None for p in procs)
+
+
+def test_the_server_listens_on_loopback_only(model):
+    """Every listening socket of the server process (ZMQ, HTTP, WebSocket) is on loopback."""
+    with MeshcatViewer(model) as v:
+        assert v.url  # starts the server
+        zmq_port, web_port = ports(v)
+        listening = [
+            c
+            for c in psutil.Process(v.server.proc.pid).net_connections(kind="inet")
+            if c.status == psutil.CONN_LISTEN
+        ]
+    found = {(c.laddr.ip, c.laddr.port) for c in listening}
+    assert {zmq_port, web_port} <= {port for _, port in found}, found
+    exposed = sorted(f"{ip}:{port}" for ip, port in found if ip not in ("127.0.0.1", "::1"))
+    assert not exposed, f"the meshcat server listens beyond loopback on {exposed}"
 
 
 def test_server_dies_with_a_killed_parent(model):
@@ -342,7 +361,7 @@ def test_server_dies_with_a_killed_parent(model):
 
 def test_a_forked_child_leaves_the_parents_server_alone(model):
     with MeshcatViewer(model) as v:
-        v.url
+        assert v.url  # starts the server
         pid = os.fork()
         if pid == 0:  # the child drops its copy of the viewer, as garbage collection would
             v.close()

@@ -4,6 +4,10 @@ meshcat-python 0.3.2 cleans its server up only through ``atexit``. Jupyter kerne
 by nbval (``shutdown_kernel(now=True)``) never run it, and the orphaned server keeps its
 ports. Here the server watches its parent's pid and exits when the parent is gone,
 whatever killed it; `MeshcatServer.close` ends it at once.
+
+Both of its sockets listen on ``HOST`` (IPv4 loopback) only: meshcat binds its ZMQ socket to
+the bridge's ``host`` but its tornado web/WebSocket server to every interface (``0.0.0.0``
+and ``[::]``), so the server here binds that one to ``HOST`` too. Nothing is served on IPv6.
 """
 
 from __future__ import annotations
@@ -19,12 +23,20 @@ from meshcat.visualizer import ViewerWindow
 
 #: seconds between the server's checks that its parent is still alive
 PARENT_POLL_S = 0.25
+#: the only address the server listens on (ZMQ and HTTP/WebSocket)
+HOST = "127.0.0.1"
 
 _SERVER_SCRIPT = f"""
 import os, sys, threading, time
 parent = int(sys.argv[1])
 from meshcat.servers.zmqserver import ZMQWebSocketBridge
-bridge = ZMQWebSocketBridge()
+class LoopbackBridge(ZMQWebSocketBridge):
+    def make_app(self):
+        app = super().make_app()
+        listen = app.listen
+        app.listen = lambda port, **kwargs: listen(port, address=self.host, **kwargs)
+        return app
+bridge = LoopbackBridge(host={HOST!r})
 print("zmq_url=" + bridge.zmq_url, flush=True)
 print("web_url=" + bridge.web_url, flush=True)
 null = os.open(os.devnull, os.O_WRONLY)
@@ -40,7 +52,7 @@ bridge.run()
 
 
 class MeshcatServer:
-    """A running ``meshcat`` ZMQ/HTTP server (ports from 6000 / 7000 upward, on 127.0.0.1).
+    """A running ``meshcat`` ZMQ/HTTP server (ports from 6000 / 7000 upward, on ``HOST`` only).
 
     ``window`` is a meshcat ``ViewerWindow`` connected to it; ``zmq_url`` and ``web_url``
     say where it listens. Start one with `MeshcatServer.start`.
@@ -86,8 +98,8 @@ class MeshcatServer:
                 elif not line and proc.poll() is not None:
                     err.seek(0)
                     raise RuntimeError(
-                        f"the meshcat server exited with code {proc.returncode} before it started:\n"
-                        + err.read().decode("utf-8", "replace")[-2000:]
+                        f"the meshcat server exited with code {proc.returncode} "
+                        "before it started:\n" + err.read().decode("utf-8", "replace")[-2000:]
                     )
         proc.stdout.close()  # the server sent its stdout to /dev/null after the URLs
         return cls(proc, urls["zmq_url"], urls["web_url"])
@@ -97,7 +109,7 @@ class MeshcatServer:
         return self.proc.poll() is None
 
     def close(self) -> None:
-        """Close the client socket and kill the server; safe to call twice, a no-op in forked children."""
+        """Close the client socket and kill the server; safe twice, a no-op in forked children."""
         if os.getpid() != self.owner_pid:
             return
         socket = getattr(self.window, "zmq_socket", None)
