@@ -13,6 +13,7 @@ from pathlib import Path
 
 from steerlab import runtime  # noqa: F401  (sets MUJOCO_GL before mujoco loads)
 from steerlab.data import DEFAULT_DETOUR, DEFAULT_HOLD, DEFAULT_PERTURB
+from steerlab.io import data_samples
 
 
 def positive_int(text: str) -> int:
@@ -71,7 +72,7 @@ def cmd_export_lerobot(args) -> dict:
 
 def cmd_train(args) -> dict:
     """`steerlab.policy.train` on the `TrainConfig` of ``--config`` and the flags given (under
-    ``torchrun --no-python steerlab train`` too: each process runs it)."""
+    ``torchrun -m steerlab.cli train`` too: each process runs it)."""
     import torch
 
     from steerlab.policy.trainer import config_from
@@ -119,6 +120,13 @@ def cmd_eval_policy(args) -> dict:
     return out
 
 
+def cmd_report(args) -> dict:
+    """Regenerate docs/results.md from the results files."""
+    from steerlab.report import write_results_doc
+
+    return {"out": str(write_results_doc(args.results, args.out))}
+
+
 def cmd_bench(args) -> dict:
     if args.what == "env":
         from steerlab.bench import bench_env
@@ -162,7 +170,7 @@ def cmd_train_reasoner(args) -> dict:
 # ------------------------------------------------------------------ eval: the three experiments' suites
 
 #: the shipped checkpoints (`data_samples/checkpoints/` of the checkout)
-CHECKPOINTS = Path(__file__).resolve().parents[1] / "data_samples" / "checkpoints"
+CHECKPOINTS = data_samples() / "checkpoints"
 #: flag -> the suites it applies to (others refuse it)
 SUITE_FLAGS = {
     "style": ("oracle",),
@@ -730,6 +738,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="arm dimensions: the mean bin of their distribution, or "
         "drawn like the gripper (default steerlab.policy.ARM_DECODING)",
     )
+
+    p = add("report", cmd_report, "regenerate docs/results.md from the experiments' results files")
+    p.add_argument("--results", default="data_samples/results", help="folder of results JSON")
+    p.add_argument("--out", default="docs/results.md", help="Markdown page to write")
 
     p = add("bench", cmd_bench, "speed measurements (ours vs the raw ceiling, side by side)")
     p.add_argument("what", choices=["env", "infer", "train"])

@@ -9,6 +9,7 @@ import hashlib
 import json
 import os
 import subprocess
+import sys
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -89,3 +90,18 @@ def file_digest(path: str | os.PathLike) -> str:
         for block in iter(lambda: f.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()[:12]
+
+
+def data_samples() -> Path:
+    """The shipped ``data_samples/`` folder (checkpoints, reference results): the checkout's own
+    beside the package, else the copy a wheel installs under ``<prefix>/share/steerlab/``."""
+    checkout = Path(__file__).resolve().parents[1] / "data_samples"
+    if checkout.is_dir():
+        return checkout
+    installed = Path(sys.prefix) / "share" / "steerlab" / "data_samples"
+    if installed.is_dir():
+        return installed
+    raise FileNotFoundError(
+        f"steerlab's data_samples/ is neither at {checkout} nor at {installed}; "
+        "reinstall steerlab (pip install steerlab) or pass the checkpoint paths explicitly"
+    )

@@ -70,7 +70,7 @@ write no results file here; their figures are in `docs/lab-notes/policy.md`. Reg
 page after any of the commands:
 
 ```bash
-python -c "from steerlab.report import write_results_doc; write_results_doc()"
+steerlab report
 ```
 """
 

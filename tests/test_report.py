@@ -75,6 +75,5 @@ def test_no_results_is_a_clear_error(tmp_path):
 def test_the_committed_page_is_the_one_the_committed_results_give(monkeypatch):
     monkeypatch.chdir(ROOT)
     assert (ROOT / "docs/results.md").read_bytes() == render_results().encode("utf-8"), (
-        "docs/results.md is stale: regenerate it with "
-        "python -c 'from steerlab.report import write_results_doc; write_results_doc()'"
+        "docs/results.md is stale: regenerate it with `steerlab report`"
     )

@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 
 from steerlab import runtime  # noqa: F401  (sets MUJOCO_GL before mujoco loads)
+from steerlab.io import data_samples
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -20,7 +21,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--policy",
-        default="data_samples/checkpoints/steerable.pt",
+        default=str(data_samples() / "checkpoints" / "steerable.pt"),
         help="steerable policy checkpoint",
     )
     p.add_argument(
