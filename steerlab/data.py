@@ -262,7 +262,7 @@ def detour_actions(state: np.ndarray, rng: np.random.Generator) -> tuple[str, np
     i = int(np.flatnonzero(axis)[0])  # the one axis it moves along
     room = high[i] - state[i] if axis[i] > 0 else state[i] - low[i]
     speed = min(rng.uniform(*DETOUR_SPEED), max(float(room), 0.0) / k)
-    actions = np.zeros((k, 7), dtype=np.float32)
+    actions = np.zeros((k, ACTION_DIM), dtype=np.float32)
     actions[:, :3] = speed * axis + rng.normal(0.0, 0.001, size=(k, 3))
     actions[:, 6] = GRIPPER_OPEN if state[6] > 0.5 else GRIPPER_CLOSED
     return word, actions

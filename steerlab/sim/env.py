@@ -327,8 +327,8 @@ class SteerEnv(gym.Env):
         if self._renderer is None:
             return (pixels >= 0).all(1) & (pixels < FRAME).all(1), boxes
         seg = self.segmentation()
-        # c * (FRAME / n), not `image_box_to_pixels`'s c * FRAME / n: at sizes such as 49 or 98
-        # a few right and bottom edges come out 1 px smaller here
+        # c * (FRAME / n), not conventions.image_box_to_pixels's c * FRAME / n: at sizes such as
+        # 49 or 98 a few box edges come out 1 px smaller here (kept so recorded boxes stay the same)
         scale = FRAME / self.image_size
         visible = np.zeros(n, bool)
         for k in range(n):
