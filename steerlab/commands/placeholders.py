@@ -11,6 +11,8 @@ import re
 
 import numpy as np
 
+from steerlab.conventions import COORD_MAX
+
 _PLACEHOLDER = re.compile(r"<([^<>]*)>")
 
 
@@ -27,7 +29,9 @@ def fill_placeholders(command: str, points: list[tuple[int, int]]) -> str:
             f"fill_placeholders: {len(found)} placeholders in {command!r} but {len(points)} points"
         )
     for i, p in enumerate(points):
-        if len(p) != 2 or not all(isinstance(v, (int, np.integer)) and 0 <= v <= 255 for v in p):
+        if len(p) != 2 or not all(
+            isinstance(v, (int, np.integer)) and 0 <= v <= COORD_MAX for v in p
+        ):
             raise ValueError(
                 f"fill_placeholders: points[{i}] = {p!r} is not [x, y] with integers 0..255"
             )
