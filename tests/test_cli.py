@@ -46,6 +46,18 @@ def test_train_reasoner_writes_a_checkpoint_and_summarises_it(capsys, tmp_path):
     assert out["with_rationale"] is False and out["steps"] == 2 and (tmp_path / "n.pt").is_file()
 
 
+def test_train_reads_a_config_file_under_its_flags(capsys, tmp_path):
+    data = synthetic_dataset(tmp_path / "d", num_episodes=10, steps=8, image_size=32)
+    tiny = {"text_dim": 32, "text_layers": 1, "channels": [8, 16, 16], "strides": [2, 2]}
+    config = {"model": tiny, "image_size": 32, "batch_size": 16, "steps": 9, "val_every": 2}
+    (tmp_path / "c.json").write_text(json.dumps(config))
+    argv = ["train", "--data", str(data), "--out", str(tmp_path / "p.pt"), "--baseline"]
+    out = run(capsys, *argv, "--config", str(tmp_path / "c.json"), "--steps", "2", "--no-progress")
+    assert set(out) == {"checkpoint", "baseline", "steps", "val", "minutes"}
+    assert out["baseline"] is True and out["steps"] == 2 and (tmp_path / "p.pt").is_file()
+    assert set(out["val"]) == {"loss", "xyz_error_mm", "gripper_accuracy", "point_error_px"}
+
+
 def test_eval_oracle_writes_results_and_resumes(capsys, tmp_path, checkpoints):
     argv = [
         "eval",

@@ -1,4 +1,4 @@
-"""The tiny steerable policy: tokenizers, network, training frames, training, checkpoints, inference, checks.
+"""The tiny steerable policy: tokenizers, network, training frames, trainer, checkpoints, inference.
 
 Taught in notebook 03_training_a_steerable_policy.
 """

@@ -96,7 +96,7 @@ def config_from(cls: type, given: Mapping[str, Any]):
     any), overridden by the entries of ``given`` that name a field and are not None (parsed
     command-line flags, ``vars(args)``). Raises ValueError for an unreadable file or unknown
     fields."""
-    fields = {}
+    known, fields = cls.__dataclass_fields__, {}
     if given.get("config"):
         path = Path(given["config"])
         try:
@@ -107,10 +107,9 @@ def config_from(cls: type, given: Mapping[str, Any]):
             raise ValueError(
                 f"config {str(path)!r} must hold a JSON object of {cls.__name__} fields"
             )
-        unknown = sorted(set(fields) - set(cls.__dataclass_fields__))
+        unknown = sorted(set(fields) - set(known))
         if unknown:
             raise ValueError(f"config {str(path)!r}: unknown {cls.__name__} fields {unknown}")
-    known = cls.__dataclass_fields__
     fields.update({k: v for k, v in given.items() if k in known and v is not None})
     return cls(**fields)
 

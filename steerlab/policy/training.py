@@ -6,7 +6,7 @@ checkpoint; the loop, schedule and file are `steerlab.policy.trainer`'s. The sam
 single-process or under ``torchrun`` (PyTorch DDP; gloo on CPU, NCCL on CUDA): each rank
 reads ``batch_size / world_size`` frames per step from a ``DistributedSampler`` shard, so the
 global batch and the schedule do not depend on the number of processes. The command line is
-``steerlab train`` (``torchrun --nproc_per_node 2 --no-python steerlab train ...`` for two).
+``steerlab train`` (``torchrun --nproc_per_node 2 -m steerlab.cli train ...`` for two).
 
 Taught in notebook 03_training_a_steerable_policy.
 """
@@ -171,6 +171,7 @@ def training_step(
 
 
 def _on(batch: dict[str, torch.Tensor], device) -> dict[str, torch.Tensor]:
+    """``batch`` with every tensor on ``device``."""
     return {k: v.to(device, non_blocking=True) for k, v in batch.items()}
 
 
