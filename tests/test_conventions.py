@@ -32,7 +32,7 @@ OTHER_MEANINGS = {
 }
 #: frame literals still written out in modules that were being changed elsewhere (issue 17):
 #: shrink this as they move onto steerlab.conventions
-NOT_YET_MOVED = {"policy/synthetic.py": 6}
+NOT_YET_MOVED: dict[str, int] = {}
 
 
 def test_conventions_import_nothing_of_steerlab():

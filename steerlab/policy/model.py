@@ -72,6 +72,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from steerlab.conventions import COORD_MAX, pixels_to_unit, unit_to_pixels
 from steerlab.policy.tokens import ACTION_DIM, COORD_OFFSET, NUM_BINS, NUM_COORDS
 from steerlab.sim.scene import policy_camera
 
@@ -140,11 +141,7 @@ class ModelConfig:
             raise ValueError(
                 f"ModelConfig: {len(self.channels)} channels need {len(self.channels) - 1} strides"
             )
-        if (
-            self.image_size < 16
-            or self.vocab_size <= COORD_OFFSET + NUM_COORDS - 1
-            or self.max_len < 1
-        ):
+        if self.image_size < 16 or self.vocab_size <= COORD_OFFSET + COORD_MAX or self.max_len < 1:
             raise ValueError(
                 f"ModelConfig: bad sizes image_size={self.image_size} vocab_size={self.vocab_size}"
             )
@@ -193,21 +190,6 @@ def prepare_images(images: np.ndarray | torch.Tensor, size: int) -> torch.Tensor
     return x.round_().clamp_(0, 255).to(torch.uint8)
 
 
-def pixels_to_unit(pixels):
-    """Pixel coordinates on the 0..255 command grid -> normalised image units [-1, 1] (pixel
-    centres).
-
-    Works on numpy arrays and torch tensors alike; `unit_to_pixels` is its inverse.
-    """
-    return (pixels + 0.5) / (NUM_COORDS / 2) - 1.0
-
-
-def unit_to_pixels(unit):
-    """Normalised image units [-1, 1] -> pixel coordinates on the 0..255 grid (inverse of
-    `pixels_to_unit`)."""
-    return (unit + 1.0) * (NUM_COORDS / 2) - 0.5
-
-
 def command_points(tokens: torch.Tensor, max_points: int) -> tuple[torch.Tensor, torch.Tensor]:
     """Pixel points written in the commands, in order.
 
@@ -216,7 +198,7 @@ def command_points(tokens: torch.Tensor, max_points: int) -> tuple[torch.Tensor,
     ``valid (B, P)`` bool, with ``P = max_points``.
     """
     is_coord = (tokens >= COORD_OFFSET) & (tokens < COORD_OFFSET + NUM_COORDS)
-    value = pixels_to_unit((tokens - COORD_OFFSET).clamp(0, NUM_COORDS - 1).float())
+    value = pixels_to_unit((tokens - COORD_OFFSET).clamp(0, COORD_MAX).float())
     rank = torch.cumsum(is_coord.long(), dim=1) - 1
     point = rank // 2
     B, P = tokens.shape[0], max_points
@@ -275,7 +257,7 @@ class CoordinateTokens(nn.Module):
     def coordinate_embedding(self, tokens: torch.Tensor) -> torch.Tensor:
         """``(B, L)`` ids -> ``(B, L, D)``: value features + role on coordinate tokens, else 0."""
         is_coord = (tokens >= COORD_OFFSET) & (tokens < COORD_OFFSET + NUM_COORDS)
-        value = (tokens - COORD_OFFSET).clamp(0, NUM_COORDS - 1).float() / (NUM_COORDS - 1)
+        value = (tokens - COORD_OFFSET).clamp(0, COORD_MAX).float() / COORD_MAX
         angles = value[..., None] * self.freqs
         coord = self.coord_proj(torch.cat([angles.sin(), angles.cos()], -1))
         role = self.role(((torch.cumsum(is_coord.long(), 1) - 1) % 2).clamp(min=0))
