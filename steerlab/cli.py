@@ -178,6 +178,7 @@ SUITE_FLAGS = {
     "planner": ("incontext",),
     "task": ("incontext",),
     "queries": ("incontext",),
+    "allow_fallback": ("incontext",),
     "baseline": ("reasoner", "incontext"),
     "reasoner": ("reasoner",),
     "noreason": ("reasoner",),
@@ -248,25 +249,44 @@ def eval_reasoner(
 
 
 def eval_incontext(
-    policy, baseline, out: Path, workers: int, episodes=None, planner=None, tasks=None, queries=None
+    policy,
+    baseline,
+    out: Path,
+    workers: int,
+    episodes=None,
+    planner=None,
+    tasks=None,
+    queries=None,
+    allow_fallback=False,
 ) -> dict:
     """`steerlab.incontext.incontext_experiment` (one planner, or Table II's four controllers);
-    ``scores``: task progress % ± s.e. per (controller, task)."""
+    ``scores``: task progress % ± s.e. per (controller, task); for the VLM ``vlm`` (its fallback
+    rate and counts) and ``warnings``. An episode the VLM gave no usable command is an error
+    unless ``allow_fallback``."""
     from steerlab.incontext.experiment import PLANNERS, incontext_experiment
 
+    if allow_fallback and planner != "vlm":
+        raise ValueError("--allow-fallback is for --planner vlm")
     if planner == "vlm":
         from steerlab.incontext import VLMClient
 
         VLMClient()  # a missing endpoint or model fails here, not in every worker
-    doc = incontext_experiment(
-        policy,
-        baseline,
-        workers=workers,
-        results_dir=out.parent,
-        queries=queries,
-        out=out,
-        **_given(episodes=episodes, tasks=tasks, controllers=planner and [PLANNERS[planner]]),
-    )
+    from steerlab.incontext import VLMRunError
+
+    try:
+        doc = incontext_experiment(
+            policy,
+            baseline,
+            workers=workers,
+            results_dir=out.parent,
+            queries=queries,
+            out=out,
+            allow_fallback=bool(allow_fallback),
+            **_given(episodes=episodes, tasks=tasks, controllers=planner and [PLANNERS[planner]]),
+        )
+    except VLMRunError as exc:  # the endpoint gave nothing usable: a bad setting, exit code 2
+        raise ValueError(str(exc)) from None
+    vlm = {name: s["vlm"] for name, s in doc["summaries"].items() if "vlm" in s}
     scores = {
         name: {
             **{t: _pct(v["progress"], 1) for t, v in s["tasks"].items()},
@@ -278,6 +298,8 @@ def eval_incontext(
         "metric": "progress %",
         "episodes": sum(s["episodes"] for s in doc["summaries"].values()),
         "scores": scores,
+        **({"vlm": vlm} if vlm else {}),
+        **({"warnings": doc["warnings"]} if doc["warnings"] else {}),
         "doc": doc,
     }
 
@@ -311,7 +333,8 @@ def cmd_eval(args) -> dict:
     for flag, suites in SUITE_FLAGS.items():
         if getattr(args, flag) is not None and args.suite not in suites:
             raise ValueError(
-                f"--{flag} is for --suite {' or '.join(suites)}, not --suite {args.suite}"
+                f"--{flag.replace('_', '-')} is for --suite {' or '.join(suites)}, "
+                f"not --suite {args.suite}"
             )
     out = Path(args.out or f"runs/{args.suite}/{args.suite}.json")
     baseline = args.baseline or str(CHECKPOINTS / "baseline.pt")
@@ -341,6 +364,7 @@ def cmd_eval(args) -> dict:
             args.planner,
             args.task,
             args.queries,
+            args.allow_fallback,
         )
     doc = result.pop("doc")
     summary = {
@@ -349,15 +373,20 @@ def cmd_eval(args) -> dict:
         **result,
         "seconds": round(time.perf_counter() - t0, 1),
     }
+    for warning in result.get("warnings", []):
+        print(f"steerlab eval: WARNING: {warning}", file=sys.stderr)
     if not args.json:
         if args.suite == "reasoner":
             from steerlab.reasoner.experiment import format_table
 
             print(format_table(doc))
         elif args.suite == "incontext":
-            from steerlab.incontext.experiment import format_table2
+            from steerlab.incontext.experiment import format_table2, format_vlm
 
             print(format_table2(doc["table"]))
+            vlm_lines = format_vlm(doc["summaries"])
+            if vlm_lines:
+                print(vlm_lines)
         else:
             print(format_scores(summary["scores"], summary["metric"]))
         summary.pop("scores")
@@ -704,6 +733,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--queries",
         type=positive_int,
         help="incontext: high-level steps per episode (default the paper's)",
+    )
+    p.add_argument(
+        "--allow-fallback",
+        action="store_true",
+        default=None,
+        help="incontext, --planner vlm: score episodes in which the VLM gave no usable command "
+        "(every query fell back), with a warning, instead of stopping with an error",
     )
     p.add_argument(
         "--baseline", help="reasoner, incontext: task-only policy (default the shipped baseline.pt)"

@@ -1,4 +1,5 @@
-"""The multi-step rubric suite: scoring with revocation, the five tasks, the runner and the Table II summary."""
+"""The multi-step rubric suite: scoring with revocation, the five tasks, the runner and the
+Table II summary."""
 
 import json
 from types import SimpleNamespace
@@ -143,6 +144,7 @@ def test_episode_row_scores_every_query_and_the_end():
     assert row["steps"] == 60 and len(row["timeline"]) == 3 and len(row["scores"]) == 4
     assert row["progress"] == 0.0 and row["credits"] == [False, False] and not row["complete"]
     assert sum(row["styles"].values()) == 3 and len(row["frames"]) == 3
+    assert row["high_level_stats"] == {} and not any(t["fallback"] for t in row["timeline"])
     assert row["high_level"].trace[0].style == "point"  # two plates: a point names the right one
     json.dumps({k: v for k, v in row.items() if k not in ("frames", "high_level")})
 
@@ -179,6 +181,7 @@ def test_summary_and_table_put_ours_beside_the_papers():
     summary = summarize_rubrics(rows)
     assert summary["prompts"]["spatial/0"]["progress"] == pytest.approx((75.0, 25.0))
     assert summary["tasks"]["spatial"]["episodes"] == 3 and summary["styles"] == {"point": 6}
+    assert "vlm" not in summary  # no VLM drove these episodes
     table = table2({"full": summary})
     assert len(table) == len(PAPER_TABLE2) and table[-1]["paper_full"] == (84.0, 3.7)
     spatial = next(r for r in table if r["row"] == "spatial/0")
@@ -208,6 +211,7 @@ def test_incontext_experiment_writes_the_table(tmp_path, monkeypatch):
         progress=False,
     )
     assert set(out["summaries"]) == set(incontext.CONTROLLERS) and out["episodes_per_task"] == 2
+    assert out["warnings"] == []
     assert out["checkpoints"]["baseline"]["path"] == str(paths["baseline"])
     saved = json.loads((tmp_path / "ic" / "incontext.json").read_text())
     assert (
@@ -231,6 +235,10 @@ def test_incontext_experiment_writes_the_table(tmp_path, monkeypatch):
         and json.loads((tmp_path / "one.json").read_text())["episodes_per_task"] == 1
     )
     assert set(incontext.PLANNERS.values()) <= set(incontext.ALL_CONTROLLERS)
+    with pytest.raises(ValueError, match="allow_fallback is for a VLM controller"):
+        incontext.incontext_experiment(
+            paths["steerable"], paths["baseline"], results_dir=tmp_path, allow_fallback=True
+        )
     with pytest.raises(ValueError, match="unknown controller 'oracle'"):
         incontext.incontext_experiment(
             paths["steerable"], paths["baseline"], results_dir=tmp_path, controllers=["oracle"]

@@ -1,4 +1,5 @@
-"""The VLM client against a real HTTP server on loopback that records requests and plays back a script."""
+"""The VLM client against a real HTTP server on loopback that records requests and plays back
+a script."""
 
 import base64
 import io
@@ -169,6 +170,24 @@ def test_settings_come_from_the_environment(server, monkeypatch):
     assert (
         req["body"]["model"] == "env-model" and req["headers"]["Authorization"] == f"Bearer {KEY}"
     )
+
+
+def test_timeout_and_retries_come_from_the_environment(monkeypatch):
+    monkeypatch.setenv("STEERLAB_VLM_TIMEOUT", "0.25")
+    monkeypatch.setenv("STEERLAB_VLM_MAX_RETRIES", "0")
+    client = VLMClient("http://127.0.0.1:9/v1", "m")
+    assert client.timeout == 0.25 and client.max_retries == 0
+    assert VLMClient("http://127.0.0.1:9/v1", "m", timeout=3, max_retries=2).max_retries == 2
+    monkeypatch.setenv("STEERLAB_VLM_TIMEOUT", "soon")
+    with pytest.raises(ValueError, match="STEERLAB_VLM_TIMEOUT must be a number, got 'soon'"):
+        VLMClient("http://127.0.0.1:9/v1", "m")
+    monkeypatch.setenv("STEERLAB_VLM_TIMEOUT", "-1")
+    with pytest.raises(ValueError, match="timeout must be > 0 seconds, got -1.0"):
+        VLMClient("http://127.0.0.1:9/v1", "m")
+    monkeypatch.delenv("STEERLAB_VLM_TIMEOUT")
+    monkeypatch.setenv("STEERLAB_VLM_MAX_RETRIES", "2.5")
+    with pytest.raises(ValueError, match="STEERLAB_VLM_MAX_RETRIES must be an integer, got '2.5'"):
+        VLMClient("http://127.0.0.1:9/v1", "m")
 
 
 def test_no_key_sends_no_authorization(server):
@@ -375,7 +394,7 @@ def test_a_bad_point_counts_as_a_bad_answer(server, client):
     assert client.stats.bad_answers == 1
 
 
-# -- the key stays secret ---------------------------------------------------------------------------
+# -- the key stays secret ----------------------------------------------------------------------
 
 
 def test_the_api_key_never_appears_in_logs_reprs_or_errors(server, sleeps, caplog):

@@ -1,4 +1,7 @@
-"""The VLM planner end to end: a real short hierarchical episode against a loopback server playing back answers."""
+"""The VLM planner end to end: a real short hierarchical episode against a loopback server
+playing back answers."""
+
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -62,7 +65,8 @@ def user_images(request) -> int:
 def test_episode_with_pointing_garbage_errors_and_history(server):
     script = [
         answer(
-            "1. Scene: a carrot on the left.\n5. Choice: point.\nCOMMAND: grasp the carrot at <the orange carrot>"
+            "1. Scene: a carrot on the left.\n5. Choice: point.\n"
+            "COMMAND: grasp the carrot at <the orange carrot>"
         ),
         answer('{"x": 16, "y": 40}'),  # the pointing query, in the 64 px image
         answer("Je pense que le robot doit bouger."),  # no command line, then a bad one: fall back
@@ -83,6 +87,21 @@ def test_episode_with_pointing_garbage_errors_and_history(server):
     assert policy.seen[0] == policy.seen[59] == "grasp the carrot at [64, 160]"
     assert policy.seen[60] == "move left and close the gripper"
     assert [t.result.fallback_used for t in planner.trace] == [False, True, True, False]
+    assert [q.fallback for q in rollout.queries] == [False, True, True, False]
+    assert [t["fallback"] for t in rollout.timeline()] == [False, True, True, False]
+    assert rollout.queries[1].error.startswith("no usable VLM answer: VLMAnswerError")
+    assert "HTTP 503" in rollout.queries[2].error and rollout.queries[3].error == ""
+    assert planner.stats == {
+        "queries": 4,
+        "requests": 8,
+        "retries": 1,
+        "timeouts": 0,
+        "connection_errors": 0,
+        "http_errors": 2,
+        "bad_bodies": 1,
+        "bad_answers": 2,
+        "fallbacks": 2,
+    }
     stats = planner.client.stats
     assert (
         stats.fallbacks == 2
@@ -108,6 +127,10 @@ def test_saycan_mode_uses_the_subtask_prompt_and_history_is_capped(server):
     assert "ATOMIC MOTION" not in system and "SUBTASK" in system
     assert user_images(server.requests[-1]) == 11  # 10 history images + the current one
     assert {q.text for q in rollout.queries} == {"reach for the carrot"}
+    assert planner.stats["queries"] == 12 and planner.stats["requests"] == 12
+    before = planner.client.stats.requests
+    planner.reset(SimpleNamespace(task=SimpleNamespace(instruction="reach for the corn")))
+    assert planner.stats["requests"] == 0 and planner.client.stats.requests == before
 
 
 def test_vlm_planner_from_the_factory_reads_the_environment(server, monkeypatch):

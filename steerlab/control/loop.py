@@ -2,9 +2,11 @@
 
 A high level is anything with ``reset(env)`` and ``command(obs, history) -> str | None``
 (the `HighLevel` protocol): a scripted oracle (reads the sim), a learned reasoner, an
-in-context planner, or a person at the console. ``None`` keeps the current command.
-Every command is parsed by the grammar before it reaches the policy; one that does not
-parse is refused, counted, and the loop keeps the last valid command.
+in-context planner, or a person at the console. ``None`` keeps the current command; a
+`Fallback` is a command the high level repeats because it could not choose one (its VLM
+failed, say), and the timeline marks it. Every command is parsed by the grammar before it
+reaches the policy; one that does not parse is refused, counted, and the loop keeps the
+last valid command.
 """
 
 from __future__ import annotations
@@ -24,15 +26,36 @@ class HighLevel(Protocol):
     def command(self, obs: dict, history: list[Query]) -> str | None: ...
 
 
+class Fallback(str):
+    """Command text a high level falls back to, not one it chose; ``reason`` says why."""
+
+    reason: str
+
+    def __new__(cls, text: str, reason: str):
+        if not reason:
+            raise ValueError(f"Fallback {text!r}: a fallback needs a reason")
+        value = super().__new__(cls, text)
+        value.reason = reason
+        return value
+
+    def __getnewargs__(self):  # copies and pickles keep the reason
+        return str(self), self.reason
+
+
 @dataclass
 class Query:
-    """One high-level decision: when, what was said, whether the grammar accepted it."""
+    """One high-level decision: when, what was said, whether the grammar accepted it.
+
+    ``error``: the grammar's reason for refusing the text, or for a ``fallback`` (a `Fallback`
+    the high level returned) the high level's reason for falling back.
+    """
 
     step: int
     text: str | None
     valid: bool
     error: str = ""
     image: np.ndarray | None = field(default=None, repr=False)
+    fallback: bool = False
 
 
 @dataclass
@@ -53,7 +76,13 @@ class Rollout:
     def timeline(self) -> list[dict]:
         """The command timeline as JSON-able rows."""
         return [
-            {"step": q.step, "command": q.text, "valid": q.valid, "error": q.error}
+            {
+                "step": q.step,
+                "command": q.text,
+                "valid": q.valid,
+                "error": q.error,
+                "fallback": q.fallback,
+            }
             for q in self.queries
         ]
 
@@ -111,11 +140,13 @@ def run_hierarchical(
         if step % query_every == 0:
             text = high_level.command(obs, queries)
             if text is not None:
+                fallback = isinstance(text, Fallback)
+                reason, text = (text.reason if fallback else ""), str(text)
                 try:
                     parse(text)
-                    current, query = text, Query(step, text, True)
+                    current, query = text, Query(step, text, True, reason, fallback=fallback)
                 except ValueError as err:
-                    query = Query(step, text, False, error=str(err))
+                    query = Query(step, text, False, error=str(err), fallback=fallback)
             else:
                 query = Query(step, None, True)
             if keep_images:

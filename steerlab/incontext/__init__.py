@@ -8,6 +8,7 @@ from steerlab.incontext.experiment import (
     PAPER_TABLE2,
     PLANNERS,
     format_table2,
+    format_vlm,
     incontext_experiment,
     table2,
 )
@@ -37,6 +38,7 @@ from steerlab.incontext.rubrics import (
     run_rubric_suite,
     suite_task,
     summarize_rubrics,
+    summarize_vlm,
 )
 from steerlab.incontext.scene_parse import (
     Scene,
@@ -51,6 +53,7 @@ from steerlab.incontext.vlm import (
     VLMClient,
     VLMError,
     VLMResponseError,
+    VLMRunError,
     VLMStats,
     VLMTransportError,
 )

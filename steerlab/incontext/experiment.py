@@ -3,7 +3,9 @@
 ``full`` (the paper's prompt, every style), ``saycan`` (subtasks only), ``no_reasoning``
 (no rationale) and ``task`` (the task-only policy with the instruction), each over
 `steerlab.incontext.make_rubric_suite`; a real VLM (``vlm``) can stand in for the offline
-planner. Taught in notebook 06_in_context_steering.
+planner. A VLM's summary says how often it failed and the run fell back (`format_vlm`); an
+episode the VLM gave no usable command stops the run unless fallbacks are allowed. Taught in
+notebook 06_in_context_steering.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ CONTROLLERS = {
 }
 
 
-#: every controller `incontext_experiment` runs: Table II's and the real VLM (an endpoint; see `VLMClient`)
+#: every controller `incontext_experiment` runs: Table II's and a real VLM's (see `VLMClient`)
 ALL_CONTROLLERS = {**CONTROLLERS, "vlm": ("steerable", "incontext:vlm")}
 
 
@@ -56,7 +58,8 @@ PAPER_TABLE2 = {
 
 
 def table2(summaries: dict[str, dict]) -> list[dict]:
-    """Rows like the paper's Table II: per (task, prompt) and aggregate, ours (mean, s.e.) beside the paper's."""
+    """Rows like the paper's Table II: per (task, prompt) and aggregate, ours (mean, s.e.) beside
+    the paper's."""
     rows = []
     for key in PAPER_TABLE2:
         row = {"row": key}
@@ -97,6 +100,29 @@ def format_table2(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def is_vlm(high_level: str) -> bool:
+    """Whether a high-level name is a VLM planner's (``incontext:vlm...``)."""
+    return high_level.startswith("incontext:vlm")
+
+
+def format_vlm(summaries: dict[str, dict]) -> str:
+    """One line per VLM-driven summary: its fallback rate and what went wrong, then its warning."""
+    lines = []
+    for name, s in summaries.items():
+        v = s.get("vlm")
+        if v is None:
+            continue
+        lines.append(
+            f"{name}: fallback rate {v['fallback_rate']:.1f} % ({v['fallbacks']} of "
+            f"{v['queries']} queries fell back); {v['requests']} requests, {v['http_errors']} "
+            f"HTTP errors, {v['timeouts']} timeouts, {v['connection_errors']} connection "
+            f"errors, {v['unusable_answers']} unusable answers"
+        )
+        if "warning" in v:
+            lines.append(f"WARNING {name}: {v['warning']}")
+    return "\n".join(lines)
+
+
 def incontext_experiment(
     steerable_ckpt,
     baseline_ckpt,
@@ -108,36 +134,53 @@ def incontext_experiment(
     queries: int | None = None,
     progress: bool = True,
     out: str | os.PathLike | None = None,
+    allow_fallback: bool = False,
 ) -> dict:
     """Run the multi-step suite for the Table II controllers; writes ``results_dir/incontext.jsonl``
     and ``out`` (default ``results_dir/incontext.json``).
 
     ``controllers``: names of `ALL_CONTROLLERS`; ``episodes`` per task (split between its
     two prompts); ``tasks`` and ``queries`` (high-level steps per episode instead of the
-    paper's 20/25) shrink quick runs. Returns
-    ``{"summaries", "table", "seconds", "episodes_per_task", "code_version", "checkpoints"}``; an
-    interrupted run resumes from the JSONL file.
+    paper's 20/25) shrink quick runs. A VLM controller's episode that got no usable command
+    from the VLM raises `VLMRunError` (the episodes before it are kept) unless
+    ``allow_fallback``, which keys its rows apart and puts the summary's warning in
+    ``warnings``. Returns ``{"summaries", "table", "warnings", "seconds", "episodes_per_task",
+    "code_version", "checkpoints"}``; an interrupted run resumes from the JSONL file.
     """
     ckpt = {"steerable": str(steerable_ckpt), "baseline": str(baseline_ckpt)}
     results_dir = Path(results_dir)
     specs = make_rubric_suite(episodes, tasks=tasks)
-    t0 = time.perf_counter()
-    summaries = {}
     for name in controllers:
         if name not in ALL_CONTROLLERS:
             raise ValueError(
-                f"incontext_experiment: unknown controller {name!r}; known: {', '.join(ALL_CONTROLLERS)}"
+                f"incontext_experiment: unknown controller {name!r}; "
+                f"known: {', '.join(ALL_CONTROLLERS)}"
             )
+    if allow_fallback and not any(is_vlm(ALL_CONTROLLERS[n][1]) for n in controllers):
+        raise ValueError(
+            f"incontext_experiment: allow_fallback is for a VLM controller (vlm); "
+            f"none of {', '.join(controllers)} is one"
+        )
+    t0 = time.perf_counter()
+    summaries = {}
+    for name in controllers:
         role, high = ALL_CONTROLLERS[name]
         controller = {"policy": ckpt[role], "high_level": high, "query_every": QUERY_EVERY}
         if queries is not None:
             controller["queries"] = int(queries)
+        if allow_fallback and is_vlm(high):
+            controller["allow_fallback"] = True
         summaries[name] = run_rubric_suite(
             specs, controller, results_dir / "incontext.jsonl", workers, progress
         )
     doc = {
         "summaries": summaries,
         "table": table2(summaries),
+        "warnings": [
+            f"{name}: {s['vlm']['warning']}"
+            for name, s in summaries.items()
+            if "warning" in s.get("vlm", {})
+        ],
         "seconds": round(time.perf_counter() - t0, 1),
         "episodes_per_task": int(episodes),
         "code_version": code_version(),

@@ -1,4 +1,5 @@
-"""The multi-step suite of the in-context experiment: five tasks, each scored by a rubric (paper Table II).
+"""The multi-step suite of the in-context experiment: five tasks, each scored by a rubric
+(paper Table II).
 
 Tasks (two prompts each, trials split equally between them): ``long_horizon_1`` (make X
 the only object on the plate), ``long_horizon_2`` (sort food and toys into two
@@ -27,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from steerlab.control.runner import cached_policy, controller_key, run_suite, styles_of
+from steerlab.incontext.vlm import VLMRunError
 from steerlab.sim.tasks import FOOD, TOYS, TaskSpec, WorldState, is_on, make_task, sample_layout
 from steerlab.stats import mean_sem
 
@@ -36,7 +38,7 @@ INTERACT = 0.02  # m: an object moved this far from its start has been interacte
 
 @dataclass(frozen=True)
 class RubricItem:
-    """One rubric step: its text, its check on the world, and whether its credit is kept once earned."""
+    """One rubric step: its text, its check on the world, whether its credit is kept once earned."""
 
     text: str
     check: Callable[[WorldState], bool]
@@ -44,7 +46,8 @@ class RubricItem:
 
 
 class RubricTracker:
-    """Scores a rubric at each query: ``credits`` now, ``history`` one row per update, ``done`` once all hold."""
+    """Scores a rubric at each query: ``credits`` now, ``history`` one row per update, ``done``
+    once all hold."""
 
     def __init__(self, items: list[RubricItem]):
         if not items:
@@ -55,7 +58,7 @@ class RubricTracker:
         self.done = False
 
     def update(self, world: WorldState) -> list[bool]:
-        """Score ``world``; kept items OR their earlier credit; frozen after the first full score."""
+        """Score ``world``; kept items OR their earlier credit; frozen after a full score."""
         if not self.done:
             now = [bool(item.check(world)) for item in self.items]
             self.credits = [
@@ -167,7 +170,8 @@ def suite_task(spec: RubricSpec) -> tuple[TaskSpec, list[RubricItem]]:
     """The `TaskSpec` (drawn from ``spec.seed``) and rubric of one suite episode."""
     if spec.task not in SUITE_TASKS or spec.prompt not in (0, 1):
         raise ValueError(
-            f"suite_task: no task {spec.task!r} prompt {spec.prompt!r}; tasks {SUITE_TASKS}, prompts 0, 1"
+            f"suite_task: no task {spec.task!r} prompt {spec.prompt!r}; "
+            f"tasks {SUITE_TASKS}, prompts 0, 1"
         )
     rng = np.random.default_rng(spec.seed)
     pick = lambda pool: str(rng.choice(sorted(pool)))  # noqa: E731
@@ -245,14 +249,24 @@ class ScoredHighLevel:
 # ------------------------------------------------------------------ running
 
 
+def all_fell_back(stats: dict) -> bool:
+    """Whether a high level's ``stats`` say every query of its episode fell back."""
+    return stats.get("fallbacks", 0) >= stats.get("queries", 0) > 0
+
+
 def run_rubric_episode(
     spec: RubricSpec, controller: dict, keep_images: bool = False, policy=None
 ) -> dict:
-    """One scored episode; returns its JSON-able row (and, with ``keep_images``, ``frames`` and the high level).
+    """One scored episode: its JSON-able row (with ``keep_images``, also ``frames`` and the high
+    level).
 
     ``controller``: ``{"policy": checkpoint, "high_level": name}`` (see
     `steerlab.control.make_high_level`), optionally ``"queries"``: high-level steps instead
-    of the task's (for quick runs); ``policy`` overrides the checkpoint with a loaded one.
+    of the task's (for quick runs), and ``"allow_fallback"``; ``policy`` overrides the
+    checkpoint with a loaded one. ``high_level_stats`` is the high level's ``stats`` (a VLM
+    planner's requests, HTTP errors, unusable answers, fallbacks). An episode in which every
+    query fell back (the VLM gave no usable command) raises `VLMRunError`, and no row is
+    kept, unless ``allow_fallback`` is true.
     """
     from steerlab.control import make_high_level, run_hierarchical
     from steerlab.sim import SteerEnv
@@ -278,6 +292,16 @@ def run_rubric_episode(
         high.tracker.update(env.world_state())  # the final state
     finally:
         env.close()
+    stats = dict(getattr(high.inner, "stats", {}))
+    if all_fell_back(stats) and not controller.get("allow_fallback"):
+        raise VLMRunError(
+            f"{controller.get('high_level')} on {spec.task}/{spec.prompt} seed {spec.seed}: all "
+            f"{stats['queries']} queries fell back, the VLM gave no usable command "
+            f"({stats.get('requests', 0)} requests, {stats.get('http_errors', 0)} HTTP errors, "
+            f"{stats.get('timeouts', 0)} timeouts, {stats.get('connection_errors', 0)} "
+            f"connection errors; last: {rollout.queries[-1].error or '?'}); check the endpoint, "
+            "or pass allow_fallback (`--allow-fallback`) to score such episodes"
+        )
     row = {
         **dataclasses.asdict(spec),
         "controller": controller_key(controller),
@@ -291,6 +315,7 @@ def run_rubric_episode(
         "refused": rollout.refused,
         "unstable": rollout.unstable,
         "steps": rollout.steps,
+        "high_level_stats": stats,
         "timeline": rollout.timeline(),
     }
     if keep_images:
@@ -306,7 +331,8 @@ def run_rubric_suite(
     workers: int = 2,
     progress: bool = True,
 ) -> dict:
-    """Run every spec not yet in ``results`` (JSONL) in ``workers`` spawned processes; `summarize_rubrics` of them."""
+    """Run every spec not yet in ``results`` (JSONL) in ``workers`` spawned processes;
+    `summarize_rubrics` of them."""
     return run_suite(
         specs,
         controller,
@@ -319,7 +345,8 @@ def run_rubric_suite(
 
 
 def summarize_rubrics(rows: list[dict]) -> dict:
-    """Task progress in percent, mean ± s.e., per (task, prompt), per task and over all episodes; styles used."""
+    """Task progress in percent, mean ± s.e., per (task, prompt), per task and over all episodes;
+    styles used; ``vlm`` (`summarize_vlm`) when a VLM drove the episodes."""
     pct = lambda sel: [100.0 * r["progress"] for r in sel]  # noqa: E731
     out = {"episodes": len(rows), "tasks": {}, "prompts": {}, "styles": {}}
     for task in SUITE_TASKS:
@@ -342,9 +369,46 @@ def summarize_rubrics(rows: list[dict]) -> dict:
         for style, n in r.get("styles", {}).items():
             out["styles"][style] = out["styles"].get(style, 0) + n
     out["progress"] = mean_sem(pct(rows))
+    vlm = summarize_vlm(rows)
+    if vlm is not None:
+        out["vlm"] = vlm
+    return out
+
+
+#: `VLMPlanner.stats` counts a VLM summary adds up over episodes
+VLM_COUNTS = (
+    "queries",
+    "requests",
+    "retries",
+    "http_errors",
+    "timeouts",
+    "connection_errors",
+    "bad_bodies",
+    "bad_answers",
+    "fallbacks",
+)
+
+
+def summarize_vlm(rows: list[dict]) -> dict | None:
+    """What the VLM did over ``rows`` (None when no row was VLM-driven): `VLM_COUNTS` summed,
+    ``unusable_answers`` (bad bodies + bad answers), ``fallback_rate`` (% of queries that fell
+    back), ``dead_episodes`` (episodes in which every query fell back) and, when there were
+    any, a ``warning`` that the figures are not the VLM's."""
+    stats = [r["high_level_stats"] for r in rows if "requests" in r.get("high_level_stats", {})]
+    if not stats:
+        return None
+    out = {k: sum(int(s.get(k, 0)) for s in stats) for k in VLM_COUNTS}
+    out["episodes"] = len(stats)
+    out["unusable_answers"] = out["bad_bodies"] + out["bad_answers"]
+    out["fallback_rate"] = round(100.0 * out["fallbacks"] / max(out["queries"], 1), 1)
+    out["dead_episodes"] = sum(map(all_fell_back, stats))
+    if out["dead_episodes"]:
+        out["warning"] = (
+            f"{out['dead_episodes']} of {len(stats)} episodes got no usable command from the VLM "
+            f"({out['fallbacks']} of {out['queries']} queries fell back); their scores are the "
+            "fallback's (the task instruction or the last good command), not the VLM's"
+        )
     return out
 
 
 # ------------------------------------------------------------------ Table II
-
-

@@ -6,7 +6,10 @@ backoff (seeded jitter, ``Retry-After`` honoured) on HTTP 429/5xx, connection er
 and timeouts. `VLMClient.ask_command` is what a control loop calls: it never raises on
 network trouble or bad answers; it asks again once, then falls back to the last valid
 command, and counts every mishap in `VLMStats`. The API key is kept out of every
-message, log line and ``repr``.
+message, log line and ``repr``, and is sent to the configured origin only: the client
+follows no redirect (3xx), same origin or not, so the key and the prompt never reach a
+host the user did not name. A redirect is a `VLMTransportError` that names where it
+pointed (and both origins when it leaves the configured one); it is not retried.
 
 Taught in notebook 06_in_context_steering.
 """
@@ -20,6 +23,7 @@ import logging
 import os
 import time
 import urllib.error
+import urllib.parse
 import urllib.request
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -48,7 +52,7 @@ class VLMError(RuntimeError):
 
 
 class VLMTransportError(VLMError):
-    """No usable HTTP response: connection error, timeout, or an HTTP error status (after retries)."""
+    """No usable HTTP response: no connection, a timeout, an error status (retried), a redirect."""
 
     def __init__(self, message: str, status: int | None = None, retry_after: float | None = None):
         super().__init__(message)
@@ -60,6 +64,11 @@ class VLMResponseError(VLMError):
     """The server answered 200 but the body is not a chat completion with text content."""
 
 
+class VLMRunError(VLMError):
+    """A VLM-driven episode got no usable command from the VLM at all: its score would be the
+    fallback's, not the VLM's (see ``allow_fallback`` of `run_rubric_episode`)."""
+
+
 @dataclass
 class VLMStats:
     """Counts of what happened on a client since it was made (or since `VLMStats.reset`)."""
@@ -68,7 +77,7 @@ class VLMStats:
     retries: int = 0  # requests repeated after a retryable failure
     timeouts: int = 0  # requests that timed out
     connection_errors: int = 0  # requests that failed to connect or lost the connection
-    http_errors: int = 0  # responses with a non-2xx status
+    http_errors: int = 0  # responses with a non-2xx status (redirects included)
     bad_bodies: int = 0  # 2xx responses that were not a usable chat completion
     bad_answers: int = 0  # answers without a valid command or point
     fallbacks: int = 0  # ask_command calls that returned the fallback command
@@ -102,6 +111,26 @@ class _Secret:
     __str__ = __repr__
 
 
+class _RefuseRedirects(urllib.request.HTTPRedirectHandler):
+    """Follows no redirect: urllib then raises the 3xx as an `urllib.error.HTTPError`."""
+
+    def redirect_request(self, req, fp, code, msg, headers, newurl):
+        return None
+
+
+def _origin(url: str) -> str:
+    """``scheme://host:port`` of ``url``, the port spelled out (80 for http, 443 for https)."""
+    parts = urllib.parse.urlsplit(url)
+    try:
+        port = parts.port
+    except ValueError:  # a port that is not a number
+        port = None
+    port = port or {"http": 80, "https": 443}.get(parts.scheme.lower())
+    host = (parts.hostname or "").lower()
+    host = f"[{host}]" if ":" in host else host
+    return f"{parts.scheme.lower()}://{host}:{port}"
+
+
 def _env(*names: str) -> str | None:
     for name in names:
         value = os.environ.get(name, "").strip()
@@ -110,13 +139,28 @@ def _env(*names: str) -> str | None:
     return None
 
 
+def _env_number(name: str, kind: type, default):
+    """``kind(os.environ[name])``, ``default`` when unset; a value not a number is refused."""
+    value = _env(name)
+    if value is None:
+        return default
+    try:
+        return kind(value)
+    except ValueError:
+        raise ValueError(
+            f"VLMClient: {name} must be {'an integer' if kind is int else 'a number'}, "
+            f"got {value!r}"
+        ) from None
+
+
 class VLMClient:
     """Chat completions against ``base_url`` (e.g. ``http://localhost:11434/v1`` for ollama).
 
     Arguments left as ``None`` come from the environment: ``STEERLAB_VLM_BASE_URL``
     (else ``OPENAI_BASE_URL``), ``STEERLAB_VLM_MODEL``, ``STEERLAB_VLM_API_KEY`` (else
     ``OPENAI_API_KEY``; none is fine for local servers, and ``api_key=""`` sends none
-    whatever the environment says). ``timeout`` (s) applies to the
+    whatever the environment says), ``STEERLAB_VLM_TIMEOUT`` (s, default 60) and
+    ``STEERLAB_VLM_MAX_RETRIES`` (default 3). ``timeout`` (s) applies to the
     connection and to each read. A failed request is retried up to ``max_retries``
     times, waiting ``min(max_backoff, backoff * 2**i)`` scaled by a jitter factor in
     [0.5, 1) drawn from ``seed``'s generator, or the server's ``Retry-After`` capped at
@@ -130,8 +174,8 @@ class VLMClient:
         model: str | None = None,
         api_key: str | None = None,
         *,
-        timeout: float = 60.0,
-        max_retries: int = 3,
+        timeout: float | None = None,
+        max_retries: int | None = None,
         backoff: float = 1.0,
         max_backoff: float = 30.0,
         max_retry_after: float = 60.0,
@@ -151,6 +195,10 @@ class VLMClient:
             )
         if not model:
             raise ValueError("VLMClient: no model; pass model= or set STEERLAB_VLM_MODEL")
+        if timeout is None:
+            timeout = _env_number("STEERLAB_VLM_TIMEOUT", float, 60.0)
+        if max_retries is None:
+            max_retries = _env_number("STEERLAB_VLM_MAX_RETRIES", int, 3)
         for name, value in (
             ("timeout", timeout),
             ("backoff", backoff),
@@ -173,6 +221,7 @@ class VLMClient:
         self.temperature = temperature
         self.extra_body = dict(extra_body or {})
         self.stats = VLMStats()
+        self._opener = urllib.request.build_opener(_RefuseRedirects)
         self._rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
         self._sleep = sleep
 
@@ -241,11 +290,13 @@ class VLMClient:
         request = urllib.request.Request(self.url, data=data, headers=headers, method="POST")
         self.stats.requests += 1
         try:
-            with urllib.request.urlopen(request, timeout=self.timeout) as response:
+            with self._opener.open(request, timeout=self.timeout) as response:
                 return response.read()
         except urllib.error.HTTPError as exc:
             self.stats.http_errors += 1
             try:
+                if 300 <= exc.code < 400:
+                    raise self._redirect_error(exc.code, exc.headers.get("Location")) from None
                 detail = self._redact(_error_detail(exc))
                 wait = self._retry_after(exc.headers.get("Retry-After"))
             finally:
@@ -274,8 +325,28 @@ class VLMClient:
                 f"connection to {self.url} failed: {type(exc).__name__}: {self._redact(str(exc))}"
             ) from None
 
+    def _redirect_error(self, code: int, location: str | None) -> VLMTransportError:
+        """The refusal of a redirect to ``location``: never followed, never retried."""
+        if not location:
+            return VLMTransportError(
+                f"HTTP {code} from {self.url}: a redirect without a Location; refused", code
+            )
+        target = self._redact(urllib.parse.urljoin(self.url, location))
+        here, there = _origin(self.url), _origin(target)
+        if there != here:
+            return VLMTransportError(
+                f"HTTP {code} from {self.url}: redirect to another origin, {there} (configured: "
+                f"{here}); refused, the API key and prompts go to {here} only",
+                code,
+            )
+        return VLMTransportError(
+            f"HTTP {code} from {self.url}: redirect to {target}; refused (the client follows "
+            "no redirects): set the base URL to the address the server wants",
+            code,
+        )
+
     def _retry_after(self, value: str | None) -> float | None:
-        """Seconds from a ``Retry-After`` header (seconds or HTTP date), clipped to [0, max_retry_after]."""
+        """Seconds from a ``Retry-After`` header (seconds or HTTP date), in [0, max_retry_after]."""
         if not value:
             return None
         try:
@@ -345,7 +416,7 @@ class VLMClient:
         fallback: str,
         image: np.ndarray | None = None,
     ) -> AskResult:
-        """The next steering command for ``messages`` (from `build_prompt`); never raises on VLM trouble.
+        """The next steering command for ``messages`` (`build_prompt`); never raises on VLM trouble.
 
         The final ``COMMAND:`` line is taken; if ``image`` is given its ``<description>``
         placeholders are resolved by pointing queries; then ``validate(command)`` must
@@ -422,6 +493,7 @@ __all__ = [
     "VLMClient",
     "VLMError",
     "VLMResponseError",
+    "VLMRunError",
     "VLMStats",
     "VLMTransportError",
 ]

@@ -1,23 +1,27 @@
-"""The VLM planner: a high level that asks a real VLM for each command, with the paper's prompt and history.
+"""The VLM planner: a high level asking a real VLM for each command, with the paper's prompt.
 
 Each query builds the chat messages with `build_prompt` (the task, the steering styles,
 up to `HISTORY_LIMIT` past (image, command) pairs and the current image), sends them
 with `VLMClient.ask_command` (``<description>`` placeholders are resolved by pointing
 queries, the answer must parse as a steering command, a bad answer is asked again once,
 then the last valid command is kept), and returns the command. Network trouble never
-stops an episode: `VLMClient` counts it and falls back. Re-queried every 20 steps by the
-in-context suite. The answer text of each query is kept in ``trace`` for the notebook.
+stops an episode: `VLMClient` counts it and falls back, and the fallback is returned as a
+`steerlab.control.loop.Fallback`, so the loop's timeline marks it. ``stats`` counts this
+episode's queries, requests and mishaps. Re-queried every 20 steps by the in-context suite.
+The answer text of each query is kept in ``trace`` for the notebook.
 
 Taught in notebook 06_in_context_steering.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 
 from steerlab.commands import parse
+from steerlab.control.loop import Fallback
 from steerlab.incontext.prompts import HISTORY_LIMIT, MODES, HistoryItem, build_prompt
 from steerlab.incontext.vlm import AskResult, VLMClient
 
@@ -32,23 +36,26 @@ class VLMTurn:
 
 
 class VLMPlanner:
-    """A `HighLevel` backed by ``client``; ``mode`` is a prompt mode (`MODES`: full, no_reasoning, saycan)."""
+    """A `HighLevel` backed by ``client``; ``mode``: a prompt mode (`MODES`: full, no_reasoning,
+    saycan)."""
 
     def __init__(self, client: VLMClient, mode: str = "full", history_limit: int = HISTORY_LIMIT):
         if mode not in MODES:
             raise ValueError(f"VLMPlanner: unknown mode {mode!r}; modes: {', '.join(MODES)}")
         if not isinstance(history_limit, int) or not 0 <= history_limit <= HISTORY_LIMIT:
             raise ValueError(
-                f"VLMPlanner: history_limit must be an int in 0..{HISTORY_LIMIT}, got {history_limit!r}"
+                f"VLMPlanner: history_limit must be an int in 0..{HISTORY_LIMIT}, "
+                f"got {history_limit!r}"
             )
         self.client = client
         self.mode = mode
         self.history_limit = history_limit
         self.trace: list[VLMTurn] = []
+        self._since = dataclasses.replace(client.stats)
 
     @classmethod
     def from_env(cls, mode: str = "full", seed: int = 0) -> VLMPlanner:
-        """A planner whose client reads ``STEERLAB_VLM_BASE_URL``, ``STEERLAB_VLM_MODEL`` and the key from the environment."""
+        """A planner whose client reads its settings from the environment (see `VLMClient`)."""
         return cls(VLMClient(seed=seed), mode=mode)
 
     def reset(self, env) -> None:
@@ -56,6 +63,13 @@ class VLMPlanner:
         self._history: list[HistoryItem] = []
         self._last_valid = self.task
         self.trace = []
+        self._since = dataclasses.replace(self.client.stats)
+
+    @property
+    def stats(self) -> dict[str, int]:
+        """This episode's counts: ``queries`` and the client's `VLMStats` since `reset`."""
+        now, since = dataclasses.asdict(self.client.stats), dataclasses.asdict(self._since)
+        return {"queries": len(self.trace), **{k: now[k] - since[k] for k in now}}
 
     def command(self, obs: dict, history: list) -> str:
         image = np.ascontiguousarray(obs["image"])
@@ -67,4 +81,6 @@ class VLMPlanner:
         self._last_valid = result.command
         self._history.append(HistoryItem(image, result.command))
         self.trace.append(VLMTurn(len(self.trace), result.command, result))
+        if result.fallback_used:
+            return Fallback(result.command, "no usable VLM answer: " + " | ".join(result.errors))
         return result.command
