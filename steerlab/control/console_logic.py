@@ -17,7 +17,7 @@ from collections.abc import Callable
 import numpy as np
 
 from steerlab.commands.placeholders import fill_placeholders, find_placeholders
-from steerlab.control.loop import Query
+from steerlab.control.loop import Query, timeline
 from steerlab.conventions import frame_to_image, image_to_pixels
 
 
@@ -218,7 +218,4 @@ class ConsoleSession:
 
     def timeline(self) -> list[dict]:
         """The command timeline, as the hierarchical loop records it."""
-        return [
-            {"step": q.step, "command": q.text, "valid": q.valid, "error": q.error}
-            for q in self.queries
-        ]
+        return timeline(self.queries)

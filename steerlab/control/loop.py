@@ -74,17 +74,22 @@ class Rollout:
         return sum(not q.valid for q in self.queries if q.text is not None)
 
     def timeline(self) -> list[dict]:
-        """The command timeline as JSON-able rows."""
-        return [
-            {
-                "step": q.step,
-                "command": q.text,
-                "valid": q.valid,
-                "error": q.error,
-                "fallback": q.fallback,
-            }
-            for q in self.queries
-        ]
+        """The command timeline as JSON-able rows (`timeline`)."""
+        return timeline(self.queries)
+
+
+def timeline(queries: list[Query]) -> list[dict]:
+    """Queries as JSON-able rows: step, command, valid, error, fallback."""
+    return [
+        {
+            "step": q.step,
+            "command": q.text,
+            "valid": q.valid,
+            "error": q.error,
+            "fallback": q.fallback,
+        }
+        for q in queries
+    ]
 
 
 class FixedCommand:
