@@ -60,7 +60,7 @@ def cmd_label(args) -> dict:
 def cmd_export_lerobot(args) -> dict:
     from steerlab.commands import export_lerobot
 
-    out = export_lerobot(args.data, args.out, seed=args.seed)
+    out = export_lerobot(args.data, args.out, seed=args.seed, language=not args.no_language)
     info = json.loads((out / "meta" / "info.json").read_text())
     return {
         "out": str(out),
@@ -642,6 +642,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("data")
     p.add_argument("out")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--no-language",
+        action="store_true",
+        help="leave out the language columns (LeRobot 0.4 releases refuse them)",
+    )
 
     p = add("train", cmd_train, "train the steerable policy (or the task-only baseline)")
     p.add_argument("--data", required=True, help="dataset folder: episode_*.npz (+ labels.json)")

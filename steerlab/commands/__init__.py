@@ -4,7 +4,8 @@ Grammar: six typed styles (`Task`, `Subtask`, `Motion`, `Trace`, `Point`,
 `Combination`), `render` to text and a strict `parse` back. Features: object points and
 boxes, gripper traces, ECoT-style atomic motions, subtask segments. Pools, rationales and
 statistics per segment; `label_dataset` writes ``labels.json``; `export_lerobot` writes a
-LeRobot v3.0 dataset.
+LeRobot v3.0 dataset, its commands in LeRobot's language columns, and `read_lerobot_commands`
+reads them back.
 """
 
 from steerlab.commands.features import (
@@ -60,11 +61,11 @@ from steerlab.commands.stats import LabelStats, compute_stats, format_stats
 
 
 def __getattr__(name: str):
-    """`export_lerobot` is imported on first use: it pulls in pandas and pyarrow."""
-    if name == "export_lerobot":
-        from steerlab.commands.lerobot_export import export_lerobot
+    """The LeRobot export's names are imported on first use: they pull in pandas and pyarrow."""
+    if name in ("export_lerobot", "read_lerobot_commands"):
+        from steerlab.commands import lerobot_export
 
-        return export_lerobot
+        return getattr(lerobot_export, name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
@@ -108,6 +109,7 @@ __all__ = [
     "parse",
     "rationale",
     "read_labels",
+    "read_lerobot_commands",
     "render",
     "segment_pool",
     "segment_subtasks",
