@@ -1,4 +1,11 @@
-"""The simulated world: WidowX arm, tabletop scene, policy camera, env and task predicates."""
+"""The simulated world: WidowX arm, tabletop scene, policy camera, env and task predicates.
+
+Importing it registers `SteerEnv` with gymnasium as `ENV_ID`: ``gymnasium.make(ENV_ID, family=...,
+split=..., task_seed=..., image_size=...)`` (or ``gymnasium.make("steerlab.sim:" + ENV_ID)``
+without importing first).
+"""
+
+import gymnasium
 
 from steerlab.sim.camera import Camera, to_pixels
 from steerlab.sim.catalog import (
@@ -37,7 +44,12 @@ from steerlab.sim.tasks import (
     target_instance,
 )
 
+ENV_ID = "steerlab/WidowXTabletop-v0"
+if ENV_ID not in gymnasium.registry:  # importing twice (a reload) registers once
+    gymnasium.register(ENV_ID, entry_point="steerlab.sim.env:SteerEnv")
+
 __all__ = [
+    "ENV_ID",
     "Camera",
     "to_pixels",
     "ALL_SPECS",

@@ -37,7 +37,14 @@ from steerlab.sim.kinematics import (
     tool_rpy,
 )
 from steerlab.sim.scene import Layout, build_model
-from steerlab.sim.tasks import TaskSpec, WorldState, evaluate, sample_layout, scene_instances
+from steerlab.sim.tasks import (
+    TaskSpec,
+    WorldState,
+    evaluate,
+    sample_layout,
+    sample_task,
+    scene_instances,
+)
 
 SUBSTEPS = 100  # 500 Hz physics per 5 Hz control step
 TARGET_LOW = np.array([0.08, -0.32, 0.0])  # clamp on the target tool position (m)
@@ -51,21 +58,42 @@ FELL_Z = -0.05  # an object centre below this (m) has gone through the table
 class SteerEnv(gym.Env):
     """The scene of one `TaskSpec`. ``max_steps`` defaults to the family's horizon.
 
-    With ``render=False`` images are zeros and visibility comes from projection only
-    (boxes -1), for fast expert-only runs.
+    Without a task, one is sampled (`sample_task`) from ``family`` (default put), ``split``
+    (default in_distribution) and ``task_seed`` (default 0): what
+    ``gymnasium.make("steerlab/WidowXTabletop-v0", **kwargs)`` builds. Each reset then places
+    that task's objects anew from its seed. With ``render=False`` images are zeros and
+    visibility comes from projection only (boxes -1), for fast expert-only runs.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 5}
 
     def __init__(
         self,
-        task: TaskSpec,
+        task: TaskSpec | None = None,
         image_size: int = 128,
         max_steps: int | None = None,
         render: bool = True,
+        *,
+        family: str | None = None,
+        split: str | None = None,
+        task_seed: int | None = None,
+        render_mode: str | None = None,
     ):
+        if task is None:
+            rng = np.random.default_rng(0 if task_seed is None else task_seed)
+            task, _ = sample_task(family or "put", rng, split or "in_distribution")
+        elif (family, split, task_seed) != (None, None, None):
+            raise ValueError(
+                "SteerEnv: family, split and task_seed sample a task and cannot go with one "
+                f"(got family={family!r}, split={split!r}, task_seed={task_seed!r})"
+            )
         if not isinstance(task, TaskSpec):
             raise ValueError(f"SteerEnv: task must be a TaskSpec, got {type(task).__name__}")
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(
+                f"SteerEnv: render_mode must be None or 'rgb_array', got {render_mode!r}"
+            )
+        self.render_mode = render_mode
         if not 16 <= int(image_size) <= 640:
             raise ValueError(f"SteerEnv: image_size must be in 16..640, got {image_size}")
         self.task = task
