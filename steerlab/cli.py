@@ -44,6 +44,8 @@ def cmd_collect(args) -> dict:
         perturb=args.perturb,
         detour=args.detour,
         hold=args.hold,
+        resume=args.resume,
+        overwrite=args.overwrite,
     )
 
 
@@ -488,7 +490,11 @@ def cmd_tour(args) -> dict:
             "collect",
             "collecting scripted demonstrations",
             lambda: collect(
-                out / "data", episodes=size["episodes"], workers=workers, seed=args.seed
+                out / "data",
+                episodes=size["episodes"],
+                workers=workers,
+                seed=args.seed,
+                overwrite=True,  # the tour's own folder: a rerun starts it afresh
             ),
         ),
         ("label", "labelling: subtasks, steering-command pools, rationales", label),
@@ -599,9 +605,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_learn_affordances, json=False)
 
     p = add("collect", cmd_collect, "collect scripted demonstrations")
-    p.add_argument("--episodes", type=int, default=64)
-    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--episodes", type=positive_int, default=64)
+    p.add_argument("--workers", type=positive_int, default=2)
     p.add_argument("--out", required=True)
+    again = p.add_mutually_exclusive_group()
+    again.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the run that made --out (same settings, checked against its "
+        "collection.json): keep its episodes, record the missing ones",
+    )
+    again.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="remove --out's dataset files (episodes, labels, collection.json) first",
+    )
     p.add_argument(
         "--families",
         nargs="+",
@@ -759,14 +777,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = add("eval-policy", cmd_eval_policy, "closed-loop task success and steerability of a policy")
     p.add_argument("--policy", required=True, help="checkpoint")
-    p.add_argument("--episodes", type=int, default=24, help="episodes per task family")
+    p.add_argument("--episodes", type=positive_int, default=24, help="episodes per task family")
     p.add_argument("--families", nargs="+", default=None)
-    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--workers", type=positive_int, default=2)
     p.add_argument(
         "--results", default="runs/eval_policy.jsonl", help="JSONL file results are appended to"
     )
     p.add_argument("--no-steerability", dest="steerability", action="store_false")
-    p.add_argument("--steer-seeds", type=int, default=12)
+    p.add_argument("--steer-seeds", type=positive_int, default=12)
     p.add_argument(
         "--temperature",
         type=float,
@@ -794,6 +812,18 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: what bad input raises (a bad value, file or folder: steerlab's own errors are ValueErrors);
+#: `main` prints it as one line and exits 2, anything else is a bug and keeps its traceback
+USER_ERRORS = (
+    ValueError,
+    FileNotFoundError,
+    FileExistsError,
+    IsADirectoryError,
+    NotADirectoryError,
+    PermissionError,
+)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args, rest = parser.parse_known_args(argv)
@@ -805,8 +835,9 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"unrecognized arguments: {' '.join(rest)}")
     try:
         summary = args.func(args)
-    except (ValueError, FileNotFoundError) as exc:
-        print(f"steerlab {args.command}: error: {exc}", file=sys.stderr)
+    except USER_ERRORS as exc:
+        text = "; ".join(line.strip() for line in str(exc).splitlines() if line.strip())
+        print(f"steerlab {args.command}: error: {text or type(exc).__name__}", file=sys.stderr)
         return 2
     _emit(summary, args.json)
     return 0

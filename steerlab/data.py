@@ -27,7 +27,7 @@ from steerlab.conventions import (
     MAX_TRANSLATION,
     STATE_DIM,
 )
-from steerlab.io import atomic_write
+from steerlab.io import atomic_write, read_json, write_json
 
 FORMAT_VERSION = 1
 
@@ -57,6 +57,14 @@ META_FIELDS = (
     "success",
     "image_size",
 )
+
+
+#: a dataset folder's record of the run that collected it (`collect`)
+COLLECTION_FILE = "collection.json"
+COLLECTION_VERSION = 1
+#: steerlab's own files in a dataset folder, all that ``collect(overwrite=True)`` removes; the
+#: labels file is `steerlab.commands.LABELS_FILE`, written by the labeller
+DATASET_FILES = ("episode_*.npz", COLLECTION_FILE, "labels.json")
 
 
 class EpisodeError(ValueError):
@@ -149,22 +157,30 @@ class Episode:
             meta = json.loads(bytes(npz["meta_json"]).decode())
         except Exception as exc:  # zip, json or key errors all mean a damaged file
             raise EpisodeError(f"episode {str(path)!r} is unreadable: {exc}") from exc
-        episode = cls(arrays=_LazyArrays(npz), meta=meta, name=path.stem, _path=path)
+        episode = cls(arrays=_LazyArrays(npz, path), meta=meta, name=path.stem, _path=path)
         return episode
 
 
 class _LazyArrays(dict):
-    """A dict view over an open ``NpzFile`` that decompresses each array once, on access."""
+    """A dict view over an open ``NpzFile`` that decompresses each array once, on access; a
+    damaged array (bad CRC, broken deflate stream) raises `EpisodeError` naming file and field."""
 
-    def __init__(self, npz):
+    def __init__(self, npz, path: Path):
         super().__init__()
         self._npz = npz
+        self._path = path
         self._keys = [k for k in npz.files if k != "meta_json"]
 
     def __missing__(self, key):
         if key not in self._keys:
             raise KeyError(key)
-        value = self._npz[key]
+        try:
+            value = self._npz[key]
+        except Exception as exc:  # zipfile.BadZipFile (CRC), zlib.error, EOFError, ValueError
+            raise EpisodeError(
+                f"episode {str(self._path)!r}: field {key!r} is unreadable "
+                f"({type(exc).__name__}: {exc}); the file is damaged, collect it again"
+            ) from exc
         self[key] = value
         return value
 
@@ -403,12 +419,88 @@ def _record_and_save(job: tuple) -> dict:
         family, seed, split=split, image_size=image_size, perturb=perturb, detour=detour, hold=hold
     )
     episode.save(path)
+    return _summary_line(episode)
+
+
+def _summary_line(episode: Episode) -> dict:
     return {
-        "family": family,
-        "seed": seed,
+        "family": episode.meta["family"],
+        "seed": episode.meta["seed"],
         "success": episode.meta["success"]["success"],
         "steps": episode.num_steps,
     }
+
+
+def stale_temp_files(folder: str | os.PathLike) -> list[Path]:
+    """The temp files a killed `steerlab.io.atomic_write` left beside the `DATASET_FILES` of
+    ``folder`` (``.<name>.<random>.tmp``)."""
+    folder = Path(folder)
+    return sorted(p for pattern in DATASET_FILES for p in folder.glob(f".{pattern}.*.tmp"))
+
+
+def _check_settings(out: Path, settings: dict) -> None:
+    """Raise unless ``out/collection.json`` records a run of exactly ``settings``."""
+    path = out / COLLECTION_FILE
+    doc = read_json(
+        path, "collection file", hint=": not a resumable run (start over with --overwrite)"
+    )
+    recorded = doc.get("settings") if isinstance(doc, dict) else None
+    if not isinstance(recorded, dict) or doc.get("format_version") != COLLECTION_VERSION:
+        raise ValueError(
+            f"collection file {str(path)!r} is not a steerlab collection record (format_version "
+            f"{COLLECTION_VERSION} with 'settings'); start over with --overwrite"
+        )
+    differ = [
+        k for k in sorted(settings.keys() | recorded.keys()) if recorded.get(k) != settings.get(k)
+    ]
+    if differ:
+        was = ", ".join(f"{k}={recorded.get(k)!r}" for k in differ)
+        now = ", ".join(f"{k}={settings.get(k)!r}" for k in differ)
+        raise ValueError(
+            f"cannot resume {str(out)!r}: its run had {was}, this one asks {now}; resume with the "
+            "same settings, or start over with --overwrite"
+        )
+
+
+def _prepare_folder(out: Path, settings: dict, resume: bool, overwrite: bool) -> dict[str, dict]:
+    """Make ``out`` ready for the run of ``settings`` and record them; returns the summary lines of
+    the episodes a resumed run keeps, by file name. Refuses before anything changes."""
+    stale = stale_temp_files(out)
+    content = sorted(p.name for p in out.iterdir() if p not in stale)
+    if content and not (resume or overwrite):
+        raise FileExistsError(
+            f"dataset folder {str(out)!r} is not empty (it holds {content[0]!r} and "
+            f"{len(content) - 1} more): collect with --resume to continue the run that made it, "
+            "or --overwrite to replace its dataset files"
+        )
+    kept = {}
+    if resume and content:
+        _check_settings(out, settings)
+        seeds = {
+            f"episode_{settings['seed'] + i:05d}.npz": settings["seed"] + i
+            for i in range(settings["episodes"])
+        }
+        for path in sorted(out.glob("episode_*.npz")):
+            if path.name not in seeds:
+                raise ValueError(
+                    f"cannot resume {str(out)!r}: {path.name} is not an episode of its run "
+                    f"(seeds {settings['seed']}..{settings['seed'] + settings['episodes'] - 1})"
+                )
+            episode = Episode.load(path)
+            if episode.meta.get("seed") != seeds[path.name]:
+                raise EpisodeError(
+                    f"episode {str(path)!r} has seed {episode.meta.get('seed')!r}, its name says "
+                    f"{seeds[path.name]}; start over with --overwrite"
+                )
+            kept[path.name] = _summary_line(episode)
+    if overwrite:
+        for pattern in DATASET_FILES:
+            for path in out.glob(pattern):
+                path.unlink()
+    for path in stale:
+        path.unlink(missing_ok=True)
+    write_json(out / COLLECTION_FILE, {"format_version": COLLECTION_VERSION, "settings": settings})
+    return kept
 
 
 def collect(
@@ -423,15 +515,22 @@ def collect(
     detour: float = DEFAULT_DETOUR,
     hold: int = DEFAULT_HOLD,
     progress: bool = True,
+    resume: bool = False,
+    overwrite: bool = False,
 ) -> dict:
     """Collect ``episodes`` expert demonstrations into ``out/episode_NNNNN.npz``.
 
     perturb: DART noise std in metres; detour: chance of a starting steering detour; hold:
     still steps after the expert is done (all three `record_episode`).
 
-    Families are interleaved round-robin; episode ``i`` uses seed ``seed + i``. Workers
-    are *spawned* processes (forked ones hang after EGL rendering). Returns a summary:
-    episodes, steps, success rate per family, wall seconds.
+    Families are interleaved round-robin; episode ``i`` uses seed ``seed + i``. The run's
+    settings go to ``out/collection.json`` before its first episode. A folder that holds
+    anything is refused (FileExistsError) unless ``resume`` (continue the run recorded there:
+    same settings, checked; its episodes are kept, the missing ones recorded) or ``overwrite``
+    (remove the `DATASET_FILES` first; nothing else). Stale temp files of a killed run are
+    removed. Workers are *spawned* processes (forked ones hang after EGL rendering). Returns a
+    summary: episodes, steps, success rate per family (of the whole run), ``resumed`` (episodes
+    kept), wall seconds.
     """
     import multiprocessing as mp
     import time
@@ -439,11 +538,37 @@ def collect(
 
     from tqdm.auto import tqdm
 
+    from steerlab.sim.tasks import FAMILIES, SPLIT_FAMILIES
+
     families = list(families or TRAINING_FAMILIES)
     if episodes < 1 or workers < 1:
         raise ValueError(f"episodes and workers must be ≥ 1 (got {episodes}, {workers})")
+    for family in families:
+        if family not in FAMILIES or family not in SPLIT_FAMILIES.get(split, ()):
+            raise ValueError(
+                f"family {family!r} is not collectable in split {split!r}; "
+                f"families there: {', '.join(SPLIT_FAMILIES.get(split, ()))}"
+            )
+    if resume and overwrite:
+        raise ValueError("resume and overwrite exclude each other: pick one")
+    if perturb < 0 or not 0 <= detour <= 1 or hold < 0 or image_size < 1:
+        raise ValueError(
+            f"want perturb >= 0, 0 <= detour <= 1, hold >= 0, image_size >= 1; got perturb="
+            f"{perturb}, detour={detour}, hold={hold}, image_size={image_size}"
+        )
+    settings = {
+        "episodes": int(episodes),
+        "families": families,
+        "seed": int(seed),
+        "split": split,
+        "image_size": int(image_size),
+        "perturb": float(perturb),
+        "detour": float(detour),
+        "hold": int(hold),
+    }
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    kept = _prepare_folder(out, settings, resume, overwrite)
     jobs = [
         (
             families[i % len(families)],
@@ -456,10 +581,11 @@ def collect(
             out / f"episode_{seed + i:05d}.npz",
         )
         for i in range(episodes)
+        if f"episode_{seed + i:05d}.npz" not in kept
     ]
     t0 = time.perf_counter()
     bar = tqdm(total=len(jobs), desc="collecting", unit="ep", disable=not progress)
-    results = []
+    results = list(kept.values())
     if workers == 1:
         for job in jobs:
             results.append(_record_and_save(job))
@@ -478,10 +604,11 @@ def collect(
             per_family[fam] = round(sum(r["success"] for r in rows) / len(rows), 3)
     return {
         "episodes": len(results),
+        "resumed": len(kept),
         "steps": int(sum(r["steps"] for r in results)),
         "success_rate": per_family,
         "seconds": round(seconds, 1),
-        "episodes_per_min": round(60 * len(results) / seconds, 1),
+        "episodes_per_min": round(60 * len(jobs) / max(seconds, 1e-6), 1),
         "out": str(out),
     }
 

@@ -197,6 +197,9 @@ def test_tour_runs_every_stage(capsys, tmp_path, checkpoints):
         (["train-reasoner", "--data", "d"], "--out"),
         (["tour", "--workers", "two"], "--workers"),
         (["collect", "--out", "d", "--bogus"], "unrecognized arguments: --bogus"),
+        (["collect", "--out", "d", "--resume", "--overwrite"], "not allowed with argument"),
+        (["collect", "--out", "d", "--episodes", "0"], "--episodes: must be >= 1"),
+        (["eval-policy", "--policy", "p.pt", "--steer-seeds", "-2"], "--steer-seeds: must be >= 1"),
         (["learn-affordances", "--states", "many"], "--states"),
     ],
 )
@@ -233,6 +236,22 @@ def test_bad_values_fail_with_a_clear_message(capsys, tmp_path, checkpoints, arg
         argv += ["--policy", str(checkpoints / "steerable.pt")]
     assert cli.main(argv) == 2
     assert message in capsys.readouterr().err
+
+
+def test_bad_input_is_one_line_and_a_bug_keeps_its_traceback(capsys, monkeypatch):
+    def bad_input(args):
+        raise FileExistsError("first line\n  second line")
+
+    monkeypatch.setattr(cli, "cmd_label", bad_input)
+    assert cli.main(["label", "d"]) == 2
+    assert capsys.readouterr().err == "steerlab label: error: first line; second line\n"
+
+    def bug(args):
+        raise RuntimeError("a bug, not bad input")
+
+    monkeypatch.setattr(cli, "cmd_label", bug)
+    with pytest.raises(RuntimeError, match="a bug"):
+        cli.main(["label", "d"])
 
 
 def test_eval_policy_keys_its_results_by_temperature_and_arm_decoding(capsys, tmp_path, ckpt):  # noqa: F811

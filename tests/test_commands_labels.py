@@ -10,6 +10,7 @@ from steerlab.commands import (
     LABELS_FILE,
     STYLES,
     HeldOutFilter,
+    LabelsError,
     Segment,
     TemplateParaphraser,
     compute_stats,
@@ -33,6 +34,7 @@ from steerlab.commands.grammar import (
     SUBTASK_FORMS,
     TRACE_FORMS,
 )
+from steerlab.io import file_digest
 from steerlab.sim.catalog import HELD_OUT_NAMES
 
 
@@ -177,8 +179,11 @@ def test_label_dataset_writes_labels_json(tmp_path, episodes):
     stats = label_dataset(tmp_path, seed=3)
     doc = read_labels(tmp_path)
     assert json.loads((tmp_path / LABELS_FILE).read_text()) == doc
-    assert doc["format_version"] == 1 and doc["stats"] == stats.to_dict()
+    assert doc["format_version"] == 2 and doc["stats"] == stats.to_dict()
     assert sorted(doc["episodes"]) == [ep.name for ep in episodes[:3]]
+    assert doc["episode_digests"] == {
+        ep.name: file_digest(tmp_path / f"{ep.name}.npz") for ep in episodes[:3]
+    }
     seg = doc["episodes"][episodes[0].name][0]
     assert set(seg) == {"subtask", "start", "end", "commands", "styles", "rationale"}
     assert len(seg["styles"]) == len(seg["commands"])
@@ -186,10 +191,37 @@ def test_label_dataset_writes_labels_json(tmp_path, episodes):
 
 
 def test_read_labels_explains_what_is_wrong(tmp_path):
-    with pytest.raises(FileNotFoundError, match="label_dataset"):
+    with pytest.raises(FileNotFoundError, match="steerlab label"):
+        read_labels(tmp_path)
+    (tmp_path / LABELS_FILE).write_text("{not json")
+    with pytest.raises(LabelsError, match="not valid JSON"):
         read_labels(tmp_path)
     (tmp_path / LABELS_FILE).write_text('{"format_version": 7, "episodes": {}}')
-    with pytest.raises(ValueError, match="format_version"):
+    with pytest.raises(LabelsError, match="format_version 7"):
+        read_labels(tmp_path)
+    (tmp_path / LABELS_FILE).write_text('{"format_version": 1, "episodes": {}}')
+    with pytest.raises(LabelsError, match="format_version 1.*relabel with `steerlab label"):
+        read_labels(tmp_path)
+
+
+def test_labels_that_do_not_match_the_episodes_are_refused(tmp_path, episodes):
+    for ep in episodes[:3]:
+        ep.save(tmp_path / f"{ep.name}.npz")
+    label_dataset(tmp_path, seed=0)
+    relabel = f"; relabel with `steerlab label {tmp_path}`"
+    first, second = (tmp_path / f"{ep.name}.npz" for ep in episodes[:2])
+    kept = first.read_bytes()
+    first.write_bytes(second.read_bytes())  # an episode replaced under its name
+    with pytest.raises(LabelsError, match=f"{first.name} changed since it was labelled.*{relabel}"):
+        read_labels(tmp_path)
+    first.write_bytes(kept)
+    read_labels(tmp_path)  # the same bytes again: the labels match
+    episodes[3].save(tmp_path / f"{episodes[3].name}.npz")  # collected after labelling
+    with pytest.raises(LabelsError, match=f"{episodes[3].name}.npz is not in it"):
+        read_labels(tmp_path)
+    (tmp_path / f"{episodes[3].name}.npz").unlink()
+    second.unlink()
+    with pytest.raises(LabelsError, match=f"{second.name}, which it labelled, is gone"):
         read_labels(tmp_path)
 
 

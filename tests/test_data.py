@@ -2,11 +2,20 @@
 
 import json
 import os
+import zipfile
 
 import numpy as np
 import pytest
 
-from steerlab.data import FORMAT_VERSION, Episode, EpisodeError, episode_paths, load_episodes
+from steerlab.data import (
+    DATASET_FILES,
+    FORMAT_VERSION,
+    Episode,
+    EpisodeError,
+    episode_paths,
+    load_episodes,
+    stale_temp_files,
+)
 from steerlab.io import atomic_write, write_json
 
 
@@ -93,6 +102,30 @@ def test_corrupt_and_missing_files_are_named(tmp_path):
     (tmp_path / "empty").mkdir()
     with pytest.raises(FileNotFoundError, match="holds no episode"):
         episode_paths(tmp_path / "empty")
+
+
+def test_a_damaged_array_names_the_file_and_the_field(tmp_path):
+    path = make_episode().save(tmp_path / "episode_00000.npz")
+    data = bytearray(path.read_bytes())
+    with zipfile.ZipFile(path) as zf:
+        info = zf.getinfo("actions.npy")
+    start = info.header_offset + 30 + len(info.filename.encode()) + len(info.extra)
+    data[start + info.compress_size // 2] ^= 0xFF  # the zip's directory stays intact
+    path.write_bytes(bytes(data))
+    episode = Episode.load(path)  # opening reads the directory and meta only
+    np.testing.assert_array_equal(episode["images"], make_episode()["images"])
+    with pytest.raises(EpisodeError, match=f"{path.name}.*field 'actions' is unreadable"):
+        episode["actions"]
+
+
+def test_stale_temp_files_are_steerlabs_own_only(tmp_path):
+    from steerlab.commands import LABELS_FILE
+
+    assert LABELS_FILE in DATASET_FILES
+    ours = [".collection.json.c.tmp", ".episode_00003.npz.a1b2.tmp", ".labels.json.x.tmp"]
+    for name in [*ours, ".notes.txt.z.tmp", "episode_00003.npz", ".episode_00003.npz"]:
+        (tmp_path / name).write_text("")
+    assert [p.name for p in stale_temp_files(tmp_path)] == ours
 
 
 def test_detours_go_their_way_and_stay_inside_the_workspace():

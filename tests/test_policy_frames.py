@@ -25,6 +25,7 @@ from steerlab.policy import (
     synthetic_dataset,
     synthetic_episode,
 )
+from steerlab.policy.frames import LABELS_FORMAT_VERSION
 
 
 @pytest.fixture(scope="module")
@@ -35,6 +36,9 @@ def folder(tmp_path_factory):
 
 
 def _write_labels(folder, data):
+    """``data`` as labels.json, of the current format for a folder without episodes unless it
+    says otherwise."""
+    data = {"format_version": LABELS_FORMAT_VERSION, "episode_digests": {}, **data}
     (folder / "labels.json").write_text(json.dumps(data))
 
 
@@ -46,17 +50,15 @@ def test_labels_load_and_name_the_problem(tmp_path, folder):
     with pytest.raises(LabelsError, match="format_version 9"):
         load_labels(tmp_path)
     (tmp_path / "labels.json").write_text("{not json")
-    with pytest.raises(LabelsError, match="unreadable"):
+    with pytest.raises(LabelsError, match="not valid JSON"):
         load_labels(tmp_path)
     bad = {"subtask": "reach", "start": 3, "end": 2, "commands": ["move left"]}
-    _write_labels(tmp_path, {"format_version": 1, "episodes": {"episode_0000": [bad]}})
+    _write_labels(tmp_path, {"episodes": {"episode_0000": [bad]}})
     with pytest.raises(
         LabelsError, match="episode 'episode_0000' segment 0: want 0 <= start < end"
     ):
         load_labels(tmp_path)
-    _write_labels(
-        tmp_path, {"format_version": 1, "episodes": {"e": [{"subtask": "x", "start": 0, "end": 1}]}}
-    )
+    _write_labels(tmp_path, {"episodes": {"e": [{"subtask": "x", "start": 0, "end": 1}]}})
     with pytest.raises(LabelsError, match="'commands' is missing"):
         load_labels(tmp_path)
 

@@ -1,16 +1,19 @@
 """Labelling a dataset: segments, command pools and rationales per episode, written to labels.json.
 
-``labels.json`` = ``{"format_version": 1, "episodes": {name: [segment, ...]}, "stats": {...}}``
-with each segment ``{"subtask", "start", "end", "commands", "styles", "rationale"}``:
-the subtask label, action steps ``[start, end)``, the pool (task instruction and subtask
-label included, as the paper's recipe) with the style of each entry, and why this subtask
-comes next. An episode that starts with a steering detour (`steerlab.data.record_episode`)
-starts with a detour segment: ``"detour": true``, empty subtask and rationale, a pool of
-its motion and trace only (`detour_pool`). `frame_commands` fixes one command per step, drawn
-uniformly from its segment's pool (the paper's recipe; the LeRobot export writes these); policy
-training draws afresh every time a frame is used (`steerlab.policy.FrameDataset`, which gives the
-task label a larger share). No text that names a held-out object is written: an episode whose
-instruction names one is skipped, any other such text is dropped, both counted.
+``labels.json`` = ``{"format_version": 2, "episodes": {name: [segment, ...]}, "episode_digests":
+{name: digest}, "seed", "stats": {...}}`` with each segment ``{"subtask", "start", "end",
+"commands", "styles", "rationale"}``: the subtask label, action steps ``[start, end)``, the pool
+(task instruction and subtask label included, as the paper's recipe) with the style of each
+entry, and why this subtask comes next. An episode that starts with a steering detour
+(`steerlab.data.record_episode`) starts with a detour segment: ``"detour": true``, empty subtask
+and rationale, a pool of its motion and trace only (`detour_pool`). `frame_commands` fixes one
+command per step, drawn uniformly from its segment's pool (the paper's recipe; the LeRobot export
+writes these); policy training draws afresh every time a frame is used
+(`steerlab.policy.FrameDataset`, which gives the task label a larger share). No text that names a
+held-out object is written: an episode whose instruction names one is skipped, any other such
+text is dropped, both counted. ``episode_digests`` holds the `steerlab.io.file_digest` of every
+episode file the labeller saw (skipped ones too): `read_labels` refuses labels whose episodes
+have changed, come or gone since.
 
 Taught in notebook 02_steering_commands.
 """
@@ -35,10 +38,14 @@ from steerlab.commands.parser import parse
 from steerlab.commands.rationales import rationale
 from steerlab.commands.stats import LabelStats, compute_stats
 from steerlab.data import Episode, EpisodeError, load_episodes
-from steerlab.io import read_json, write_json
+from steerlab.io import file_digest, read_json, write_json
 
 LABELS_FILE = "labels.json"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: episode_digests
+
+
+class LabelsError(ValueError):
+    """``labels.json`` is malformed or disagrees with the episodes; names the file and the field."""
 
 
 def default_held_out() -> tuple[str, ...]:
@@ -188,7 +195,9 @@ def label_dataset(
     paraphraser: Paraphraser | None = None,
     held_out: Iterable[str] | None = None,
 ) -> LabelStats:
-    """Label every episode of ``folder`` and write ``folder/labels.json`` atomically."""
+    """Label every episode of ``folder`` and write ``folder/labels.json`` atomically, with the
+    digests of the episode files it read."""
+    digests = episode_digests(folder)
     labels, stats = label_episodes(load_episodes(folder), seed, paraphraser, held_out)
     write_json(
         Path(folder) / LABELS_FILE,
@@ -196,22 +205,61 @@ def label_dataset(
             "format_version": FORMAT_VERSION,
             "seed": seed,
             "episodes": labels,
+            "episode_digests": digests,
             "stats": stats.to_dict(),
         },
     )
     return stats
 
 
+def episode_digests(folder: str | os.PathLike) -> dict[str, str]:
+    """``{episode name: steerlab.io.file_digest}`` of every ``episode_*.npz`` in ``folder``."""
+    return {p.stem: file_digest(p) for p in sorted(Path(folder).glob("episode_*.npz"))}
+
+
 def read_labels(folder: str | os.PathLike) -> dict:
-    """The labels.json document of ``folder``: FileNotFoundError if it is missing, ValueError if it
-    is not JSON or of another format (both name the file)."""
+    """The labels.json document of ``folder``, checked against the episode files there.
+
+    FileNotFoundError if it is missing; `LabelsError` if it is not JSON, of another format, or
+    does not match the episodes (one changed, added or removed since labelling: the first such
+    is named, with the command that relabels).
+    """
     path = Path(folder) / LABELS_FILE
-    doc = read_json(path, "labels file", hint=f"; run label_dataset({str(folder)!r}) first")
+    relabel = f"relabel with `steerlab label {folder}`"
+    doc = read_json(
+        path,
+        "labels file",
+        LabelsError,
+        hint=f"; label the episodes first: `steerlab label {folder}` (label_dataset)",
+    )
     version = doc.get("format_version") if isinstance(doc, dict) else None
-    if version != FORMAT_VERSION or not isinstance(doc.get("episodes"), dict):
-        raise ValueError(
+    if version == 1:
+        raise LabelsError(
+            f"labels file {str(path)!r} has format_version 1, which records no episode digests "
+            f"to check it against the episodes: {relabel}"
+        )
+    if version != FORMAT_VERSION or not all(
+        isinstance(doc.get(k), dict) for k in ("episodes", "episode_digests")
+    ):
+        raise LabelsError(
             f"labels file {str(path)!r} has format_version {version!r}: want format_version "
-            f"{FORMAT_VERSION} and an 'episodes' object"
+            f"{FORMAT_VERSION} with 'episodes' and 'episode_digests' objects ({relabel})"
+        )
+    labelled, now = doc["episode_digests"], episode_digests(folder)
+    for name in sorted(labelled.keys() | now.keys()):
+        if name not in labelled:
+            problem = f"{name}.npz is not in it (collected after labelling)"
+        elif name not in now:
+            problem = f"{name}.npz, which it labelled, is gone"
+        elif labelled[name] != now[name]:
+            problem = (
+                f"{name}.npz changed since it was labelled (digest {now[name]}, "
+                f"labelled {labelled[name]})"
+            )
+        else:
+            continue
+        raise LabelsError(
+            f"labels file {str(path)!r} does not match the episodes: {problem}; {relabel}"
         )
     return doc
 

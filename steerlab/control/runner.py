@@ -112,11 +112,12 @@ def pin_checkpoint(controller: dict) -> dict:
     """``controller`` with ``"checkpoint"``, the policy file's digest, and ``"arm"``, its arm decoding
     (the default unless given), so results of a retrained checkpoint at the same path, or of
     another decoding, are never mixed with older ones."""
-    from steerlab.policy import ARM_DECODING
+    from steerlab.policy import ARM_DECODING, load_checkpoint
 
     path = controller.get("policy")
-    if not path or not Path(path).is_file():
-        raise FileNotFoundError(f"policy checkpoint {path!r} does not exist")
+    if not path:
+        raise FileNotFoundError("the controller names no policy checkpoint")
+    load_checkpoint(path)  # a missing, corrupt or foreign file fails here, before any results file
     return {"arm": ARM_DECODING, **controller, "checkpoint": file_digest(path)}
 
 

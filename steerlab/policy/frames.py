@@ -36,25 +36,22 @@ from torch.utils.data import Dataset
 
 # LABELS_FORMAT_VERSION: the labels format's version under the name policy.synthetic imports
 from steerlab.commands.labels import FORMAT_VERSION as LABELS_FORMAT_VERSION  # noqa: F401
-from steerlab.commands.labels import LABELS_FILE, read_labels
+from steerlab.commands.labels import LABELS_FILE, LabelsError, read_labels
 from steerlab.conventions import REST_ACTION, pixels_to_unit
 from steerlab.data import Episode
 from steerlab.policy.model import prepare_images
 from steerlab.policy.tokens import ActionTokenizer, CommandTokenizer, normalize_command
 
 
-class LabelsError(ValueError):
-    """``labels.json`` is missing, malformed or disagrees with the episodes; names file and field."""
-
-
 def load_labels(folder: str | os.PathLike) -> dict[str, list[dict]]:
     """``{episode_name: [segment, ...]}`` from ``folder/labels.json``, read by
-    `steerlab.commands.read_labels` and structurally checked."""
+    `steerlab.commands.read_labels` (which checks it against the episodes) and structurally
+    checked; every problem raises `LabelsError`."""
     try:
         episodes = read_labels(folder)["episodes"]
     except FileNotFoundError as exc:
         raise LabelsError(f"{exc} (steerable training needs command pools)") from None
-    except (OSError, ValueError) as exc:
+    except OSError as exc:
         raise LabelsError(f"unreadable labels: {exc}") from None
     path = Path(folder) / LABELS_FILE
     for name, segments in episodes.items():

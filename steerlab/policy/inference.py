@@ -42,6 +42,21 @@ TEMPERATURE = 1.0  # default sampling temperature of `Policy` (0: greedy)
 ARM_DECODING = "mean"  # default arm decoding of `Policy`: "mean" or "draw" (`ActionHead.decode`)
 
 
+def _finite_rows(values, rows: int, what: str) -> np.ndarray:
+    """``values`` as a ``(rows, 7)`` float32 array; ValueError naming ``what`` if it is not real,
+    finite numbers of that shape (a ``(7,)`` vector counts as one row)."""
+    a, want = np.asarray(values), f"{what} must be finite real numbers of shape ({rows}, 7)"
+    if a.dtype.kind not in "iuf":
+        raise ValueError(f"{want}, got dtype {a.dtype}")
+    if a.shape != (rows, 7) and not (rows == 1 and a.shape == (7,)):
+        raise ValueError(f"{want}, got shape {a.shape}")
+    a = a.astype(np.float32).reshape(rows, 7)
+    if not np.isfinite(a).all():
+        bad = sorted({int(j) for j in np.argwhere(~np.isfinite(a))[:, 1]})
+        raise ValueError(f"{want}, got non-finite entries at indices {bad}: {a.tolist()}")
+    return a
+
+
 def _default_parse(text: str):
     from steerlab.commands import parse  # imported lazily: the grammar knows nothing of torch
 
@@ -139,21 +154,16 @@ class Policy:
             self.device
         )
         s = None
-        if self.uses_state:
-            if states is None:
-                raise ValueError("this policy takes the 7-D state: pass state / states")
-            s = torch.as_tensor(np.asarray(states, dtype=np.float32).reshape(x.shape[0], 7)).to(
-                self.device
-            )
+        if states is not None:
+            states = _finite_rows(states, x.shape[0], "states")
+            s = torch.as_tensor(states).to(self.device) if self.uses_state else None
+        elif self.uses_state:
+            raise ValueError("this policy takes the 7-D state: pass state / states")
         last = (
             np.tile(REST_ACTION, (x.shape[0], 1))
             if last_actions is None
-            else np.asarray(last_actions, np.float32)
+            else _finite_rows(last_actions, x.shape[0], "last_actions")
         )
-        if last.shape != (x.shape[0], 7) or not np.isfinite(last).all():
-            raise ValueError(
-                f"last_actions must be finite, shape ({x.shape[0]}, 7); got {last.shape}"
-            )
         return x, tokens, s, torch.as_tensor(last).to(self.device)
 
     @torch.inference_mode()
@@ -179,9 +189,11 @@ class Policy:
         """Action ``(7,)`` for one ``(H, W, 3)`` uint8 image and one command (as `act_batch`);
         remembered as the next step's previous action."""
         image = np.asarray(image)
-        if image.ndim != 3:
+        if image.ndim != 3 or image.shape[2] != 3 or min(image.shape[:2]) < 1:
             raise ValueError(f"act: image must be (H, W, 3) uint8, got shape {image.shape}")
-        states = None if state is None else np.asarray(state, dtype=np.float32)[None]
+        if image.dtype != np.uint8:
+            raise ValueError(f"act: image must be (H, W, 3) uint8, got dtype {image.dtype}")
+        states = None if state is None else _finite_rows(state, 1, "act: state")
         action = self.act_batch(image[None], [command], states, self._last_action[None])[0]
         self._last_action = action.astype(np.float32)
         return action
@@ -204,12 +216,8 @@ class Policy:
         last = (
             REST_ACTION
             if last_action is None
-            else np.asarray(last_action, dtype=np.float32).reshape(-1)
+            else _finite_rows(np.ravel(last_action), 1, "reset: last_action")[0]
         )
-        if last.shape != (7,) or not np.isfinite(last).all():
-            raise ValueError(
-                f"reset: last_action must be a finite (7,) action, got {last_action!r}"
-            )
         self._last_action = last.astype(np.float32).copy()
         if seed is not None:
             self.generator.manual_seed(int(seed))

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from steerlab.commands.labels import episode_digests
 from steerlab.data import ARRAY_FIELDS, FORMAT_VERSION, Episode
 from steerlab.io import write_json
 from steerlab.policy.frames import LABELS_FILE, LABELS_FORMAT_VERSION
@@ -164,5 +165,12 @@ def synthetic_dataset(
         episode.name = f"episode_{k:04d}"
         episode.save(folder / f"{episode.name}.npz")
         labels[episode.name] = segments
-    write_json(folder / LABELS_FILE, {"format_version": LABELS_FORMAT_VERSION, "episodes": labels})
+    write_json(
+        folder / LABELS_FILE,
+        {
+            "format_version": LABELS_FORMAT_VERSION,
+            "episodes": labels,
+            "episode_digests": episode_digests(folder),
+        },
+    )
     return folder

@@ -8,11 +8,13 @@ with `write_checkpoint`; their loaders read it back with `read_checkpoint`. Thei
 
 from __future__ import annotations
 
+import codecs
 import json
 import math
 import os
 import platform
 import time
+import zipfile
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -274,13 +276,27 @@ def read_checkpoint(
     path, label = Path(path), f"{what} checkpoint {str(path)!r}"
     if not path.is_file():
         raise FileNotFoundError(f"{label} does not exist (train one with `{command}`)")
+    expected = f"expected a torch .pt file (a zip archive) written by `{command}`"
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # truncated zip, wrong file type, unpickling refusals
-        raise CheckpointError(f"{label} is corrupt or not a checkpoint: {exc}") from exc
-    if not isinstance(ckpt, dict) or ckpt.get("kind") != kind:
-        found = ckpt.get("kind") if isinstance(ckpt, dict) else None
-        raise CheckpointError(f"{label} is not a steerlab {what} checkpoint (kind {found!r})")
+        found = _describe_file(path)
+        whole_zip = found.startswith("a zip")  # then torch's own reason is the news
+        why = f" ({type(exc).__name__}: {str(exc).splitlines()[0][:160]})" if whole_zip else ""
+        raise CheckpointError(
+            f"{label} is corrupt or not a checkpoint: it is {found}; {expected}{why}"
+        ) from exc
+    found = ckpt.get("kind") if isinstance(ckpt, dict) else None
+    if found != kind:
+        holds = f"kind {found!r}" if isinstance(ckpt, dict) else f"a {type(ckpt).__name__}"
+        if isinstance(ckpt, dict) and found is None:
+            holds = "a dict without a 'kind'"
+        if isinstance(found, str) and found.startswith("steerlab."):
+            holds = f"a steerlab {found.removeprefix('steerlab.')} checkpoint ({holds})"
+        raise CheckpointError(
+            f"{label} is not a steerlab {what} checkpoint: it holds {holds}; expected kind "
+            f"{kind!r}, written by `{command}`"
+        )
     if ckpt.get("format_version") != version:
         raise CheckpointError(
             f"{label} has format_version {ckpt.get('format_version')!r}; "
@@ -290,6 +306,28 @@ def read_checkpoint(
     if missing:
         raise CheckpointError(f"{label} lacks {missing}")
     return ckpt
+
+
+def _describe_file(path: str | os.PathLike) -> str:
+    """What the file at ``path`` looks like, for an error message: "an empty file", "a text file
+    (starts 'abc')", "a truncated or damaged zip archive (N bytes)", "a zip archive (N bytes)" or
+    "a binary file (N bytes, starts 00 01 ...)"."""
+    size = os.path.getsize(path)
+    with open(path, "rb") as f:
+        head = f.read(64)
+    if not head:
+        return "an empty file"
+    if zipfile.is_zipfile(path):
+        return f"a zip archive ({size} bytes)"
+    if head.startswith(b"PK\x03\x04"):
+        return f"a truncated or damaged zip archive ({size} bytes)"
+    try:  # an incremental decoder keeps a character cut at byte 64 back instead of failing
+        text = codecs.getincrementaldecoder("utf-8")().decode(head)
+    except UnicodeDecodeError:
+        text = ""
+    if text and all(c.isprintable() or c in "\n\r\t" for c in text):
+        return f"a text file ({size} bytes, starts {text[:40]!r})"
+    return f"a binary file ({size} bytes, starts {head[:8].hex(' ')})"
 
 
 def load_weights(net: nn.Module, ckpt: dict, what: str, path: str | os.PathLike, config: str):

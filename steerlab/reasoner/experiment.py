@@ -123,6 +123,8 @@ def reasoner_experiment(
     imports ``steerlab.reasoner`` there). Also ``steerlab eval --suite reasoner``.
     """
     from steerlab.control.runner import read_results, run_suite, select
+    from steerlab.policy import load_checkpoint
+    from steerlab.reasoner.checkpoint import load_reasoner_checkpoint
 
     for name, path in {
         "steerable": steerable_ckpt,
@@ -134,6 +136,8 @@ def reasoner_experiment(
             raise FileNotFoundError(
                 f"reasoner_experiment: {name} checkpoint {str(path)!r} does not exist"
             )
+        # a corrupt or foreign file fails here, before any results file is opened
+        (load_reasoner_checkpoint if name in ("reasoner", "noreason") else load_checkpoint)(path)
     if episodes_per_task < 1:
         raise ValueError(
             f"reasoner_experiment: episodes_per_task must be >= 1, got {episodes_per_task}"

@@ -395,12 +395,19 @@ class SteerEnv(gym.Env):
 
 
 def check_action(action) -> np.ndarray:
-    """The action as a float64 (7,) array; `ValueError` for a wrong shape or NaN/inf."""
+    """The action as a float64 (7,) array; `ValueError` for a wrong shape, NaN/inf or values that
+    are not real numbers (complex ones are never cast to their real part)."""
     layout = f"[{', '.join(ACTION_NAMES)}]"
     try:
-        a = np.asarray(action, dtype=np.float64)
+        a = np.asarray(action)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"action must be a {ACTION_DIM}-D numeric array {layout}: {exc}") from None
+    if a.dtype.kind not in "biuf":
+        raise ValueError(
+            f"action must be a {ACTION_DIM}-D numeric array {layout} of real numbers, got dtype "
+            f"{a.dtype}: {a.tolist()}"
+        )
+    a = a.astype(np.float64)
     if a.shape != (ACTION_DIM,):
         raise ValueError(f"action must have shape ({ACTION_DIM},) {layout}, got shape {a.shape}")
     if not np.isfinite(a).all():
