@@ -93,17 +93,54 @@ def cmd_train(args) -> dict:
     }
 
 
+def start_seed(seed: int | None = None, seeds: str | None = None, rubric: bool = False) -> int:
+    """An evaluation's first episode seed: ``--seed`` as given, else the start of the ``--seeds``
+    range of `steerlab.conventions.SEEDS` (``dev`` or ``report``, the default; the rubric suite
+    has ranges of its own)."""
+    from steerlab.conventions import SEED_PURPOSES, SEEDS
+
+    if seed is not None:
+        return int(seed)
+    purpose = seeds or "report"
+    if purpose not in SEED_PURPOSES:
+        raise ValueError(f"--seeds {purpose!r}: choose one of {', '.join(SEED_PURPOSES)}")
+    return SEEDS[f"rubric_{purpose}" if rubric else purpose].start
+
+
+def add_seed_flags(parser: argparse.ArgumentParser) -> None:
+    """``--seed N`` or ``--seeds dev|report`` (see `start_seed`), one or the other."""
+    from steerlab.conventions import SEED_PURPOSES
+
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("--seed", type=int, help="first episode seed (default: --seeds' start)")
+    group.add_argument(
+        "--seeds",
+        choices=SEED_PURPOSES,
+        help="dev: the development range, for every diagnosis and every choice between variants; "
+        "report (default): the range reported figures come from (steerlab.conventions.SEEDS)",
+    )
+
+
 def cmd_eval_policy(args) -> dict:
-    """Task success of a policy given the task command, and its steerability."""
+    """Task success of a policy given the task command, and its steerability: from the start pose
+    (motion agreement, point reaching) and, per style, from phases across the task."""
     from steerlab.control.runner import run_suite
-    from steerlab.control.steerability import motion_agreement, point_reaching
+    from steerlab.control.steerability import (
+        format_style_table,
+        motion_agreement,
+        point_reaching,
+        style_steerability,
+    )
     from steerlab.control.suites import make_suite
     from steerlab.policy import ARM_DECODING, TEMPERATURE, load_policy
 
-    specs = make_suite(["in_distribution"], episodes_per_task=args.episodes, families=args.families)
+    seed = start_seed(getattr(args, "seed", None), getattr(args, "seeds", None))
+    specs = make_suite(
+        ["in_distribution"], episodes_per_task=args.episodes, seed=seed, families=args.families
+    )
     temperature = TEMPERATURE if args.temperature is None else args.temperature
     arm = args.arm or ARM_DECODING
-    out = {"checkpoint": args.policy, "temperature": temperature, "arm": arm}
+    out = {"checkpoint": args.policy, "temperature": temperature, "arm": arm, "seed": seed}
     controller = {
         "policy": args.policy,
         "high_level": "task",
@@ -114,11 +151,17 @@ def cmd_eval_policy(args) -> dict:
     out["task_success"] = suite["success"]
     if args.steerability:
         policy = load_policy(args.policy, temperature=temperature, arm=arm)
-        seeds = range(10_000, 10_000 + args.steer_seeds)
+        seeds = range(seed, seed + args.steer_seeds)
         motion = motion_agreement(policy, seeds)
         point = point_reaching(policy, seeds)
         out["motion_agreement"] = [motion["agreement"], motion["agreement_se"]]
         out["point_reaching"] = [point["reached"], point["reached_se"]]
+        if getattr(args, "per_style", False):  # the tour's quick check leaves it out
+            report = style_steerability(policy, seeds)
+            if getattr(args, "json", False):
+                out["steerability_by_style"] = {k: v for k, v in report.items() if k != "rows"}
+            else:
+                print(format_style_table(report))
     return out
 
 
@@ -198,9 +241,17 @@ def _given(**kwargs) -> dict:
 
 
 def eval_oracle(
-    policy, out: Path, workers: int, episodes=None, styles=None, splits=None, chooser=None
+    policy,
+    out: Path,
+    workers: int,
+    episodes=None,
+    styles=None,
+    splits=None,
+    chooser=None,
+    seed=None,
 ) -> dict:
-    """`steerlab.control.oracle_experiment`; ``scores``: success % ± s.e. per (method, split)."""
+    """`steerlab.control.oracle_experiment`; ``scores``: success % ± s.e. per (method, split);
+    ``failures``: per method and split, the failed episodes per phase where they went wrong."""
     from steerlab.control.experiment import bar_data, oracle_experiment
 
     methods = [oracle_style_names()[s] for s in styles] if styles else None
@@ -213,20 +264,32 @@ def eval_oracle(
         workers=workers,
         results_dir=out.parent,
         out=out,
-        **_given(episodes_per_task=episodes, methods=methods, splits=splits, chooser=chooser),
+        **_given(
+            episodes_per_task=episodes, methods=methods, splits=splits, chooser=chooser, seed=seed
+        ),
     )
     return {
         "metric": "success %",
         "episodes": sum(m["episodes"] for m in doc["methods"].values()),
         "scores": {m: {s: _pct(v) for s, v in row.items()} for m, row in bar_data(doc).items()},
+        "failures": doc["failures"],
         "doc": doc,
     }
 
 
 def eval_reasoner(
-    policy, baseline, reasoner, noreason, out: Path, workers: int, episodes=None, splits=None
+    policy,
+    baseline,
+    reasoner,
+    noreason,
+    out: Path,
+    workers: int,
+    episodes=None,
+    splits=None,
+    seed=None,
 ) -> dict:
-    """`steerlab.reasoner.experiment.reasoner_experiment`; ``scores``: success % ± s.e. per (controller, split)."""
+    """`steerlab.reasoner.experiment.reasoner_experiment`; ``scores``: success % ± s.e. per
+    (controller, split)."""
     from steerlab.reasoner.experiment import reasoner_experiment
 
     doc = reasoner_experiment(
@@ -237,7 +300,7 @@ def eval_reasoner(
         workers=workers,
         results_dir=out.parent,
         out=out,
-        **_given(episodes_per_task=episodes, splits=splits),
+        **_given(episodes_per_task=episodes, splits=splits, seed=seed),
     )
     scores = {
         name: {row["split"]: row[name] for row in doc["table"]} for name in doc["controllers"]
@@ -260,6 +323,7 @@ def eval_incontext(
     tasks=None,
     queries=None,
     allow_fallback=False,
+    seed=None,
 ) -> dict:
     """`steerlab.incontext.incontext_experiment` (one planner, or Table II's four controllers);
     ``scores``: task progress % ± s.e. per (controller, task); for the VLM ``vlm`` (its fallback
@@ -284,7 +348,12 @@ def eval_incontext(
             queries=queries,
             out=out,
             allow_fallback=bool(allow_fallback),
-            **_given(episodes=episodes, tasks=tasks, controllers=planner and [PLANNERS[planner]]),
+            **_given(
+                episodes=episodes,
+                tasks=tasks,
+                controllers=planner and [PLANNERS[planner]],
+                seed=seed,
+            ),
         )
     except VLMRunError as exc:  # the endpoint gave nothing usable: a bad setting, exit code 2
         raise ValueError(str(exc)) from None
@@ -330,8 +399,9 @@ def format_scores(scores: dict, metric: str) -> str:
 
 
 def cmd_eval(args) -> dict:
-    """One experiment's suite: the oracle (paper Fig. "command-type results"), the reasoner (paper Table I)
-    or in-context steering (paper Table II), each run by its library runner; see ``steerlab eval --help``."""
+    """One experiment's suite: the oracle (paper Fig. "command-type results"), the reasoner (paper
+    Table I) or in-context steering (paper Table II), each run by its library runner on the seeds
+    of ``--seed`` or ``--seeds`` (default the report range); see ``steerlab eval --help``."""
     for flag, suites in SUITE_FLAGS.items():
         if getattr(args, flag) is not None and args.suite not in suites:
             raise ValueError(
@@ -340,10 +410,18 @@ def cmd_eval(args) -> dict:
             )
     out = Path(args.out or f"runs/{args.suite}/{args.suite}.json")
     baseline = args.baseline or str(CHECKPOINTS / "baseline.pt")
+    seed = start_seed(args.seed, args.seeds, rubric=args.suite == "incontext")
     t0 = time.perf_counter()
     if args.suite == "oracle":
         result = eval_oracle(
-            args.policy, out, args.workers, args.episodes, args.style, args.split, args.chooser
+            args.policy,
+            out,
+            args.workers,
+            args.episodes,
+            args.style,
+            args.split,
+            args.chooser,
+            seed=seed,
         )
     elif args.suite == "reasoner":
         result = eval_reasoner(
@@ -355,6 +433,7 @@ def cmd_eval(args) -> dict:
             args.workers,
             args.episodes,
             args.split,
+            seed=seed,
         )
     else:
         result = eval_incontext(
@@ -367,11 +446,13 @@ def cmd_eval(args) -> dict:
             args.task,
             args.queries,
             args.allow_fallback,
+            seed=seed,
         )
     doc = result.pop("doc")
     summary = {
         "suite": args.suite,
         "out": str(out),
+        "seed": seed,
         **result,
         "seconds": round(time.perf_counter() - t0, 1),
     }
@@ -390,7 +471,10 @@ def cmd_eval(args) -> dict:
             if vlm_lines:
                 print(vlm_lines)
         else:
+            from steerlab.control.experiment import format_failures
+
             print(format_scores(summary["scores"], summary["metric"]))
+            print(format_failures(summary.pop("failures")))
         summary.pop("scores")
     return summary
 
@@ -714,6 +798,7 @@ def build_parser() -> argparse.ArgumentParser:
         "eval", cmd_eval, "an experiment's suite: the oracle, the reasoner or in-context steering"
     )
     p.add_argument("--suite", required=True, choices=["oracle", "reasoner", "incontext"])
+    add_seed_flags(p)
     p.add_argument(
         "--episodes",
         type=positive_int,
@@ -783,8 +868,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--results", default="runs/eval_policy.jsonl", help="JSONL file results are appended to"
     )
+    add_seed_flags(p)
     p.add_argument("--no-steerability", dest="steerability", action="store_false")
-    p.add_argument("--steer-seeds", type=positive_int, default=12)
+    p.add_argument(
+        "--no-per-style",
+        dest="per_style",
+        action="store_false",
+        help="leave out the per-style check from start phases across the task",
+    )
+    p.add_argument(
+        "--steer-seeds",
+        type=positive_int,
+        default=12,
+        help="steerability start states (per style and phase in the per-style check)",
+    )
     p.add_argument(
         "--temperature",
         type=float,

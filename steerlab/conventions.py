@@ -1,4 +1,4 @@
-"""The project's conventions: the command pixel frame, the action and state layouts, the world axes.
+"""The project's conventions: the command pixel frame, action and state layouts, world axes, seeds.
 
 The base floor: every module that needs a convention imports it from here; this module imports
 nothing of steerlab's.
@@ -103,3 +103,20 @@ AXES = {
     "up": (0, 0, 1),
     "down": (0, 0, -1),
 }
+
+# ----- seed ranges -----------------------------------------------------------------------
+
+#: name -> the episode seeds it owns (each seeds a task, its layout and every draw of the
+#: episode); the ranges are disjoint. Every diagnosis and every choice between variants runs on
+#: ``dev``; the README's figures come from ``report``, which no choice is ever made on.
+SEEDS = {
+    "training": range(0, 10_000),  # demonstrations: `collect --seed 0` gives episode i seed i
+    "dev": range(10_000, 15_000),  # evaluation suites, steerability checks: development
+    "report": range(15_000, 20_000),  # the same suites and checks, for reported figures only
+    "rubric_dev": range(20_000, 25_000),  # the in-context rubric suite (Table II): development
+    "rubric_report": range(25_000, 30_000),  # ... and for reported figures
+    "affordance": range(30_000, 40_000),  # affordance rollouts' start states
+    "affordance_online": range(40_000, 50_000),  # the affordance experiment's online trials
+}
+#: what an evaluation's seeds are for: development or the reported figures
+SEED_PURPOSES = ("dev", "report")

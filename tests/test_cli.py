@@ -8,6 +8,7 @@ from reasoner_tiny import make_folder, train_tiny
 from test_control_runner import ckpt  # noqa: F401  (a tiny untrained policy: the mechanics under test need no good one)
 
 from steerlab import cli
+from steerlab.conventions import SEEDS
 from steerlab.policy import synthetic_dataset
 
 
@@ -78,8 +79,18 @@ def test_eval_oracle_writes_results_and_resumes(capsys, tmp_path, checkpoints):
         str(tmp_path / "o.json"),
     ]
     out = run(capsys, *argv)
-    assert set(out) == {"suite", "out", "metric", "episodes", "scores", "seconds"}
+    assert set(out) == {
+        "suite",
+        "out",
+        "seed",
+        "metric",
+        "episodes",
+        "scores",
+        "failures",
+        "seconds",
+    }
     assert out["episodes"] == 2 and set(out["scores"]) == {"task", "all styles"}
+    assert out["seed"] == SEEDS["report"].start and set(out["failures"]) == {"task", "all styles"}
     assert (
         set(out["scores"]["all styles"]) == {"spatial"}
         and len(out["scores"]["task"]["spatial"]) == 2

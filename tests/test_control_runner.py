@@ -1,4 +1,5 @@
-"""The shared runner: suites, statistics, the JSONL runner (append, resume, workers), the oracle experiment's JSON."""
+"""The shared runner: suites, statistics, the JSONL runner (append, resume, workers, code versions),
+failure phases, the oracle experiment's JSON."""
 
 import dataclasses
 import json
@@ -27,7 +28,10 @@ from steerlab.stats import mean_sem
 def ckpt(tmp_path_factory):
     """An untrained tiny policy: the mechanics under test do not need a good one."""
     torch.manual_seed(0)
-    long = "move left and down from [1, 2] along [1, 2], [3, 4], [5, 6], [7, 8], [9, 10] toward the carrot at [1, 2]"
+    long = (
+        "move left and down from [1, 2] along [1, 2], [3, 4], [5, 6], [7, 8], [9, 10] "
+        "toward the carrot at [1, 2]"
+    )
     tok = CommandTokenizer.from_texts(
         ["reach for the carrot", "put the carrot on the plate", long + " " + long]
     )
@@ -132,6 +136,9 @@ def test_run_suite_appends_rows_and_resumes_after_an_interruption(ckpt, tmp_path
     }
     assert json.loads(row["controller"])["checkpoint"] == summary["controller"]["checkpoint"]
     assert set(row["styles"]) == {"point"} and row["timeline"][0]["step"] == 0
+    for r in rows:  # an untrained policy: where each failure stopped, by the judge's reading
+        assert (r["failure_phase"] is None) == r["success"]
+        assert r["success"] or r["failure_phase"] in runner.FAILURE_PHASES
     assert summary["code_version"]
 
 
@@ -182,6 +189,77 @@ def test_run_suite_takes_another_suites_episode_function_and_summary(ckpt, tmp_p
     ]  # only the missing one ran
 
 
+def test_rows_of_other_code_are_run_again_not_reused(ckpt, tmp_path, monkeypatch):
+    specs = [CoinSpec("penny", seed) for seed in range(2)]
+    results = tmp_path / "coins.jsonl"
+    kw = dict(workers=1, progress=False, episode_fn=toss, summary_fn=count_heads)
+    monkeypatch.setattr(runner, "code_version", lambda: "abc1234")
+    first = run_suite(specs, {"policy": str(ckpt)}, results, **kw)
+    assert first["controller"]["code_version"] == "abc1234"
+    assert len(read_results(results)) == 2
+    run_suite(specs, {"policy": str(ckpt)}, results, **kw)
+    assert len(read_results(results)) == 2  # same code: resumed, nothing ran
+    monkeypatch.setattr(runner, "code_version", lambda: "def5678+dirty")
+    later = run_suite(specs, {"policy": str(ckpt)}, results, **kw)
+    rows = read_results(results)
+    assert len(rows) == 4 and later["episodes"] == 2  # both ran again; the old rows stay unused
+    assert [json.loads(r["controller"])["code_version"] for r in rows] == ["abc1234"] * 2 + [
+        "def5678+dirty"
+    ] * 2
+
+
+def test_failure_phase_is_the_first_milestone_never_reached():
+    from steerlab.sim import SteerEnv, make_task
+
+    class Still:
+        def act(self, image, command, state=None):
+            return np.array([0, 0, 0, 0, 0, 0, 1.0])
+
+    env = SteerEnv(make_task("put", ["carrot"], "plate"), render=False)
+    env.reset(seed=0)
+    watched = runner._Progress(Still(), env)
+    watched.reset(seed=0)
+    assert watched.failure_phase() == "reach"  # the hand never came near the carrot
+    plate = env.world_state().pos[env.object_names.index("plate")]
+    env.place("carrot", [plate[0], plate[1], 0.08])  # over the plate, high: lifted, never grasped
+    assert watched.failure_phase() == "reach" and {"lift", "carry"} <= watched.reached
+    watched.reached |= {"reach", "grasp"}  # as if the hand had brought it there
+    assert watched.failure_phase() == "place"
+    env.place("carrot", [plate[0], plate[1], 0.03])  # on the plate: done ...
+    assert watched.failure_phase() == "release" and "place" in watched.reached
+    env.place("carrot", [plate[0] + 0.2, plate[1], 0.03])  # ... and undone: still "release"
+    assert watched.failure_phase() == "release"
+    env.close()
+
+
+def _failed(split, phase):
+    return {"split": split, "success": False, "failure_phase": phase}
+
+
+def test_failure_counts_and_their_table():
+    rows = [
+        _failed("spatial", "grasp"),
+        _failed("spatial", "grasp"),
+        _failed("spatial", "gave up"),
+        {"split": "spatial", "success": True, "failure_phase": None},
+        _failed("motion", "carry"),
+        _failed("motion", None),
+        {"split": "semantic", "success": True, "failure_phase": None},
+    ]
+    counts = runner.failure_counts(rows)
+    assert counts == {
+        "motion": {"carry": 1, "unknown": 1},
+        "semantic": {},
+        "spatial": {"grasp": 2, "gave up": 1},
+    }
+    assert list(counts["spatial"]) == ["grasp", "gave up"]  # in FAILURE_PHASES order
+    table = control.experiment.format_failures({"task": counts}).splitlines()
+    header = table[0].split()
+    assert header[-2:] == ["unknown", "failed"] and "carry" in header
+    spatial = next(line for line in table if line.startswith("task / spatial")).split()
+    assert spatial[-1] == "3" and spatial[header.index("grasp") + 1] == "2"
+
+
 def test_run_suite_refuses_a_missing_checkpoint_and_a_bad_backend(ckpt, tmp_path):
     with pytest.raises(FileNotFoundError, match="nope.pt"):
         run_suite(
@@ -215,6 +293,10 @@ def test_oracle_experiment_writes_its_json(ckpt, tmp_path, monkeypatch):
     assert (
         doc["suite"]["episodes_per_task"] == 1 and doc["code_version"] and doc["run"]["seconds"] > 0
     )
+    assert set(doc["failures"]) == {"task", "all styles"}
+    for method, per_split in doc["failures"].items():
+        failed = round(1 - doc["methods"][method]["splits"]["in_distribution"]["success"][0])
+        assert sum(per_split["in_distribution"].values()) == failed
     bars = bar_data(doc)
     assert list(bars) == ["task", "all styles"]  # the paper's order, though JSON sorted the keys
     assert set(bars["task"]) == {"in_distribution"} and len(bars["task"]["in_distribution"]) == 2

@@ -1,5 +1,6 @@
 import ast
 import importlib
+import inspect
 import io
 import tokenize
 from pathlib import Path
@@ -136,3 +137,45 @@ def test_the_frame_size_is_written_only_in_conventions():
         if len(found) > allowed:
             bad[name] = found
     assert not bad, f"use steerlab.conventions.FRAME / COORD_MAX (or name the number): {bad}"
+
+
+def test_seed_ranges_are_disjoint_and_the_suites_start_in_theirs():
+    from steerlab.affordance.experiment import ONLINE_SEED
+    from steerlab.affordance.rollouts import STATE_SEED
+    from steerlab.control.experiment import oracle_experiment
+    from steerlab.control.suites import make_suite
+    from steerlab.incontext.experiment import incontext_experiment
+    from steerlab.incontext.rubrics import make_rubric_suite
+    from steerlab.reasoner.experiment import reasoner_experiment
+
+    ranges = sorted(C.SEEDS.values(), key=lambda r: r.start)
+    assert all(r.step == 1 and len(r) > 0 for r in ranges)
+    assert all(a.stop <= b.start for a, b in zip(ranges, ranges[1:]))  # no seed in two ranges
+    assert ranges[0].start == 0 and C.SEEDS["training"] == ranges[0]
+    assert set(C.SEED_PURPOSES) <= set(C.SEEDS)
+    assert {f"rubric_{p}" for p in C.SEED_PURPOSES} <= set(C.SEEDS)
+    default = lambda f: inspect.signature(f).parameters["seed"].default  # noqa: E731
+    assert default(make_suite) == C.SEEDS["dev"].start
+    assert default(oracle_experiment) == C.SEEDS["report"].start
+    assert default(reasoner_experiment) == C.SEEDS["report"].start
+    assert default(incontext_experiment) == C.SEEDS["rubric_report"].start
+    assert default(make_rubric_suite) == C.SEEDS["rubric_dev"].start
+    assert STATE_SEED == C.SEEDS["affordance"].start
+    assert ONLINE_SEED == C.SEEDS["affordance_online"].start
+
+
+def test_evaluation_commands_start_on_the_report_range_unless_told():
+    from steerlab.cli import build_parser, start_seed
+
+    assert start_seed() == C.SEEDS["report"].start
+    assert start_seed(seeds="dev") == C.SEEDS["dev"].start
+    assert start_seed(seeds="dev", rubric=True) == C.SEEDS["rubric_dev"].start
+    assert start_seed(123, "dev") == 123
+    with pytest.raises(ValueError, match="dev, report"):
+        start_seed(seeds="tuning")
+    parser = build_parser()
+    for argv in (["eval", "--suite", "oracle"], ["eval-policy", "--policy", "p.pt"]):
+        args = parser.parse_args([*argv, "--seeds", "dev"])
+        assert (args.seed, args.seeds) == (None, "dev")
+        with pytest.raises(SystemExit):  # one or the other
+            parser.parse_args([*argv, "--seeds", "dev", "--seed", "5"])

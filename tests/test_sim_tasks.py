@@ -7,8 +7,10 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np
 import pytest
 
+from steerlab.sim import tasks
 from steerlab.sim.catalog import COLOURS, HELD_OUT_NAMES, colour_of, get_spec
 from steerlab.sim.env import SteerEnv
+from steerlab.sim.scene import Layout
 from steerlab.sim.tasks import (
     CHALLENGES,
     FAMILIES,
@@ -16,7 +18,9 @@ from steerlab.sim.tasks import (
     TaskSpec,
     evaluate,
     make_task,
+    sample_layout,
     sample_task,
+    start_world,
 )
 
 
@@ -259,3 +263,52 @@ def test_bad_challenge_specs_raise():
         make_task("put", ["yellow_block", "carrot"], "plate", split="challenge", tint="green")
     with pytest.raises(ValueError, match="split 'challenge'"):
         sample_task("stack", np.random.default_rng(0), "challenge")
+
+
+def _beside(side: str, dy: float) -> tuple:
+    """A move_near task (corn beside the plate), a layout with the corn ``dy`` m left of it."""
+    task = make_task("move_near", ["corn"], "plate", side=side)
+    plate, corn = get_spec("plate"), get_spec("corn")
+    poses = {
+        "plate": (0.30, 0.0, plate.half_extents[2] + 0.001, 0.0),
+        "corn": (0.30, dy, corn.half_extents[2] + 0.001, 0.0),
+    }
+    return task, Layout(poses=poses)
+
+
+@pytest.mark.parametrize("side, dy, ok", [("left", 0.10, True), ("right", 0.10, False)])
+def test_start_world_reads_a_layout_as_the_reset_places_it(side, dy, ok):
+    task, layout = _beside(side, dy)
+    assert evaluate(task, start_world(task, layout))["success"] is ok
+    env = SteerEnv(task, render=False)
+    _, info = env.reset(seed=0, options={"layout": layout})
+    env.close()
+    assert info["success"]["success"] is ok  # physics settles it the same way
+
+
+def test_sample_layout_draws_again_while_the_start_already_satisfies_the_task(monkeypatch):
+    task, solved = _beside("left", 0.10)
+    _, open_ = _beside("left", 0.25)
+    draws = iter([solved, solved, open_])
+    monkeypatch.setattr(tasks, "_layout_once", lambda task, rng: next(draws))
+    assert sample_layout(task, np.random.default_rng(0)) is open_
+    monkeypatch.setattr(tasks, "_layout_once", lambda task, rng: solved)
+    with pytest.raises(RuntimeError, match="already satisfied the task"):
+        sample_layout(task, np.random.default_rng(0), tries=3)
+
+
+@pytest.mark.parametrize("family", FAMILIES)
+def test_no_sampled_start_satisfies_its_task(family):
+    for seed in range(200):
+        task, layout = sample_task(family, np.random.default_rng(seed))
+        assert not evaluate(task, start_world(task, layout))["success"], (family, seed)
+
+
+def test_no_move_near_episode_starts_solved_after_physics_settles():
+    """The layout check agrees with the env (seeds 3 and 17 started solved before it existed)."""
+    for seed in range(100):
+        task, layout = sample_task("move_near", np.random.default_rng(seed))
+        env = SteerEnv(task, render=False)
+        _, info = env.reset(seed=seed, options={"layout": layout})
+        env.close()
+        assert not info["success"]["success"], seed

@@ -7,6 +7,7 @@ from steerlab.control.experiment import (
     LEARNED_METHOD,
     ORACLE_METHODS,
     bar_data,
+    format_failures,
     load_results,
     oracle_experiment,
     oracle_trend,
@@ -17,8 +18,10 @@ from steerlab.control.loop import FixedCommand, HighLevel, Query, Rollout, run_h
 from steerlab.control.oracle import ORACLE_STYLES, Oracle, Phase
 from steerlab.control.runner import (
     BACKENDS,
+    FAILURE_PHASES,
     cached_policy,
     controller_key,
+    failure_counts,
     pin_checkpoint,
     read_results,
     run_episode,
@@ -28,7 +31,16 @@ from steerlab.control.runner import (
     styles_of,
     summarize,
 )
-from steerlab.control.steerability import motion_agreement, point_reaching
+from steerlab.control.steerability import (
+    PHASES,
+    STYLE_CHECKS,
+    format_style_table,
+    motion_agreement,
+    plot_style_table,
+    point_reaching,
+    reach_phase,
+    style_steerability,
+)
 from steerlab.control.suites import SPLIT_NAMES, SUITE_FAMILIES, EpisodeSpec, make_suite
 
 

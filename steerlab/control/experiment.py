@@ -1,4 +1,4 @@
-"""The oracle experiment (paper Fig. "command-type results"): what steering is worth with perfect knowledge.
+"""The oracle experiment (paper Fig. "command-type results"): what steering is worth, knowing all.
 
 The same suite under the all-styles scripted oracle, under each single style and under the
 task command alone. Taught in notebook 04_steering_by_hand.
@@ -10,9 +10,18 @@ import os
 import time
 from pathlib import Path
 
-from steerlab.control.runner import pin_checkpoint, read_results, run_jobs, select, summarize
+from steerlab.control.runner import (
+    FAILURE_PHASES,
+    failure_counts,
+    pin_checkpoint,
+    read_results,
+    run_jobs,
+    select,
+    summarize,
+)
 from steerlab.control.suites import SPLIT_NAMES, SUITE_FAMILIES, make_suite
-from steerlab.io import code_version, file_digest, read_json, write_json
+from steerlab.conventions import SEEDS
+from steerlab.io import file_digest, read_json, write_json
 
 #: bar label -> high level, in the order of the paper's figure (task-level language first)
 ORACLE_METHODS = {
@@ -36,7 +45,7 @@ def oracle_experiment(
     workers: int = 2,
     results_dir: str | os.PathLike = "runs/oracle",
     methods=None,
-    seed: int = 10_000,
+    seed: int = SEEDS["report"].start,
     query_every: int = 10,
     backend: str = "process",
     ray_address: str | None = None,
@@ -48,7 +57,11 @@ def oracle_experiment(
     task command alone, all on the same seeded episodes (paper Fig. "command-type results").
 
     Episodes go to ``results_dir/episodes.jsonl`` (resumable); the returned dict is also
-    written to ``out`` (default ``results_dir/oracle.json``). ``methods``: labels of `ORACLE_METHODS` to run.
+    written to ``out`` (default ``results_dir/oracle.json``). ``methods``: labels of
+    `ORACLE_METHODS` to run.
+    ``seed``: the suite's first seed (default the report range's; diagnoses use
+    ``SEEDS["dev"].start``, `steerlab.conventions.SEEDS`). ``failures``: per method and split,
+    where the failed episodes went wrong (`steerlab.control.runner.failure_counts`).
     ``chooser``: a saved `steerlab.affordance.StyleChooser`; adds the method "learned chooser",
     the any-style oracle asking it which style to use.
     """
@@ -81,9 +94,10 @@ def oracle_experiment(
     jobs = [(s, controllers[m]) for s in specs for m in methods]
     ran = run_jobs(jobs, episodes, workers, backend, ray_address, progress)
     rows = read_results(episodes)
+    chosen = {m: select(rows, specs, controllers[m]) for m in methods}
     doc = {
         "experiment": "oracle",
-        "code_version": code_version(),
+        "code_version": base["code_version"],
         "checkpoints": {"policy": {"path": str(policy_ckpt), "sha256_12": base["checkpoint"]}},
         "suite": {
             "splits": list(dict.fromkeys([splits] if isinstance(splits, str) else splits)),
@@ -101,19 +115,31 @@ def oracle_experiment(
             "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         },
         "methods": {
-            m: {
-                "high_level": controllers[m]["high_level"],
-                **summarize(select(rows, specs, controllers[m])),
-            }
-            for m in methods
+            m: {"high_level": controllers[m]["high_level"], **summarize(chosen[m])} for m in methods
         },
+        "failures": {m: failure_counts(chosen[m]) for m in methods},
     }
     write_json(out or results_dir / "oracle.json", doc)
     return doc
 
 
+def format_failures(failures: dict) -> str:
+    """``{method: {split: {phase: count}}}`` (an experiment's ``"failures"``) as a text table: one
+    row per (method, split), one column per phase of `FAILURE_PHASES`, then the failed total."""
+    rows = [(f"{m} / {s}", c) for m, per in failures.items() for s, c in per.items()]
+    extra = sorted({p for _, c in rows for p in c} - set(FAILURE_PHASES))
+    columns = [*FAILURE_PHASES, *extra, "failed"]
+    width = max([len("failed episodes"), *(len(name) for name, _ in rows)]) + 2
+    lines = [f"{'failed episodes':<{width}}" + "".join(f"{c:>9}" for c in columns)]
+    for name, counts in rows:
+        cells = [counts.get(c, 0) for c in columns[:-1]] + [sum(counts.values())]
+        lines.append(f"{name:<{width}}" + "".join(f"{v:>9}" for v in cells))
+    return "\n".join(lines)
+
+
 def load_results(path: str | os.PathLike) -> dict:
-    """An experiment's results JSON (e.g. ``data_samples/results/oracle.json``); clear errors if not one."""
+    """An experiment's results JSON (``data_samples/results/oracle.json``, say); clear errors
+    if it is not one."""
     doc = read_json(path, "results file")
     if not isinstance(doc, dict) or not isinstance(doc.get("methods"), dict):
         raise ValueError(
@@ -123,8 +149,9 @@ def load_results(path: str | os.PathLike) -> dict:
 
 
 def bar_data(experiment: dict, metric: str = "success") -> dict:
-    """``{method: {split: (mean, sem)}}`` of an experiment, for `steerlab.viz.bar_chart_with_errors`,
-    in the paper's order (methods as in `ORACLE_METHODS`, splits as in `SPLIT_NAMES`)."""
+    """``{method: {split: (mean, sem)}}`` of an experiment, for
+    `steerlab.viz.bar_chart_with_errors`, in the paper's order (methods as in `ORACLE_METHODS`,
+    splits as in `SPLIT_NAMES`)."""
     if metric not in ("success", "partial"):
         raise ValueError(f"bar_data: metric must be 'success' or 'partial', got {metric!r}")
     rank = lambda order: lambda k: (order.index(k) if k in order else len(order), k)  # noqa: E731  (JSON sorts keys)

@@ -1,4 +1,4 @@
-"""The scripted oracle: a high level that reads the sim's truth and says the next subtask in a chosen style.
+"""The scripted oracle: a high level that reads the sim's truth, says the next subtask in a style.
 
 It stands in for the paper's human operator (§"Diverse Steering Commands"). At each
 query it reads ``env.privileged()`` to find the current subtask (reach, grasp, lift,
@@ -63,6 +63,8 @@ class Oracle:
     seed: fixes every draw (wording, paraphrase, expert style); same seed, same commands.
     min_gap: fewest control steps between two commands (10 = 2 s at 5 Hz).
     chooser: ranks the styles for ``any`` (None: the hand-written rules).
+    ``gave_up``: its latest decision had something to say and no words for it in its styles
+    (a point-only oracle whose object is out of view, say).
     """
 
     def __init__(self, style: str = "any", seed: int = 0, min_gap: int = 10, chooser=None):
@@ -73,10 +75,11 @@ class Oracle:
             raise ValueError(f"Oracle: min_gap must be >= 1 step, got {min_gap}")
         self.style, self.seed, self.min_gap, self.chooser = style, int(seed), int(min_gap), chooser
         self.log: list[dict] = []
+        self.gave_up = False
 
     # ------------------------------------------------------------------ HighLevel
     def reset(self, env) -> None:
-        """Start an episode in ``env`` (just reset): fresh draws, the expert's style for this seed."""
+        """Start an episode in ``env`` (just reset): fresh draws, this seed's expert style."""
         self.env = env
         self._rng = np.random.default_rng([self.seed, 7])
         self._expert = ScriptedExpert(np.random.default_rng([self.seed, 11]))
@@ -87,6 +90,7 @@ class Oracle:
         self._rest_bottom = env.privileged()["object_bottom"].copy()
         self._stalls = 0
         self.log = []
+        self.gave_up = False
 
     def command(self, obs: dict, history) -> str | None:
         """The next command, or None to keep the current one (nothing changed, or too soon)."""
@@ -99,6 +103,7 @@ class Oracle:
         phase, subgoal = self.phase()
         if phase is None:
             return None
+        self.gave_up = False
         states, ends = self.look_ahead(phase, subgoal, obs["state"])
         remaining = float(np.linalg.norm(np.diff(states[: ends[0] + 1, :3], axis=0), axis=1).sum())
         if self._last is not None and self._last["phase"] == phase:
@@ -119,6 +124,7 @@ class Oracle:
                     ] or texts  # a stalled policy hears other words
                     text = _choose(self._rng, texts)
                 return self._say(step, phase, style, text, remaining)
+        self.gave_up = True
         return None
 
     # ------------------------------------------------------------------ what happens now
@@ -244,7 +250,9 @@ class Oracle:
         offset = priv["tool_pos"] - priv["object_pos"][i] if held else grasp - priv["object_pos"][i]
         hang = (priv["tool_pos"][2] if held else grasp[2]) - priv["object_bottom"][i]
         carry = (
-            self._expert.carry_height(env, phase.obj) if held else max(style["carry"], grasp[2] + 0.05)
+            self._expert.carry_height(env, phase.obj)
+            if held
+            else max(style["carry"], grasp[2] + 0.05)
         )
         legs: dict[str, list] = {}
         legs["reach"] = (
@@ -372,7 +380,7 @@ class Oracle:
 def _travel(
     tool: np.ndarray, goal: np.ndarray, speed: float, max_steps: int = 40
 ) -> list[np.ndarray]:
-    """States stepping ``tool`` (7,) toward ``goal`` (3,) at ``speed`` m per step (updated in place)."""
+    """States stepping ``tool`` (7,) toward ``goal`` (3,) at ``speed`` m a step (in place)."""
     out = []
     for _ in range(max_steps):
         err = goal - tool[:3]

@@ -25,9 +25,18 @@ from steerlab.control.high_levels import make_high_level
 from steerlab.control.loop import run_hierarchical
 from steerlab.control.suites import EpisodeSpec
 from steerlab.io import code_version, file_digest
+from steerlab.sim.tasks import REACH_DIST, evaluate, is_near, is_over, target_instance
 from steerlab.stats import mean_sem
 
 BACKENDS = ("process", "ray")
+#: where a failed episode went wrong: the first milestone of the task's first object it never
+#: reached (reach: the tool within REACH_DIST of it; grasp; lift: `LIFT` above its start; carry:
+#: over its destination, beside it for move_near, while lifted; place: the task done), "release"
+#: when it was done at some step and undone by the end, or "gave up": the steering oracle had
+#: something to say and no words for it in its styles (`steerlab.control.Oracle.gave_up`)
+FAILURE_PHASES = ("reach", "grasp", "lift", "carry", "place", "release", "gave up")
+LIFT = 0.03  # m above its start: the object is lifted (as the oracle reads it)
+SET_DOWN = 0.015  # m above its start: a move_near object is set down
 
 
 _POLICIES: dict = {}
@@ -70,15 +79,19 @@ def run_episode(spec: EpisodeSpec, controller: dict) -> dict:
             controller["policy"], controller.get("temperature"), controller.get("arm")
         )
         # the gate is the policy's own encoder: the grammar, then the tokenizer's length limit
+        watched = _Progress(policy, env)
         rollout = run_hierarchical(
             env,
-            policy,
+            watched,
             high,
             seed=spec.seed,
             layout=layout,
             parse=policy.encode_command,
             query_every=int(controller.get("query_every", 10)),
         )
+        failure = None
+        if not rollout.success["success"]:
+            failure = "gave up" if getattr(high, "gave_up", False) else watched.failure_phase()
     finally:
         env.close()
     return {
@@ -86,6 +99,7 @@ def run_episode(spec: EpisodeSpec, controller: dict) -> dict:
         "controller": controller_key(controller),
         "instruction": task.instruction,
         "success": bool(rollout.success["success"]),
+        "failure_phase": failure,
         "partial": bool(rollout.success["partial"]),
         "moved_correct": bool(rollout.success.get("moved_correct", False)),
         "steps": rollout.steps,
@@ -96,6 +110,58 @@ def run_episode(spec: EpisodeSpec, controller: dict) -> dict:
         "timeline": rollout.timeline(),
         "seconds": round(time.perf_counter() - t0, 2),
     }
+
+
+class _Progress:
+    """``policy``, watched: before every step it notes the milestones of `FAILURE_PHASES` the
+    episode has reached, read from ``env.world_state()`` (cheap: no rendering)."""
+
+    def __init__(self, policy, env):
+        self.policy, self.env = policy, env
+
+    def reset(self, seed=None) -> None:
+        task = self.env.task
+        self.obj, self.target = task.objects[0], target_instance(task)
+        world = self.env.world_state()
+        self.rest = float(world.bottom[world.index(self.obj)])
+        self.reached: set[str] = set()
+        if hasattr(self.policy, "reset"):
+            self.policy.reset(seed=seed)
+
+    def act(self, image, command, state=None):
+        self.see()
+        return self.policy.act(image, command, state)
+
+    def see(self) -> None:
+        task, world = self.env.task, self.env.world_state()
+        i = world.index(self.obj)
+        lifted = world.bottom[i] >= self.rest + LIFT
+        near = task.family == "move_near"
+        over = self.target is not None and (
+            is_near(world, self.obj, self.target, task.side)
+            if near
+            else is_over(world, self.obj, self.target)
+        )
+        done = evaluate(task, world)["success"] and (
+            not near or world.bottom[i] < self.rest + SET_DOWN
+        )
+        for phase, hit in (
+            ("reach", np.linalg.norm(world.tool_pos - world.pos[i]) <= REACH_DIST),
+            ("grasp", world.ever_grasped[i]),
+            ("lift", lifted),
+            ("carry", over and lifted),
+            ("place", done),
+        ):
+            if hit:
+                self.reached.add(phase)
+
+    def failure_phase(self) -> str:
+        """The first milestone never reached, the episode's last step included ("reach" for the
+        reach family; "release" if every one was)."""
+        self.see()
+        if self.env.task.family == "reach":
+            return "reach"
+        return next((p for p in FAILURE_PHASES[:5] if p not in self.reached), "release")
 
 
 def _run_job(job):
@@ -109,16 +175,22 @@ def controller_key(controller: dict) -> str:
 
 
 def pin_checkpoint(controller: dict) -> dict:
-    """``controller`` with ``"checkpoint"``, the policy file's digest, and ``"arm"``, its arm decoding
-    (the default unless given), so results of a retrained checkpoint at the same path, or of
-    another decoding, are never mixed with older ones."""
+    """``controller`` with ``"checkpoint"``, the policy file's digest, ``"arm"``, its arm decoding
+    (the default unless given), and ``"code_version"`` (`steerlab.io.code_version`), so results
+    of a retrained checkpoint at the same path, of another decoding or of older code are never
+    mixed with these (a row's controller key names all three)."""
     from steerlab.policy import ARM_DECODING, load_checkpoint
 
     path = controller.get("policy")
     if not path:
         raise FileNotFoundError("the controller names no policy checkpoint")
     load_checkpoint(path)  # a missing, corrupt or foreign file fails here, before any results file
-    return {"arm": ARM_DECODING, **controller, "checkpoint": file_digest(path)}
+    return {
+        "arm": ARM_DECODING,
+        **controller,
+        "checkpoint": file_digest(path),
+        "code_version": code_version(),
+    }
 
 
 def read_results(path: str | os.PathLike) -> list[dict]:
@@ -137,7 +209,8 @@ def _key(spec, controller: dict) -> tuple:
 
 
 def _row_key(row: dict, spec_type) -> tuple:
-    """`_key` of a result row, read as an episode of the spec dataclass ``spec_type`` (its fields are in the row)."""
+    """`_key` of a result row, read as an episode of the spec dataclass ``spec_type`` (whose
+    fields the row repeats)."""
     return (
         row.get("controller"),
         spec_type.__name__,
@@ -154,7 +227,7 @@ def run_jobs(
     progress: bool = True,
     episode_fn: Callable | None = None,
 ) -> int:
-    """Run every ``(spec, controller)`` not yet in ``results`` (JSONL), appending rows as they finish.
+    """Run every ``(spec, controller)`` not yet in ``results`` (JSONL), appending rows as they end.
 
     backend: ``"process"`` (spawned worker processes; ``workers=1`` runs in this process)
     or ``"ray"`` (Ray tasks, one CPU each, on a local instance with ``workers`` CPUs or on
@@ -269,12 +342,27 @@ def run_suite(
 
 
 def select(rows: list[dict], specs: list, controller: dict) -> list[dict]:
-    """The rows of ``controller`` for ``specs``, one per episode (the first if repeated), in ``specs`` order."""
+    """The rows of ``controller`` for ``specs``, one per episode (the first if repeated), in
+    ``specs`` order."""
     found: dict = {}
     for r in rows:
         for t in {type(s) for s in specs}:
             found.setdefault(_row_key(r, t), r)
     return [found[k] for k in dict.fromkeys(_key(s, controller) for s in specs) if k in found]
+
+
+def failure_counts(rows: list[dict]) -> dict[str, dict[str, int]]:
+    """``{split: {phase: failed episodes}}``: where the failed rows went wrong (`FAILURE_PHASES`
+    order, phases with none left out; ``"unknown"`` for a failed row without a phase)."""
+    out: dict[str, dict[str, int]] = {}
+    for split in sorted({r["split"] for r in rows}):
+        seen = Counter(
+            r.get("failure_phase") or "unknown"
+            for r in rows
+            if r["split"] == split and not r["success"]
+        )
+        out[split] = {p: seen[p] for p in (*FAILURE_PHASES, "unknown") if seen[p]}
+    return out
 
 
 def summarize(rows: list[dict]) -> dict:

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from steerlab.conventions import SEEDS
 from steerlab.sim import SPLIT_FAMILIES
 
 #: split -> task families evaluated on it (SimplerEnv runs >= 24 episodes per task)
@@ -31,10 +32,11 @@ class EpisodeSpec:
 
 
 def make_suite(
-    splits=SPLIT_NAMES, episodes_per_task: int = 24, seed: int = 10_000, families=None
+    splits=SPLIT_NAMES, episodes_per_task: int = 24, seed: int = SEEDS["dev"].start, families=None
 ) -> list[EpisodeSpec]:
-    """Seeded episode specs, ``episodes_per_task`` per (split, family); seeds start far from
-    the training seeds (0..) on purpose, and every split reuses the same seeds."""
+    """Seeded episode specs, ``episodes_per_task`` per (split, family), seeds ``seed + i``; every
+    split reuses the same seeds. The default is the development range's start
+    (`steerlab.conventions.SEEDS`); reported figures use ``SEEDS["report"].start``."""
     if isinstance(splits, str):
         splits = (splits,)
     if not isinstance(episodes_per_task, int) or episodes_per_task < 1:

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from steerlab.conventions import SEEDS
 from steerlab.incontext.rubrics import QUERY_EVERY, SUITE_TASKS, make_rubric_suite, run_rubric_suite
 from steerlab.io import code_version, file_digest, write_json
 
@@ -135,6 +136,7 @@ def incontext_experiment(
     progress: bool = True,
     out: str | os.PathLike | None = None,
     allow_fallback: bool = False,
+    seed: int = SEEDS["rubric_report"].start,
 ) -> dict:
     """Run the multi-step suite for the Table II controllers; writes ``results_dir/incontext.jsonl``
     and ``out`` (default ``results_dir/incontext.json``).
@@ -144,12 +146,14 @@ def incontext_experiment(
     paper's 20/25) shrink quick runs. A VLM controller's episode that got no usable command
     from the VLM raises `VLMRunError` (the episodes before it are kept) unless
     ``allow_fallback``, which keys its rows apart and puts the summary's warning in
-    ``warnings``. Returns ``{"summaries", "table", "warnings", "seconds", "episodes_per_task",
-    "code_version", "checkpoints"}``; an interrupted run resumes from the JSONL file.
+    ``warnings``. ``seed``: the suite's first seed (default the rubric report range's,
+    `steerlab.conventions.SEEDS`). Returns ``{"summaries", "table", "warnings", "seconds",
+    "episodes_per_task", "seed", "code_version", "checkpoints"}``; an interrupted run resumes
+    from the JSONL file.
     """
     ckpt = {"steerable": str(steerable_ckpt), "baseline": str(baseline_ckpt)}
     results_dir = Path(results_dir)
-    specs = make_rubric_suite(episodes, tasks=tasks)
+    specs = make_rubric_suite(episodes, seed=seed, tasks=tasks)
     for name in controllers:
         if name not in ALL_CONTROLLERS:
             raise ValueError(
@@ -183,6 +187,7 @@ def incontext_experiment(
         ],
         "seconds": round(time.perf_counter() - t0, 1),
         "episodes_per_task": int(episodes),
+        "seed": int(seed),
         "code_version": code_version(),
         "checkpoints": {
             role: {"path": p, "sha256": file_digest(p)}

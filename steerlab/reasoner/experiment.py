@@ -22,6 +22,7 @@ import os
 from collections import Counter
 from pathlib import Path
 
+from steerlab.conventions import SEEDS
 from steerlab.io import write_json
 
 #: split -> task families, after paper Table I (its in-distribution challenge: look-alike objects)
@@ -105,7 +106,7 @@ def reasoner_experiment(
     workers: int = 2,
     results_dir: str | os.PathLike = "runs/reasoner",
     out: str | os.PathLike | None = None,
-    seed: int = 10_000,
+    seed: int = SEEDS["report"].start,
     splits: list[str] | None = None,
     progress: bool = True,
 ) -> dict:

@@ -91,7 +91,8 @@ class TaskSpec:
             raise ValueError(f"TaskSpec: unknown split {self.split!r}; valid: {', '.join(SPLITS)}")
         if self.family not in SPLIT_FAMILIES[self.split]:
             raise ValueError(
-                f"TaskSpec: split {self.split!r} is defined for families {SPLIT_FAMILIES[self.split]}, not {self.family!r}"
+                f"TaskSpec: split {self.split!r} is defined for families "
+                f"{SPLIT_FAMILIES[self.split]}, not {self.family!r}"
             )
         if not self.objects:
             raise ValueError("TaskSpec: objects must name at least one graspable object")
@@ -106,7 +107,8 @@ class TaskSpec:
             self.tint is not None or any(map(variant_base, self.objects))
         ):
             raise ValueError(
-                f"TaskSpec: a tint or a colour variant ({self.objects}) belongs to the challenge split, not {self.split!r}"
+                f"TaskSpec: a tint or a colour variant ({self.objects}) belongs to the challenge "
+                f"split, not {self.split!r}"
             )
         if self.tint is not None:
             if self.tint not in COLOURS:
@@ -116,7 +118,8 @@ class TaskSpec:
             clash = [n for n in self.objects if colour_of(n) not in (None, self.tint)]
             if clash:
                 raise ValueError(
-                    f"TaskSpec: objects {clash} are named for a colour other than the tint {self.tint!r}"
+                    f"TaskSpec: objects {clash} are named for a colour other than the tint "
+                    f"{self.tint!r}"
                 )
         if self.split == "challenge" and self.challenge is None:
             raise ValueError(
@@ -293,14 +296,39 @@ def _sample_challenge(family: str, rng: np.random.Generator) -> tuple[TaskSpec, 
 
 
 def sample_layout(task: TaskSpec, rng: np.random.Generator, tries: int = 50) -> Layout:
-    """Seeded non-overlapping start poses for the task's scene (see module docstring)."""
-    last = None
+    """Seeded non-overlapping start poses for the task's scene, drawn again from ``rng`` (so the
+    same seed still gives the same layout) while a draw is too crowded or already satisfies the
+    task (`start_world`): an episode never starts solved."""
+    last: object = None
     for _ in range(tries):
         try:
-            return _layout_once(task, rng)
+            layout = _layout_once(task, rng)
         except RuntimeError as exc:  # crowded draw: start over
             last = exc
+            continue
+        if not evaluate(task, start_world(task, layout))["success"]:
+            return layout
+        last = "every draw already satisfied the task"
     raise RuntimeError(f"no layout for {task.instruction!r} after {tries} attempts: {last}")
+
+
+def start_world(task: TaskSpec, layout: Layout) -> WorldState:
+    """The world ``layout`` starts in, read without physics: every body as placed (its bottom
+    ``half_extents[2]`` below its origin), nothing grasped, the tool at ``layout.start``."""
+    instances = scene_instances(task)
+    pos = np.array([layout.poses[i.name][:3] for i in instances], dtype=np.float64)
+    half_yaw = np.array([layout.poses[i.name][3] for i in instances], dtype=np.float64) / 2
+    zero = np.zeros_like(half_yaw)
+    return WorldState(
+        names=[i.name for i in instances],
+        specs=[i.spec for i in instances],
+        pos=pos,
+        quat=np.stack([np.cos(half_yaw), zero, zero, np.sin(half_yaw)], axis=1),
+        bottom=pos[:, 2] - np.array([i.spec.half_extents[2] for i in instances]),
+        start_pos=pos.copy(),
+        ever_grasped=np.zeros(len(instances), dtype=bool),
+        tool_pos=np.asarray(layout.start, dtype=np.float64),
+    )
 
 
 def _layout_once(task: TaskSpec, rng: np.random.Generator) -> Layout:
@@ -389,24 +417,28 @@ def _yaw(q) -> float:
     return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
 
 
+def is_over(world: WorldState, obj: str, target: str) -> bool:
+    """Object's centre within the target's footprint (+3 mm), at any height."""
+    i, j = world.index(obj), world.index(target)
+    d = world.pos[i, :2] - world.pos[j, :2]
+    kind, size = world.specs[j].footprint
+    if kind == "disc":
+        return bool(float(np.hypot(*d)) <= size[0] + XY_MARGIN)
+    c, s = math.cos(_yaw(world.quat[j])), math.sin(_yaw(world.quat[j]))
+    local = (c * d[0] + s * d[1], -s * d[0] + c * d[1])
+    return bool(abs(local[0]) <= size[0] + XY_MARGIN and abs(local[1]) <= size[1] + XY_MARGIN)
+
+
 def is_on(world: WorldState, obj: str, target: str) -> bool:
-    """Object within the target's footprint (+3 mm) and resting on it: 0 < gap <= 2 cm.
+    """Object over the target (`is_over`) and resting on it: 0 < gap <= 2 cm.
 
     For containers (bowl, pot) any height between the floor and the wall top counts.
     """
     i, j = world.index(obj), world.index(target)
     spec = world.specs[j]
-    d = world.pos[i, :2] - world.pos[j, :2]
-    kind, size = spec.footprint
-    if kind == "disc":
-        inside = float(np.hypot(*d)) <= size[0] + XY_MARGIN
-    else:
-        c, s = math.cos(_yaw(world.quat[j])), math.sin(_yaw(world.quat[j]))
-        local = (c * d[0] + s * d[1], -s * d[0] + c * d[1])
-        inside = abs(local[0]) <= size[0] + XY_MARGIN and abs(local[1]) <= size[1] + XY_MARGIN
     gap = world.bottom[i] - (world.pos[j, 2] + spec.surface)
     top = spec.wall_top - spec.surface if spec.shape in ("bowl", "pot") else MAX_GAP
-    return bool(inside and -CONTACT_TOL < gap <= top)
+    return bool(is_over(world, obj, target) and -CONTACT_TOL < gap <= top)
 
 
 def is_near(world: WorldState, obj: str, target: str, side: str) -> bool:

@@ -16,6 +16,7 @@ from steerlab.viz.plots import (
     frame_grid,
     loss_curves,
     plot_gripper_paths,
+    rate_heatmap,
 )
 
 __all__ = [
@@ -34,4 +35,5 @@ __all__ = [
     "frame_grid",
     "loss_curves",
     "plot_gripper_paths",
+    "rate_heatmap",
 ]

@@ -1,4 +1,4 @@
-"""Matplotlib figures for the course: frame filmstrips, top-down gripper paths, success bars, loss curves.
+"""Matplotlib figures for the course: filmstrips, top-down gripper paths, bars, loss curves, rates.
 
 Every function returns a `PlotFigure` (a ``matplotlib.figure.Figure``) built without
 pyplot, so nothing is shown twice and nothing piles up in pyplot's figure list; a
@@ -259,4 +259,49 @@ def loss_curves(
     ax.legend(fontsize=8)
     if title:
         ax.set_title(title)
+    return fig
+
+
+def rate_heatmap(
+    means,
+    sems,
+    counts,
+    row_labels: Sequence[str],
+    col_labels: Sequence[str],
+    title: str | None = None,
+    ax=None,
+) -> PlotFigure:
+    """Rates in 0..1 as a heat map: ``means``, ``sems`` (R, C) floats (NaN: no data, drawn grey),
+    ``counts`` (R, C) ints; each cell reads "mean ± sem" over "n = count"."""
+    means, sems = np.asarray(means, dtype=float), np.asarray(sems, dtype=float)
+    counts = np.asarray(counts)
+    shape = (len(row_labels), len(col_labels))
+    if means.shape != shape or sems.shape != shape or counts.shape != shape:
+        raise ValueError(
+            f"rate_heatmap: means {means.shape}, sems {sems.shape} and counts {counts.shape} "
+            f"must all be (rows, columns) = {shape}"
+        )
+    seen = means[np.isfinite(means)]
+    if seen.size and (seen.min() < 0 or seen.max() > 1):
+        raise ValueError(f"rate_heatmap: means must lie in 0..1, got {seen.min()}..{seen.max()}")
+    fig, ax = _figure(ax, (1.5 * shape[1] + 2.4, 0.6 * shape[0] + 1.4))
+    ax.set_facecolor("0.85")
+    image = ax.imshow(np.ma.masked_invalid(means), cmap="viridis", vmin=0, vmax=1, aspect="auto")
+    for i in range(shape[0]):
+        for j in range(shape[1]):
+            text = "-" if not np.isfinite(means[i, j]) else f"{means[i, j]:.2f} ± {sems[i, j]:.2f}"
+            ax.text(
+                j,
+                i,
+                f"{text}\nn = {counts[i, j]}",
+                ha="center",
+                va="center",
+                fontsize=7,
+                color="black" if not np.isfinite(means[i, j]) or means[i, j] > 0.6 else "white",
+            )
+    ax.set_xticks(range(shape[1]), [str(c) for c in col_labels])
+    ax.set_yticks(range(shape[0]), [str(r) for r in row_labels])
+    fig.colorbar(image, ax=ax, shrink=0.8, label="rate")
+    if title:
+        ax.set_title(title, fontsize=9)
     return fig
