@@ -179,12 +179,13 @@ def pin_checkpoint(controller: dict) -> dict:
     (the default unless given), and ``"code_version"`` (`steerlab.io.code_version`), so results
     of a retrained checkpoint at the same path, of another decoding or of older code are never
     mixed with these (a row's controller key names all three)."""
-    from steerlab.policy import ARM_DECODING, load_checkpoint
+    from steerlab.policy import ARM_DECODING
 
     path = controller.get("policy")
     if not path:
         raise FileNotFoundError("the controller names no policy checkpoint")
-    load_checkpoint(path)  # a missing, corrupt or foreign file fails here, before any results file
+    # a missing, corrupt or foreign file fails here, before any results file is opened
+    cached_policy(str(path), controller.get("temperature"), controller.get("arm"))
     return {
         "arm": ARM_DECODING,
         **controller,

@@ -127,18 +127,17 @@ def reasoner_experiment(
     from steerlab.policy import load_checkpoint
     from steerlab.reasoner.checkpoint import load_reasoner_checkpoint
 
-    for name, path in {
+    checkpoints = {
         "steerable": steerable_ckpt,
         "baseline": baseline_ckpt,
         "reasoner": reasoner_ckpt,
         "noreason": noreason_ckpt,
-    }.items():
+    }
+    for name, path in checkpoints.items():
         if not Path(path).is_file():
             raise FileNotFoundError(
                 f"reasoner_experiment: {name} checkpoint {str(path)!r} does not exist"
             )
-        # a corrupt or foreign file fails here, before any results file is opened
-        (load_reasoner_checkpoint if name in ("reasoner", "noreason") else load_checkpoint)(path)
     if episodes_per_task < 1:
         raise ValueError(
             f"reasoner_experiment: episodes_per_task must be >= 1, got {episodes_per_task}"
@@ -149,6 +148,8 @@ def reasoner_experiment(
         raise ValueError(
             f"reasoner_experiment: splits {unknown} are not available; available: {have}"
         )
+    for name, path in checkpoints.items():  # a corrupt or foreign file fails before any results
+        (load_reasoner_checkpoint if name in ("reasoner", "noreason") else load_checkpoint)(path)
     splits = [s for s in have if s in splits] if splits else have
     specs = make_table_suite(splits, episodes_per_task, seed)
     results_dir = Path(results_dir)
