@@ -223,6 +223,7 @@ def test_allowed_fallbacks_are_counted_marked_and_warned_about(servers, vlm_env,
         "bad_bodies": 0,
         "bad_answers": 0,
         "fallbacks": 2,
+        "images_refused": 0,
         **counts,
     }
     assert len(server.requests) == stats["requests"]

@@ -1,4 +1,5 @@
-"""In-context prompts: assembly, chat messages, final-command and point parsing, placeholders."""
+"""In-context prompts: assembly, chat messages (with images or text-only), points in the
+model's convention, final-command and point parsing, placeholders."""
 
 import base64
 import io
@@ -10,6 +11,7 @@ from hypothesis import strategies as st
 from PIL import Image
 
 from steerlab.commands.placeholders import fill_placeholders, find_placeholders
+from steerlab.incontext.points import POINT_CONVENTIONS, point_convention
 from steerlab.incontext.prompts import (
     HISTORY_LIMIT,
     MODES,
@@ -22,7 +24,9 @@ from steerlab.incontext.prompts import (
     load_prompt,
     parse_final_command,
     parse_point,
+    scene_text,
 )
+from steerlab.incontext.scene_parse import parse_scene
 
 TASK = "put the carrot on the plate"
 
@@ -142,6 +146,62 @@ def test_empty_history_is_said_plainly():
     assert sum(p["type"] == "image_url" for p in parts) == 1
 
 
+SCENE = parse_scene(
+    np.array([[0, 0, -1, -1], [-1, -1, 1, 1], [-1, -1, 1, 1], [-1, -1, -1, -1]]),
+    ["carrot", "plate"],
+    gripper=(10, 250),
+    opening=1.0,
+    height=0.0712,
+)
+
+
+def test_scene_text_names_objects_points_and_the_gripper():
+    assert scene_text(SCENE) == (
+        "the carrot at [32, 32]; the plate at [160, 96]; the gripper at [10, 250], open, "
+        "7 cm above the table"
+    )
+    assert scene_text(parse_scene(-np.ones((4, 4), int), [])) == "nothing is visible"
+
+
+def test_text_only_messages_carry_the_scene_as_text_in_the_models_convention():
+    history = [HistoryItem(image(value=1), "grasp the carrot at [64, 32]", scene_text(SCENE))]
+    gemini = point_convention("gemini")
+    system, user = build_prompt(TASK, history, "full", scene=scene_text(SCENE), points=gemini)
+    assert isinstance(system["content"], str) and isinstance(user["content"], str)
+    assert "NO IMAGES" in system["content"] and gemini.describe() in system["content"]
+    text = user["content"]
+    assert "Step 1: the robot saw the carrot at [127, 127]; the plate at [377, 627]" in text
+    assert "and was given the command: grasp the carrot at [127, 252]" in text  # [y, x]
+    assert "Current scene: the carrot at [127, 127]" in text and "[64, 32]" not in text
+    assert text.endswith(f"Task: {TASK}\nWhat should the robot's next command be?")
+    assert "NO IMAGES" not in build_prompt(TASK, [], "full", image())[0]["content"]
+
+
+def test_image_messages_show_past_commands_in_the_models_convention():
+    history = [HistoryItem(image(value=1), "grasp the carrot at [64, 32]")]
+    parts = build_prompt(TASK, history, "full", image(), points=point_convention("qwen3"))[1]
+    texts = " ".join(p["text"] for p in parts["content"] if p["type"] == "text")
+    assert "grasp the carrot at [252, 127]" in texts and "[64, 32]" not in texts
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({}, "give the current image or, text-only, the scene text"),
+        ({"image": image(), "scene": "the carrot at [1, 2]"}, "give the current image or"),
+        ({"scene": "  "}, "scene must be non-empty text"),
+        (
+            {"scene": "the carrot", "history": [HistoryItem(image(), "move left")]},
+            r"history\[0\]\.scene must be scene text",
+        ),
+    ],
+)
+def test_text_only_prompts_reject_bad_input(kwargs, match):
+    args = {"task": TASK, "history": [], "mode": "full"} | kwargs
+    with pytest.raises(ValueError, match=match):
+        build_prompt(**args)
+
+
 @pytest.mark.parametrize(
     "kwargs, match",
     [
@@ -164,7 +224,7 @@ def test_build_prompt_rejects_bad_input(kwargs, match):
         build_prompt(**args)
 
 
-def test_pointing_prompt_states_the_image_size_and_the_description():
+def test_pointing_prompt_states_the_image_size_the_description_and_the_convention():
     messages = build_pointing_prompt("the orange carrot", image(30, 70))
     (message,) = messages
     text, picture = message["content"]
@@ -173,8 +233,12 @@ def test_pointing_prompt_states_the_image_size_and_the_description():
         and "70 pixels wide" in text["text"]
         and "30 pixels tall" in text["text"]
     )
-    assert '{"x": 120, "y": 85}' in text["text"]
+    assert "two integers from 0 to 255" in text["text"] and text["text"].endswith("\n[120, 85]\n")
     assert decode(picture).shape == (30, 70, 3)
+    pixels = build_pointing_prompt("the carrot", image(30, 70), point_convention("pixels", 70, 30))
+    assert "x from 0 to 70 and y from 0 to 30" in pixels[0]["content"][0]["text"]
+    gemini = build_pointing_prompt("the carrot", image(30, 70), point_convention("gemini"))
+    assert gemini[0]["content"][0]["text"].endswith("\n[334, 471]\n")  # (120, 85) as [y, x]
     with pytest.raises(ValueError, match="description must be non-empty"):
         build_pointing_prompt("", image())
 
@@ -192,7 +256,8 @@ def test_image_part_round_trips_exactly():
     [
         ("1. Scene: ...\n5. Choice: motion.\nCOMMAND: move left and down", "move left and down"),
         (
-            "COMMAND: reach for the carrot\nOn reflection...\nCOMMAND: grasp the object at [12, 200]  ",
+            "COMMAND: reach for the carrot\nOn reflection...\n"
+            "COMMAND: grasp the object at [12, 200]  ",
             "grasp the object at [12, 200]",
         ),
         ('COMMAND: "move up"', "move up"),
@@ -235,7 +300,7 @@ def test_parse_final_command_recovers_any_command_after_any_reasoning(reasoning,
     assert parse_final_command(f"{reasoning}\nCOMMAND: {command}") == command
 
 
-# -- points --------------------------------------------------------------------------------
+# -- points ------------------------------------------------------------------------------
 
 
 @pytest.mark.parametrize(
@@ -246,38 +311,58 @@ def test_parse_final_command_recovers_any_command_after_any_reasoning(reasoning,
         ('```json\n{"x": 639.9, "y": 0}\n```', (640, 480), (255, 0)),
         ('{"x": 1, "y": 1} no wait {"x": 3, "y": 2}', (4, 4), (192, 128)),
         ('The point: {"label": "carrot", "x": 0.5, "y": 480}', (640, 480), (0, 255)),
+        ("<think>[1, 1]</think> It is at [320, 240].", (640, 480), (128, 128)),
     ],
 )
 def test_parse_point_maps_image_pixels_to_0_255(answer, size, point):
-    assert parse_point(answer, *size) == point
+    assert parse_point(answer, point_convention("pixels", *size)) == point
 
 
 @pytest.mark.parametrize(
     "answer, match",
     [
-        ("at the carrot", "no JSON"),
-        ('{"x": 10}', "no JSON"),
-        ('{"x": "ten", "y": 3}', "'x' is not a number"),
-        ('{"x": true, "y": 3}', "'x' is not a number"),
-        ('{"x": 10, "y": 300}', "y=300 is outside the image"),
-        ('{"x": -1, "y": 3}', "x=-1 is outside the image"),
+        ("at the carrot", "no point"),
+        ('{"x": 10}', "no point"),
+        ('{"x": "ten", "y": 3}', "is not a number"),
+        ('{"x": true, "y": 3}', "is not a number"),
+        ('{"x": 10, "y": 300}', "y = 300 is outside 0..256"),
+        ('{"x": -1, "y": 3}', "x = -1 is outside"),
         ('{"x": NaN, "y": 3}', "not a number"),
+        (None, "must be text"),
     ],
 )
 def test_parse_point_rejects_garbage(answer, match):
     with pytest.raises(VLMAnswerError, match=match):
-        parse_point(answer, 256, 256)
+        parse_point(answer, point_convention("pixels", 256, 256))
 
 
-def test_parse_point_checks_the_image_size():
-    with pytest.raises(ValueError, match="width must be a positive integer"):
-        parse_point('{"x": 1, "y": 1}', 0, 10)
+def test_parse_point_reads_the_convention_it_is_given():
+    assert parse_point("[250, 500]", point_convention("gemini")) == (128, 64)
+    assert parse_point("[250, 500]", point_convention("qwen3")) == (64, 128)
+    assert parse_point("[250, 100]", point_convention("steerlab")) == (250, 100)
 
 
 @given(st.integers(1, 2000), st.integers(1, 2000), st.floats(0, 1), st.floats(0, 1))
 def test_parse_point_always_lands_in_0_255(w, h, fx, fy):
-    x, y = parse_point(f'{{"x": {fx * w}, "y": {fy * h}}}', w, h)
+    points = point_convention("pixels", w, h)
+    x, y = parse_point(f'{{"x": {fx * w:.6f}, "y": {fy * h:.6f}}}', points)
     assert 0 <= x <= 255 and 0 <= y <= 255
+
+
+def test_final_commands_are_read_in_the_convention_given():
+    answer = "5. Choice: point.\nCOMMAND: move along [250, 500], [500, 1000]"
+    assert parse_final_command(answer) == "move along [250, 500], [500, 1000]"
+    assert parse_final_command(answer, point_convention("gemini")) == (
+        "move along [128, 64], [255, 128]"
+    )
+    paligemma = point_convention("paligemma")
+    assert parse_final_command("COMMAND: grasp it at <loc0256><loc0512>", paligemma) == (
+        "grasp it at [128, 64]"
+    )
+    with pytest.raises(VLMAnswerError, match="x = 1200 is outside 0..1000"):
+        parse_final_command("COMMAND: grasp it at [10, 1200]", point_convention("gemini"))
+    with pytest.raises(VLMAnswerError, match="x = 300 is outside 0..255"):
+        parse_final_command("COMMAND: grasp it at [300, 1]", point_convention("steerlab"))
 
 
 # -- placeholders --------------------------------------------------------------------------
@@ -299,20 +384,37 @@ def test_fill_placeholders_rejects_wrong_points():
         fill_placeholders("grasp <the carrot>", [(256, 2)])
 
 
+def examples(text):
+    return [
+        ex
+        for line in text.splitlines()
+        if line.startswith("Examples:")
+        for ex in line.split('"')[1::2]
+    ]
+
+
+@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("name", POINT_CONVENTIONS)
+def test_the_prompts_show_their_points_in_the_models_convention(mode, name):
+    points = point_convention(name, 128, 128)
+    ours, theirs = load_prompt(mode), load_prompt(mode, points)
+    assert [points.to_steerlab(ex) for ex in examples(theirs)] == examples(ours)
+    assert "{points}" not in theirs
+    if mode != "saycan":  # saycan shows no points
+        assert points.describe() in theirs
+        if name in ("qwen3", "gemini", "paligemma"):
+            assert "[144, 123]" in ours and "[144, 123]" not in theirs
+
+
 @pytest.mark.parametrize("mode", MODES)
 def test_every_example_in_the_prompts_parses_with_the_command_grammar(mode):
     from steerlab.commands import parse, style_of
 
-    examples = [
-        ex
-        for line in load_prompt(mode).splitlines()
-        if line.startswith("Examples:")
-        for ex in line.split('"')[1::2]
-    ]
-    assert len(examples) >= 5
+    found = examples(load_prompt(mode))
+    assert len(found) >= 5
     styles = {
         style_of(parse(fill_placeholders(ex, [(128, 128)] * len(find_placeholders(ex)))))
-        for ex in examples
+        for ex in found
     }
     assert styles == (
         {"subtask"} if mode == "saycan" else {"subtask", "motion", "trace", "point", "combination"}

@@ -14,7 +14,13 @@ import pytest
 from PIL import Image
 
 from steerlab.incontext.prompts import HistoryItem, build_prompt
-from steerlab.incontext.vlm import AskResult, VLMClient, VLMResponseError, VLMTransportError
+from steerlab.incontext.vlm import (
+    AskResult,
+    VLMClient,
+    VLMImagesRefused,
+    VLMResponseError,
+    VLMTransportError,
+)
 
 KEY = "sk-test-5ecret-DO-NOT-LEAK-0123456789"
 TASK = "put the carrot on the plate"
@@ -369,7 +375,8 @@ def test_network_and_body_trouble_never_raise_out_of_ask_command(server, sleeps,
     assert len(server.requests) <= 4  # bounded: at most 2 tries x 2 requests
 
 
-def test_placeholders_are_resolved_by_pointing_queries(server, client):
+def test_placeholders_are_resolved_by_pointing_queries(server, sleeps):
+    client = VLMClient(server.url, "m", KEY, timeout=2.0, points="pixels", sleep=sleeps.append)
     server.script = [
         answer("COMMAND: move <the carrot> to <the plate>"),
         answer('{"x": 32, "y": 24}'),
@@ -390,7 +397,7 @@ def test_a_bad_point_counts_as_a_bad_answer(server, client):
         answer("COMMAND: move left"),
     ]
     result = client.ask_command(messages(), accept, fallback=TASK, image=image())
-    assert result.command == "move left" and "no JSON" in result.errors[0]
+    assert result.command == "move left" and "no point written [x, y]" in result.errors[0]
     assert client.stats.bad_answers == 1
 
 
@@ -424,9 +431,10 @@ def test_the_api_key_never_appears_in_logs_reprs_or_errors(server, sleeps, caplo
         assert KEY not in text
 
 
-def test_ask_command_with_the_grammar_as_validator(server, client):
+def test_ask_command_with_the_grammar_as_validator(server):
     from steerlab.commands import Point, parse
 
+    client = VLMClient(server.url, "m", KEY, timeout=2.0, points="pixels")
     server.script = [
         answer("COMMAND: grasp the carrot at <the carrot>"),
         answer('{"x": 16, "y": 36}'),
@@ -437,5 +445,129 @@ def test_ask_command_with_the_grammar_as_validator(server, client):
     assert first.command == "grasp the carrot at [64, 192]" and isinstance(
         parse(first.command), Point
     )
-    second = client.ask_command(messages(), parse, fallback=first.command)
-    assert second.command == "move left" and "outside 0..255" in second.errors[0]
+    second = client.ask_command(messages(), parse, fallback=first.command, image=image(48, 64))
+    assert second.command == "move left"
+    assert "x = 300 is outside 0..64, the range of pixels points" in second.errors[0]
+
+
+# -- point conventions ---------------------------------------------------------------------
+
+
+def test_conventions_and_images_come_from_the_environment(monkeypatch):
+    monkeypatch.setenv("STEERLAB_VLM_POINTS", "gemini")
+    monkeypatch.setenv("STEERLAB_VLM_IMAGES", "0")
+    client = VLMClient("http://127.0.0.1:9/v1", "m")
+    assert client.points == "gemini" and client.images is False
+    assert "points='gemini', images=False" in repr(client)
+    assert VLMClient("http://127.0.0.1:9/v1", "m", points="qwen3", images=True).images is True
+    monkeypatch.setenv("STEERLAB_VLM_POINTS", "qwen9")
+    with pytest.raises(ValueError, match="unknown point convention 'qwen9'.*steerlab, molmoact"):
+        VLMClient("http://127.0.0.1:9/v1", "m")
+    monkeypatch.delenv("STEERLAB_VLM_POINTS")
+    monkeypatch.setenv("STEERLAB_VLM_IMAGES", "maybe")
+    with pytest.raises(ValueError, match="STEERLAB_VLM_IMAGES must be 1 or 0"):
+        VLMClient("http://127.0.0.1:9/v1", "m")
+
+
+def test_answers_are_read_in_the_models_convention(server):
+    client = VLMClient(server.url, "m", KEY, timeout=2.0, points="gemini")
+    server.script = [
+        answer("COMMAND: grasp the carrot at [250, 1200]"),  # out of range: asked again
+        answer("COMMAND: grasp the carrot at [250, 500]"),  # [y, x] in 0..1000
+    ]
+    result = client.ask_command(messages(), accept, fallback=TASK)
+    assert result.command == "grasp the carrot at [128, 64]" and not result.fallback_used
+    assert "x = 1200 is outside 0..1000" in result.errors[0] and client.stats.bad_answers == 1
+    correction = server.requests[1]["body"]["messages"][-1]["content"]
+    assert "x = 1200 is outside 0..1000, the range of gemini points" in correction
+
+
+def test_a_pointing_query_asks_and_reads_the_models_convention(server):
+    client = VLMClient(server.url, "m", KEY, timeout=2.0, points="paligemma")
+    server.script = [answer("COMMAND: grasp <the carrot>"), answer("<loc0512><loc0256>")]
+    result = client.ask_command(messages(), accept, fallback=TASK, image=image(48, 64))
+    assert result.command == "grasp [64, 128]"
+    pointing = server.requests[1]["body"]["messages"][0]["content"][0]["text"]
+    assert "<locYYYY><locXXXX>" in pointing and pointing.endswith("<loc0342><loc0482>\n")
+
+
+# -- servers that cannot take images ---------------------------------------------------------
+
+LLAMA_CPP_PYTHON = {"error": {"message": 'can only concatenate str (not "list") to str'}}
+VLLM = {"object": "error", "message": "opt-125m is not a multimodal model None", "code": 400}
+
+
+def text_messages(images):
+    if images:
+        return messages()
+    return [{"role": "system", "content": "plan"}, {"role": "user", "content": "the carrot"}]
+
+
+@pytest.mark.parametrize(
+    "refusal",
+    [
+        Reply(LLAMA_CPP_PYTHON, 500),
+        Reply({"error": {"message": "image input is not supported - hint: mmproj"}}, 500),
+        Reply(VLLM, 400),
+    ],
+    ids=["llama-cpp-python", "llama.cpp", "vllm"],
+)
+def test_a_server_refusing_images_makes_the_client_text_only(server, client, caplog, refusal):
+    server.script = [refusal, answer("COMMAND: move left"), answer("COMMAND: move up")]
+    with caplog.at_level(logging.WARNING, logger="steerlab.vlm"):
+        first = client.ask_command(text_messages, accept, fallback=TASK)
+        second = client.ask_command(text_messages, accept, fallback=TASK)
+    assert (first.command, second.command) == ("move left", "move up")
+    assert not first.fallback_used and "HTTP" in first.errors[0]
+    assert [type(r["body"]["messages"][1]["content"]) for r in server.requests] == [
+        list,
+        str,
+        str,
+    ]
+    assert client.images is False and client.stats.images_refused == 1
+    assert client.stats.retries == 0 and client.stats.fallbacks == 0
+    warnings = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
+    assert len(warnings) == 1 and "continuing text-only" in warnings[0]
+    assert "STEERLAB_VLM_IMAGES=0" in warnings[0]
+
+
+def test_a_refusal_of_fixed_messages_falls_back_and_is_not_retried(server, client):
+    server.script = [Reply(LLAMA_CPP_PYTHON, 500)]
+    with pytest.raises(VLMImagesRefused, match="HTTP 500 .*can only concatenate"):
+        client.complete(messages())
+    assert client.stats.requests == 1 and client.stats.retries == 0
+    server.script = [Reply(LLAMA_CPP_PYTHON, 500)]
+    result = client.ask_command(messages(), accept, fallback=TASK)
+    assert result.fallback_used and client.images is False and client.stats.images_refused == 1
+
+
+@pytest.mark.parametrize(
+    "request_messages, reply",
+    [
+        (text_messages(False), Reply(LLAMA_CPP_PYTHON, 500)),  # no image parts were sent
+        (messages(), Reply({"error": {"message": "out of memory"}}, 500)),  # another failure
+    ],
+    ids=["text request", "other error"],
+)
+def test_other_errors_are_not_taken_for_refused_images(server, client, request_messages, reply):
+    server.script = [reply, answer("COMMAND: move left")]
+    assert client.complete(request_messages) == "COMMAND: move left"
+    assert client.stats.retries == 1 and client.images is True
+    assert client.stats.images_refused == 0
+
+
+def test_text_only_placeholders_are_resolved_by_the_callers_pointer(server):
+    client = VLMClient(server.url, "m", KEY, timeout=2.0, images=False)
+    server.script = [answer("COMMAND: grasp the carrot at <the carrot>"), answer("COMMAND: x")]
+    seen = []
+
+    def pointer(description):
+        seen.append(description)
+        return (10, 20)
+
+    result = client.ask_command(text_messages, accept, TASK, image=image(), point=pointer)
+    assert result.command == "grasp the carrot at [10, 20]" and seen == ["the carrot"]
+    assert len(server.requests) == 1  # no pointing query: the client sends no images
+    server.script = [answer("COMMAND: grasp <the carrot>"), answer("COMMAND: move left")]
+    result = client.ask_command(text_messages, accept, fallback=TASK)
+    assert result.command == "move left" and "<the carrot> cannot be resolved" in result.errors[0]

@@ -1,6 +1,8 @@
 """The VLM planner end to end: a real short hierarchical episode against a loopback server
-playing back answers."""
+playing back answers, with images, text-only, and in other point conventions."""
 
+import logging
+import re
 from types import SimpleNamespace
 
 import numpy as np
@@ -36,12 +38,19 @@ def server():
     s.close()
 
 
-def episode(server, script, queries=4, mode="full"):
+def episode(server, script, queries=4, mode="full", **client):
     server.script = list(script)
     task = make_task("put", ["carrot", "corn"], "plate")
     env = SteerEnv(task, image_size=64, max_steps=20 * queries)
     client = VLMClient(
-        server.url, "test-vlm", KEY, timeout=2.0, max_retries=1, backoff=0.01, sleep=lambda s: None
+        server.url,
+        "test-vlm",
+        KEY,
+        timeout=2.0,
+        max_retries=1,
+        backoff=0.01,
+        sleep=lambda s: None,
+        **client,
     )
     planner, policy = VLMPlanner(client, mode=mode), LogPolicy()
     try:
@@ -62,6 +71,11 @@ def user_images(request) -> int:
     return sum(p["type"] == "image_url" for p in request["body"]["messages"][1]["content"])
 
 
+def user_text(request) -> str:
+    content = request["body"]["messages"][1]["content"]
+    return content if isinstance(content, str) else ""
+
+
 def test_episode_with_pointing_garbage_errors_and_history(server):
     script = [
         answer(
@@ -76,7 +90,7 @@ def test_episode_with_pointing_garbage_errors_and_history(server):
         Reply("not json at all"),  # a body that is not JSON: asked again
         answer("**COMMAND:** move left and close the gripper"),
     ]
-    planner, policy, rollout = episode(server, script)
+    planner, policy, rollout = episode(server, script, points="pixels")
     assert [q.text for q in rollout.queries] == [
         "grasp the carrot at [64, 160]",
         "grasp the carrot at [64, 160]",
@@ -101,6 +115,7 @@ def test_episode_with_pointing_garbage_errors_and_history(server):
         "bad_bodies": 1,
         "bad_answers": 2,
         "fallbacks": 2,
+        "images_refused": 0,
     }
     stats = planner.client.stats
     assert (
@@ -114,7 +129,8 @@ def test_episode_with_pointing_garbage_errors_and_history(server):
     assert user_images(commands[0]) == 1 and len(commands) == 7
     last = commands[-1]
     texts = [p["text"] for p in last["body"]["messages"][1]["content"] if p["type"] == "text"]
-    assert user_images(last) == 4 and sum("grasp the carrot at [64, 160]" in t for t in texts) == 3
+    shown = "grasp the carrot at [16.1, 40.1]"  # [64, 160] in the 64 px image's pixels
+    assert user_images(last) == 4 and sum(shown in t for t in texts) == 3
     assert "put the carrot on the plate" in last["body"]["messages"][0]["content"]
     assert all(KEY not in repr(t) for t in planner.trace)
 
@@ -146,3 +162,51 @@ def test_vlm_planner_from_the_factory_reads_the_environment(server, monkeypatch)
         VLMPlanner(planner.client, history_limit=11)
     with pytest.raises(ValueError, match="unknown mode"):
         VLMPlanner(planner.client, mode="chatty")
+
+
+def test_a_text_only_episode_sends_the_scene_as_text_and_points_offline(server):
+    script = [answer("COMMAND: grasp the carrot at <the carrot>"), answer("COMMAND: lift it")]
+    planner, policy, rollout = episode(server, script, queries=2, images=False)
+    first, second = server.requests
+    assert all(
+        isinstance(m["content"], str) for r in server.requests for m in r["body"]["messages"]
+    )
+    assert "NO IMAGES" in first["body"]["messages"][0]["content"]
+    scene = re.search(r"Current scene: the carrot at \[(\d+), (\d+)\]", user_text(first))
+    assert (
+        scene
+        and "the gripper at [" in user_text(first)
+        and "cm above the table" in user_text(first)
+    )
+    carrot = f"[{scene.group(1)}, {scene.group(2)}]"
+    assert rollout.queries[0].text == f"grasp the carrot at {carrot}"  # resolved from the scene
+    assert f"and was given the command: grasp the carrot at {carrot}" in user_text(second)
+    assert "Step 1: the robot saw the carrot at [" in user_text(second)
+    assert planner.stats["requests"] == 2 and planner.stats["fallbacks"] == 0
+
+
+def test_a_server_refusing_images_turns_the_episode_text_only_once(server, caplog):
+    refusal = Reply({"error": {"message": 'can only concatenate str (not "list") to str'}}, 500)
+    script = [refusal, answer("COMMAND: reach for the carrot"), answer("COMMAND: move left")]
+    with caplog.at_level(logging.WARNING, logger="steerlab.vlm"):
+        planner, _, rollout = episode(server, script, queries=2)
+    assert [q.text for q in rollout.queries] == ["reach for the carrot", "move left"]
+    assert not any(q.fallback for q in rollout.queries)
+    assert [isinstance(r["body"]["messages"][1]["content"], str) for r in server.requests] == [
+        False,
+        True,
+        True,
+    ]
+    assert planner.stats["images_refused"] == 1 and planner.stats["http_errors"] == 1
+    assert planner.stats["fallbacks"] == 0 and planner.client.images is False
+    assert sum("continuing text-only" in r.getMessage() for r in caplog.records) == 1
+
+
+def test_points_go_out_and_come_back_in_the_models_convention(server):
+    script = [answer("COMMAND: grasp the carrot at [250, 500]"), answer("COMMAND: move up")]
+    planner, _, rollout = episode(server, script, queries=2, points="gemini")
+    assert rollout.queries[0].text == "grasp the carrot at [128, 64]"  # [y, x] in 0..1000
+    shown = [p.get("text") for p in server.requests[1]["body"]["messages"][1]["content"]]
+    assert "and was given the command: grasp the carrot at [252, 502]" in shown  # its centre
+    system = server.requests[0]["body"]["messages"][0]["content"]
+    assert "points are written [y, x] with two integers from 0 to 1000" in system

@@ -1,6 +1,7 @@
 """In-context steering (notebook 06): a planner that reads the scene and its history and picks
 the abstraction of the next command, its prompts, the offline scene parser, the
-OpenAI-compatible VLM client, the rubric suite and the Table-II experiment."""
+OpenAI-compatible VLM client and the point conventions of real VLMs, the rubric suite and
+the Table-II experiment."""
 
 from steerlab.incontext.experiment import (
     ALL_CONTROLLERS,
@@ -13,6 +14,12 @@ from steerlab.incontext.experiment import (
     table2,
 )
 from steerlab.incontext.planner import PLANNER_MODES, Decision, Goal, InContextPlanner
+from steerlab.incontext.points import (
+    POINT_CONVENTIONS,
+    PointConvention,
+    PointError,
+    point_convention,
+)
 from steerlab.incontext.prompts import (
     HISTORY_LIMIT,
     MODES,
@@ -24,6 +31,7 @@ from steerlab.incontext.prompts import (
     load_prompt,
     parse_final_command,
     parse_point,
+    scene_text,
 )
 from steerlab.incontext.rubrics import (
     HIGH_LEVEL_STEPS,
@@ -52,6 +60,7 @@ from steerlab.incontext.vlm import (
     AskResult,
     VLMClient,
     VLMError,
+    VLMImagesRefused,
     VLMResponseError,
     VLMRunError,
     VLMStats,

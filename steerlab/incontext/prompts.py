@@ -1,12 +1,15 @@
 """The in-context planner's prompts: chat messages for a VLM, and parsing its answers.
 
-The prompt texts live in ``steerlab/control/prompts/`` as plain files. ``full``,
+The prompt texts live in ``steerlab/incontext/prompts/`` as plain files. ``full``,
 ``no_reasoning`` and ``saycan`` are the three planner variants (paper appendix on
 in-context VLMs), assembled from shared fragments (``_intro``, ``_styles``,
 ``_history``) by two directives: ``@include NAME`` pastes ``_NAME.txt`` and
 ``@styles KEY ...`` pastes the chosen ``### KEY`` sections of ``_styles.txt``.
 ``pointing`` is the second query that turns a ``<description>`` placeholder into a
-point. Messages follow the OpenAI chat format, images as base64 PNG data URLs.
+point. Messages follow the OpenAI chat format, images as base64 PNG data URLs; for a
+server that takes no images, the text-only messages (``_text_only``) describe each step's
+scene in words instead (`scene_text`). Every point a prompt shows, and every point an
+answer gives, is in the model's convention (`steerlab.incontext.points`; ours by default).
 
 Taught in notebook 06_in_context_steering.
 """
@@ -15,8 +18,6 @@ from __future__ import annotations
 
 import base64
 import io
-import json
-import math
 import re
 from dataclasses import dataclass
 from importlib import resources
@@ -24,7 +25,8 @@ from importlib import resources
 import numpy as np
 from PIL import Image
 
-from steerlab.conventions import COORD_MAX, FRAME
+from steerlab.incontext.points import PointConvention, PointError, point_convention
+from steerlab.incontext.scene_parse import Scene
 
 MODES = ("full", "no_reasoning", "saycan")
 PROMPT_NAMES = (*MODES, "pointing")
@@ -37,19 +39,24 @@ class VLMAnswerError(ValueError):
 
 @dataclass(frozen=True)
 class HistoryItem:
-    """One past high-level step: the policy image when the command was issued, and the command."""
+    """One past high-level step: the policy image when the command was issued, the command,
+    and (for text-only prompts) that step's `scene_text`."""
 
     image: np.ndarray  # (H, W, 3) uint8 RGB
     command: str
+    scene: str | None = None
 
 
-def load_prompt(name: str) -> str:
+def load_prompt(name: str, points: PointConvention | None = None, images: bool = True) -> str:
     """The prompt text ``name`` (one of `PROMPT_NAMES`) with its directives expanded.
 
-    Slots such as ``{task}`` are left in place; `build_prompt` fills them.
+    Its points are written in ``points``' convention (ours when None), which the text
+    describes; ``images=False`` adds the text-only section. Slots such as ``{task}`` are
+    left in place; `build_prompt` fills them.
     """
     if name not in PROMPT_NAMES:
         raise ValueError(f"unknown prompt {name!r}; the prompts are {', '.join(PROMPT_NAMES)}")
+    points = points or point_convention("steerlab")
     lines = []
     for line in _read(name).splitlines():
         word, _, rest = line.partition(" ")
@@ -59,7 +66,10 @@ def load_prompt(name: str) -> str:
             lines.append(_styles(rest.split(), where=f"{name}.txt"))
         else:
             lines.append(line)
-    return "\n".join(lines) + "\n"
+    if not images:
+        lines += ["", _read("_text_only").rstrip("\n")]
+    text = points.from_steerlab("\n".join(lines) + "\n")
+    return text.replace("{points}", points.describe())
 
 
 def _read(stem: str) -> str:
@@ -73,7 +83,7 @@ def _read(stem: str) -> str:
 
 
 def _styles(keys: list[str], where: str) -> str:
-    """The ``### KEY`` sections of ``_styles.txt`` named in ``keys``, in that order, headers dropped."""
+    """The ``### KEY`` sections of ``_styles.txt`` named in ``keys``, in order, headers dropped."""
     sections: dict[str, list[str]] = {}
     current = None
     for line in _read("_styles").splitlines():
@@ -90,7 +100,7 @@ def _styles(keys: list[str], where: str) -> str:
 
 
 def image_part(image: np.ndarray, where: str = "image") -> dict:
-    """An OpenAI ``image_url`` content part holding ``image`` ((H, W, 3) uint8 RGB) as a PNG data URL."""
+    """An OpenAI ``image_url`` content part: ``image`` ((H, W, 3) uint8 RGB) as a PNG data URL."""
     _check_image(image, where)
     buf = io.BytesIO()
     Image.fromarray(np.ascontiguousarray(image)).save(buf, format="PNG")
@@ -111,14 +121,33 @@ def _text(text: str) -> dict:
     return {"type": "text", "text": text}
 
 
-def build_prompt(task: str, history: list[HistoryItem], mode: str, image: np.ndarray) -> list[dict]:
+def scene_text(scene: Scene) -> str:
+    """A `Scene` in words, our points: each visible object, then the gripper and its height."""
+    text = scene.describe() or "nothing is visible"
+    if scene.gripper is not None and scene.height is not None:
+        text += f", {scene.height * 100:.0f} cm above the table"
+    return text
+
+
+def build_prompt(
+    task: str,
+    history: list[HistoryItem],
+    mode: str,
+    image: np.ndarray | None = None,
+    *,
+    scene: str | None = None,
+    points: PointConvention | None = None,
+) -> list[dict]:
     """Chat messages asking a VLM for the next steering command.
 
     ``task``: the episode's instruction. ``history``: past steps, oldest first; only the
     last `HISTORY_LIMIT` are sent. ``mode``: "full" (reasoning, every style),
     "no_reasoning" (only the final line) or "saycan" (subtasks only). ``image``: the
-    current policy image, (H, W, 3) uint8. Returns ``[system, user]`` messages; the
-    answer should end with ``COMMAND: <command>`` (see `parse_final_command`).
+    current policy image, (H, W, 3) uint8; or, text-only, ``scene``: the current
+    `scene_text` (then every history item needs its ``scene``, and the messages hold
+    text only). ``points``: the model's point convention (ours when None). Returns
+    ``[system, user]`` messages; the answer should end with ``COMMAND: <command>`` (see
+    `parse_final_command`).
     """
     if mode not in MODES:
         raise ValueError(f"build_prompt: unknown mode {mode!r}; the modes are {', '.join(MODES)}")
@@ -137,8 +166,20 @@ def build_prompt(task: str, history: list[HistoryItem], mode: str, image: np.nda
             raise ValueError(
                 f"build_prompt: history[{i}].command must be non-empty text, got {item.command!r}"
             )
-        _check_image(item.image, f"build_prompt: history[{i}].image")
-    _check_image(image, "build_prompt: image")
+        if scene is None:
+            _check_image(item.image, f"build_prompt: history[{i}].image")
+        elif not isinstance(item.scene, str) or not item.scene.strip():
+            raise ValueError(
+                f"build_prompt: history[{i}].scene must be scene text for a text-only prompt, "
+                f"got {item.scene!r}"
+            )
+    if (image is None) == (scene is None):
+        raise ValueError("build_prompt: give the current image or, text-only, the scene text")
+    if scene is None:
+        _check_image(image, "build_prompt: image")
+    elif not isinstance(scene, str) or not scene.strip():
+        raise ValueError(f"build_prompt: scene must be non-empty text, got {scene!r}")
+    points = points or point_convention("steerlab")
 
     recent = list(history)[-HISTORY_LIMIT:]
     parts: list[dict] = []
@@ -146,22 +187,34 @@ def build_prompt(task: str, history: list[HistoryItem], mode: str, image: np.nda
         what = "command" if len(recent) == 1 else f"{len(recent)} commands"
         parts.append(_text(f"History: the last {what} of this episode, oldest first."))
         for i, item in enumerate(recent, 1):
-            parts.append(_text(f"Step {i}: the robot saw this image"))
-            parts.append(image_part(item.image))
-            parts.append(_text(f"and was given the command: {item.command.strip()}"))
+            if scene is None:
+                parts += [_text(f"Step {i}: the robot saw this image"), image_part(item.image)]
+            else:
+                parts.append(_text(f"Step {i}: the robot saw {points.from_steerlab(item.scene)}"))
+            command = points.from_steerlab(item.command.strip())
+            parts.append(_text(f"and was given the command: {command}"))
     else:
         parts.append(_text("History: no commands have been issued yet in this episode."))
-    parts.append(_text("Current image:"))
-    parts.append(image_part(image))
+    if scene is None:
+        parts += [_text("Current image:"), image_part(image)]
+    else:
+        parts.append(_text(f"Current scene: {points.from_steerlab(scene)}"))
     parts.append(_text(f"Task: {task.strip()}\nWhat should the robot's next command be?"))
-    system = load_prompt(mode).replace("{task}", task.strip())
+    system = load_prompt(mode, points, images=scene is None).replace("{task}", task.strip())
+    if scene is not None:  # a text-only server takes a string, not content parts
+        return [
+            {"role": "system", "content": system},
+            {"role": "user", "content": "\n".join(p["text"] for p in parts)},
+        ]
     return [{"role": "system", "content": system}, {"role": "user", "content": parts}]
 
 
-def build_pointing_prompt(description: str, image: np.ndarray) -> list[dict]:
-    """Chat messages asking a VLM where ``description`` is in ``image``; answer ``{"x": .., "y": ..}``.
+def build_pointing_prompt(
+    description: str, image: np.ndarray, points: PointConvention | None = None
+) -> list[dict]:
+    """Chat messages asking a VLM where ``description`` is in ``image``.
 
-    The answer is in the image's own pixels; `parse_point` maps it to 0..255.
+    The answer is one point in ``points``' convention (ours when None); `parse_point` reads it.
     """
     if not isinstance(description, str) or not description.strip():
         raise ValueError(
@@ -169,8 +222,10 @@ def build_pointing_prompt(description: str, image: np.ndarray) -> list[dict]:
         )
     _check_image(image, "build_pointing_prompt: image")
     height, width = image.shape[:2]
+    points = points or point_convention("steerlab")
     text = (
-        load_prompt("pointing")
+        load_prompt("pointing", points)
+        .replace("{example}", points.format((120, 85)))
         .replace("{description}", description.strip())
         .replace("{width}", str(width))
         .replace("{height}", str(height))
@@ -185,12 +240,14 @@ _COMMAND_LINE = re.compile(
 _WRAPPERS = "\"'`“”‘’*"
 
 
-def parse_final_command(answer_text: str) -> str:
+def parse_final_command(answer_text: str, points: PointConvention | None = None) -> str:
     """The command on the last line starting ``COMMAND:`` (any case, or ``Final command:``).
 
     Tolerates markdown bold, list markers, ``<think>`` blocks (dropped) and the command
     on the line after a bare ``COMMAND:``; strips quotes, backticks and spaces around it.
-    Raises `VLMAnswerError` when there is no such line or it is empty.
+    With ``points``, the command's points are read in that convention and written as ours
+    (`PointConvention.to_steerlab`). Raises `VLMAnswerError` when there is no such line, it
+    is empty, or a point is malformed or out of range.
     """
     if not isinstance(answer_text, str):
         raise VLMAnswerError(f"the answer must be text, got {type(answer_text).__name__}")
@@ -206,47 +263,25 @@ def parse_final_command(answer_text: str) -> str:
     command = command.strip().strip(_WRAPPERS).strip()
     if not command:
         raise VLMAnswerError("the answer's final 'COMMAND:' line is empty")
-    return command
+    if points is None:
+        return command
+    try:
+        return points.to_steerlab(command)
+    except PointError as exc:
+        raise VLMAnswerError(f"the command {_clip(command)!r}: {exc}") from None
 
 
-_JSON_OBJECT = re.compile(r"\{[^{}]*\}")
+def parse_point(answer_text: str, points: PointConvention) -> tuple[int, int]:
+    """The last point in a pointing answer, read in ``points``' convention, as our ``(x, y)``.
 
-
-def parse_point(answer_text: str, width: int, height: int) -> tuple[int, int]:
-    """The last JSON ``{"x": .., "y": ..}`` in a pointing answer, mapped to ``(x, y)`` in 0..255.
-
-    ``x``, ``y`` are pixels of a ``width`` x ``height`` image; each maps as
-    ``round(v * FRAME / size)`` (halves up), clipped to 0..COORD_MAX. Raises `VLMAnswerError`
-    on garbage or a point outside the image.
+    Raises `VLMAnswerError` when the answer has none, or it is malformed or out of range.
     """
-    for name, size in (("width", width), ("height", height)):
-        if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or size <= 0:
-            raise ValueError(f"parse_point: {name} must be a positive integer, got {size!r}")
     if not isinstance(answer_text, str):
         raise VLMAnswerError(f"the pointing answer must be text, got {type(answer_text).__name__}")
-    point = None
-    for match in _JSON_OBJECT.finditer(_THINK.sub("", answer_text)):
-        try:
-            obj = json.loads(match.group(0))
-        except json.JSONDecodeError:
-            continue
-        if isinstance(obj, dict) and "x" in obj and "y" in obj:
-            point = obj
-    if point is None:
-        raise VLMAnswerError(
-            f'the pointing answer has no JSON {{"x": .., "y": ..}}: {_clip(answer_text)!r}'
-        )
-    out = []
-    for key, size in (("x", width), ("y", height)):
-        v = point[key]
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise VLMAnswerError(f"the pointing answer's {key!r} is not a number: {v!r}")
-        if not 0 <= v <= size:
-            raise VLMAnswerError(
-                f"the pointing answer's {key}={v} is outside the image (0..{size})"
-            )
-        out.append(min(COORD_MAX, max(0, math.floor(v * FRAME / size + 0.5))))
-    return out[0], out[1]
+    try:
+        return points.parse(_THINK.sub("", answer_text))
+    except PointError as exc:
+        raise VLMAnswerError(f"the pointing answer: {exc}") from None
 
 
 def _clip(text: str, n: int = 120) -> str:

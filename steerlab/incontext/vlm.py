@@ -5,7 +5,11 @@ library only. `VLMClient.complete` sends one request, retrying with exponential
 backoff (seeded jitter, ``Retry-After`` honoured) on HTTP 429/5xx, connection errors
 and timeouts. `VLMClient.ask_command` is what a control loop calls: it never raises on
 network trouble or bad answers; it asks again once, then falls back to the last valid
-command, and counts every mishap in `VLMStats`. The API key is kept out of every
+command, and counts every mishap in `VLMStats`. Points in answers are read in the
+model's convention (`steerlab.incontext.points`, ``STEERLAB_VLM_POINTS``). A server whose
+model or chat template cannot take image parts (an error status whose body says so) makes
+the client text-only from then on, once, with a WARNING and a count (``images_refused``);
+``STEERLAB_VLM_IMAGES=0`` starts it text-only. The API key is kept out of every
 message, log line and ``repr``, and is sent to the configured origin only: the client
 follows no redirect (3xx), same origin or not, so the key and the prompt never reach a
 host the user did not name. A redirect is a `VLMTransportError` that names where it
@@ -21,6 +25,7 @@ import http.client
 import json
 import logging
 import os
+import re
 import time
 import urllib.error
 import urllib.parse
@@ -31,6 +36,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from steerlab.commands.placeholders import fill_placeholders, find_placeholders
+from steerlab.incontext.points import POINT_CONVENTIONS, PointConvention, point_convention
 from steerlab.incontext.prompts import (
     VLMAnswerError,
     build_pointing_prompt,
@@ -41,6 +47,18 @@ from steerlab.incontext.prompts import (
 logger = logging.getLogger("steerlab.vlm")
 
 RETRY_STATUS = frozenset({429, 500, 502, 503, 504})
+#: what servers answer (with an error status) when the model or its chat template cannot
+#: take image parts: a Jinja template joining strings (llama-cpp-python), llama.cpp's
+#: server without a projector (older and current wording), vLLM serving a text model,
+#: llamafile
+IMAGE_REFUSAL = re.compile(
+    r'can only concatenate str \(not "list"\) to str'
+    r"|image input is not supported"
+    r'|unsupported content part type: "?image_url'
+    r"|is not a multimodal model"
+    r"|not compiled for multimodal",
+    re.IGNORECASE,
+)
 CORRECTION = (
     "Your previous answer could not be used: {reason}. Answer again; end with exactly one "
     "final line of the form COMMAND: <command>."
@@ -58,6 +76,10 @@ class VLMTransportError(VLMError):
         super().__init__(message)
         self.status = status  # the HTTP status, None when no response came
         self.retry_after = retry_after  # seconds the server asked to wait, if it said
+
+
+class VLMImagesRefused(VLMTransportError):
+    """The server refused a request because it carried image parts; not retried."""
 
 
 class VLMResponseError(VLMError):
@@ -81,6 +103,7 @@ class VLMStats:
     bad_bodies: int = 0  # 2xx responses that were not a usable chat completion
     bad_answers: int = 0  # answers without a valid command or point
     fallbacks: int = 0  # ask_command calls that returned the fallback command
+    images_refused: int = 0  # requests refused for their image parts (then text-only)
 
     def reset(self) -> None:
         for name in self.__dataclass_fields__:
@@ -139,6 +162,18 @@ def _env(*names: str) -> str | None:
     return None
 
 
+def _env_flag(name: str, default: bool) -> bool:
+    """``os.environ[name]`` as a yes/no (1/0, true/false, yes/no, on/off); else refused."""
+    value = _env(name)
+    if value is None:
+        return default
+    flags = {"1": True, "true": True, "yes": True, "on": True}
+    flags |= {"0": False, "false": False, "no": False, "off": False}
+    if value.lower() not in flags:
+        raise ValueError(f"VLMClient: {name} must be 1 or 0 (true/false, yes/no), got {value!r}")
+    return flags[value.lower()]
+
+
 def _env_number(name: str, kind: type, default):
     """``kind(os.environ[name])``, ``default`` when unset; a value not a number is refused."""
     value = _env(name)
@@ -159,13 +194,15 @@ class VLMClient:
     Arguments left as ``None`` come from the environment: ``STEERLAB_VLM_BASE_URL``
     (else ``OPENAI_BASE_URL``), ``STEERLAB_VLM_MODEL``, ``STEERLAB_VLM_API_KEY`` (else
     ``OPENAI_API_KEY``; none is fine for local servers, and ``api_key=""`` sends none
-    whatever the environment says), ``STEERLAB_VLM_TIMEOUT`` (s, default 60) and
-    ``STEERLAB_VLM_MAX_RETRIES`` (default 3). ``timeout`` (s) applies to the
-    connection and to each read. A failed request is retried up to ``max_retries``
-    times, waiting ``min(max_backoff, backoff * 2**i)`` scaled by a jitter factor in
-    [0.5, 1) drawn from ``seed``'s generator, or the server's ``Retry-After`` capped at
-    ``max_retry_after``. ``sleep`` is injectable for tests. ``extra_body`` is merged
-    into every request body (e.g. ``{"max_tokens": 512}``).
+    whatever the environment says), ``STEERLAB_VLM_TIMEOUT`` (s, default 60),
+    ``STEERLAB_VLM_MAX_RETRIES`` (default 3), ``STEERLAB_VLM_POINTS`` (``points``: the
+    model's point convention, one of `steerlab.incontext.points.POINT_CONVENTIONS`, default
+    ``steerlab``) and ``STEERLAB_VLM_IMAGES`` (``images``: 0 for a text-only server; default
+    1). ``timeout`` (s) applies to the connection and to each read. A failed request is
+    retried up to ``max_retries`` times, waiting ``min(max_backoff, backoff * 2**i)``
+    scaled by a jitter factor in [0.5, 1) drawn from ``seed``'s generator, or the server's
+    ``Retry-After`` capped at ``max_retry_after``. ``sleep`` is injectable for tests.
+    ``extra_body`` is merged into every request body (e.g. ``{"max_tokens": 512}``).
     """
 
     def __init__(
@@ -181,6 +218,8 @@ class VLMClient:
         max_retry_after: float = 60.0,
         temperature: float = 0.0,
         extra_body: dict | None = None,
+        points: str | None = None,
+        images: bool | None = None,
         seed: int | np.random.Generator = 0,
         sleep: Callable[[float], None] = time.sleep,
     ):
@@ -199,6 +238,14 @@ class VLMClient:
             timeout = _env_number("STEERLAB_VLM_TIMEOUT", float, 60.0)
         if max_retries is None:
             max_retries = _env_number("STEERLAB_VLM_MAX_RETRIES", int, 3)
+        points = points or _env("STEERLAB_VLM_POINTS") or "steerlab"
+        if points not in POINT_CONVENTIONS:
+            raise ValueError(
+                f"VLMClient: unknown point convention {points!r} (STEERLAB_VLM_POINTS); "
+                f"the conventions are {', '.join(POINT_CONVENTIONS)}"
+            )
+        if images is None:
+            images = _env_flag("STEERLAB_VLM_IMAGES", True)
         for name, value in (
             ("timeout", timeout),
             ("backoff", backoff),
@@ -220,6 +267,8 @@ class VLMClient:
         self.max_retry_after = float(max_retry_after)
         self.temperature = temperature
         self.extra_body = dict(extra_body or {})
+        self.points = points
+        self.images = bool(images)  # False: text-only (configured, or the server refused images)
         self.stats = VLMStats()
         self._opener = urllib.request.build_opener(_RefuseRedirects)
         self._rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
@@ -227,7 +276,16 @@ class VLMClient:
 
     def __repr__(self) -> str:
         key = "set" if self._key else "none"
-        return f"VLMClient(url={self.url!r}, model={self.model!r}, api_key={key})"
+        return (
+            f"VLMClient(url={self.url!r}, model={self.model!r}, api_key={key}, "
+            f"points={self.points!r}, images={self.images})"
+        )
+
+    def convention(self, image: np.ndarray | None = None) -> PointConvention:
+        """The model's point convention for ``image`` (its size matters to pixel conventions)."""
+        if image is None:
+            return point_convention(self.points)
+        return point_convention(self.points, int(image.shape[1]), int(image.shape[0]))
 
     # -- one chat completion -------------------------------------------------------------
 
@@ -256,16 +314,19 @@ class VLMClient:
             raise ValueError(
                 f"VLMClient.complete: messages are not JSON-serialisable: {exc}"
             ) from None
-        raw = self._post_with_retries(data)
+        parts = any(isinstance(m.get("content"), list) for m in messages)
+        raw = self._post_with_retries(data, parts)
         return self._content(raw)
 
-    def _post_with_retries(self, data: bytes) -> bytes:
+    def _post_with_retries(self, data: bytes, parts: bool) -> bytes:
         attempt = 0
         while True:
             try:
-                return self._post(data)
+                return self._post(data, parts)
             except VLMTransportError as exc:
-                retryable = exc.status is None or exc.status in RETRY_STATUS
+                retryable = not isinstance(exc, VLMImagesRefused) and (
+                    exc.status is None or exc.status in RETRY_STATUS
+                )
                 if not retryable or attempt == self.max_retries:
                     raise
                 delay = exc.retry_after
@@ -278,8 +339,9 @@ class VLMClient:
                 logger.info("%s; retry %d of %d in %.2f s", exc, attempt, self.max_retries, delay)
                 self._sleep(delay)
 
-    def _post(self, data: bytes) -> bytes:
-        """One POST; raises `VLMTransportError` (with ``status`` and maybe ``retry_after``)."""
+    def _post(self, data: bytes, parts: bool) -> bytes:
+        """One POST; raises `VLMTransportError` (with ``status`` and maybe ``retry_after``), or
+        `VLMImagesRefused` when a request with content ``parts`` was refused for its images."""
         headers = {
             "Content-Type": "application/json",
             "Accept": "application/json",
@@ -301,9 +363,10 @@ class VLMClient:
                 wait = self._retry_after(exc.headers.get("Retry-After"))
             finally:
                 exc.close()
-            raise VLMTransportError(
-                f"HTTP {exc.code} from {self.url}: {detail}", exc.code, wait
-            ) from None
+            message = f"HTTP {exc.code} from {self.url}: {detail[:200]}"
+            if parts and exc.code >= 400 and IMAGE_REFUSAL.search(detail):
+                raise VLMImagesRefused(message, exc.code) from None
+            raise VLMTransportError(message, exc.code, wait) from None
         except TimeoutError:
             self.stats.timeouts += 1
             raise VLMTransportError(
@@ -398,41 +461,84 @@ class VLMClient:
 
         Raises `VLMError` or `VLMAnswerError`; `ask_command` catches both.
         """
-        text = self.complete(build_pointing_prompt(description, image))
-        height, width = image.shape[:2]
-        return parse_point(text, width, height)
+        points = self.convention(image)
+        return parse_point(self.complete(build_pointing_prompt(description, image, points)), points)
 
-    def resolve_placeholders(self, command: str, image: np.ndarray) -> str:
-        """``command`` with each ``<description>`` replaced by the point a pointing query finds."""
-        descriptions = find_placeholders(command)
-        if not descriptions:
-            return command
-        return fill_placeholders(command, [self.point(d, image) for d in descriptions])
+    def resolve_placeholders(
+        self,
+        command: str,
+        image: np.ndarray | None = None,
+        point: Callable[[str], tuple[int, int]] | None = None,
+    ) -> str:
+        """``command`` with each ``<description>`` replaced by a point: a pointing query on
+        ``image`` while the client sends images, else ``point(description)`` (e.g. the offline
+        scene's); with neither, a placeholder is a `VLMAnswerError`."""
+        found = []
+        for description in find_placeholders(command):
+            if self.images and image is not None:
+                try:
+                    found.append(self.point(description, image))
+                    continue
+                except VLMImagesRefused as exc:
+                    self._go_text_only(exc)
+            if point is None:
+                raise VLMAnswerError(
+                    f"the placeholder <{description}> cannot be resolved: nothing can point "
+                    "here; write the point itself"
+                )
+            found.append(point(description))
+        return fill_placeholders(command, found) if found else command
+
+    def _go_text_only(self, exc: VLMImagesRefused) -> None:
+        """Stop sending images after the server refused them: counted, and said once."""
+        self.images = False
+        self.stats.images_refused += 1
+        logger.warning(
+            "%s: the server cannot take images; continuing text-only (the scene goes as text: "
+            "object names and points). Set STEERLAB_VLM_IMAGES=0 to start text-only.",
+            exc,
+        )
 
     def ask_command(
         self,
-        messages: list[dict],
+        messages: list[dict] | Callable[[bool], list[dict]],
         validate: Callable[[str], object],
         fallback: str,
         image: np.ndarray | None = None,
+        point: Callable[[str], tuple[int, int]] | None = None,
     ) -> AskResult:
         """The next steering command for ``messages`` (`build_prompt`); never raises on VLM trouble.
 
-        The final ``COMMAND:`` line is taken; if ``image`` is given its ``<description>``
-        placeholders are resolved by pointing queries; then ``validate(command)`` must
-        not raise. A failed try (bad body, no command line, placeholder or validation
-        failure) is asked again once, with a correction message when there was an
+        ``messages`` may be a function of ``images`` (whether to send image parts): then a
+        server that refuses images makes the client text-only and the same try goes again
+        as text. The final ``COMMAND:`` line is taken and its points read in the model's
+        convention (for ``image``'s size); its ``<description>`` placeholders are resolved
+        (`resolve_placeholders`, with ``image`` and ``point``); then ``validate(command)``
+        must not raise. A failed try (bad body, no command line, bad point, placeholder or
+        validation failure) is asked again once, with a correction message when there was an
         answer. Transport failures (already retried in `complete`) and a second failure
         return ``fallback``, the caller's last valid command, logged at WARNING.
         """
         if not isinstance(fallback, str) or not fallback.strip():
             raise ValueError(f"ask_command: fallback must be a non-empty command, got {fallback!r}")
-        conversation = list(messages)
+        points = self.convention(image)
+        build = messages if callable(messages) else None
+        conversation = list(build(self.images) if build else messages)
         errors: list[str] = []
         raw = ""
-        for attempt in range(2):
+        attempt = 0
+        while attempt < 2:
+            attempt += 1
             try:
                 answer = self.complete(conversation)
+            except VLMImagesRefused as exc:
+                errors.append(str(exc))
+                if self.images:
+                    self._go_text_only(exc)
+                    if build is not None:  # the same try again, as text
+                        conversation, attempt = list(build(False)), attempt - 1
+                        continue
+                break
             except VLMTransportError as exc:
                 errors.append(str(exc))
                 break
@@ -441,9 +547,8 @@ class VLMClient:
                 continue
             raw = answer
             try:
-                command = parse_final_command(answer)
-                if image is not None:
-                    command = self.resolve_placeholders(command, image)
+                command = parse_final_command(answer, points)
+                command = self.resolve_placeholders(command, image, point)
                 validate(command)
             except VLMTransportError as exc:  # during a pointing query
                 errors.append(f"pointing query: {exc}")
@@ -457,7 +562,7 @@ class VLMClient:
                 self.stats.bad_answers += 1
                 reason = f"{type(exc).__name__}: {self._redact(str(exc))}"
                 errors.append(reason)
-                logger.info("unusable VLM answer (try %d of 2): %s", attempt + 1, reason)
+                logger.info("unusable VLM answer (try %d of 2): %s", attempt, reason)
                 conversation = [
                     *conversation,
                     {"role": "assistant", "content": answer},
@@ -473,7 +578,7 @@ class VLMClient:
 
 
 def _error_detail(exc: urllib.error.HTTPError) -> str:
-    """A short reason for an HTTP error: the OpenAI-style ``error.message`` or the body's start."""
+    """The reason for an HTTP error: the OpenAI-style ``error.message`` or the body's start."""
     try:
         text = exc.read(2000).decode("utf-8", "replace")
     except Exception:  # the body may be gone with the connection
@@ -481,10 +586,10 @@ def _error_detail(exc: urllib.error.HTTPError) -> str:
     try:
         message = json.loads(text)["error"]["message"]
         if isinstance(message, str):
-            return message[:200]
+            return message
     except (ValueError, KeyError, TypeError):
         pass
-    return text[:200].strip() or str(exc.reason)
+    return text.strip() or str(exc.reason)
 
 
 __all__ = [
@@ -492,6 +597,7 @@ __all__ = [
     "VLMAnswerError",
     "VLMClient",
     "VLMError",
+    "VLMImagesRefused",
     "VLMResponseError",
     "VLMRunError",
     "VLMStats",

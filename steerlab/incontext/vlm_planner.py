@@ -4,11 +4,16 @@ Each query builds the chat messages with `build_prompt` (the task, the steering 
 up to `HISTORY_LIMIT` past (image, command) pairs and the current image), sends them
 with `VLMClient.ask_command` (``<description>`` placeholders are resolved by pointing
 queries, the answer must parse as a steering command, a bad answer is asked again once,
-then the last valid command is kept), and returns the command. Network trouble never
-stops an episode: `VLMClient` counts it and falls back, and the fallback is returned as a
-`steerlab.control.loop.Fallback`, so the loop's timeline marks it. ``stats`` counts this
-episode's queries, requests and mishaps. Re-queried every 20 steps by the in-context suite.
-The answer text of each query is kept in ``trace`` for the notebook.
+then the last valid command is kept), and returns the command. Points go out and come back
+in the model's convention (``STEERLAB_VLM_POINTS``). For a server that takes no images
+(``STEERLAB_VLM_IMAGES=0``, or one that refuses them: the client says so once and counts
+it), each step's image is replaced by its scene as text: the object names and points of
+the offline planner's perception (`scene_from_env`), which also resolves placeholders.
+Network trouble never stops an episode: `VLMClient` counts it and falls back, and the
+fallback is returned as a `steerlab.control.loop.Fallback`, so the loop's timeline marks
+it. ``stats`` counts this episode's queries, requests and mishaps. Re-queried every 20
+steps by the in-context suite. The answer text of each query is kept in ``trace`` for the
+notebook.
 
 Taught in notebook 06_in_context_steering.
 """
@@ -22,7 +27,14 @@ import numpy as np
 
 from steerlab.commands import parse
 from steerlab.control.loop import Fallback
-from steerlab.incontext.prompts import HISTORY_LIMIT, MODES, HistoryItem, build_prompt
+from steerlab.incontext.prompts import (
+    HISTORY_LIMIT,
+    MODES,
+    HistoryItem,
+    build_prompt,
+    scene_text,
+)
+from steerlab.incontext.scene_parse import resolve_point, scene_from_env
 from steerlab.incontext.vlm import AskResult, VLMClient
 
 
@@ -59,6 +71,7 @@ class VLMPlanner:
         return cls(VLMClient(seed=seed), mode=mode)
 
     def reset(self, env) -> None:
+        self._env = env
         self.task = env.task.instruction
         self._history: list[HistoryItem] = []
         self._last_valid = self.task
@@ -73,13 +86,25 @@ class VLMPlanner:
 
     def command(self, obs: dict, history: list) -> str:
         image = np.ascontiguousarray(obs["image"])
+        scene = scene_from_env(self._env, obs)
+        text = scene_text(scene)
         recent = self._history[-self.history_limit :] if self.history_limit else []
-        messages = build_prompt(self.task, recent, self.mode, image)
+        points = self.client.convention(image)
+
+        def messages(images: bool) -> list[dict]:
+            if images:
+                return build_prompt(self.task, recent, self.mode, image, points=points)
+            return build_prompt(self.task, recent, self.mode, scene=text, points=points)
+
         result = self.client.ask_command(
-            messages, validate=parse, fallback=self._last_valid, image=image
+            messages,
+            validate=parse,
+            fallback=self._last_valid,
+            image=image,
+            point=lambda description: resolve_point(description, scene),
         )
         self._last_valid = result.command
-        self._history.append(HistoryItem(image, result.command))
+        self._history.append(HistoryItem(image, result.command, text))
         self.trace.append(VLMTurn(len(self.trace), result.command, result))
         if result.fallback_used:
             return Fallback(result.command, "no usable VLM answer: " + " | ".join(result.errors))
