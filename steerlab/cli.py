@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import textwrap
 import time
 from pathlib import Path
 
@@ -481,7 +482,8 @@ def cmd_eval(args) -> dict:
 
 # ------------------------------------------------------------------ the tour
 
-#: tour sizes, normal and under STEERLAB_FAST=1 (``queries``: in-context high-level steps, None: the paper's)
+#: tour sizes, normal and under STEERLAB_FAST=1
+#: (``queries``: in-context high-level steps, None: the paper's)
 TOUR_SIZES = {
     "episodes": (16, 4),
     "train_steps": (200, 10),
@@ -490,14 +492,64 @@ TOUR_SIZES = {
     "queries": (None, 2),
 }
 TOUR_CHECKPOINTS = ("steerable.pt", "baseline.pt", "reasoner.pt", "reasoner_noreason.pt")
+#: the results file and split (or rubric task) of each stage that the shipped runs measured too
+TOUR_COLUMNS = {
+    "eval_policy": ("oracle", "in_distribution"),
+    "oracle": ("oracle", "spatial"),
+    "reasoner": ("reasoner", "in_distribution"),
+    "incontext": ("incontext", "spatial"),
+}
+#: per steering stage: what it measures, the row it reports, the paper's figure, the paper's claim
+TOUR_FINDINGS = {
+    "oracle": (
+        "success on the spatial split (two identical plates: the task says which)",
+        "method",
+        "its figure gives no numbers",
+        "with every style the oracle nearly saturates, and each style beats the task command alone",
+    ),
+    "reasoner": (
+        "success on in-distribution pick and place (paper Table I)",
+        "controller",
+        "Table I, aggregate over its splits",
+        "the reasoner leads its non-reasoning ablation and the task-only policy, most of all off"
+        " the training distribution",
+    ),
+    "incontext": (
+        "task progress (the share of rubric steps done) on the spatial task (paper Table II)",
+        "controller",
+        "Table II, the same task",
+        "the full planner first, the task-only policy last",
+    ),
+}
+#: what to open after the tour
+TOUR_NEXT = (
+    "Next: the course, one idea a notebook, every knob in one Configuration cell:",
+    "  jupyter lab notebooks/      then open 00_the_widowx_sim.ipynb",
+    "Every experiment at full size, with the command that regenerates it: docs/results.md",
+)
+
+
+def _pm(v, scale: float = 1.0) -> str:
+    return f"{scale * v[0]:.0f} ± {scale * v[1]:.0f}"
 
 
 def _tour_line(name: str, result: dict) -> str:
-    """One stage's result in a few words, for the tour's closing table."""
+    """One stage's result in a few words."""
     if name == "collect":
-        return f"{result['episodes']} episodes, {result['steps']} steps; expert success {result['success_rate']}"
+        return (
+            f"{result['episodes']} episodes, {result['steps']} steps; "
+            f"expert success {result['success_rate']}"
+        )
     if name == "label":
-        return f"{result['subtasks']} subtasks, {result['commands']} commands ({result['unique_commands']} unique)"
+        share = ", ".join(
+            f"{style} {100 * n / max(result['commands'], 1):.0f} %"
+            for style, n in result["per_style"].items()
+        )
+        return (
+            f"{result['episodes']} episodes -> {result['subtasks']} subtasks "
+            f"(+ {result['detours']} detours) -> {result['commands']} commands "
+            f"({result['unique_commands']} unique): {share}"
+        )
     if name == "train":
         val = result["val"]
         if not val:
@@ -507,26 +559,120 @@ def _tour_line(name: str, result: dict) -> str:
             f"{val['xyz_error_mm']:.1f} mm/step, gripper {100 * val['gripper_accuracy']:.0f} %"
         )
     if name == "eval_policy":
-        pm = lambda v: f"{100 * v[0]:.0f} ± {100 * v[1]:.0f} %"  # noqa: E731
         return (
-            f"task success {pm(result['task_success'])}, motion agreement {pm(result['motion_agreement'])}, "
-            f"point reaching {pm(result['point_reaching'])}"
+            f"task success {_pm(result['task_success'], 100)} %, motion agreement "
+            f"{_pm(result['motion_agreement'], 100)} %, "
+            f"point reaching {_pm(result['point_reaching'], 100)} %"
         )
-    column = lambda row: "aggregate" if "aggregate" in row else next(iter(row))  # noqa: E731  (the tour runs one split)
+    column = TOUR_COLUMNS[name][1]
     cells = [
-        f"{name} {row[column(row)][0]:.0f} ± {row[column(row)][1]:.0f}"
-        for name, row in result["scores"].items()
+        f"{row_name} {_pm(row.get(column) or row.get('aggregate') or next(iter(row.values())))}"
+        for row_name, row in result["scores"].items()
     ]
-    return f"{result['metric']} ({column(next(iter(result['scores'].values())))}): " + ", ".join(
-        cells
-    )
+    return f"{result['metric']} ({column}): " + ", ".join(cells)
+
+
+def _shipped_training(path: Path) -> dict | None:
+    """Steps, demonstrations, minutes and last validation figures of a shipped policy checkpoint."""
+    from steerlab.policy import load_checkpoint
+
+    try:
+        ckpt = load_checkpoint(path)
+    except Exception:  # noqa: BLE001  (a note, not a stage: without it the tour goes on)
+        return None
+    info, val = ckpt["info"], (ckpt["history"].get("val_metrics") or [[None, {}]])[-1][1]
+    episodes = len(info.get("train_episodes", [])) + len(info.get("val_episodes", []))
+    return {
+        "steps": ckpt["train_config"].get("steps"),
+        "batch_size": ckpt["train_config"].get("batch_size"),
+        "episodes": episodes,
+        "minutes": info.get("train_seconds", 0) / 60,
+        "val": val,
+    }
+
+
+def _tour_notes(name: str, result: dict, size: dict, shipped: dict) -> list[str]:
+    """What a stage's figure means for a toy run, and what the shipped checkpoints score there."""
+    trained = shipped.get("train")
+    if name == "collect":
+        lines = [
+            "the scripted expert reads the simulator's truth, so it finishes (nearly) every task;"
+            " these demonstrations are the toy policy's training data"
+        ]
+        if trained:
+            lines.append(
+                f"(the shipped policies were trained on {trained['episodes']:,} such"
+                " demonstrations)"
+            )
+        return lines
+    if name == "label":
+        return [
+            "every subtask becomes a pool of steering commands in six styles and a rationale;"
+            " training gives each frame one command from its pool"
+        ]
+    if name == "train":
+        lines = [
+            f"a toy run: {result['steps']} steps on {size['episodes']} demonstrations, to show the"
+            " loop; a policy needs thousands of steps on hundreds of demonstrations"
+        ]
+        if trained and trained["val"]:
+            val = trained["val"]
+            lines.append(
+                f"shipped steerable.pt: {trained['steps']:,} steps of batch {trained['batch_size']}"
+                f" on {trained['episodes']:,} demonstrations, {trained['minutes']:.0f} min: "
+                f"translation error {val['xyz_error_mm']:.1f} mm/step, gripper "
+                f"{100 * val['gripper_accuracy']:.0f} %"
+            )
+        return lines
+    figures = shipped.get(name)
+    per_row = result["episodes"] / max(len(result["scores"]), 1) if "episodes" in result else None
+    if name == "eval_policy":
+        episodes = size["eval_episodes"]
+        lines = [
+            f"{episodes} episode(s) per task: one episode moves a task's rate by "
+            f"{100 / episodes:.0f} points, and ± is one standard error. After "
+            f"{size['train_steps']} training steps a task success near 0 % is expected; "
+            "motion agreement and point reaching show whether commands steer it at all"
+        ]
+        if figures and "task" in figures["scores"]:
+            lines.append(
+                f"shipped steerable.pt, same suite, {figures['episodes_per_task']} episodes per"
+                f" task: task success {_pm(figures['scores']['task'])} % ({figures['file']},"
+                " method 'task')"
+            )
+        return lines
+    what = TOUR_FINDINGS[name]
+    lines = []
+    if per_row:
+        lines.append(
+            f"{what[0]}: {per_row:.0f} episode(s) per {what[1]}, so a rate moves in steps of"
+            f" {100 / per_row:.0f} points: too coarse to rank them; the shipped run below can"
+        )
+    if figures:
+        rows = {r: v for r, v in figures["scores"].items() if r in result["scores"]}
+        cells = ", ".join(f"{row} {_pm(v)}" for row, v in (rows or figures["scores"]).items())
+        lines.append(
+            f"shipped run ({figures['episodes_per_task']} episodes per task, {figures['file']}):"
+            f" {cells}"
+        )
+        paper = figures.get("paper") or shipped.get(f"{name}_paper") or {}
+        paper = {r: v for r, v in paper.items() if r in (rows or figures["scores"])}
+        if paper:
+            lines.append(
+                f"the paper ({what[2]}): " + ", ".join(f"{r} {v:.0f}" for r, v in paper.items())
+            )
+    lines.append(f"the paper's finding: {what[3]}")
+    return lines
 
 
 def cmd_tour(args) -> dict:
     """Run every stage once, small: demonstrations, labels, a short training run and its closed-loop
-    check, then the three steering experiments on a few episodes with the shipped checkpoints."""
-    from steerlab.commands import format_stats, label_dataset
+    check, then the three steering experiments on a few episodes with the shipped checkpoints.
+    Each stage's figure comes with what it means at this size and what the shipped checkpoints
+    score on the same stage (`steerlab.report.shipped_scores`)."""
+    from steerlab.commands import label_dataset
     from steerlab.data import collect
+    from steerlab.report import shipped_scores
 
     size = {k: v[runtime.FAST] for k, v in TOUR_SIZES.items()}
     size.update(
@@ -544,11 +690,15 @@ def cmd_tour(args) -> dict:
         raise FileNotFoundError(
             f"the tour's steering runs need {', '.join(missing)} (see --checkpoints)"
         )
-
-    def label():
-        stats = label_dataset(out / "data", seed=args.seed)
-        print("   " + format_stats(stats).replace("\n", "\n   "))
-        return stats.to_dict()
+    results = data_samples() / "results"
+    shipped = {
+        stage: shipped_scores(file, column, results)
+        for stage, (file, column) in TOUR_COLUMNS.items()
+    }
+    shipped["train"] = _shipped_training(CHECKPOINTS / "steerable.pt")
+    shipped["reasoner_paper"] = (shipped_scores("reasoner", "aggregate", results) or {}).get(
+        "paper"
+    )
 
     train = argparse.Namespace(
         data=str(out / "data"),
@@ -581,7 +731,11 @@ def cmd_tour(args) -> dict:
                 overwrite=True,  # the tour's own folder: a rerun starts it afresh
             ),
         ),
-        ("label", "labelling: subtasks, steering-command pools, rationales", label),
+        (
+            "label",
+            "labelling: subtasks, steering-command pools, rationales",
+            lambda: label_dataset(out / "data", seed=args.seed).to_dict(),
+        ),
         (
             "train",
             f"training a small steerable policy ({size['train_steps']} steps)",
@@ -642,12 +796,17 @@ def cmd_tour(args) -> dict:
         summary[name] = result
         summary["seconds_per_stage"][name] = round(time.perf_counter() - lap, 1)
         print("   " + _tour_line(name, result), flush=True)
+        for line in _tour_notes(name, result, size, shipped):
+            kept = line.replace(" ± ", "\xa0±\xa0")  # "17 ± 8" stays on one line
+            text = textwrap.fill(kept, 100, initial_indent="   - ", subsequent_indent="     ")
+            print(text.replace("\xa0", " "), flush=True)
     summary["seconds"] = round(time.perf_counter() - t0, 1)
     width = max(map(len, summary["seconds_per_stage"]))
-    print(f"\n{'stage':<{width}}  {'seconds':>7}  result")
+    print(f"\n{'stage':<{width}}  {'seconds':>7}")
     for name, seconds in summary["seconds_per_stage"].items():
-        print(f"{name:<{width}}  {seconds:>7.0f}  {_tour_line(name, summary[name])}")
-    print(f"{'total':<{width}}  {summary['seconds']:>7.0f}  everything is under {out}")
+        print(f"{name:<{width}}  {seconds:>7.0f}")
+    print(f"{'total':<{width}}  {summary['seconds']:>7.0f}  everything is under {out}\n")
+    print("\n".join(TOUR_NEXT))
     return summary if args.json else {}
 
 
@@ -676,7 +835,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--checkpoints",
         default=str(CHECKPOINTS),
-        help=f"folder of {', '.join(TOUR_CHECKPOINTS)} for the steering runs (default the shipped ones)",
+        help=f"folder of {', '.join(TOUR_CHECKPOINTS)} for the steering runs "
+        "(default the shipped ones)",
     )
     p.add_argument("--workers", type=positive_int, default=2)
     p.add_argument("--seed", type=int, default=0)

@@ -385,6 +385,77 @@ def render_results(results_dir: str | os.PathLike = "data_samples/results") -> s
     return "\n".join(lines) + "\n"
 
 
+def shipped_scores(
+    name: str, column: str, results_dir: str | os.PathLike = "data_samples/results"
+) -> dict | None:
+    """One split's (or task's) figures of a results file, in the units the tour's runs print.
+
+    name: ``"oracle"`` (success per method on split ``column``), ``"reasoner"`` (success per
+    controller on split ``column``) or ``"incontext"`` (task progress per controller on task
+    ``column``, or ``"aggregate"`` over every task). Returns ``{"file"`` (from ``data_samples/``
+    on, when it lies there), ``"metric", "episodes_per_task", "scores": {row: [mean, se]},
+    "paper": {row: mean}}`` with the figures in per cent, rounded to 0.1 (``paper``: the paper's
+    figure for the same column where the file carries one: Table II per task, the mean of its two
+    prompts; Table I's aggregate), or None when the file is absent or holds no such column.
+    """
+    folder = Path(results_dir)
+    path = folder / f"{name}.json"
+    if name not in ("oracle", "reasoner", "incontext"):
+        raise ValueError(f"shipped_scores: no scores for {name!r} (oracle, reasoner or incontext)")
+    if not path.is_file():
+        return None
+    doc = read_json(path, "results file")
+    percent = lambda v, scale=100.0: [round(scale * float(x), 1) for x in v]  # noqa: E731
+    paper: dict = {}
+    if name == "oracle":
+        per_task = doc.get("suite", {}).get("episodes_per_task")
+        scores = {
+            m: percent(row["splits"][column]["success"])
+            for m, row in doc["methods"].items()
+            if column in row.get("splits", {})
+        }
+        metric = "success %"
+    elif name == "reasoner":
+        per_task = doc.get("episodes_per_task")
+        row = next((r for r in doc.get("table", []) if r.get("split") == column), {})
+        scores = {
+            n: percent(v, 1.0)
+            for n, v in row.items()
+            if n != "split" and not n.startswith("paper_") and v is not None
+        }
+        if column == "aggregate":
+            paper = {n: v[0] for n, v in (doc.get("paper") or {}).items() if v}
+        metric = "success %"
+    else:
+        per_task = doc.get("episodes_per_task")
+        scores = {}
+        for n, s in doc.get("summaries", {}).items():
+            value = s.get("progress") if column == "aggregate" else s["tasks"].get(column, {})
+            value = value.get("progress") if isinstance(value, dict) else value
+            if value is not None:
+                scores[n] = percent(value, 1.0)
+        rows = [r for r in doc.get("table", []) if r.get("row", "").startswith(f"{column}/")]
+        for n in scores:
+            theirs = [
+                r[f"paper_{n}"] for r in rows if isinstance(r.get(f"paper_{n}"), (int, float))
+            ]
+            if column == "aggregate":
+                agg = next((r for r in doc.get("table", []) if r.get("row") == "aggregate"), {})
+                theirs = [agg[f"paper_{n}"][0]] if agg.get(f"paper_{n}") else []
+            if theirs:
+                paper[n] = round(sum(theirs) / len(theirs), 1)
+        metric = "progress %"
+    if not scores:
+        return None
+    return {
+        "file": _shown_path(path.as_posix()),
+        "metric": metric,
+        "episodes_per_task": per_task,
+        "scores": scores,
+        "paper": paper,
+    }
+
+
 def write_results_doc(
     results_dir: str | os.PathLike = "data_samples/results",
     out: str | os.PathLike = "docs/results.md",

@@ -175,18 +175,13 @@ def test_eval_incontext_runs_one_planner(capsys, tmp_path, checkpoints):
 
 
 def test_tour_runs_every_stage(capsys, tmp_path, checkpoints):
-    out = run(
-        capsys,
-        "tour",
-        "--out",
-        str(tmp_path / "tour"),
-        "--checkpoints",
-        str(checkpoints),
-        "--workers",
-        "1",
-        "--train-steps",
-        "2",
-    )
+    argv = ["tour", "--out", str(tmp_path / "tour"), "--checkpoints", str(checkpoints)]
+    assert cli.main([*argv, "--workers", "1", "--train-steps", "2", "--json"]) == 0
+    printed = capsys.readouterr().out.strip().splitlines()
+    out = json.loads(printed[-1])
+    said = [line.strip() for line in printed[:-1] if line.strip()]
+    assert len(said) == len(set(said)), "the tour prints a line twice"
+    assert "jupyter lab notebooks/" in "\n".join(said) and "shipped run (" in "\n".join(said)
     stages = ["collect", "label", "train", "eval_policy", "oracle", "reasoner", "incontext"]
     assert set(out["seconds_per_stage"]) == set(stages) and out["fast"] is True
     assert out["collect"]["episodes"] == 4 and out["train"]["steps"] == 2
