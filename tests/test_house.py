@@ -14,7 +14,7 @@ PACKAGE = Path(__file__).parents[1] / "steerlab"
 
 #: bottom to top; names are top-level modules or packages of steerlab ("" is the package root)
 FLOORS = (
-    ("", "runtime", "conventions", "io", "stats"),
+    ("", "runtime", "conventions", "io", "stats", "knobs"),
     ("sim",),
     ("expert",),
     ("data",),
