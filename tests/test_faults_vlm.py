@@ -14,6 +14,7 @@ import pytest
 from test_control_runner import ckpt  # noqa: F401  (a tiny untrained policy)
 
 from steerlab import cli
+from steerlab.conventions import SEEDS
 from steerlab.incontext import (
     RubricSpec,
     VLMClient,
@@ -299,7 +300,8 @@ def test_the_cli_stops_a_run_the_vlm_never_answered(servers, vlm_env, tmp_path, 
     vlm_env(servers(FAILING["http500"][0]).url)
     assert eval_vlm(tmp_path, ckpt) == 2
     err = capsys.readouterr().err
-    assert "steerlab eval: error: incontext:vlm on spatial/0 seed 20000" in err
+    first = SEEDS["rubric_report"].start  # steerlab eval reports on the report range by default
+    assert f"steerlab eval: error: incontext:vlm on spatial/0 seed {first}" in err
     assert "all 1 queries fell back" in err and "HTTP 500" in err and "Traceback" not in err
     assert not (tmp_path / "ic.json").exists()  # no score file
     jsonl = tmp_path / "incontext.jsonl"

@@ -1,5 +1,6 @@
 """A wheel install (not ``-e``) finds the shipped checkpoints and results."""
 
+import os
 import subprocess
 import sys
 import venv
@@ -53,6 +54,7 @@ def test_a_wheel_install_finds_data_samples(tmp_path):
         capture_output=True,
         text=True,
         check=True,
+        env={k: v for k, v in os.environ.items() if k != "PYTHONPATH"},  # the installed copy only
     ).stdout.strip()
     shipped = Path(out)
     assert shipped.is_relative_to(env) and shipped != ROOT / "data_samples"

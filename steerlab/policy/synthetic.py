@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from steerlab.commands.labels import episode_digests
+from steerlab.conventions import COORD_MAX, FRAME
 from steerlab.data import ARRAY_FIELDS, FORMAT_VERSION, Episode
 from steerlab.io import write_json
 from steerlab.policy.frames import LABELS_FILE, LABELS_FORMAT_VERSION
@@ -27,9 +28,9 @@ _STEP = 0.03  # metres per action at most
 
 def _pixel(xy: np.ndarray) -> np.ndarray:
     """World (x forward, y left) -> [col, row] in 0..255: forward is up, left is left."""
-    col = (_HALF - xy[..., 1]) / (2 * _HALF) * 256
-    row = (_HALF - xy[..., 0]) / (2 * _HALF) * 256
-    return np.clip(np.stack([col, row], -1), 0, 255).astype(np.int16)
+    col = (_HALF - xy[..., 1]) / (2 * _HALF) * FRAME
+    row = (_HALF - xy[..., 0]) / (2 * _HALF) * FRAME
+    return np.clip(np.stack([col, row], -1), 0, COORD_MAX).astype(np.int16)
 
 
 def _render(gripper: np.ndarray, blocks: np.ndarray, size: int) -> np.ndarray:
@@ -39,7 +40,7 @@ def _render(gripper: np.ndarray, blocks: np.ndarray, size: int) -> np.ndarray:
         *zip(_pixel(blocks), COLOURS.values()),
         (_pixel(gripper), (20, 20, 20)),
     ]:
-        c, w = int(col) * size // 256, int(row) * size // 256
+        c, w = int(col) * size // FRAME, int(row) * size // FRAME
         img[max(0, w - r) : w + r + 1, max(0, c - r) : c + r + 1] = colour
     return img
 
@@ -71,7 +72,7 @@ def synthetic_episode(
     obj_pos = np.zeros((T1, N, 3), np.float32)
     obj_pos[:, :, :2] = blocks
     pixels = np.broadcast_to(_pixel(blocks), (T1, N, 2)).astype(np.int16)
-    boxes = np.concatenate([pixels - 4, pixels + 4], -1).clip(0, 255).astype(np.int16)
+    boxes = np.concatenate([pixels - 4, pixels + 4], -1).clip(0, COORD_MAX).astype(np.int16)
     arrays = {
         "images": np.stack(images),
         "states": states,
