@@ -36,6 +36,7 @@ def test_a_wheel_install_finds_data_samples(tmp_path):
             "pip",
             "install",
             "--no-deps",
+            "--ignore-installed",
             "-q",
             "--prefix",
             str(env),
