@@ -1,5 +1,5 @@
 """The meshcat 3-D view: geom conversion, a real server, live updates, animation, HTML export,
-shutdown, loopback-only listening."""
+shutdown, loopback-only listening, and what Chromium draws of the live viewer and a saved page."""
 
 import base64
 import os
@@ -18,7 +18,9 @@ import numpy as np
 import psutil
 import pytest
 import umsgpack
+from browser import chromium, meshcat_canvas, needs_chromium, scene_share, wait_for_scene
 
+from steerlab import sim
 from steerlab.viz import MeshcatViewer, close_all
 from steerlab.viz.mujoco_geoms import INFINITE_PLANE_EXTENT, rgba_to_color, visible_geoms
 
@@ -281,6 +283,34 @@ def test_recorded_mocap_bodies_keep_the_constructor_pose(model):
     np.testing.assert_allclose([k["value"] for k in positions], [[0.4, -0.2, 0.05]] * 2)
 
 
+def test_poses_come_from_the_viewers_own_kinematics(model):
+    """A data whose kinematics never ran (xpos / xmat all zero) is drawn at its qpos."""
+    stale = mujoco.MjData(model)
+    stale.qpos[7] = 0.5
+    stale.mocap_pos[0] = [0.4, -0.2, 0.05]
+    assert not stale.xmat.any()
+    posed = mujoco.MjData(model)
+    posed.qpos[:], posed.mocap_pos[:] = stale.qpos, stale.mocap_pos
+    mujoco.mj_kinematics(model, posed)
+    with MeshcatViewer(model, stale) as v:
+        transforms = v.body_transforms(stale)
+        initial = {
+            c["path"].rsplit("/", 1)[1]: np.reshape(c["matrix"], (4, 4)).T
+            for c in scene_commands(v.static_html())
+            if c["type"] == "set_transform"
+            and "/bodies/" in c["path"]
+            and c["path"].count("/") == 4
+        }
+    for b, T in transforms.items():
+        np.testing.assert_allclose(T[:3, :3], posed.xmat[b].reshape(3, 3), atol=1e-12)
+        np.testing.assert_allclose(T[:3, 3], posed.xpos[b], atol=1e-12)
+    assert set(initial) == {"world", "box_body", "arm", "marker"}
+    for name, T in initial.items():
+        assert np.linalg.det(T[:3, :3]) == pytest.approx(1.0), name  # never a zero-scale body
+    np.testing.assert_allclose(initial["arm"][:3, :3], posed.body("arm").xmat.reshape(3, 3))
+    np.testing.assert_allclose(initial["marker"][:3, 3], [0.4, -0.2, 0.05])
+
+
 def test_bad_input_raises_clear_errors(model, viewer):
     other = mujoco.MjModel.from_xml_string(
         "<mujoco><worldbody><geom size='1'/></worldbody></mujoco>"
@@ -289,6 +319,14 @@ def test_bad_input_raises_clear_errors(model, viewer):
         MeshcatViewer("scene.xml")
     with pytest.raises(ValueError, match="data"):
         viewer.update(mujoco.MjData(other))
+    broken = mujoco.MjData(model)
+    broken.qpos[7] = np.inf
+    with pytest.raises(ValueError, match="qpos holds NaN or inf"):
+        viewer.update(broken)
+    with pytest.raises(ValueError, match="qpos holds NaN or inf"):
+        MeshcatViewer(model, broken)
+    with pytest.raises(ValueError, match="nq=8"):
+        viewer.body_transforms(np.zeros(15))
     with pytest.raises(ValueError, match="qpos_frames"):
         viewer.record(np.zeros((3, model.nq + 1)))
     frames = np.repeat(model.qpos0[None], 3, axis=0)
@@ -368,3 +406,53 @@ def test_a_forked_child_leaves_the_parents_server_alone(model):
             os._exit(0)
         os.waitpid(pid, 0)
         assert v.server.alive
+
+
+# ----- what a browser draws ------------------------------------------------------------
+
+
+def replay_of_a_never_reset_env() -> tuple[MeshcatViewer, sim.SteerEnv]:
+    """Notebook 01's replay: a viewer built on a ``SteerEnv`` that was never reset (its
+    ``xpos`` / ``xmat`` are zeros), animating ``qpos`` frames recorded elsewhere."""
+    task, layout = sim.sample_task("put", np.random.default_rng(3))
+    source = sim.SteerEnv(task, render=False)
+    source.reset(seed=3, options={"layout": layout})
+    frames = [source.data.qpos.copy()]
+    for _ in range(4):
+        source.step(np.r_[0.02, 0.01, -0.01, 0, 0, 0, 1.0])
+        frames.append(source.data.qpos.copy())
+    source.close()
+    env = sim.SteerEnv(task, render=False)
+    assert not env.data.xmat.any()
+    viewer = MeshcatViewer(env.model, env.data)
+    viewer.record(frames, fps=5)
+    return viewer, env
+
+
+@needs_chromium
+def test_chromium_draws_the_live_viewer_and_the_saved_page(tmp_path):
+    """Screenshots of the canvas: the arm and table in the live viewer (its URL on the local
+    meshcat server) and in the saved static HTML; the same live page with every body hidden
+    is blank, so the check can fail."""
+    viewer, env = replay_of_a_never_reset_env()
+    try:
+        page_file = viewer.save_html(tmp_path / "replay.html")
+        with chromium() as browser:
+            page = browser.new_page(viewport={"width": 640, "height": 480})
+            live = meshcat_canvas(page, viewer.url)
+            wait_for_scene(page, live, "live viewer", save=tmp_path / "live.png")
+            viewer.vis["bodies"].set_property("visible", False)
+            deadline, blank = time.monotonic() + 60, 1.0
+            while blank >= 0.001 and time.monotonic() < deadline:  # the next frames come empty
+                time.sleep(0.5)
+                blank_png = page.screenshot(clip=live.bounding_box(), timeout=30_000)
+                blank = scene_share(blank_png)
+            (tmp_path / "blank.png").write_bytes(blank_png)
+            assert blank < 0.001, f"{blank} of an empty view's pixels count as scene"
+            viewer.vis["bodies"].set_property("visible", True)
+            wait_for_scene(page, live, "live viewer, bodies shown again")
+            static = meshcat_canvas(page, page_file.as_uri())
+            wait_for_scene(page, static, "saved static HTML", save=tmp_path / "static.png")
+    finally:
+        viewer.close()
+        env.close()

@@ -1,10 +1,13 @@
-"""A live meshcat 3-D view of a MuJoCo scene: body poses per step, episode animations, standalone HTML.
+"""A live meshcat 3-D view of a MuJoCo scene: body poses per step, animations, standalone HTML.
 
 The scene is built from the compiled ``mujoco.MjModel`` (see `steerlab.viz.mujoco_geoms`):
 one meshcat node per body, holding its geoms at their local poses, so one update sends
-one transform per body that moved. The server starts on first use and is shut down by
-`MeshcatViewer.close`, the ``with`` block, garbage collection, `close_all`, or the
-death of this process (the server watches its parent).
+one transform per body that moved. Body poses always come from the viewer's own forward
+kinematics on the ``qpos`` and mocap poses it is given, never from a ``data``'s ``xpos`` /
+``xmat``, which are zeros until something runs kinematics (a ``SteerEnv`` never reset):
+such stale poses would draw every body at zero scale. The server starts on first use and
+is shut down by `MeshcatViewer.close`, the ``with`` block, garbage collection, `close_all`,
+or the death of this process (the server watches its parent).
 
 Taught in notebook 00_the_widowx_sim.
 """
@@ -28,7 +31,8 @@ from steerlab.viz.mujoco_geoms import DEFAULT_GROUPS, node_names, visible_geoms
 
 #: vertical field of view of the meshcat camera, degrees
 CAMERA_FOV_DEG = 40.0
-#: default viewing direction (base frame, from the target towards the camera): in front, to the left, above
+#: default viewing direction (base frame, from the target towards the camera): in front, to the
+#: left, above
 CAMERA_DIRECTION = np.array([1.0, 0.7, 0.75])
 
 _LIVE: weakref.WeakSet[MeshcatViewer] = weakref.WeakSet()
@@ -54,9 +58,10 @@ def _to_threejs(p) -> list[float]:
 class MeshcatViewer:
     """meshcat view of ``model``; draws geoms in ``groups`` (MuJoCo's viewer default 0, 1, 2).
 
-    ``data`` (optional) gives the initial pose; otherwise ``qpos0``. The camera looks at
-    the bounding box of everything that can move (arm and objects) from the front-left,
-    unless `set_camera` says otherwise.
+    ``data`` (optional) gives the initial pose (its ``qpos`` and mocap poses); otherwise
+    ``qpos0``. The camera looks at the bounding box of everything that can move (arm and
+    objects) from the front-left, unless `set_camera` says otherwise. A ``data`` of another
+    model, or with NaN or inf in its ``qpos`` or mocap poses, is refused with a ValueError.
     Use as a context manager, or call `close` when done.
     """
 
@@ -80,14 +85,11 @@ class MeshcatViewer:
         fixed = (model.body_weldid == 0) & (model.body_mocapid < 0)
         self.moving_bodies = [b for b in drawn if not fixed[b]]
         self._scratch = mujoco.MjData(model)
-        if data is None:
-            mujoco.mj_kinematics(model, self._scratch)
-            data = self._scratch
-        self._check_data(data)
-        self._scratch.mocap_pos[:], self._scratch.mocap_quat[:] = data.mocap_pos, data.mocap_quat
-        self._initial = self.body_transforms(data, bodies=drawn)
+        posed = self._posed(self._scratch if data is None else data)
+        self._start = posed.qpos.copy(), posed.mocap_pos.copy(), posed.mocap_quat.copy()
+        self._initial = self._transforms(posed, drawn)
         self._fov = CAMERA_FOV_DEG
-        self._target, self._camera = self._default_camera(data)
+        self._target, self._camera = self._default_camera(posed)
         self._server: MeshcatServer | None = None
         self._vis: meshcat.Visualizer | None = None
         self._sent: dict[int, np.ndarray] = {}
@@ -96,19 +98,23 @@ class MeshcatViewer:
 
     @property
     def vis(self) -> meshcat.Visualizer:
-        """The meshcat ``Visualizer`` at the scene root (base frame); starts the server on first use."""
-        if self._vis is None:
-            self._server = MeshcatServer.start()
-            _LIVE.add(self)
-            self._vis = meshcat.Visualizer(window=self._server.window)[self.prefix]
-            self._build()
+        """The meshcat ``Visualizer`` at the scene root (base frame); starts the server on first
+        use."""
+        self._start_server()
         return self._vis
 
     @property
     def url(self) -> str:
         """The live viewer's address, ``http://127.0.0.1:<port>/static/``."""
-        self.vis
+        self._start_server()
         return self._server.web_url
+
+    def _start_server(self) -> None:
+        if self._vis is None:
+            self._server = MeshcatServer.start()
+            _LIVE.add(self)
+            self._vis = meshcat.Visualizer(window=self._server.window)[self.prefix]
+            self._build()
 
     @property
     def server(self) -> MeshcatServer | None:
@@ -129,8 +135,9 @@ class MeshcatViewer:
             vis[helper].set_property("visible", False)
         self._send_camera()
 
-    def _default_camera(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
-        """(target, position): the bounding box of the moving geoms (else of all non-plane ones), seen whole."""
+    def _default_camera(self, posed: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
+        """(target, position): the bounding box of the moving geoms (else of all non-plane ones),
+        seen whole."""
         moving = set(self.moving_bodies)
         solid = [
             s for s in self.geoms if self.model.geom_type[s.geom_id] != mujoco.mjtGeom.mjGEOM_PLANE
@@ -138,7 +145,7 @@ class MeshcatViewer:
         ids = [s.geom_id for s in solid if s.body_id in moving] or [s.geom_id for s in solid]
         if not ids:
             return np.zeros(3), CAMERA_DIRECTION / np.linalg.norm(CAMERA_DIRECTION)
-        centres, radii = data.geom_xpos[ids], self.model.geom_rbound[ids][:, None]
+        centres, radii = posed.geom_xpos[ids], self.model.geom_rbound[ids][:, None]
         lo, hi = (centres - radii).min(0), (centres + radii).max(0)
         target, radius = (lo + hi) / 2, max(np.linalg.norm(hi - lo) / 2, 1e-3)
         distance = radius / np.sin(np.radians(CAMERA_FOV_DEG) / 2)
@@ -166,7 +173,8 @@ class MeshcatViewer:
             self._send_camera()
 
     def view_from(self, camera: str, data: mujoco.MjData | None = None) -> None:
-        """Look through the MuJoCo camera named ``camera`` (its pose in ``data``, default the initial one, and fovy).
+        """Look through the MuJoCo camera named ``camera``: its pose in ``data`` (default the
+        initial pose) and its fovy.
 
         The orbit pivot becomes the point of the optical axis nearest the current target
         (or 0.5 m ahead when the target is behind the camera).
@@ -178,13 +186,10 @@ class MeshcatViewer:
                 for i in range(self.model.ncam)
             ]
             raise ValueError(f"view_from: no camera {camera!r}; the model has {names}")
-        if data is None:
-            data = self._scratch
-            mujoco.mj_kinematics(self.model, data)
-            mujoco.mj_camlight(self.model, data)
-        self._check_data(data)
-        position = data.cam_xpos[cid].copy()
-        forward = -data.cam_xmat[cid].reshape(3, 3)[:, 2]  # MuJoCo cameras look along their -z
+        posed = self._pose(*self._start) if data is None else self._posed(data)
+        mujoco.mj_camlight(self.model, posed)
+        position = posed.cam_xpos[cid].copy()
+        forward = -posed.cam_xmat[cid].reshape(3, 3)[:, 2]  # MuJoCo cameras look along their -z
         depth = float(np.dot(self._target - position, forward))
         distance = depth if depth > 1e-3 else 0.5
         self.set_camera(
@@ -204,32 +209,64 @@ class MeshcatViewer:
 
     # ----- poses -------------------------------------------------------------------
 
-    def _check_data(self, data) -> None:
-        xpos = getattr(data, "xpos", None)
-        if xpos is None or xpos.shape != (self.model.nbody, 3):
-            raise ValueError(
-                f"data: expected a mujoco.MjData of this model ({self.model.nbody} bodies), "
-                f"got {type(data).__name__}"
-                + ("" if xpos is None else f" with {xpos.shape[0]} bodies")
-            )
+    def _posed(self, data) -> mujoco.MjData:
+        """The scratch ``MjData`` after forward kinematics on ``data``'s ``qpos`` and mocap poses.
 
-    def body_transforms(self, data: mujoco.MjData, bodies=None) -> dict[int, np.ndarray]:
-        """World pose (4x4) of each body in ``bodies`` (default: the moving drawn ones) from ``xpos``/``xmat``."""
-        bodies = self.moving_bodies if bodies is None else bodies
+        Refuses (ValueError) anything but an ``MjData`` of this model with finite values.
+        """
+        m = self.model
+        shapes = {"qpos": (m.nq,), "mocap_pos": (m.nmocap, 3), "mocap_quat": (m.nmocap, 4)}
+        found = {k: getattr(data, k, None) for k in shapes}
+        if not isinstance(data, mujoco.MjData) or any(
+            v is None or v.shape != shapes[k] for k, v in found.items()
+        ):
+            got = type(data).__name__
+            if isinstance(data, mujoco.MjData):
+                got += f" with nq={data.qpos.shape[0]}, {data.mocap_pos.shape[0]} mocap bodies"
+            raise ValueError(
+                f"data: expected a mujoco.MjData of this model (nq={m.nq}, {m.nmocap} mocap "
+                f"bodies), got {got}"
+            )
+        for k, v in found.items():
+            bad = np.flatnonzero(~np.isfinite(v.ravel()))
+            if bad.size:
+                raise ValueError(
+                    f"data: {k} holds NaN or inf (flat index {bad[0]}); cannot draw it"
+                )
+        return self._pose(data.qpos, data.mocap_pos, data.mocap_quat)
+
+    def _pose(self, qpos, mocap_pos, mocap_quat) -> mujoco.MjData:
+        s = self._scratch
+        s.qpos[:], s.mocap_pos[:], s.mocap_quat[:] = qpos, mocap_pos, mocap_quat
+        mujoco.mj_kinematics(self.model, s)
+        return s
+
+    @staticmethod
+    def _transforms(posed: mujoco.MjData, bodies) -> dict[int, np.ndarray]:
         out = {}
         for b in bodies:
             T = np.eye(4)
-            T[:3, :3] = data.xmat[b].reshape(3, 3)
-            T[:3, 3] = data.xpos[b]
+            T[:3, :3] = posed.xmat[b].reshape(3, 3)
+            T[:3, 3] = posed.xpos[b]
             out[b] = T
         return out
 
+    def body_transforms(self, data: mujoco.MjData, bodies=None) -> dict[int, np.ndarray]:
+        """World pose (4x4, metres) of each body in ``bodies`` (default: the moving drawn ones).
+
+        From forward kinematics on ``data.qpos`` and its mocap poses; ``data.xpos`` / ``xmat``
+        are not read, so a ``data`` whose kinematics never ran draws correctly too.
+        """
+        bodies = self.moving_bodies if bodies is None else bodies
+        return self._transforms(self._posed(data), bodies)
+
     def update(self, data: mujoco.MjData) -> int:
-        """Send the pose of every moving body that changed since the last update; returns how many."""
-        self._check_data(data)
+        """Send the pose of every moving body that changed since the last update; returns how
+        many."""
+        transforms = self.body_transforms(data)
         vis = self.vis
         sent = 0
-        for b, T in self.body_transforms(data).items():
+        for b, T in transforms.items():
             if not np.array_equal(self._sent.get(b), T):
                 vis["bodies"][self._body_names[b]].set_transform(T)
                 self._sent[b] = T
@@ -239,7 +276,8 @@ class MeshcatViewer:
     # ----- animation ---------------------------------------------------------------
 
     def recording(self, fps: float = 5.0, loop: bool = True) -> Recording:
-        """A context that collects poses with ``rec.add(data)`` and plays them as an animation on exit."""
+        """A context that collects poses with ``rec.add(data)`` and plays them as an animation on
+        exit."""
         return Recording(self, fps=fps, loop=loop)
 
     def record(self, qpos_frames, fps: float = 5.0, loop: bool = True) -> int:
@@ -258,15 +296,15 @@ class MeshcatViewer:
             raise ValueError(f"qpos_frames: frame {bad[0]} holds NaN or inf")
         with self.recording(fps=fps, loop=loop) as rec:
             for q in frames:
-                self._scratch.qpos[:] = q
-                mujoco.mj_kinematics(self.model, self._scratch)
-                rec.add(self._scratch)
+                posed = self._pose(q, *self._start[1:])
+                rec.frames.append(self._transforms(posed, self.moving_bodies))
         return len(frames)
 
     # ----- output ------------------------------------------------------------------
 
     def static_html(self) -> str:
-        """A standalone HTML page (~0.9 MB: it inlines meshcat's JS) with the scene and its animation."""
+        """A standalone HTML page (~0.9 MB: it inlines meshcat's JS) with the scene and its
+        animation."""
         return self.vis.static_html()
 
     def save_html(self, path: str | os.PathLike) -> Path:
@@ -278,7 +316,8 @@ class MeshcatViewer:
         return path
 
     def show(self, height: int = 400, static: bool = False):
-        """An IPython display object: the live viewer iframe, or with ``static`` a self-contained snapshot.
+        """An IPython display object: the live viewer iframe, or with ``static`` a self-contained
+        snapshot.
 
         The live view needs the browser to reach this machine's 127.0.0.1; the static one
         works anywhere (and keeps the animation) but no longer follows `update`.
@@ -292,7 +331,8 @@ class MeshcatViewer:
         )
 
     def close(self) -> None:
-        """Kill the server process and release its ports; using the viewer again starts a fresh one."""
+        """Kill the server process and release its ports; using the viewer again starts a fresh
+        one."""
         server, self._server, self._vis = self._server, None, None
         self._sent = {}
         if server is not None:
@@ -313,7 +353,8 @@ class MeshcatViewer:
 
     def __repr__(self) -> str:
         state = f"serving {self._server.web_url}" if self._server else "not started"
-        return f"<MeshcatViewer {len(self.geoms)} geoms, {len(self.moving_bodies)} moving bodies, {state}>"
+        counts = f"{len(self.geoms)} geoms, {len(self.moving_bodies)} moving bodies"
+        return f"<MeshcatViewer {counts}, {state}>"
 
 
 class Recording:
@@ -326,8 +367,8 @@ class Recording:
         self.frames: list[dict[int, np.ndarray]] = []
 
     def add(self, data: mujoco.MjData) -> None:
-        """Append the current pose of every moving body as the next frame."""
-        self.viewer._check_data(data)
+        """Append the pose of every moving body in ``data`` (from its ``qpos`` and mocap poses) as
+        the next frame."""
         self.frames.append(self.viewer.body_transforms(data))
 
     def animation(self) -> Animation:

@@ -1,4 +1,4 @@
-"""MuJoCo geoms to meshcat geometry: shapes, colours and local poses read from a compiled ``MjModel``.
+"""MuJoCo geoms to meshcat geometry: shapes, colours and local poses from a compiled ``MjModel``.
 
 Every shape comes out in the geom's own frame with MuJoCo's conventions (z is the axis
 of cylinders and capsules, sizes are half-extents); the three.js differences (cylinders
@@ -16,7 +16,8 @@ import meshcat.transformations as tf
 import mujoco
 import numpy as np
 
-#: geom groups drawn by default, as MuJoCo's own viewer does; collision-only geoms usually live in group 3
+#: geom groups drawn by default, as MuJoCo's own viewer does; collision-only geoms usually live
+#: in group 3
 DEFAULT_GROUPS = (0, 1, 2)
 
 #: edge length (m) given to an infinite plane (MJCF size 0)
@@ -28,7 +29,7 @@ _Y_TO_Z = tf.rotation_matrix(np.pi / 2, [1, 0, 0])  # three.js cylinder axis y -
 
 
 class _Posed(g.Geometry):
-    """A meshcat geometry with an extra fixed transform (4x4) applied before its own intrinsic one."""
+    """A meshcat geometry with an extra fixed transform (4x4) applied before its intrinsic one."""
 
     def __init__(self, inner: g.Geometry, matrix: np.ndarray):
         super().__init__()
@@ -85,7 +86,8 @@ def geom_rgba(model: mujoco.MjModel, gid: int) -> np.ndarray:
 
 
 def geom_parts(model: mujoco.MjModel, gid: int) -> list[tuple[str, g.Geometry]] | None:
-    """meshcat geometry for geom ``gid`` in its own frame, or None (with a warning) for unsupported types."""
+    """meshcat geometry for geom ``gid`` in its own frame, or None (with a warning) for
+    unsupported types."""
     kind = model.geom_type[gid]
     size = model.geom_size[gid]
     T = mujoco.mjtGeom
@@ -124,7 +126,8 @@ def geom_parts(model: mujoco.MjModel, gid: int) -> list[tuple[str, g.Geometry]] 
 
 
 def _mesh_geometry(model: mujoco.MjModel, mesh_id: int) -> g.TriangularMeshGeometry:
-    """The compiled mesh: vertices are already centred in the geom frame (geom_pos absorbs the offset)."""
+    """The compiled mesh: vertices are already centred in the geom frame (geom_pos absorbs the
+    offset)."""
     v0, nv = model.mesh_vertadr[mesh_id], model.mesh_vertnum[mesh_id]
     f0, nf = model.mesh_faceadr[mesh_id], model.mesh_facenum[mesh_id]
     return g.TriangularMeshGeometry(model.mesh_vert[v0 : v0 + nv], model.mesh_face[f0 : f0 + nf])
@@ -153,7 +156,8 @@ def _name(model: mujoco.MjModel, obj: mujoco.mjtObj, idx: int, prefix: str) -> s
 
 
 def node_names(model: mujoco.MjModel, obj: mujoco.mjtObj, count: int, prefix: str) -> list[str]:
-    """Unique meshcat node names for ``count`` elements of one kind (duplicates get their index appended)."""
+    """Unique meshcat node names for ``count`` elements of one kind (duplicates get their index
+    appended)."""
     names = [_name(model, obj, i, prefix) for i in range(count)]
     seen: dict[str, int] = {}
     for n in names:
@@ -162,7 +166,8 @@ def node_names(model: mujoco.MjModel, obj: mujoco.mjtObj, count: int, prefix: st
 
 
 def visible_geoms(model: mujoco.MjModel, groups=DEFAULT_GROUPS) -> list[GeomSpec]:
-    """Every geom in one of ``groups`` with nonzero alpha, converted; unsupported types are skipped with a warning."""
+    """Every geom in one of ``groups`` with nonzero alpha, converted; unsupported types are
+    skipped with a warning."""
     groups = tuple(int(x) for x in groups)
     if any(x < 0 or x >= mujoco.mjNGROUP for x in groups):
         raise ValueError(f"groups {groups}: geom groups run from 0 to {mujoco.mjNGROUP - 1}")
