@@ -12,7 +12,7 @@ import textwrap
 import time
 from pathlib import Path
 
-from steerlab import runtime  # noqa: F401  (sets MUJOCO_GL before mujoco loads)
+from steerlab import runtime  # first: sets MUJOCO_GL before mujoco loads
 from steerlab.data import DEFAULT_DETOUR, DEFAULT_HOLD, DEFAULT_PERTURB
 from steerlab.io import data_samples
 
@@ -23,6 +23,14 @@ def positive_int(text: str) -> int:
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
     return value
+
+
+def thread_count(text: str) -> int:
+    """An argparse type: torch CPU threads, 1..os.cpu_count() (`steerlab.runtime.check_threads`)."""
+    try:
+        return runtime.check_threads(int(text))
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def _emit(summary: dict, as_json: bool) -> None:
@@ -928,6 +936,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-episodes", type=positive_int, help="use at most this many episodes")
     p.add_argument("--device", help="cpu, cuda, cuda:N or auto (default: CUDA when available)")
     p.add_argument("--no-progress", action="store_false", dest="progress", default=None)
+    p.add_argument(
+        "--threads",
+        type=thread_count,
+        dest="num_threads",
+        help="torch CPU threads per process (default: the idle CPUs, or OMP_NUM_THREADS)",
+    )
 
     p = add(
         "train-reasoner",
@@ -950,6 +964,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, help="seeds the split, weights and draws (default 0)")
     p.add_argument("--max-episodes", type=positive_int, help="use at most this many episodes")
     p.add_argument("--no-progress", action="store_false", dest="progress", default=None)
+    p.add_argument(
+        "--threads",
+        type=thread_count,
+        dest="num_threads",
+        help="torch CPU threads per process (default: the idle CPUs, or OMP_NUM_THREADS)",
+    )
 
     from steerlab.incontext.experiment import PLANNERS
     from steerlab.incontext.rubrics import SUITE_TASKS
@@ -965,6 +985,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="episodes per task (default the experiment's: 24; incontext 10)",
     )
     p.add_argument("--workers", type=positive_int, default=2)
+    p.add_argument(
+        "--threads",
+        type=thread_count,
+        help="torch CPU threads per evaluation process (default: the idle CPUs shared among "
+        "the workers, or OMP_NUM_THREADS)",
+    )
     p.add_argument(
         "--policy", default=str(CHECKPOINTS / "steerable.pt"), help="steerable policy checkpoint"
     )
@@ -1025,6 +1051,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=positive_int, default=24, help="episodes per task family")
     p.add_argument("--families", nargs="+", default=None)
     p.add_argument("--workers", type=positive_int, default=2)
+    p.add_argument(
+        "--threads",
+        type=thread_count,
+        help="torch CPU threads per evaluation process (default: the idle CPUs shared among "
+        "the workers, or OMP_NUM_THREADS)",
+    )
     p.add_argument(
         "--results", default="runs/eval_policy.jsonl", help="JSONL file results are appended to"
     )
@@ -1091,7 +1123,8 @@ def main(argv: list[str] | None = None) -> int:
     elif rest:
         parser.error(f"unrecognized arguments: {' '.join(rest)}")
     try:
-        summary = args.func(args)
+        with runtime.requested_threads(getattr(args, "threads", None)):  # eval, eval-policy
+            summary = args.func(args)
     except USER_ERRORS as exc:
         text = "; ".join(line.strip() for line in str(exc).splitlines() if line.strip())
         print(f"steerlab {args.command}: error: {text or type(exc).__name__}", file=sys.stderr)

@@ -1,14 +1,20 @@
-"""Policy speed: inference latency at batch 1, and training throughput against its raw ceiling.
+"""Policy speed: inference latency at batch 1, and training throughput against its raw ceiling
+and with one core taken by another program.
 
 `bench_train` times the real pipeline (episodes -> frames -> DataLoader with a
 DistributedSampler -> augmentation -> forward/backward/AdamW step) and, in the same run
 with the same network and optimiser (one step of each in turn), the same step on
 synthetic tensors of identical shape already in memory: the raw ceiling. Their ratio
-says whether the data pipeline slows training down. Results are plain dicts (for ``steerlab bench``).
+says whether the data pipeline slows training down. In the same rounds it times the pipeline
+again while a busy loop takes one core, with the threads `steerlab.runtime.threads` picks and
+with one thread per CPU (the count that ignores the busy core). Results are plain dicts (for
+``steerlab bench``).
 """
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import tempfile
 import time
 from contextlib import contextmanager
@@ -17,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from steerlab import runtime
 from steerlab.policy.checkpoint import load_policy
 from steerlab.policy.inference import Policy
 from steerlab.policy.model import ModelConfig, SteerablePolicyNet
@@ -25,20 +32,27 @@ from steerlab.policy.tokens import ActionTokenizer, CommandTokenizer
 from steerlab.policy.training import TrainConfig, prepare_training, training_step
 
 BENCH_COMMAND = "move along [82, 78], [97, 97], [121, 134], [178, 118] toward the red block"
+#: the least share of quiet training throughput to keep while another program takes one core
+BUSY_AIM = 0.45
+#: seconds the busy loop runs before the threads are picked (so the pick can see it)
+BUSY_START_S = 0.5
 
 
 @contextmanager
-def _threads(n: int):
-    before = torch.get_num_threads()
-    torch.set_num_threads(n)
+def _busy_core():
+    """Another program taking one core: a Python busy loop in a subprocess, killed afterwards."""
+    proc = subprocess.Popen([sys.executable, "-c", "while True: pass"])
     try:
-        yield
+        time.sleep(BUSY_START_S)
+        yield proc
     finally:
-        torch.set_num_threads(before)
+        proc.kill()
+        proc.wait()
 
 
 def _stand_in_policy(seed: int) -> Policy:
-    """An untrained default-size policy with a pool-sized vocabulary and length (speed does not depend on weights)."""
+    """An untrained default-size policy with a pool-sized vocabulary and length (speed does not
+    depend on weights)."""
     torch.manual_seed(seed)
     tok = CommandTokenizer.from_texts(
         [BENCH_COMMAND, *(f"word{i}" for i in range(100))], max_len=48
@@ -68,7 +82,7 @@ def bench_infer(
     )
     state = np.zeros(7, dtype=np.float32)
     times = []
-    with _threads(threads):
+    with runtime.using_threads(threads):
         for k in range(steps + 10):
             t0 = time.perf_counter()
             policy.act(image, BENCH_COMMAND if not checkpoint else "move left", state)
@@ -91,18 +105,24 @@ def bench_train(
     data: str | None = None,
     steps: int = 15,
     rounds: int = 3,
-    threads: int = 2,
+    threads: int | None = None,
     seed: int = 0,
+    busy: bool = True,
     **config,
 ) -> dict:
-    """Training samples/s through the real pipeline vs the raw forward+backward ceiling.
+    """Training samples/s through the real pipeline vs the raw forward+backward ceiling, and
+    (``busy``) the pipeline's with a busy loop on one core, as a share of the quiet figure.
 
     data: a dataset folder (default: a synthetic 40-episode set at 128 x 128 in a temp dir).
-    steps x rounds: timed steps of each kind, alternating one pipeline step with one raw step.
+    steps x rounds: timed steps of each kind; each round alternates one pipeline step with one
+        raw step, then (``busy``) times ``steps`` pipeline steps beside the busy loop with the
+        threads `steerlab.runtime.threads` picks then, and a third as many with one per CPU.
+    threads: torch threads for every phase (default: `steerlab.runtime.threads`, each phase).
     config: `TrainConfig` overrides (e.g. ``batch_size=32``, ``baseline=True``).
     """
     label = data or "synthetic: 40 episodes x 30 steps, 128 x 128"
-    with tempfile.TemporaryDirectory() as tmp, _threads(threads):
+    torch_threads = torch.get_num_threads()
+    with tempfile.TemporaryDirectory() as tmp, runtime.using_threads(runtime.threads(threads)):
         if data is None:
             data = str(
                 synthetic_dataset(
@@ -139,25 +159,61 @@ def bench_train(
                 epoch += 1
 
         stream = batches()
+
+        def pipeline_steps(n: int, count: int) -> float:
+            """Seconds of ``count`` pipeline steps on ``n`` threads, after one untimed step."""
+            runtime.use_threads(n)
+            training_step(model, optimizer, next(stream), cfg, device)
+            t0 = time.perf_counter()
+            for _ in range(count):
+                training_step(model, optimizer, next(stream), cfg, device)
+            return time.perf_counter() - t0
+
         for _ in range(3):  # warm-up of both paths
             training_step(model, optimizer, next(stream), cfg, device)
             training_step(model, optimizer, raw, cfg, device)
-        pipe_s = raw_s = 0.0
-        for _ in range(rounds * steps):  # alternate single steps, so CPU contention hits both alike
-            t0 = time.perf_counter()
-            training_step(model, optimizer, next(stream), cfg, device)
-            t1 = time.perf_counter()
-            training_step(model, optimizer, raw, cfg, device)
-            pipe_s, raw_s = pipe_s + t1 - t0, raw_s + time.perf_counter() - t1
+        pipe_s = raw_s = busy_s = every_cpu_s = 0.0
+        every_cpu_steps = max(1, steps // 3)  # the slow way: a third as many steps
+        picked: dict[str, list[int]] = {"quiet": [], "busy": []}
+        idle: list[float] = []
+        for _ in range(rounds):
+            idle.append(runtime.idle_cpus())
+            picked["quiet"].append(runtime.use_threads(runtime.threads(threads)))
+            for _ in range(steps):  # alternate single steps, so CPU contention hits both alike
+                t0 = time.perf_counter()
+                training_step(model, optimizer, next(stream), cfg, device)
+                t1 = time.perf_counter()
+                training_step(model, optimizer, raw, cfg, device)
+                pipe_s, raw_s = pipe_s + t1 - t0, raw_s + time.perf_counter() - t1
+            if busy:
+                with _busy_core():
+                    picked["busy"].append(runtime.threads(threads))
+                    busy_s += pipeline_steps(picked["busy"][-1], steps)
+                    every_cpu_s += pipeline_steps(runtime.available_cpus(), every_cpu_steps)
     samples = rounds * steps * cfg.batch_size
     pipeline, ceiling = samples / pipe_s, samples / raw_s
+    contention = {}
+    if busy:
+        contention = {
+            "busy_samples_per_s": round(samples / busy_s, 1),
+            "busy_vs_quiet": round(samples / busy_s / pipeline, 3),
+            "busy_threads": sorted(set(picked["busy"])),
+            "busy_one_thread_per_cpu_vs_quiet": round(
+                rounds * every_cpu_steps * cfg.batch_size / every_cpu_s / pipeline, 3
+            ),
+            "busy_aim": BUSY_AIM,
+        }
     return {
         "train_samples_per_s": round(pipeline, 1),
         "raw_samples_per_s": round(ceiling, 1),
         "pipeline_vs_raw": round(pipeline / ceiling, 3),
+        **contention,
         "batch_size": cfg.batch_size,
         "image_size": cfg.image_size,
-        "threads": threads,
+        "threads": sorted(set(picked["quiet"])),
+        "idle_cpus_before_quiet_rounds": [round(v, 2) for v in idle],
+        "cpus": runtime.available_cpus(),
+        "torch_threads_outside": torch_threads,
         "train_frames": len(setup.train_set),
         "steps_per_run": cfg.steps,
         "run_minutes_estimate": round(cfg.steps * cfg.batch_size / pipeline / 60, 2),

@@ -16,11 +16,13 @@ import os
 import time
 from collections import Counter
 from collections.abc import Callable
+from contextlib import nullcontext
 from dataclasses import asdict, astuple, fields
 from pathlib import Path
 
 import numpy as np
 
+from steerlab import runtime
 from steerlab.control.high_levels import make_high_level
 from steerlab.control.loop import run_hierarchical
 from steerlab.control.suites import EpisodeSpec
@@ -43,14 +45,12 @@ _POLICIES: dict = {}
 
 
 def cached_policy(path: str, temperature: float | None = None, arm: str | None = None):
-    """One loaded policy per worker process, checkpoint, sampling temperature and arm decoding (None: the
-    defaults, `steerlab.policy.TEMPERATURE` and `steerlab.policy.ARM_DECODING`)."""
+    """One loaded policy per worker process, checkpoint, sampling temperature and arm decoding
+    (None: the defaults, `steerlab.policy.TEMPERATURE` and `steerlab.policy.ARM_DECODING`). Its
+    torch threads are the caller's (`run_jobs` sets them)."""
     if (path, temperature, arm) not in _POLICIES:
-        import torch
-
         from steerlab.policy import ARM_DECODING, TEMPERATURE, load_policy
 
-        torch.set_num_threads(1)
         temperature_or_default = TEMPERATURE if temperature is None else temperature
         _POLICIES[path, temperature, arm] = load_policy(
             path, temperature=temperature_or_default, arm=ARM_DECODING if arm is None else arm
@@ -236,6 +236,8 @@ def run_jobs(
     episode_fn: ``(spec, controller) -> row`` (default `run_episode`), a top-level function
     so that spawned workers can import it; a row holds the spec's fields and ``"controller"``
     (`controller_key`), which name the episode when resuming. Returns the number run now.
+    Each process's torch threads: `steerlab.runtime.threads` for that many processes side by
+    side (this process's count comes back afterwards).
     """
     from tqdm.auto import tqdm
 
@@ -262,14 +264,18 @@ def run_jobs(
         if backend == "ray":
             _run_ray(todo, keep, workers, ray_address)
         elif workers == 1 or len(todo) <= 1:
-            for job in todo:
-                keep(_run_job(job))
+            with runtime.using_threads(runtime.threads()) if todo else nullcontext():
+                for job in todo:
+                    keep(_run_job(job))
         else:
             import multiprocessing as mp
             from concurrent.futures import ProcessPoolExecutor, as_completed
 
             with ProcessPoolExecutor(
-                max_workers=workers, mp_context=mp.get_context("spawn")
+                max_workers=workers,
+                mp_context=mp.get_context("spawn"),
+                initializer=runtime.use_threads,
+                initargs=(runtime.threads(workers=min(workers, len(todo))),),
             ) as pool:
                 futures = [pool.submit(_run_job, job) for job in todo]
                 try:

@@ -26,6 +26,7 @@ import torch
 from torch import nn
 from tqdm.auto import tqdm
 
+from steerlab import runtime
 from steerlab.io import atomic_write
 
 #: offset of a run's training-draw seeds from its validation draws' (`train_seed`)
@@ -54,7 +55,7 @@ class RunConfig:
     image_size: side of the square network input in pixels.
     only_successful: train on successful demonstrations only.
     max_episodes: use at most this many episodes (first by name), for quick runs.
-    num_threads: torch CPU threads per process (None: the trainer's default, `set_threads`).
+    num_threads: torch CPU threads per process, 1..os.cpu_count() (None: `set_threads` picks).
     progress: show a tqdm progress bar (rank 0 only).
     """
 
@@ -140,11 +141,11 @@ def train_seed(seed: int, rank: int = 0) -> int:
     return seed + TRAIN_SEED_STRIDE * (rank + 1)
 
 
-def set_threads(num_threads: int | None, processes: int | None = None) -> None:
-    """torch CPU threads: ``num_threads``; if None, the cores shared among ``processes`` local
-    processes; with neither, torch's default stays."""
-    if num_threads or processes:
-        torch.set_num_threads(num_threads or max(1, (os.cpu_count() or 1) // processes))
+def set_threads(num_threads: int | None, processes: int = 1) -> int:
+    """Set torch's CPU threads for a run of ``processes`` local processes to
+    `steerlab.runtime.threads` (``num_threads`` if given, else the user's choice or the idle
+    CPUs shared among the processes); returns the count."""
+    return runtime.use_threads(runtime.threads(num_threads, workers=processes))
 
 
 def lr_factor(step: int, cfg: RunConfig) -> float:

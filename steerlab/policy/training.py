@@ -67,7 +67,8 @@ class TrainConfig(trainer.RunConfig):
     drop_noops: leave out the steps that neither move the arm nor change the gripper, but
         the episode's final ones (`steerlab.policy.frames.dropped_steps`).
     device: "cpu", "cuda", "cuda:1" or "auto" (CUDA when available).
-    num_threads: as there; None gives each process the cores over the local processes.
+    num_threads: as there; None: `trainer.set_threads` shares the idle CPUs among the local
+        processes.
     """
 
     steps: int = 3000

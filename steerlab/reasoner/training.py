@@ -44,7 +44,7 @@ class ReasonerConfig(trainer.RunConfig):
     with_rationale: train on ``RATIONALE + COMMAND`` (False: the non-reasoning ablation).
     coord_sigma: width (in coordinate values, of 256) of the soft target of a coordinate token.
     net: `ReasonerNetConfig` overrides.
-    num_threads: as there; None keeps torch's default.
+    num_threads: as there; None: `steerlab.policy.trainer.set_threads` picks (the idle CPUs).
     """
 
     steps: int = 600
