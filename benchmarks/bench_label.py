@@ -1,4 +1,5 @@
-"""Benchmark: labelling 1,000 episodes (features, pools, rationales, stats) on one core; budget 60 s.
+"""Benchmark: labelling 1,000 episodes (features, pools, rationales, stats) on one core; budget 60
+s.
 
 Times the pure labelling (`steerlab.commands.label_episodes`) on episodes already in
 memory: real ones from ``--data DIR`` replicated up to ``--episodes`` (each copy under its

@@ -1,6 +1,7 @@
 """Wall time of the full oracle-steering experiment (budget: <= 15 min on two cores).
 
-    python benchmarks/bench_oracle.py [--policy CKPT] [--episodes 24] [--workers 2] [--out DIR] [--json]
+    python benchmarks/bench_oracle.py [--policy CKPT] [--episodes 24] [--workers 2] [--out DIR]
+    [--json]
 
 Runs `steerlab.control.oracle_experiment` at its default configuration (all four splits,
 24 episodes per task, six methods: task, subtask, motion, trace/point, combination, all

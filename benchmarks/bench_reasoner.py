@@ -1,4 +1,5 @@
-"""Reasoner speed: training steps/s of the default network, and answer latency (rationale + command).
+"""Reasoner speed: training steps/s of the default network, and answer latency (rationale +
+command).
 
     python benchmarks/bench_reasoner.py [--checkpoint CKPT] [--threads 2] [--steps 20] [--json]
 

@@ -29,7 +29,7 @@ def run(family: str, seed: int, split: str, render: bool) -> dict:
     expert = ScriptedExpert(rng)
     expert.reset(env)
     info, steps = {"unstable": False, "success": {}}, 0
-    for steps in range(1, env.max_steps + 1):
+    for steps in range(1, env.max_steps + 1):  # noqa: B007  (the count is read after the loop)
         _, _, terminated, truncated, info = env.step(expert.act(env))
         if terminated or truncated or expert.done:
             break

@@ -115,7 +115,8 @@ class Episode:
             arr = self.arrays[key]
             if arr.dtype != np.dtype(kind):
                 raise EpisodeError(
-                    f"episode {self.name!r}: field {key!r} has dtype {arr.dtype}, expected {np.dtype(kind)}"
+                    f"episode {self.name!r}: field {key!r} has dtype {arr.dtype}, expected "
+                    f"{np.dtype(kind)}"
                 )
             if arr.ndim != len(shape):
                 raise EpisodeError(
@@ -125,15 +126,18 @@ class Episode:
                 if isinstance(want, int):
                     if size != want:
                         raise EpisodeError(
-                            f"episode {self.name!r}: field {key!r} has shape {arr.shape}, expected {shape}"
+                            f"episode {self.name!r}: field {key!r} has shape {arr.shape}, "
+                            f"expected {shape}"
                         )
                 elif dims.setdefault(want, size) != size:
                     raise EpisodeError(
-                        f"episode {self.name!r}: field {key!r} has {want}={size}, other fields say {dims[want]}"
+                        f"episode {self.name!r}: field {key!r} has {want}={size}, other fields "
+                        f"say {dims[want]}"
                     )
         if dims["T"] != dims["A"] + 1:
             raise EpisodeError(
-                f"episode {self.name!r}: {dims['T']} observations for {dims['A']} actions (want T + 1)"
+                f"episode {self.name!r}: {dims['T']} observations for {dims['A']} actions (want T "
+                "+ 1)"
             )
 
     def save(self, path: str | os.PathLike) -> Path:
@@ -227,7 +231,8 @@ _TRUTH_KEYS = (
 )
 
 
-#: DART perturbation (`record_episode`): chance that a moving step is pushed, and the push's std (m per axis)
+#: DART perturbation (`record_episode`): chance that a moving step is pushed, and the push's std (m
+#: per axis)
 PERTURB_CHANCE = 0.5
 DEFAULT_PERTURB = 0.006  # m: `collect`'s default noise std
 MIN_PERTURBED_STEP = 0.005  # m: steps shorter than this (landings, holds, grasps) are never pushed
@@ -262,7 +267,8 @@ def perturb_action(action: np.ndarray, std: float, rng: np.random.Generator) -> 
 
 
 def detour_actions(state: np.ndarray, rng: np.random.Generator) -> tuple[str, np.ndarray]:
-    """A steering detour from ``state`` (7,): a direction word and ``(k, 7)`` actions going that way.
+    """A steering detour from ``state`` (7,): a direction word and ``(k, 7)`` actions going that
+    way.
 
     k is drawn from `DETOUR_STEPS`, the speed (m per step) from `DETOUR_SPEED`, slowed so the
     tool stays `DETOUR_MARGIN` inside the target clamp box and `DETOUR_FLOOR` above the table;

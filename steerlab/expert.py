@@ -34,7 +34,8 @@ COMPACT_CLEARANCE = (
 
 @dataclass(frozen=True)
 class Subgoal:
-    """Move ``obj`` to ``dest``: ("on", target) | ("near", target, side) | ("table",) | ("reach",)."""
+    """Move ``obj`` to ``dest``: ("on", target) | ("near", target, side) | ("table",) |
+    ("reach",)."""
 
     obj: str
     dest: tuple

@@ -57,7 +57,8 @@ def read_json(
 
 
 def code_version() -> str:
-    """The git commit of the steerlab checkout (``+dirty`` with local edits), or the package version."""
+    """The git commit of the steerlab checkout (``+dirty`` with local edits), or the package
+    version."""
     try:
         here = Path(__file__).parent
         out = subprocess.run(

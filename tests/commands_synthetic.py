@@ -26,7 +26,8 @@ _IN_TARGETS = ("bowl", "pot")
 
 
 def project(p: np.ndarray) -> np.ndarray:
-    """Base-frame points (..., 3) -> integer pixels (..., 2) in 0..255 of an over-the-shoulder camera."""
+    """Base-frame points (..., 3) -> integer pixels (..., 2) in 0..255 of an over-the-shoulder
+    camera."""
     eye, look = np.array([-0.15, 0.0, 0.45]), np.array([0.32, 0.0, 0.0])
     fwd = (look - eye) / np.linalg.norm(look - eye)
     right = np.cross(fwd, [0.0, 0.0, 1.0])

@@ -1,4 +1,5 @@
-"""The style chooser: situations and buckets, Beta posteriors with backoff, Thompson sampling, storage."""
+"""The style chooser: situations and buckets, Beta posteriors with backoff, Thompson sampling,
+storage."""
 
 import json
 

@@ -1,4 +1,5 @@
-"""The experiment end to end (a stand-in policy, tiny sizes, in-process), its report, pictures and command line."""
+"""The experiment end to end (a stand-in policy, tiny sizes, in-process), its report, pictures and
+command line."""
 
 import json
 

@@ -1,4 +1,5 @@
-"""The hooks: with a chooser the oracle, the in-context planner and the reasoner say the chosen style; without, nothing changes."""
+"""The hooks: with a chooser the oracle, the in-context planner and the reasoner say the chosen
+style; without, nothing changes."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,5 @@
-"""Affordance data: seeded states, one trial per style from the same state, the row schema, resume, bad files."""
+"""Affordance data: seeded states, one trial per style from the same state, the row schema, resume,
+bad files."""
 
 import json
 
@@ -21,7 +22,8 @@ from steerlab.affordance import (
 
 
 class StillPolicy:
-    """Stands in for the steerable policy: holds still with the gripper open (or closed); refuses long commands."""
+    """Stands in for the steerable policy: holds still with the gripper open (or closed); refuses
+    long commands."""
 
     def __init__(self, grip=1.0, words=("carrot", "plate")):
         self.grip, self.seen = grip, []

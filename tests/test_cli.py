@@ -1,4 +1,5 @@
-"""The command line's experiment subcommands end to end on tiny configurations: eval, train-reasoner, the tour."""
+"""The command line's experiment subcommands end to end on tiny configurations: eval,
+train-reasoner, the tour."""
 
 import json
 import shutil
@@ -20,7 +21,8 @@ def run(capsys, *argv) -> dict:
 
 @pytest.fixture(scope="module")
 def checkpoints(tmp_path_factory, ckpt):  # noqa: F811
-    """A folder laid out like data_samples/checkpoints: the tiny policy twice, two tiny reasoners."""
+    """A folder laid out like data_samples/checkpoints: the tiny policy twice, two tiny
+    reasoners."""
     folder = tmp_path_factory.mktemp("checkpoints")
     for name in ("steerable.pt", "baseline.pt"):
         shutil.copy(ckpt, folder / name)

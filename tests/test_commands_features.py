@@ -59,7 +59,8 @@ def test_motion_labels_follow_the_verb_table(delta, expected):
 
 
 def test_large_motions_keep_only_their_dominant_axes():
-    # 5 cm/step forward with a 1.2 cm/step sideways component: ECoT's L1 rescaling drops the minor axis
+    # 5 cm/step forward with a 1.2 cm/step sideways component: ECoT's L1 rescaling drops the minor
+    # axis
     labels = motion_labels(_states(np.tile([0.05, 0.012, 0, 0, 0, 0, 0], (5, 1))))
     assert labels[0] == Motion(("forward",))
     assert motion_labels(

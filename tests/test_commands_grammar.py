@@ -292,7 +292,8 @@ def test_commands_validate_their_fields():
 
 
 def test_every_task_family_instruction_parses():
-    """The task text of every family and split is a command the grammar (and so the policy) accepts."""
+    """The task text of every family and split is a command the grammar (and so the policy)
+    accepts."""
     import numpy as np
 
     from steerlab import sim

@@ -1,4 +1,5 @@
-"""The steering console without a browser: pixel mapping, placeholders, bad commands, the 2 s rule, widgets."""
+"""The steering console without a browser: pixel mapping, placeholders, bad commands, the 2 s rule,
+widgets."""
 
 import asyncio
 

@@ -1,4 +1,5 @@
-"""The scripted oracle: subtask tracking, style restriction, cadence, determinism, training-like commands."""
+"""The scripted oracle: subtask tracking, style restriction, cadence, determinism, training-like
+commands."""
 
 import numpy as np
 import pytest
@@ -144,7 +145,8 @@ def test_commands_are_grounded_like_the_training_pools():
     ],
 )
 def test_any_style_fits_the_situation(split, skill, style):
-    """Subtasks for familiar parts, points for held-out objects, motions for left/right, traces for heights."""
+    """Subtasks for familiar parts, points for held-out objects, motions for left/right, traces for
+    heights."""
     _, oracle = rollout(split=split, style="any", seed=0)
     first = next(r for r in oracle.log if r["skill"] == skill)
     assert first["style"] == style, oracle.log

@@ -90,7 +90,8 @@ def test_act_before_reset_and_plan_contents():
 
 
 def test_compact_objects_are_grasped_without_turning_and_long_ones_across():
-    """Blocks fit the open hand at any yaw, so the expert only turns for long objects (or crowding)."""
+    """Blocks fit the open hand at any yaw, so the expert only turns for long objects (or
+    crowding)."""
     stack_turns = [np.abs(rollout("stack", seed)[0][:, 5]).sum() for seed in range(3)]
     assert max(stack_turns) < 1e-6, stack_turns
     put_turns = [np.abs(rollout("put", seed)[0][:, 5]).sum() for seed in range(6)]

@@ -21,7 +21,7 @@ def test_readme_opens_with_install_and_tour_then_install_and_test():
 
 
 def test_ci_runs_exactly_the_readme_test_command():
-    ci_lines = [l.strip() for l in (ROOT / ".ci/run").read_text().splitlines()]
+    ci_lines = [line.strip() for line in (ROOT / ".ci/run").read_text().splitlines()]
     assert readme_commands()[1] in ci_lines
 
 

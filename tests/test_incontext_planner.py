@@ -1,4 +1,5 @@
-"""The offline in-context planner: scene parsing, pointing, the phrasebook, judging the history, switching styles."""
+"""The offline in-context planner: scene parsing, pointing, the phrasebook, judging the history,
+switching styles."""
 
 import numpy as np
 import pytest
@@ -284,7 +285,8 @@ def test_planner_is_deterministic_and_built_by_name():
 
 
 def test_wrong_grasp_and_slip_are_judged_undone(monkeypatch):
-    """Scripted scenes (as the segmentation would show them): wrong object in hand, then the right one slips."""
+    """Scripted scenes (as the segmentation would show them): wrong object in hand, then the right
+    one slips."""
     from steerlab.incontext import planner as planner_module
 
     env, _ = put_env()

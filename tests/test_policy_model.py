@@ -167,7 +167,8 @@ def test_action_dimensions_are_decoded_in_the_decision_order():
 
 
 def test_lift_puts_keypoints_back_on_their_planes(tok):
-    """The calibrated camera turns a keypoint into its position relative to the tool, in 10 cm units."""
+    """The calibrated camera turns a keypoint into its position relative to the tool, in 10 cm
+    units."""
     from steerlab.conventions import pixels_to_unit
     from steerlab.policy.model import KEYPOINT_HEIGHTS, RELATIVE_SCALE
     from steerlab.sim.scene import policy_camera

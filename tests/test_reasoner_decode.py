@@ -1,4 +1,5 @@
-"""Constrained decoding: every command follows a training template and parses; sampling is seeded."""
+"""Constrained decoding: every command follows a training template and parses; sampling is
+seeded."""
 
 import numpy as np
 import pytest

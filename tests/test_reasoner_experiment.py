@@ -1,4 +1,5 @@
-"""The Table-I experiment's bookkeeping: splits, controllers, the table and its errors (no episodes run here)."""
+"""The Table-I experiment's bookkeeping: splits, controllers, the table and its errors (no episodes
+run here)."""
 
 import pytest
 

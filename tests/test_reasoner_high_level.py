@@ -1,4 +1,5 @@
-"""The reasoner high level: bad answers never reach the policy, every fallback is counted, the factory builds it."""
+"""The reasoner high level: bad answers never reach the policy, every fallback is counted, the
+factory builds it."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,5 @@
-"""SteerEnv: actions, clipping, bad input, determinism, stability, observation and privileged schema."""
+"""SteerEnv: actions, clipping, bad input, determinism, stability, observation and privileged
+schema."""
 
 import os
 

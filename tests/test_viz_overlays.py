@@ -1,4 +1,5 @@
-"""Overlays on camera frames: command-pixel scaling, PIL annotation, matplotlib helpers, upscaling."""
+"""Overlays on camera frames: command-pixel scaling, PIL annotation, matplotlib helpers,
+upscaling."""
 
 import matplotlib
 
@@ -32,7 +33,8 @@ def changed(before, after):
 
 @given(st.integers(0, 255), st.integers(0, 255), st.integers(16, 640), st.integers(16, 640))
 def test_image_coords_invert_the_command_convention(px, py, width, height):
-    """DESIGN: pixel = floor(u * 256 / W) for image column u; marks land inside that pixel's span."""
+    """DESIGN: pixel = floor(u * 256 / W) for image column u; marks land inside that pixel's
+    span."""
     ((x, y),) = to_image_coords([px, py], (height, width))
     u, v = x + 0.5, y + 0.5  # pixel-centre frame back to continuous image coordinates
     assert int(np.floor(u * 256 / width)) == px and int(np.floor(v * 256 / height)) == py

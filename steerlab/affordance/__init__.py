@@ -1,4 +1,5 @@
-"""Learning which abstraction to use: affordance data from rollouts, a contextual bandit over steering styles.
+"""Learning which abstraction to use: affordance data from rollouts, a contextual bandit over
+steering styles.
 
 The paper leaves open how a high level could learn when each steering style works
 ("rollouts would allow models to elucidate when each steering style is effective"). Here:

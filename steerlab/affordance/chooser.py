@@ -1,4 +1,5 @@
-"""`StyleChooser`: a contextual bandit over steering styles, with Beta posteriors that back off to coarser buckets.
+"""`StyleChooser`: a contextual bandit over steering styles, with Beta posteriors that back off to
+coarser buckets.
 
 Each arm is a style; the context is a `Situation`'s bucket. Success counts are kept per
 finest bucket (skill and flags, `Situation.key`); the posterior of a style there is
@@ -77,7 +78,8 @@ class StyleChooser:
         self.trials += 1
 
     def fit(self, rows) -> StyleChooser:
-        """Count every trial row of `steerlab.affordance.read_affordances` whose style is an arm; returns self."""
+        """Count every trial row of `steerlab.affordance.read_affordances` whose style is an arm;
+        returns self."""
         for row in rows:
             if row["style"] in self.arms:
                 self.update(
@@ -115,7 +117,8 @@ class StyleChooser:
         return dict(zip(self.arms, (ab[:, 0] / ab.sum(1)).tolist()))
 
     def rank(self, situation: Situation, allowed=None) -> list[str]:
-        """Arms (those in ``allowed`` if given, which may add styles outside the arms, ranked last), best first."""
+        """Arms (those in ``allowed`` if given, which may add styles outside the arms, ranked last),
+        best first."""
         ab = self.posterior(situation)
         score = self.rng.beta(ab[:, 0], ab[:, 1]) if self.explore else ab[:, 0] / ab.sum(1)
         order = sorted(range(len(self.arms)), key=lambda k: (-score[k], k))
@@ -213,7 +216,8 @@ class StyleChooser:
 
     @classmethod
     def load(cls, path: str | os.PathLike, explore: bool = False, seed: int = 0) -> StyleChooser:
-        """Read a chooser written by `save`; raises FileNotFoundError or `ChooserError` naming the file."""
+        """Read a chooser written by `save`; raises FileNotFoundError or `ChooserError` naming the
+        file."""
         from steerlab.io import read_json
 
         d = read_json(path, "style chooser", ChooserError)

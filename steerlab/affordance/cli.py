@@ -70,7 +70,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def cli_main(argv: list[str] | None = None) -> dict:
-    """Run `affordance_experiment` with the command line's settings; prints the report unless ``--json``.
+    """Run `affordance_experiment` with the command line's settings; prints the report unless
+    ``--json``.
 
     Returns a short summary (paths, sizes, seconds, the paired differences, the learned pattern).
     """

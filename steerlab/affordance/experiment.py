@@ -1,4 +1,5 @@
-"""The experiment: collect affordance data, learn a style chooser, and compare it with the hand-written rules.
+"""The experiment: collect affordance data, learn a style chooser, and compare it with the
+hand-written rules.
 
 `affordance_experiment` runs every stage, each resumable, into one folder: the
 affordance data (`collect_affordances`), the offline chooser and its online improvement
@@ -55,7 +56,8 @@ PAIRS = (("oracle + learned", "oracle rules"), ("planner + learned", "planner ru
 
 
 def paper_pattern(chooser: StyleChooser) -> list[dict]:
-    """Per context of `PAPER_PATTERN` the chooser has data for: its favourite style beside the paper's."""
+    """Per context of `PAPER_PATTERN` the chooser has data for: its favourite style beside the
+    paper's."""
     rows, means, counts = chooser.table("context")
     out = []
     for context, (style, finding) in PAPER_PATTERN.items():
@@ -77,7 +79,8 @@ def paper_pattern(chooser: StyleChooser) -> list[dict]:
 
 
 def heatmap_data(chooser: StyleChooser) -> dict:
-    """The chooser's posterior means per context (rows) and arm (columns), with trial counts and labels."""
+    """The chooser's posterior means per context (rows) and arm (columns), with trial counts and
+    labels."""
     rows, means, counts = chooser.table("context")
     return {
         "rows": rows,
@@ -108,8 +111,9 @@ def compare(
     backend: str = "process",
     progress: bool = True,
 ) -> dict:
-    """Closed-loop comparison of `CONTROLLERS` on the oracle splits (success) and, for the planner, on the
-    rubric suite (task progress, %); rows go to ``results_dir/{episodes,rubrics}.jsonl`` (resumable)."""
+    """Closed-loop comparison of `CONTROLLERS` on the oracle splits (success) and, for the planner,
+    on the rubric suite (task progress, %); rows go to ``results_dir/{episodes,rubrics}.jsonl``
+    (resumable)."""
     from steerlab.incontext.rubrics import (
         QUERY_EVERY,
         SUITE_TASKS,
@@ -178,7 +182,7 @@ def compare(
             if (suite_name, a) not in rows:
                 continue
             for split in sorted({r.get("split") or r.get("task") for r in rows[(suite_name, a)]}):
-                pick = lambda rs: [r for r in rs if (r.get("split") or r.get("task")) == split]  # noqa: E731
+                pick = lambda rs, s=split: [r for r in rs if (r.get("split") or r.get("task")) == s]
                 d = _paired(pick(rows[(suite_name, a)]), pick(rows[(suite_name, b)]), metric)
                 scale = 100.0 if metric == "progress" else 1.0
                 deltas.append(
@@ -213,13 +217,14 @@ def affordance_experiment(
     seed: int = 0,
     progress: bool = True,
 ) -> dict:
-    """Every stage (see the module docstring), resumable, into ``out``; the result is also ``out/affordance.json``.
+    """Every stage (see the module docstring), resumable, into ``out``; the result is also
+    ``out/affordance.json``.
 
     states / online: offline states (each tried with every arm) and online trials (one arm each, in
-    batches of ``batch``); steps: control steps a trial may take; episodes_per_task: closed-loop episodes
-    per (split, family); rubric_episodes: per rubric task (0 skips the multi-step suite), ``queries``
-    high-level steps each (None: the paper's); seed: another seed draws other states (the closed-loop
-    suites keep theirs). The defaults take about 15 minutes on two cores.
+    batches of ``batch``); steps: control steps a trial may take; episodes_per_task: closed-loop
+    episodes per (split, family); rubric_episodes: per rubric task (0 skips the multi-step suite),
+    ``queries`` high-level steps each (None: the paper's); seed: another seed draws other states
+    (the closed-loop suites keep theirs). The defaults take about 15 minutes on two cores.
     """
     from steerlab.io import write_json
 
@@ -301,7 +306,8 @@ def affordance_experiment(
 
 
 def bar_data(result: dict, suite: str = "oracle splits") -> dict:
-    """``{controller: {split: (mean, sem)}}`` of one suite of a result, for `steerlab.viz.bar_chart_with_errors`."""
+    """``{controller: {split: (mean, sem)}}`` of one suite of a result, for
+    `steerlab.viz.bar_chart_with_errors`."""
     out: dict = {}
     for row in result["table"]:
         if row["suite"] == suite:

@@ -1,4 +1,5 @@
-"""Learning the chooser: offline from the affordance data, online from its own rollouts, and the learning curve.
+"""Learning the chooser: offline from the affordance data, online from its own rollouts, and the
+learning curve.
 
 Every state of the offline data was tried with every style, so the value of any way of
 choosing is known exactly on held-out states: the success of the style it picks there.
@@ -52,8 +53,9 @@ def _states(rows: list[dict], arms) -> list[tuple[Situation, dict[str, dict]]]:
 
 
 def choice_values(chooser: StyleChooser, heldout: list[dict], train: list[dict]) -> dict:
-    """Success (mean, s.e.) on the held-out states (trials of every arm) of the chooser's first choice
-    (``"learned"``) and of `REFERENCES`; the single style is the best in the ``train`` trials."""
+    """Success (mean, s.e.) on the held-out states (trials of every arm) of the chooser's first
+    choice (``"learned"``) and of `REFERENCES`; the single style is the best in the ``train``
+    trials."""
     arms = chooser.arms
     states = _states(heldout, arms)
     rate = {a: np.mean([r["success"] for r in train if r["style"] == a] or [0.0]) for a in arms}
@@ -82,9 +84,10 @@ def improve_online(
     backend: str = "process",
     progress: bool = True,
 ) -> tuple[StyleChooser, list[list[dict]]]:
-    """Go on learning from the chooser's own rollouts: per batch of ``specs``, one Thompson-picked style per
-    state (`run_state` under ``settings`` plus the chooser as it stands, saved as ``folder/chooser_NNN.json``),
-    then update. Rows go to ``folder/online.jsonl``; a rerun replays them and resumes.
+    """Go on learning from the chooser's own rollouts: per batch of ``specs``, one Thompson-picked
+    style per state (`run_state` under ``settings`` plus the chooser as it stands, saved as
+    ``folder/chooser_NNN.json``), then update. Rows go to ``folder/online.jsonl``; a rerun replays
+    them and resumes.
 
     Returns (the updated copy of ``chooser``, the trials of each batch).
     """
@@ -114,9 +117,11 @@ def learning_curve(
     points: int = 5,
     **chooser_kwargs,
 ) -> list[dict]:
-    """Held-out `choice_values` after the first 1/points .. all training states, then after each online batch.
+    """Held-out `choice_values` after the first 1/points .. all training states, then after each
+    online batch.
 
-    Rows: ``{"trials", "phase" ("offline" | "online"), "learned", *REFERENCES}`` (each (mean, s.e.)).
+    Rows: ``{"trials", "phase" ("offline" | "online"), "learned", *REFERENCES}`` (each (mean,
+    s.e.)).
     """
     names = list(dict.fromkeys(r["state"] for r in train))
     out = []

@@ -16,8 +16,9 @@ from steerlab.viz.overlays import PALETTE
 def heatmap(
     data: dict, title: str = "posterior success rate per situation and style"
 ) -> PlotFigure:
-    """``data`` from `heatmap_data` (or a result's ``"heatmap"``): rows are situations, columns styles,
-    each cell the posterior mean with the trials behind it; the best style of each row is boxed."""
+    """``data`` from `heatmap_data` (or a result's ``"heatmap"``): rows are situations, columns
+    styles, each cell the posterior mean with the trials behind it; the best style of each row is
+    boxed."""
     means, counts = np.asarray(data["means"], float), np.asarray(data["counts"], int)
     if not data["labels"]:
         raise ValueError("heatmap: no situations to show (the chooser has seen no trials)")
@@ -68,8 +69,9 @@ def _box(x: int, y: int):
 def learning_curve_figure(
     curve: list[dict], title: str = "held-out success of the chosen style"
 ) -> PlotFigure:
-    """The learned chooser's held-out success (±1 s.e.) against trials seen, offline then online, with the
-    references (hand-written rules, best single style, random style, best possible) as dashed lines."""
+    """The learned chooser's held-out success (±1 s.e.) against trials seen, offline then online,
+    with the references (hand-written rules, best single style, random style, best possible) as
+    dashed lines."""
     if not curve:
         raise ValueError("learning_curve_figure: the curve has no points")
     fig = PlotFigure(figsize=(5.5, 3.2), layout="constrained")

@@ -1,4 +1,5 @@
-"""The learned reasoner asks a chooser which style to use: the same rationale, a command of the chosen style.
+"""The learned reasoner asks a chooser which style to use: the same rationale, a command of the
+chosen style.
 
 The reasoner's constrained decoder walks a prefix tree of command templates. Split by
 style (`style_tries`), the tree of one style makes the decoder write a command of that
@@ -36,7 +37,8 @@ def _templates(node: dict, prefix: tuple = ()):
 
 
 def style_tries(reasoner) -> dict[str, CommandTrie]:
-    """``{style: CommandTrie}``: the reasoner's command templates split by the style they parse as (cached)."""
+    """``{style: CommandTrie}``: the reasoner's command templates split by the style they parse as
+    (cached)."""
     if reasoner.trie not in _TRIES:
         groups: dict[str, list[tuple]] = {}
         for row in _templates(reasoner.trie.root):
@@ -53,8 +55,9 @@ def style_tries(reasoner) -> dict[str, CommandTrie]:
 
 
 def restyle(high, answer, command: str, image, state=None):
-    """(answer, command) in the style ``high.chooser`` ranks first for this situation, among the styles the
-    reasoner can write; the given pair when it already has that style or the new answer fails the checks."""
+    """(answer, command) in the style ``high.chooser`` ranks first for this situation, among the
+    styles the reasoner can write; the given pair when it already has that style or the new answer
+    fails the checks."""
     tries = style_tries(high.reasoner)
     last = style_of(parse(high.log[-1]["command"])) if high.log else None
     env = high.env

@@ -1,4 +1,5 @@
-"""Affordance data from rollouts: from seeded states, say the current subtask in each style and see if it gets done.
+"""Affordance data from rollouts: from seeded states, say the current subtask in each style and see
+if it gets done.
 
 A `StateSpec` names a seeded episode of an evaluation split and a subtask skill. The
 scripted expert runs from the reset until the oracle's subtask tracker (`Oracle.phase`)
@@ -33,7 +34,9 @@ from steerlab.control.runner import cached_policy, controller_key, run_jobs, sel
 from steerlab.io import file_digest
 
 FORMAT_VERSION = 1
-STATE_SEED = 30_000  # first episode seed of the states: far from training (0..), evaluation (10_000..), rubrics (20_000..)
+#: first episode seed of the states: far from training (0..), evaluation (10_000..), rubrics
+#: (20_000..)
+STATE_SEED = 30_000
 #: skills a state may start in, per task family (the retreat after success is left out)
 FAMILY_SKILLS = {"reach": ("reach",)}
 SKILLS = ("reach", "grasp", "lift", "move", "place", "release")
@@ -85,8 +88,8 @@ class StateSpec:
 def make_states(
     n: int, seed: int = STATE_SEED, splits=None, warm_fraction: float = 0.3, arms=ARMS
 ) -> list[StateSpec]:
-    """``n`` seeded specs cycling over the (split, family) pairs of `steerlab.control.SUITE_FAMILIES`;
-    episode seeds ``seed + i``, skills in turn,
+    """``n`` seeded specs cycling over the (split, family) pairs of
+    `steerlab.control.SUITE_FAMILIES`; episode seeds ``seed + i``, skills in turn,
     a warm-up of a random arm on a ``warm_fraction`` of them."""
     from steerlab.control.suites import SPLIT_NAMES, SUITE_FAMILIES
 
@@ -115,8 +118,9 @@ def make_states(
 
 
 def _rank(referee) -> tuple[int, int]:
-    """How far the task is along, comparable between steps: (minus the subgoals the plan still needs, or 1
-    once the goal holds; the skill's index in `SKILL_ORDER`), and (2, 0) once the oracle falls silent."""
+    """How far the task is along, comparable between steps: (minus the subgoals the plan still
+    needs, or 1 once the goal holds; the skill's index in `SKILL_ORDER`), and (2, 0) once the oracle
+    falls silent."""
     from steerlab.control.oracle import SKILL_ORDER
     from steerlab.expert import plan
 
@@ -130,7 +134,8 @@ def _rank(referee) -> tuple[int, int]:
 
 
 def _reach(env, spec: StateSpec, layout, referee) -> list[np.ndarray] | None:
-    """The expert's actions from the reset until the referee first reports ``spec.skill`` (None: never)."""
+    """The expert's actions from the reset until the referee first reports ``spec.skill`` (None:
+    never)."""
     from steerlab.expert import ScriptedExpert
 
     expert = ScriptedExpert(np.random.default_rng([spec.seed, 3]))
@@ -151,7 +156,8 @@ def _follow(
     env, obs: dict, policy, command: str, steps: int, referee, watchers=()
 ) -> tuple[dict, int, bool, tuple]:
     """Up to ``steps`` policy steps on ``command``, stopping once the referee's rank rises:
-    (last observation, steps run, whether it rose, the last rank). ``watchers`` (oracles) track every step."""
+    (last observation, steps run, whether it rose, the last rank). ``watchers`` (oracles) track
+    every step."""
     rank0 = rank = _rank(referee)
     for t in range(steps):
         obs = _step(env, policy.act(obs["image"], command, obs["state"]), watchers)
@@ -164,8 +170,8 @@ def _follow(
 
 
 def _step(env, action, watchers) -> dict:
-    """One env step after every watcher tracked the subtask (`Oracle.phase` keeps what it saw): the observation,
-    with ``"unstable"`` when the sim went unstable."""
+    """One env step after every watcher tracked the subtask (`Oracle.phase` keeps what it saw): the
+    observation, with ``"unstable"`` when the sim went unstable."""
     for oracle in watchers:
         oracle.phase()
     obs, _, terminated, _, _ = env.step(action)
@@ -173,7 +179,8 @@ def _step(env, action, watchers) -> dict:
 
 
 def _refused(policy, text: str | None) -> bool:
-    """Whether the policy's own gate (the grammar, then its tokenizer's length limit) refuses ``text``."""
+    """Whether the policy's own gate (the grammar, then its tokenizer's length limit) refuses
+    ``text``."""
     if text is None:
         return True
     try:
@@ -184,11 +191,12 @@ def _refused(policy, text: str | None) -> bool:
 
 
 def run_state(spec: StateSpec, controller: dict) -> dict:
-    """One state's row: a trial per arm, or with a ``"chooser"`` file in the controller one trial of the arm
-    its Thompson draw picks in the situation (``trials`` empty and ``"skipped"`` set if the state never comes).
+    """One state's row: a trial per arm, or with a ``"chooser"`` file in the controller one trial of
+    the arm its Thompson draw picks in the situation (``trials`` empty and ``"skipped"`` set if the
+    state never comes).
 
-    controller: ``{"policy": checkpoint, "arms": [...], "steps": N, "warm_steps": W[, "chooser": path]}``
-    (see `trial_settings`).
+    controller: ``{"policy": checkpoint, "arms": [...], "steps": N, "warm_steps": W[, "chooser":
+    path]}`` (see `trial_settings`).
     """
     from steerlab.control import Oracle
     from steerlab.sim import SteerEnv, sample_task
@@ -279,8 +287,9 @@ def trial_settings(
     warm_steps: int = 10,
     chooser: str | os.PathLike | None = None,
 ) -> dict:
-    """The settings of a collection (JSON-able; its `controller_key` names its rows): the checkpoint and its
-    digest, the arms, the trial and warm-up lengths, and for online trials the chooser file and its digest."""
+    """The settings of a collection (JSON-able; its `controller_key` names its rows): the checkpoint
+    and its digest, the arms, the trial and warm-up lengths, and for online trials the chooser file
+    and its digest."""
     policy_path = str(policy_path)
     if not Path(policy_path).is_file():
         raise FileNotFoundError(f"policy checkpoint {policy_path!r} does not exist")
@@ -309,7 +318,8 @@ def trial_settings(
 
 
 def read_affordances(path: str | os.PathLike) -> list[dict]:
-    """Every state row of an affordance JSONL file, checked; a torn last line (a crash mid-write) is dropped.
+    """Every state row of an affordance JSONL file, checked; a torn last line (a crash mid-write) is
+    dropped.
 
     Raises `AffordanceDataError` naming the file, line and field of the first bad row.
     """
@@ -362,7 +372,8 @@ def _check_row(row, where: str) -> dict:
 
 
 def trials(rows: list[dict]) -> list[dict]:
-    """The trials of state rows, flat, each with its state's fields (seed, state, family, split, ...)."""
+    """The trials of state rows, flat, each with its state's fields (seed, state, family, split,
+    ...)."""
     return [
         {**{k: v for k, v in r.items() if k != "trials"}, **t} for r in rows for t in r["trials"]
     ]
@@ -384,8 +395,9 @@ def collect_affordances(
     backend: str = "process",
     progress: bool = True,
 ) -> list[dict]:
-    """Run every state of ``specs`` not yet in ``path`` (JSONL, resumable) under ``settings`` (`trial_settings`);
-    returns their rows, in ``specs`` order. A corrupt file raises `AffordanceDataError` before anything runs."""
+    """Run every state of ``specs`` not yet in ``path`` (JSONL, resumable) under ``settings``
+    (`trial_settings`); returns their rows, in ``specs`` order. A corrupt file raises
+    `AffordanceDataError` before anything runs."""
     path = Path(path)
     read_affordances(path)
     _cut_torn_tail(path)

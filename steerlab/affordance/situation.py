@@ -61,7 +61,8 @@ class Situation:
         return tuple(f for f in FLAGS if getattr(self, f))
 
     def context(self) -> str:
-        """The bucket without the skill: ``"novel,stalled"``, or ``"familiar"`` when no flag holds."""
+        """The bucket without the skill: ``"novel,stalled"``, or ``"familiar"`` when no flag
+        holds."""
         return ",".join(self.flags()) or "familiar"
 
     def key(self) -> str:
@@ -127,7 +128,8 @@ def observe(
     obs: dict | None = None,
 ) -> Situation:
     """The `Situation` in a `steerlab.sim.SteerEnv` now, for a subtask ``skill`` on ``obj``
-    (a scene name or phrase); the scene parse needs an env that renders (else its fields are None)."""
+    (a scene name or phrase); the scene parse needs an env that renders (else its fields are
+    None)."""
     phrase = obj.replace("_", " ") if obj else None
     task = env.task.instruction
     objects = visible = point = None

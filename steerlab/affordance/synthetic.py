@@ -19,7 +19,8 @@ from steerlab.affordance.chooser import ARMS
 from steerlab.affordance.rollouts import SKILLS
 from steerlab.affordance.situation import Situation
 
-#: context -> (the style that works best there, its success rate); every other style succeeds at `BASE_RATE`
+#: context -> (the style that works best there, its success rate); every other style succeeds at
+#: `BASE_RATE`
 PAPER_WINNERS = {
     "novel": ("point", 0.7),
     "relation": ("motion", 0.7),
@@ -44,8 +45,9 @@ def _context(situation: Situation) -> str:
 def synthetic_trials(
     states: int, rates=paper_rates, arms=ARMS, seed: int = 0, stalled: float = 0.3, first: int = 0
 ) -> list[dict]:
-    """Trial rows of ``states`` drawn states (seeds ``first``..; a context of `CONTEXTS`, a skill, stalled with
-    probability ``stalled``), every arm in each, outcomes drawn with ``rates(situation, style)`` (0..1)."""
+    """Trial rows of ``states`` drawn states (seeds ``first``..; a context of `CONTEXTS`, a skill,
+    stalled with probability ``stalled``), every arm in each, outcomes drawn with ``rates(situation,
+    style)`` (0..1)."""
     if not isinstance(states, int) or states < 1:
         raise ValueError(f"synthetic_trials: states must be a positive int, got {states!r}")
     rng = np.random.default_rng([seed, first])
@@ -81,8 +83,8 @@ def synthetic_trials(
 def synthetic_online(
     chooser, states: int, batch: int = 12, rates=paper_rates, seed: int = 0, first: int = 10_000
 ):
-    """(the updated copy of ``chooser``, trials per batch): per batch of fresh synthetic states, the one style
-    a Thompson draw of the chooser as it stands picks, then the update."""
+    """(the updated copy of ``chooser``, trials per batch): per batch of fresh synthetic states, the
+    one style a Thompson draw of the chooser as it stands picks, then the update."""
     learner = chooser.copy(explore=False)
     batches = []
     for b in range(first, first + states, batch):

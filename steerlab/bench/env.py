@@ -38,7 +38,8 @@ def _demo_actions(seed: int) -> tuple:
 
 
 def bench_env(seconds: float = 10.0, image_size: int = 128, seed: int = 0) -> dict:
-    """Measure for about ``seconds`` in all; returns {env_steps_per_s, ceiling_steps_per_s, ratio, ...}."""
+    """Measure for about ``seconds`` in all; returns {env_steps_per_s, ceiling_steps_per_s, ratio,
+    ...}."""
     task, layout, actions = _demo_actions(seed)
     env = SteerEnv(task, image_size=image_size)
     raw_data = mujoco.MjData(env.model)

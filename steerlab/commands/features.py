@@ -1,4 +1,5 @@
-"""Grounded features of an episode: object points and boxes, gripper trace, atomic motions, subtasks.
+"""Grounded features of an episode: object points and boxes, gripper trace, atomic motions,
+subtasks.
 
 The privileged truth plays the paper's perception models: object pixels, boxes and
 visibility come from the episode arrays (projection + the renderer's segmentation), the
@@ -43,7 +44,8 @@ IN_TARGETS = frozenset({"bowl", "pot", "basket", "sink", "box", "drawer", "cup",
 
 @dataclass(frozen=True)
 class MotionThresholds:
-    """Dead zones per 4-state window: translation (m), rotation (rad), gripper (state units, 0..1)."""
+    """Dead zones per 4-state window: translation (m), rotation (rad), gripper (state units,
+    0..1)."""
 
     translation: float = 0.01
     rotation: float = 0.15
@@ -107,7 +109,8 @@ class EpisodeFeatures:
         return self.objects.index(phrase)
 
     def object_point(self, phrase: str, t: int) -> tuple[int, int]:
-        """Pixel of object ``phrase`` at observation ``t``, from the nearest frame where it is visible."""
+        """Pixel of object ``phrase`` at observation ``t``, from the nearest frame where it is
+        visible."""
         i = self.object_index(phrase)
         visible = np.flatnonzero(self.object_visible[:, i])
         if visible.size:
@@ -116,7 +119,8 @@ class EpisodeFeatures:
         return int(x), int(y)
 
     def visible_boxes(self, t: int) -> dict[str, tuple[int, int, int, int]]:
-        """``{object phrase: (x0, y0, x1, y1)}`` of the objects visible at observation ``t`` (ECoT's VISIBLE OBJECTS)."""
+        """``{object phrase: (x0, y0, x1, y1)}`` of the objects visible at observation ``t`` (ECoT's
+        VISIBLE OBJECTS)."""
         return {
             name: tuple(int(v) for v in self.object_boxes[t, i])
             for i, name in enumerate(self.objects)
@@ -124,8 +128,9 @@ class EpisodeFeatures:
         }
 
     def gripper_trace(self, start: int, end: int, k: int) -> tuple[tuple[int, int], ...]:
-        """Up to ``k`` gripper pixels evenly spaced over observations ``start..end``, consecutive repeats
-        dropped, and so are pixels marked unprojectable (-1: the tool behind the camera); ``()`` if none is left."""
+        """Up to ``k`` gripper pixels evenly spaced over observations ``start..end``, consecutive
+        repeats dropped, and so are pixels marked unprojectable (-1: the tool behind the camera);
+        ``()`` if none is left."""
         idx = np.unique(np.linspace(start, end, k).round().astype(int))
         pts: list[tuple[int, int]] = []
         for t in idx:
@@ -136,7 +141,8 @@ class EpisodeFeatures:
 
 
 def object_phrase(name: str, where: str = "object name") -> str:
-    """Scene name -> phrase used in text ("green_block" -> "green block", "plate_left" -> "left plate")."""
+    """Scene name -> phrase used in text ("green_block" -> "green block", "plate_left" -> "left
+    plate")."""
     words = name.strip().lower().split("_")
     if len(words) > 1 and words[-1] in SIDES:
         words = [words[-1], *words[:-1]]
@@ -170,7 +176,8 @@ def window_diffs(states: np.ndarray, window: int = WINDOW) -> np.ndarray:
 def motion_signs(
     diffs: np.ndarray, thresholds: MotionThresholds = MotionThresholds()
 ) -> np.ndarray:
-    """``(M, 7)`` window differences -> ``(M, 5)`` int8 signs of [x, y, z, tilt, yaw] and gripper -> ``(M, 6)``."""
+    """``(M, 7)`` window differences -> ``(M, 5)`` int8 signs of [x, y, z, tilt, yaw] and gripper ->
+    ``(M, 6)``."""
     d = np.atleast_2d(np.asarray(diffs, dtype=np.float64))
     xyz = d[:, :3]
     l1 = np.abs(xyz).sum(1, keepdims=True)
@@ -266,7 +273,8 @@ def _expert_segments(ep: Episode, objects: list[str]) -> list[Segment]:
 
 
 def _event(segs: list[Segment], k: int, start: int, ep: Episode, objects: list[str]) -> int | None:
-    """The step where the boundary between ``segs[k]`` and ``segs[k + 1]`` really is, if an event pins it.
+    """The step where the boundary between ``segs[k]`` and ``segs[k + 1]`` really is, if an event
+    pins it.
 
     Events are transitions searched from ``start`` (the refined start of ``segs[k]``, so
     events stay in order even when contacts flicker) to the end of ``segs[k + 1]``; a
@@ -297,7 +305,8 @@ def _event(segs: list[Segment], k: int, start: int, ep: Episode, objects: list[s
 
 
 def segment_subtasks(ep: Episode) -> list[Segment]:
-    """Subtask segments: the expert's, boundaries moved to the events, empty segments skipped (warned).
+    """Subtask segments: the expert's, boundaries moved to the events, empty segments skipped
+    (warned).
 
     Segments are taken as contiguous: segment k ends where segment k + 1 starts.
     """

@@ -200,7 +200,8 @@ def _directions(features: EpisodeFeatures, seg: Segment) -> tuple[str, ...]:
 
 
 def _trace(features: EpisodeFeatures, seg: Segment, n: int) -> tuple[tuple[int, int], ...]:
-    """``n`` gripper pixels from the segment's start over its steps, at least the next `TRACE_HORIZON`."""
+    """``n`` gripper pixels from the segment's start over its steps, at least the next
+    `TRACE_HORIZON`."""
     end = min(max(seg.end, seg.start + TRACE_HORIZON), len(features.gripper_pixels) - 1)
     return features.gripper_trace(seg.start, end, n)
 
@@ -208,7 +209,8 @@ def _trace(features: EpisodeFeatures, seg: Segment, n: int) -> tuple[tuple[int, 
 def trace_commands(
     features: EpisodeFeatures, seg: Segment, rng: np.random.Generator, k: int = 2
 ) -> list[Trace]:
-    """``k`` traces of the gripper from the segment's start, the first toward the goal object if it has one."""
+    """``k`` traces of the gripper from the segment's start, the first toward the goal object if it
+    has one."""
     goal = getattr(seg, TRACE_GOAL[seg.skill]) if seg.skill in TRACE_GOAL else None
     grip = SKILL_GRIPPER.get(seg.skill)
     out = []
@@ -284,7 +286,8 @@ def detour_pool(
     features: EpisodeFeatures, detour: dict, rng: np.random.Generator, k: int = 3
 ) -> list[tuple[str, str]]:
     """``[(text, style), ...]`` for a steering detour ``{"direction", "start", "end"}``: ``k``
-    wordings of its motion and a trace of it; no task, no subtask (the arm is not doing the task)."""
+    wordings of its motion and a trace of it; no task, no subtask (the arm is not doing the
+    task)."""
     motions = [
         Motion((detour["direction"],), form=int(f))
         for f in _choice(rng, range(len(MOTION_VERBS)), k)
@@ -305,7 +308,8 @@ def detour_pool(
 def segment_pool(
     features: EpisodeFeatures, seg: Segment, task: dict, rng: np.random.Generator
 ) -> list[tuple[str, str]]:
-    """``[(text, style), ...]`` for one segment, deduplicated (the first style of a repeated text wins).
+    """``[(text, style), ...]`` for one segment, deduplicated (the first style of a repeated text
+    wins).
 
     Every style is present when the segment names an object (points need one).
     """

@@ -20,7 +20,6 @@ from __future__ import annotations
 import dataclasses
 import re
 from dataclasses import dataclass
-from typing import Union
 
 from steerlab.commands.lexer import format_point
 from steerlab.commands.templates import (  # noqa: F401  (re-exported: the grammar's vocabulary)
@@ -139,7 +138,8 @@ class Task:
 
 @dataclass(frozen=True)
 class Subtask:
-    """One skill of a task ("reach for the carrot"); ``form`` picks the wording in `SUBTASK_FORMS`."""
+    """One skill of a task ("reach for the carrot"); ``form`` picks the wording in
+    `SUBTASK_FORMS`."""
 
     skill: str
     obj: str | None = None
@@ -229,7 +229,8 @@ class Point:
 
 @dataclass(frozen=True)
 class Combination:
-    """A motion joined to points or a trace ("move left from [x1, y1] to the carrot at [x2, y2]")."""
+    """A motion joined to points or a trace ("move left from [x1, y1] to the carrot at [x2,
+    y2]")."""
 
     directions: tuple[str, ...]
     start: Pixel | None = None
@@ -259,7 +260,7 @@ class Combination:
         _check_gripper(self.gripper, "Combination.gripper")
 
 
-Command = Union[Task, Subtask, Motion, Trace, Point, Combination]
+Command = Task | Subtask | Motion | Trace | Point | Combination
 _STYLE_OF = {
     Task: "task",
     Subtask: "subtask",
@@ -348,7 +349,8 @@ def place_group(skill: str, form: int) -> str:
 
 
 def forms_for(cls: type, **fields) -> list[int]:
-    """Forms of ``cls`` (Trace, Point, Combination or a Subtask skill via ``skill=``) that fit ``fields``.
+    """Forms of ``cls`` (Trace, Point, Combination or a Subtask skill via ``skill=``) that fit
+    ``fields``.
 
     ``fields`` names the slot fields that will be set, e.g. ``forms_for(Point)`` or
     ``forms_for(Combination, start=True, obj=True, point=True)`` (a combination's

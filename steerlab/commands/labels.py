@@ -56,7 +56,8 @@ def default_held_out() -> tuple[str, ...]:
 
 
 class HeldOutFilter:
-    """``filter(text)`` is true when ``text`` names one of ``names`` (whole words; "_" read as space)."""
+    """``filter(text)`` is true when ``text`` names one of ``names`` (whole words; "_" read as
+    space)."""
 
     def __init__(self, names: Iterable[str]):
         phrases = sorted(
@@ -267,7 +268,8 @@ def read_labels(folder: str | os.PathLike) -> dict:
 def frame_commands(
     segments: list[dict], num_steps: int, instruction: str, rng: np.random.Generator
 ) -> list[str]:
-    """One command per action step, drawn uniformly from its segment's pool; the instruction elsewhere."""
+    """One command per action step, drawn uniformly from its segment's pool; the instruction
+    elsewhere."""
     out = [instruction] * num_steps
     for seg in segments:
         pool = seg["commands"] or [instruction]

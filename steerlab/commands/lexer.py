@@ -24,7 +24,8 @@ class CommandSyntaxError(ValueError):
 
 
 class Token(NamedTuple):
-    """One token: ``kind`` is "word", "point" or "comma"; ``col`` is 1-based in the original text."""
+    """One token: ``kind`` is "word", "point" or "comma"; ``col`` is 1-based in the original
+    text."""
 
     kind: str
     text: str

@@ -84,7 +84,8 @@ class TemplateParaphraser:
 def paraphrase_pool(
     pool: list[tuple[str, str]], paraphraser: Paraphraser, rng: np.random.Generator
 ) -> tuple[list[tuple[str, str]], int]:
-    """Add the paraphraser's rewrites of every ``(text, style)`` entry; return the pool and how many did not parse.
+    """Add the paraphraser's rewrites of every ``(text, style)`` entry; return the pool and how many
+    did not parse.
 
     Rewrites are stored as the grammar renders them; one that repeats an entry is merged.
     A rewrite takes the style it parses as, except that a task-level or subtask-like

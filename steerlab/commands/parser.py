@@ -53,7 +53,8 @@ class _Failure:
         self.pos, self.expected, self.message = -1, set(), None
 
     def note(self, pos: int, expected: str, message: tuple[str, int] | None = None) -> None:
-        """Record that ``expected`` was wanted at token ``pos``; ``message`` = (full text, column) overrides."""
+        """Record that ``expected`` was wanted at token ``pos``; ``message`` = (full text, column)
+        overrides."""
         if pos > self.pos:
             self.pos, self.expected, self.message = pos, {expected}, message
         elif pos == self.pos:
@@ -196,7 +197,8 @@ _POINT_VERBS_LONGEST_FIRST = sorted(g.POINT_VERBS, key=lambda v: -len(v.split())
 
 @cache
 def _compiled() -> dict[str, list]:
-    """Templates as ``(cls, fixed fields, parts)``, indexed by the first word they can start with."""
+    """Templates as ``(cls, fixed fields, parts)``, indexed by the first word they can start
+    with."""
     entries = [
         (g.Subtask, {"skill": s, "form": f}, t)
         for s, ts in g.SUBTASK_FORMS.items()
@@ -287,7 +289,8 @@ def _motion_clause(toks, i, fields, fail) -> int | None:
                 i,
                 "a new rotation",
                 (
-                    f"rotation {rot!r} at column {toks[i].col} repeats or contradicts an earlier one",
+                    f"rotation {rot!r} at column {toks[i].col} repeats or contradicts an earlier "
+                    "one",
                     toks[i].col,
                 ),
             )

@@ -32,12 +32,14 @@ _WHY = {
         "Nothing is held yet; to {task}, the gripper must get to the {obj}, which is {rel_it}.",
     ),
     "grasp": (
-        "The gripper is at the {obj} but not holding it; closing it secures the {obj} so it can be carried.",
+        "The gripper is at the {obj} but not holding it; closing it secures the {obj} so it can "
+        "be carried.",
         "With the fingers around the {obj}, the next step is to close them on it.",
     ),
     "lift": (
         "The {obj} is held; raising it clear of the table lets it be carried without dragging.",
-        "Now that the gripper holds the {obj}, lifting it keeps it from bumping into the {others} on the way.",
+        "Now that the gripper holds the {obj}, lifting it keeps it from bumping into the {others} "
+        "on the way.",
     ),
     "move": (
         "The {obj} is lifted and the {target} lies {rel_gripper}, so the robot carries it {over}.",
@@ -83,7 +85,8 @@ def relation(delta_xy: np.ndarray, min_dist: float = 0.02) -> str:
 
 
 def _others(features: EpisodeFeatures, segments: list[Segment], hide) -> list[str]:
-    """Objects on the table that no segment involves (distractors), except those ``hide`` rejects."""
+    """Objects on the table that no segment involves (distractors), except those ``hide``
+    rejects."""
     used = {name for s in segments for name in (s.obj, s.target)}
     return [o for o in features.objects if o not in used and not hide(o)]
 
@@ -162,5 +165,8 @@ def rationale(
     if progress:
         why = f"{progress} {why}"
     elif others and rng.random() < 0.5:
-        why += f" The {' and the '.join(others)} {'is' if len(others) == 1 else 'are'} not part of the task."
+        why += (
+            f" The {' and the '.join(others)} {'is' if len(others) == 1 else 'are'} not part "
+            "of the task."
+        )
     return why

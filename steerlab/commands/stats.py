@@ -38,7 +38,8 @@ class LabelStats:
 
 
 def compute_stats(labels: dict[str, list[dict]], **counters: int) -> LabelStats:
-    """Statistics of ``{episode: [segment, ...]}`` (labels.json's "episodes"); ``counters`` fill the skip/drop fields."""
+    """Statistics of ``{episode: [segment, ...]}`` (labels.json's "episodes"); ``counters`` fill the
+    skip/drop fields."""
     styles: Counter = Counter()
     unique: set[str] = set()
     words: set[str] = set()
@@ -68,7 +69,8 @@ def compute_stats(labels: dict[str, list[dict]], **counters: int) -> LabelStats:
 def format_stats(stats: LabelStats) -> str:
     """A few lines of text: the headline chain, then the per-style table and what was dropped."""
     lines = [
-        f"{stats.episodes:,} episodes -> {stats.subtasks:,} subtasks (+ {stats.detours:,} detours) -> {stats.commands:,} commands "
+        f"{stats.episodes:,} episodes -> {stats.subtasks:,} subtasks (+ {stats.detours:,} "
+        f"detours) -> {stats.commands:,} commands "
         f"({stats.unique_commands:,} unique strings, vocabulary {stats.vocabulary:,} words)",
     ]
     total = max(stats.commands, 1)
@@ -77,7 +79,8 @@ def format_stats(stats: LabelStats) -> str:
         lines.append(f"  {style:<12} {n:>9,}  {100 * n / total:5.1f} %")
     skipped = (
         f"skipped: {stats.skipped_episodes} episodes, {stats.skipped_segments} empty segments; "
-        f"dropped: {stats.dropped_paraphrases} paraphrases, {stats.dropped_held_out} texts naming held-out objects"
+        f"dropped: {stats.dropped_paraphrases} paraphrases, {stats.dropped_held_out} texts naming "
+        "held-out objects"
     )
     lines.append(skipped)
     return "\n".join(lines)

@@ -1,4 +1,5 @@
-"""The words of the steering-command language: styles, skills, closed verb lists and template tables.
+"""The words of the steering-command language: styles, skills, closed verb lists and template
+tables.
 
 Each non-task style is worded by a table of templates with ``{slot}`` fields (a command's
 ``form`` indexes its table); `RESERVED` collects every word the templates use, which an
@@ -18,7 +19,8 @@ SKILLS = ("reach", "grasp", "lift", "move", "place", "release", "retreat")
 DIRECTIONS = tuple(AXES)  # forward, backward, left, right, up, down (`steerlab.conventions.AXES`)
 ROTATIONS = ("rotate clockwise", "rotate counterclockwise", "tilt up", "tilt down")
 GRIPPER_ACTIONS = ("open", "close")
-#: sides of a target ("to the left of the towel"); also the adjective of a target's twin ("the left plate")
+#: sides of a target ("to the left of the towel"); also the adjective of a target's twin ("the left
+#: plate")
 SIDES = ("left", "right")
 OPPOSITE = {
     "forward": "backward",
@@ -192,7 +194,8 @@ SUBTASK_FORMS: dict[str, tuple[str, ...]] = {
         "pull the gripper away from {obj}",
     ),
 }
-#: first form of the place skill saying "in"/"into" (earlier ones say "on"/"onto"), and first with a side
+#: first form of the place skill saying "in"/"into" (earlier ones say "on"/"onto"), and first with
+#: a side
 PLACE_IN_FIRST, PLACE_SIDE_FIRST = 6, 12
 TRACE_FORMS = (
     "move along {points}",

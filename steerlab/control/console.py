@@ -1,4 +1,5 @@
-"""The human steering console: live camera image, click-to-point, command box, run / pause / step / reset.
+"""The human steering console: live camera image, click-to-point, command box, run / pause / step /
+reset.
 
 A thin ipywidgets + ipyevents front end on `ConsoleSession` (all logic lives there).
 The image is shown upscaled; ipyevents reports clicks in natural-image pixels, turned
@@ -102,7 +103,8 @@ class SteeringConsole:
         )
         self.refresh()
 
-    # ------------------------------------------------------------------ actions (also callable from Python)
+    # ------------------------------------------------------------------ actions (also callable from
+    # Python)
     def on_click(self, event: dict) -> None:
         """ipyevents click handler: ``dataX``/``dataY`` are natural-image pixels of the PNG."""
         self.session.click(

@@ -1,4 +1,5 @@
-"""The human steering console's logic, without widgets: clicks to pixels, placeholders, the 2 s rule, stepping.
+"""The human steering console's logic, without widgets: clicks to pixels, placeholders, the 2 s
+rule, stepping.
 
 The paper's operator interrupts a rollout, types a steering command with placeholder
 markers (``grasp the carrot at <p>``), clicks the camera image to fill them, and the
@@ -22,9 +23,9 @@ from steerlab.conventions import frame_to_image, image_to_pixels
 
 
 def click_to_pixel(x: float, y: float, width: int, height: int) -> tuple[int, int] | None:
-    """A click at natural-image pixel ``(x, y)`` of a ``width`` x ``height`` picture -> command pixel
-    ``(x, y)`` in 0..255 (`steerlab.conventions.image_to_pixels`), or None when the click is outside
-    the picture."""
+    """A click at natural-image pixel ``(x, y)`` of a ``width`` x ``height`` picture -> command
+    pixel ``(x, y)`` in 0..255 (`steerlab.conventions.image_to_pixels`), or None when the click is
+    outside the picture."""
     if width <= 0 or height <= 0:
         raise ValueError(f"click_to_pixel: picture size must be positive, got {width} x {height}")
     if not (math.isfinite(x) and math.isfinite(y)) or not (0 <= x < width and 0 <= y < height):
@@ -33,7 +34,8 @@ def click_to_pixel(x: float, y: float, width: int, height: int) -> tuple[int, in
 
 
 def fill_next(text: str, point: tuple[int, int]) -> str:
-    """``text`` with its first ``<...>`` placeholder replaced by ``[x, y]``; unchanged if it has none."""
+    """``text`` with its first ``<...>`` placeholder replaced by ``[x, y]``; unchanged if it has
+    none."""
     if not find_placeholders(text):
         return text
     head, sep, tail = text.partition(
@@ -43,7 +45,8 @@ def fill_next(text: str, point: tuple[int, int]) -> str:
 
 
 def mark_points(image: np.ndarray, points, radius: int = 2) -> np.ndarray:
-    """A copy of ``image`` (H, W, 3) uint8 with a red square on each command pixel (0..255 frame)."""
+    """A copy of ``image`` (H, W, 3) uint8 with a red square on each command pixel (0..255
+    frame)."""
     out = np.array(image, dtype=np.uint8, copy=True)
     h, w = out.shape[:2]
     for x, y in points:
@@ -132,7 +135,8 @@ class ConsoleSession:
 
     # ------------------------------------------------------------------ the command box
     def click(self, x: float, y: float, width: int, height: int) -> tuple[int, int] | None:
-        """A click on the picture: fills the draft's next ``<...>``; outside the picture it is ignored."""
+        """A click on the picture: fills the draft's next ``<...>``; outside the picture it is
+        ignored."""
         pixel = click_to_pixel(x, y, width, height)
         if pixel is None:
             self.message = f"click at ({x}, {y}) is outside the {width} x {height} image: ignored"
@@ -213,7 +217,8 @@ class ConsoleSession:
         pending = f" · next: {self.pending!r} at step {self.next_allowed()}" if self.pending else ""
         return (
             f"step {self.steps}/{self.env.max_steps} · command: {self.command!r}{pending} · "
-            f"success: {'yes' if s['success'] else 'no'} · grasped: {'yes' if s['partial'] else 'no'}"
+            f"success: {'yes' if s['success'] else 'no'} · grasped: "
+            f"{'yes' if s['partial'] else 'no'}"
         )
 
     def timeline(self) -> list[dict]:

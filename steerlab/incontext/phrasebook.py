@@ -31,7 +31,8 @@ BESIDE_GAP = 34  # px beyond a target's box where an object set down beside it g
 
 @dataclass(frozen=True)
 class Dest:
-    """Where an object should go: on/in ``label`` (``side`` picks between twins), or ``beside`` it ("left"/"right")."""
+    """Where an object should go: on/in ``label`` (``side`` picks between twins), or ``beside`` it
+    ("left"/"right")."""
 
     label: str
     side: str | None = None
@@ -65,7 +66,8 @@ class ViewAxes:
         self._unproject = env.unproject
 
     def ground(self, pixel, z: float) -> np.ndarray:
-        """The base-frame (x, y) in metres seen at ``pixel`` on the horizontal plane at height ``z``."""
+        """The base-frame (x, y) in metres seen at ``pixel`` on the horizontal plane at height
+        ``z``."""
         uv = np.asarray(pixel, dtype=np.float64).reshape(1, 2) + 0.5
         return self._unproject(uv, z=z)[0, :2]
 
@@ -75,7 +77,8 @@ class ViewAxes:
         return np.append(self.ground(goal, TABLE_Z) - self.ground(scene.gripper, z), TABLE_Z - z)
 
     def distance(self, scene: Scene, goal, horizontal: bool = False) -> float:
-        """Metres from the gripper to the table point at pixel ``goal`` (``horizontal``: ignoring height)."""
+        """Metres from the gripper to the table point at pixel ``goal`` (``horizontal``: ignoring
+        height)."""
         d = self.offset(scene, goal)
         return float(np.linalg.norm(d[:2] if horizontal else d))
 
@@ -84,7 +87,8 @@ GRIPPER_Z, TABLE_Z = 0.10, 0.02  # m: default gripper height, height of things o
 
 
 def directions(scene: Scene, goal, axes: ViewAxes) -> tuple[str, ...]:
-    """Motion words ("forward", "left", ...) that take the gripper toward the table point at pixel ``goal``."""
+    """Motion words ("forward", "left", ...) that take the gripper toward the table point at pixel
+    ``goal``."""
     fwd, left, _ = axes.offset(scene, goal)
     out = []
     if abs(fwd) > DEAD_ZONE:
@@ -114,7 +118,8 @@ def candidates(step: Step, scene: Scene, axes: ViewAxes, subtask_form: int = 0) 
     obj = scene.find(step.obj) if step.phase != "drop" else None
     if step.phase != "drop" and obj is None:
         raise ValueError(
-            f"candidates: the {step.obj} is not visible; visible: {[o.label for o in scene.objects]}"
+            f"candidates: the {step.obj} is not visible; visible: "
+            f"{[o.label for o in scene.objects]}"
         )
     grip = scene.gripper or (obj.point if obj else (128, 128))
     out: dict[str, object] = {}
@@ -186,5 +191,6 @@ def _dest_subtask(step: Step, k: int) -> Subtask:
 
 
 def near(scene: Scene, point, axes: ViewAxes, reach: float = NEAR) -> bool:
-    """Whether the gripper is over the table point at pixel ``point``, within ``reach`` metres sideways."""
+    """Whether the gripper is over the table point at pixel ``point``, within ``reach`` metres
+    sideways."""
     return scene.gripper is not None and axes.distance(scene, point, horizontal=True) <= reach

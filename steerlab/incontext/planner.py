@@ -1,4 +1,5 @@
-"""The offline in-context planner: reads the scene, judges the last command from the history, picks step and style.
+"""The offline in-context planner: reads the scene, judges the last command from the history, picks
+step and style.
 
 It stands in for the paper's in-context VLM without a network, and is deterministic.
 Each query it (1) parses the scene from the segmentation render (`scene_from_env`), (2)
@@ -71,7 +72,8 @@ class Goal:
 
 @dataclass
 class Decision:
-    """One query of the planner: what it saw, how it judged the last command, what it chose and why."""
+    """One query of the planner: what it saw, how it judged the last command, what it chose and
+    why."""
 
     query: int
     scene: Scene
@@ -110,8 +112,8 @@ def _held(scene: Scene):
 
 
 class InContextPlanner:
-    """The offline in-context high level (see the module docstring); ``mode`` is one of `PLANNER_MODES`;
-    ``chooser`` picks the style (None: the planner's own rules)."""
+    """The offline in-context high level (see the module docstring); ``mode`` is one of
+    `PLANNER_MODES`; ``chooser`` picks the style (None: the planner's own rules)."""
 
     def __init__(self, mode: str = "full", seed: int = 0, chooser=None):
         if mode not in PLANNER_MODES:
@@ -166,9 +168,11 @@ class InContextPlanner:
 
     # ---------------------------------------------------------------- perception and plan
     def _remember(self, scene: Scene) -> Scene:
-        """Objects hidden now (behind the arm) keep their last seen place, as a VLM remembers the history images.
+        """Objects hidden now (behind the arm) keep their last seen place, as a VLM remembers the
+        history images.
 
-        An object held at the last query and hidden now, with the fingers still stopped, is still held.
+        An object held at the last query and hidden now, with the fingers still stopped, is still
+        held.
         """
         visible = {o.index for o in scene.objects}
         for o in scene.objects:
@@ -190,7 +194,8 @@ class InContextPlanner:
         return dataclasses.replace(scene, objects=scene.objects + hidden, holding=holding)
 
     def _goals(self, scene: Scene) -> list[Goal] | None:
-        """The task's goals, read from its text and (first query) the scene; None if the text is not understood."""
+        """The task's goals, read from its text and (first query) the scene; None if the text is not
+        understood."""
         if self._plan is None:
             self._plan = self._read_task(scene)
         if self._plan is None:
@@ -340,7 +345,8 @@ class InContextPlanner:
             self._failed.setdefault((prev.goals[prev.goal], prev.phase), []).append(prev.style)
 
     def _style(self, key, cands, scene: Scene, step: Step, judgement: str) -> str:
-        """Keep a style that made progress; after a failure switch to an untried one, preferring styles that worked."""
+        """Keep a style that made progress; after a failure switch to an untried one, preferring
+        styles that worked."""
         allowed = [s for s in STYLE_ORDER if s in cands]
         if self.chooser is not None:
             last = self.trace[-1].style if self.trace else None
@@ -405,7 +411,10 @@ class InContextPlanner:
         history = (
             "no commands yet."
             if prev is None
-            else f"'{prev.command}' ({prev.style}): {d.judgement or 'not judged'}, {d.why or 'nothing to compare'}."
+            else (
+                f"'{prev.command}' ({prev.style}): {d.judgement or 'not judged'}, "
+                f"{d.why or 'nothing to compare'}."
+            )
         )
         if d.goal is None:
             nxt = (
@@ -418,7 +427,10 @@ class InContextPlanner:
                 d.phase, d.phase
             )
             what = d.goals[d.goal].obj if d.phase != "drop" else "wrong object"
-            nxt = f"{verb} the {what}, for {d.goals[d.goal].text()} (goal {d.goal + 1} of {len(d.goals)})."
+            nxt = (
+                f"{verb} the {what}, for {d.goals[d.goal].text()} (goal {d.goal + 1} of "
+                f"{len(d.goals)})."
+            )
         cands = " | ".join(f"{s}: {c}" for s, c in d.candidates.items())
         failed = self._failed.get((d.goals[d.goal], d.phase), []) if d.goal is not None else []
         if prev is not None and d.judgement == "progress" and d.style == prev.style:
@@ -426,21 +438,29 @@ class InContextPlanner:
         elif self.chooser is not None:
             because = "the learned style chooser rates it best in this situation"
         elif failed:
-            because = f"{', '.join(sorted(set(failed)))} made no progress at this step; change the abstraction"
+            because = (
+                f"{', '.join(sorted(set(failed)))} made no progress at this step; change "
+                "the abstraction"
+            )
         elif d.style == "point":
             because = "a point removes the ambiguity between look-alike objects"
         else:
             because = f"{d.style} commands are the most dependable choice here"
         if self.mode == "saycan" and failed:
-            because = f"this subtask failed {len(failed)} time(s); only subtasks are available, so reword it"
+            because = (
+                f"this subtask failed {len(failed)} time(s); only subtasks are available, "
+                "so reword it"
+            )
         return (
             f"1. Scene: {d.scene.describe()}.\n2. History: {history}\n3. Next step: {nxt}\n"
-            f"4. Candidates: {cands}\n5. Choice: {d.style}, because {because}.\nCOMMAND: {d.command}"
+            f"4. Candidates: {cands}\n5. Choice: {d.style}, because {because}.\nCOMMAND: "
+            f"{d.command}"
         )
 
 
 def build_planner(arg: str, seed: int):
-    """``incontext:offline|saycan|no-reasoning`` (offline planners) or ``incontext:vlm[-saycan|-no-reasoning]``."""
+    """``incontext:offline|saycan|no-reasoning`` (offline planners) or
+    ``incontext:vlm[-saycan|-no-reasoning]``."""
     offline = {
         "": "full",
         "offline": "full",
@@ -458,4 +478,3 @@ def build_planner(arg: str, seed: int):
     raise ValueError(
         f"unknown in-context planner {arg!r}; known: {', '.join([*list(offline)[1:], *vlm])}"
     )
-

@@ -1,4 +1,5 @@
-"""The offline planner's scene understanding: visible objects and their pixels, read off a segmentation image.
+"""The offline planner's scene understanding: visible objects and their pixels, read off a
+segmentation image.
 
 A VLM reads object names and positions off the camera image; offline, the renderer's
 segmentation image stands in for that (as SAM 2 masks stand in for it in the paper's
@@ -6,9 +7,9 @@ labelling, docs/design.md). `parse_scene` turns an ``(H, W)`` map of body indice
 bodies' visible names into a `Scene`: per visible object a point on the object and a
 box, in the 0..255 pixel frame of every command. The gripper's pixel (the stand-in for a
 gripper detector: the tool point projected into the camera), its finger opening and its
-height (the robot's own state) complete the picture. No object pose is read anywhere. `resolve_point` and
-`resolve_placeholders` are the offline pointing step: ``<the carrot on the left>`` ->
-``[x, y]``.
+height (the robot's own state) complete the picture. No object pose is read anywhere.
+`resolve_point` and `resolve_placeholders` are the offline pointing step: ``<the carrot on the
+left>`` -> ``[x, y]``.
 
 Taught in notebook 06_in_context_steering.
 """
@@ -33,7 +34,8 @@ _WORDS = re.compile(r"[a-z]+")
 
 @dataclass(frozen=True)
 class SceneObject:
-    """One visible body: its index in the scene, visible name, a pixel on it, its box, its share of the image."""
+    """One visible body: its index in the scene, visible name, a pixel on it, its box, its share of
+    the image."""
 
     index: int
     label: str
@@ -42,7 +44,8 @@ class SceneObject:
     area: float  # fraction of the image it covers
 
     def contains(self, point, margin: int = 0) -> bool:
-        """Whether ``point`` lies in this object's box grown by ``margin`` px (shrunk if negative)."""
+        """Whether ``point`` lies in this object's box grown by ``margin`` px (shrunk if
+        negative)."""
         x0, y0, x1, y1 = self.box
         return x0 - margin <= point[0] <= x1 + margin and y0 - margin <= point[1] <= y1 + margin
 
@@ -56,7 +59,8 @@ class SceneObject:
 
 @dataclass(frozen=True)
 class Scene:
-    """What the planner sees at one step: visible objects, the gripper's pixel and opening, what it holds."""
+    """What the planner sees at one step: visible objects, the gripper's pixel and opening, what it
+    holds."""
 
     objects: tuple[SceneObject, ...]
     gripper: tuple[int, int] | None
@@ -67,7 +71,8 @@ class Scene:
     )
 
     def find(self, label: str, side: str | None = None) -> SceneObject | None:
-        """The visible object named ``label``; with twins, ``side`` ("left"/"right") picks by image column."""
+        """The visible object named ``label``; with twins, ``side`` ("left"/"right") picks by image
+        column."""
         found = [o for o in self.objects if o.label == label]
         if not found:
             return None
@@ -107,12 +112,14 @@ def parse_scene(
     seg = np.asarray(segmentation)
     if seg.ndim != 2 or 0 in seg.shape or not np.issubdtype(seg.dtype, np.integer):
         raise ValueError(
-            f"parse_scene: segmentation must be a non-empty (H, W) integer array, got {seg.shape} {seg.dtype}"
+            f"parse_scene: segmentation must be a non-empty (H, W) integer array, got {seg.shape} "
+            f"{seg.dtype}"
         )
     labels = list(labels)
     if seg.max() >= len(labels):
         raise ValueError(
-            f"parse_scene: segmentation holds body index {int(seg.max())} but only {len(labels)} labels"
+            f"parse_scene: segmentation holds body index {int(seg.max())} but only {len(labels)} "
+            "labels"
         )
     h, w = seg.shape
     objects = []
@@ -151,7 +158,8 @@ def parse_scene(
 
 
 def scene_from_env(env, obs: dict | None = None) -> Scene:
-    """The `Scene` of a `steerlab.sim.SteerEnv` now: its segmentation render, visible names, gripper.
+    """The `Scene` of a `steerlab.sim.SteerEnv` now: its segmentation render, visible names,
+    gripper.
 
     Names are the catalogue labels (twins share one: "plate"); the gripper pixel is the
     tool point projected into the camera; opening and height are ``obs["state"][6]`` and
@@ -169,7 +177,8 @@ def scene_from_env(env, obs: dict | None = None) -> Scene:
 
 
 def resolve_point(description: str, scene: Scene) -> tuple[int, int]:
-    """The pixel a ``description`` ("the orange carrot", "the plate on the left", "the gripper") means.
+    """The pixel a ``description`` ("the orange carrot", "the plate on the left", "the gripper")
+    means.
 
     The visible object whose label's words all appear in the description wins (the longest
     label when several do); "left"/"right" pick between twins. Raises ValueError naming

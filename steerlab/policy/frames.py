@@ -107,7 +107,8 @@ def frame_pools(
             )
         if covered[start:end].any():
             raise LabelsError(
-                f"labels for episode {episode.name!r}: segment {k} [{start}, {end}) overlaps another"
+                f"labels for episode {episode.name!r}: segment {k} [{start}, {end}) overlaps "
+                "another"
             )
         covered[start:end] = True
         pools.append(
@@ -173,7 +174,8 @@ def dropped_steps(actions: np.ndarray, states: np.ndarray) -> np.ndarray:
 
 
 def detour_steps(episode: Episode) -> np.ndarray:
-    """``(T,)`` bool: the action steps of the episode's steering detour (``meta["detour"]``), if any."""
+    """``(T,)`` bool: the action steps of the episode's steering detour (``meta["detour"]``), if
+    any."""
     out = np.zeros(episode.num_steps, dtype=bool)
     if episode.meta.get("detour"):
         out[episode.meta["detour"]["start"] : episode.meta["detour"]["end"]] = True
@@ -340,15 +342,16 @@ class FrameDataset(Dataset):
     """Map-style dataset of tokenised frames with batched fetching (``__getitems__``).
 
     A fetched batch is a dict: ``images (B, 3, S, S)`` float in [0, 1], ``tokens (B, L)``
-    int64, ``states (B, 7)`` and ``last_actions (B, 7)`` float32, ``bins (B, 7)`` int64, ``points (B, 3, 2)`` float32
-    (moved with the augmentation's crop) and ``point_valid (B, 3)`` bool. ``seed`` drives the command
-    draws and the augmentation; ``augment=None`` serves the plain images. ``forget_last`` is the
-    chance that a frame's previous action is replaced by `REST_ACTION` (so the network cannot
-    lean on copying it: the copycat problem of history-conditioned cloning). ``keypoint_forcing`` is
-    the chance that a frame also carries ``head_points (B, 3, 2)``: its true keypoints, for the head
-    to read in place of the network's own (NaN where not forced or not valid; no key at 0).
-    ``task_share`` is the chance that a frame whose pool holds the task instruction gets it, instead
-    of a uniform draw from the pool (0: the paper's uniform draw).
+    int64, ``states (B, 7)`` and ``last_actions (B, 7)`` float32, ``bins (B, 7)`` int64, ``points
+    (B, 3, 2)`` float32 (moved with the augmentation's crop) and ``point_valid (B, 3)`` bool.
+    ``seed`` drives the command draws and the augmentation; ``augment=None`` serves the plain
+    images. ``forget_last`` is the chance that a frame's previous action is replaced by
+    `REST_ACTION` (so the network cannot lean on copying it: the copycat problem of
+    history-conditioned cloning). ``keypoint_forcing`` is the chance that a frame also carries
+    ``head_points (B, 3, 2)``: its true keypoints, for the head to read in place of the network's
+    own (NaN where not forced or not valid; no key at 0). ``task_share`` is the chance that a frame
+    whose pool holds the task instruction gets it, instead of a uniform draw from the pool (0: the
+    paper's uniform draw).
     """
 
     def __init__(

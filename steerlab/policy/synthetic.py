@@ -1,11 +1,12 @@
-"""A synthetic reaching dataset in the episode schema, for policy tests and benchmarks without the sim.
+"""A synthetic reaching dataset in the episode schema, for policy tests and benchmarks without the
+sim.
 
 A flat square world seen from above: a dark "gripper" square moves in x/y toward one of
 two coloured blocks and closes on it. Episodes follow `steerlab.data` (every array field,
-all meta fields; those a flat world has no use for are zeros) and a ``labels.json`` in the command pipeline's format is written beside
-them, with pools that mix the task, the subtask, a motion and a point command whose
-coordinates are the target's pixel. The images depend on the state and the actions on
-the commanded target, so a policy can actually learn it.
+all meta fields; those a flat world has no use for are zeros) and a ``labels.json`` in the command
+pipeline's format is written beside them, with pools that mix the task, the subtask, a motion and a
+point command whose coordinates are the target's pixel. The images depend on the state and the
+actions on the commanded target, so a policy can actually learn it.
 """
 
 from __future__ import annotations

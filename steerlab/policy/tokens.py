@@ -68,7 +68,8 @@ class CommandTokenizer:
     def from_texts(
         cls, texts: Iterable[str], max_len: int | None = None, margin: int = 8
     ) -> CommandTokenizer:
-        """Build the vocabulary from training texts; ``max_len`` defaults to the longest + ``margin``."""
+        """Build the vocabulary from training texts; ``max_len`` defaults to the longest +
+        ``margin``."""
         pieces = [split_command(t) for t in texts]
         if not pieces:
             raise ValueError("CommandTokenizer.from_texts: no texts given")
@@ -78,7 +79,8 @@ class CommandTokenizer:
             max_len = longest + margin
         elif longest > max_len:
             raise ValueError(
-                f"CommandTokenizer.from_texts: a training text has {longest} tokens > max_len {max_len}"
+                f"CommandTokenizer.from_texts: a training text has {longest} tokens > max_len "
+                f"{max_len}"
             )
         return cls(words, max_len)
 
@@ -100,7 +102,8 @@ class CommandTokenizer:
             raise ValueError(f"command {text!r} is empty")
         if len(pieces) > self.max_len:
             raise ValueError(
-                f"command {text!r} has {len(pieces)} tokens, more than this tokenizer's max_len {self.max_len}"
+                f"command {text!r} has {len(pieces)} tokens, more than this tokenizer's max_len "
+                f"{self.max_len}"
             )
         ids = np.zeros(self.max_len, dtype=np.int64)
         ids[: len(pieces)] = [self.token_id(p) for p in pieces]
@@ -185,7 +188,8 @@ class ActionTokenizer:
         bins = np.asarray(bins)
         if bins.shape[-1:] != (ACTION_DIM,) or not np.issubdtype(bins.dtype, np.integer):
             raise ValueError(
-                f"ActionTokenizer.decode: want integer bins of shape (..., 7), got {bins.dtype} {bins.shape}"
+                f"ActionTokenizer.decode: want integer bins of shape (..., 7), got {bins.dtype} "
+                f"{bins.shape}"
             )
         if bins.size and (bins.min() < 0 or bins.max() >= NUM_BINS):
             raise ValueError(f"ActionTokenizer.decode: bins must lie in 0..{NUM_BINS - 1}")

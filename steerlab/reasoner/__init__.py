@@ -1,4 +1,5 @@
-"""The learned embodied reasoner: (image, task) -> ``RATIONALE: … COMMAND: …``, its ablation and the Table-I experiment.
+"""The learned embodied reasoner: (image, task) -> ``RATIONALE: … COMMAND: …``, its ablation and the
+Table-I experiment.
 
 Its high level is ``"reasoner:<checkpoint>"`` in `steerlab.control.make_high_level`.
 

@@ -1,4 +1,5 @@
-"""Reasoner training examples: (image_t, task) -> ``RATIONALE: … COMMAND: …`` from labelled episodes.
+"""Reasoner training examples: (image_t, task) -> ``RATIONALE: … COMMAND: …`` from labelled
+episodes.
 
 Every action step ``t`` inside a labelled segment (``labels.json``, see
 `steerlab.commands.label_dataset`) is one frame. Its target pairs the segment's
@@ -27,9 +28,9 @@ from steerlab.reasoner.text import ReasonerVocab, check_round_trip
 class ReasonerFrames:
     """Untokenised reasoner frames of some episodes.
 
-    images (N, 3, S, S) uint8; states (N, 7) float32; task_of_frame (N,) into ``tasks``; pool_of_frame (N,) into
-    ``pools`` and ``rationales`` (one per segment); episode_of_frame (N,) into
-    ``episode_names``; step_of_frame (N,) the action step; dropped: pool commands left out.
+    images (N, 3, S, S) uint8; states (N, 7) float32; task_of_frame (N,) into ``tasks``;
+    pool_of_frame (N,) into ``pools`` and ``rationales`` (one per segment); episode_of_frame (N,)
+    into ``episode_names``; step_of_frame (N,) the action step; dropped: pool commands left out.
     """
 
     images: torch.Tensor
@@ -83,7 +84,8 @@ def collect_reasoner_frames(
                 raise LabelsError(f"{where}: field 'rationale' is missing or empty")
             if seg["end"] > T or (frames[seg["start"] : seg["end"]] >= 0).any():
                 raise LabelsError(
-                    f"{where}: [{seg['start']}, {seg['end']}) overlaps another or runs past {T} actions"
+                    f"{where}: [{seg['start']}, {seg['end']}) overlaps another or runs past {T} "
+                    "actions"
                 )
             seen, pool = set(), []
             for c in seg["commands"]:
@@ -133,8 +135,9 @@ class ReasonerDataset:
     """Tokenised reasoner frames served in batches; each draw picks a fresh pool command.
 
     ``batch(indices)`` returns ``images (B, 3, S, S)`` float in [0, 1], ``tasks (B, Lt)``
-    ``states (B, 7)`` float32 and ``targets (B, L)`` int64, ``L`` the longest target of the batch. ``with_rationale=False`` gives the non-reasoning
-    ablation's targets. ``seed`` drives the draws and the colour jitter.
+    ``states (B, 7)`` float32 and ``targets (B, L)`` int64, ``L`` the longest target of the batch.
+    ``with_rationale=False`` gives the non-reasoning ablation's targets. ``seed`` drives the draws
+    and the colour jitter.
     """
 
     def __init__(

@@ -1,4 +1,5 @@
-"""Constrained decoding: the reasoner writes a rationale, then a command that follows a known command template.
+"""Constrained decoding: the reasoner writes a rationale, then a command that follows a known
+command template.
 
 The rationale part may use any rationale word; the command part walks a prefix tree
 (`CommandTrie`) of the training commands' templates, in which every coordinate value is
@@ -30,7 +31,8 @@ WILDCARD = -1
 
 
 def command_templates(commands: list[str], vocab: ReasonerVocab) -> torch.Tensor:
-    """``(K, L)`` int32 distinct templates: command ids with coordinates as `WILDCARD`, ``<eos>``, 0-padded."""
+    """``(K, L)`` int32 distinct templates: command ids with coordinates as `WILDCARD`, ``<eos>``,
+    0-padded."""
     rows = sorted(
         {
             tuple(

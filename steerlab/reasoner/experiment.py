@@ -1,4 +1,5 @@
-"""The Table-I experiment: the steerable policy steered by the reasoner, against its ablation and task-only baselines.
+"""The Table-I experiment: the steerable policy steered by the reasoner, against its ablation and
+task-only baselines.
 
 Four controllers on an ECoT-Lite-like suite, the families of each split chosen after
 paper Table I (`TABLE_FAMILIES`: pick-and-place everywhere, plus reaching for a held-out
@@ -33,7 +34,8 @@ TABLE_FAMILIES = {
     "spatial": ("put",),
     "semantic": ("put", "reach"),
 }
-#: paper Table I aggregate success, % ± s.e. (OpenVLA-based; the task-only steerable run is ours alone)
+#: paper Table I aggregate success, % ± s.e. (OpenVLA-based; the task-only steerable run is ours
+#: alone)
 PAPER_AGGREGATE = {
     "reasoner": (84.6, 3.4),
     "no_reasoning": (66.7, 4.5),
@@ -50,7 +52,8 @@ QUERY_EVERY = 5
 
 
 def available_splits() -> tuple[list[str], list[str]]:
-    """``(splits we can run, Table-I splits missing)``: a split runs when the sim has it for its families."""
+    """``(splits we can run, Table-I splits missing)``: a split runs when the sim has it for its
+    families."""
     from steerlab.sim import SPLIT_FAMILIES
 
     have = [s for s, fams in TABLE_FAMILIES.items() if set(fams) <= set(SPLIT_FAMILIES.get(s, ()))]
@@ -58,7 +61,8 @@ def available_splits() -> tuple[list[str], list[str]]:
 
 
 def make_table_suite(splits: list[str], episodes_per_task: int, seed: int = 10_000) -> list:
-    """`steerlab.control.EpisodeSpec` list: ``episodes_per_task`` seeds per (split, family) of `TABLE_FAMILIES`."""
+    """`steerlab.control.EpisodeSpec` list: ``episodes_per_task`` seeds per (split, family) of
+    `TABLE_FAMILIES`."""
     from steerlab.control.suites import EpisodeSpec
 
     return [
@@ -189,7 +193,8 @@ def reasoner_experiment(
 
 
 def table_rows(result: dict) -> list[dict]:
-    """One row per split plus ``aggregate``: success % and s.e. % per controller, paper aggregates beside."""
+    """One row per split plus ``aggregate``: success % and s.e. % per controller, paper aggregates
+    beside."""
     rows = []
     for split in [*result["splits"], "aggregate"]:
         row = {"split": split}
@@ -208,7 +213,8 @@ def table_rows(result: dict) -> list[dict]:
 
 
 def format_table(result: dict) -> str:
-    """A Markdown table like paper Table I: success % ± s.e. per split, the paper's aggregates in brackets."""
+    """A Markdown table like paper Table I: success % ± s.e. per split, the paper's aggregates in
+    brackets."""
     names = [n for n in CONTROLLER_LABELS if n in result["controllers"]]
     lines = [
         "| split | " + " | ".join(CONTROLLER_LABELS[n] for n in names) + " |",
@@ -223,6 +229,7 @@ def format_table(result: dict) -> str:
         lines.append(f"| {row['split']} | " + " | ".join(cells) + " |")
     if result["missing_splits"]:
         lines.append(
-            f"\nnot run (the sim lacks the split or its families): {', '.join(result['missing_splits'])}"
+            "\nnot run (the sim lacks the split or its families): "
+            f"{', '.join(result['missing_splits'])}"
         )
     return "\n".join(lines)

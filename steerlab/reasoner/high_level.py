@@ -43,7 +43,8 @@ class Reasoner:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> Reasoner:
-        """Load a checkpoint written by `train_reasoner`; raises `CheckpointError` or FileNotFoundError."""
+        """Load a checkpoint written by `train_reasoner`; raises `CheckpointError` or
+        FileNotFoundError."""
         ckpt, net, vocab = load_reasoner_checkpoint(path)
         return cls(
             net,
@@ -66,7 +67,8 @@ class Reasoner:
         temperature: float = 1.0,
         constrained: bool = True,
     ) -> Decoded:
-        """One decoded answer (greedy when ``generator`` is None); see `steerlab.reasoner.generate`."""
+        """One decoded answer (greedy when ``generator`` is None); see
+        `steerlab.reasoner.generate`."""
         return generate(
             self.net,
             self.vocab,
@@ -122,12 +124,14 @@ class ReasonerHighLevel:
         return cls(Reasoner.load(path), seed=seed, **kwargs)
 
     def reset(self, env) -> None:
-        """Start an episode: remember the task, clear the log, reseed the sampler (stats accumulate)."""
+        """Start an episode: remember the task, clear the log, reseed the sampler (stats
+        accumulate)."""
         self.env, self.task, self.log = env, env.task.instruction, []
         self._generator.manual_seed(self.seed)
 
     def check(self, text: str) -> str | None:
-        """The command of ``text`` if it has a COMMAND line the grammar accepts, else None (counted)."""
+        """The command of ``text`` if it has a COMMAND line the grammar accepts, else None
+        (counted)."""
         try:
             _, command = split_output(text)
         except ReasonerOutputError:
@@ -141,7 +145,8 @@ class ReasonerHighLevel:
         return command
 
     def decide(self, image: np.ndarray, state: np.ndarray | None = None) -> dict:
-        """Decode, check and fall back; returns the log row (source: greedy | sampled | task_fallback)."""
+        """Decode, check and fall back; returns the log row (source: greedy | sampled |
+        task_fallback)."""
         self.stats["queries"] += 1
         tries = [None] + [self._generator] * self.samples
         for k, generator in enumerate(tries):
@@ -176,7 +181,8 @@ _LOADED: dict[str, Reasoner] = {}
 
 
 def build_reasoner_high_level(arg: str, seed: int) -> ReasonerHighLevel:
-    """Factory builder for ``"reasoner:<checkpoint path>"``; one loaded `Reasoner` per process and path."""
+    """Factory builder for ``"reasoner:<checkpoint path>"``; one loaded `Reasoner` per process and
+    path."""
     if not arg:
         raise ValueError(
             "high level 'reasoner' needs a checkpoint: 'reasoner:<path to reasoner .pt>'"

@@ -1,4 +1,5 @@
-"""Pictures of reasoner answers: each frame with its command's points and trace drawn in, the rationale beneath.
+"""Pictures of reasoner answers: each frame with its command's points and trace drawn in, the
+rationale beneath.
 
 Taught in notebook 05_embodied_reasoner.
 """
@@ -11,7 +12,8 @@ import numpy as np
 
 
 def command_marks(command: str) -> dict:
-    """``{"points": (N, 2) or None, "trace": (M, 2) or None}`` pixel marks of a command (empty for a bad one)."""
+    """``{"points": (N, 2) or None, "trace": (M, 2) or None}`` pixel marks of a command (empty for a
+    bad one)."""
     from steerlab.commands import parse
 
     try:
@@ -36,8 +38,9 @@ def answers_figure(
     width: int = 38,
     size: int = 256,
 ):
-    """A `steerlab.viz.PlotFigure`: per answer (any object with ``command`` and ``rationale``) the marked frame,
-    the command in bold and the wrapped rationale. ``images`` are ``(H, W, 3)`` uint8 camera frames."""
+    """A `steerlab.viz.PlotFigure`: per answer (any object with ``command`` and ``rationale``) the
+    marked frame, the command in bold and the wrapped rationale. ``images`` are ``(H, W, 3)`` uint8
+    camera frames."""
     from steerlab.viz import PlotFigure, annotate
 
     if len(images) != len(answers) or not answers:

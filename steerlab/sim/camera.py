@@ -38,7 +38,8 @@ class Camera:
         cid = model.camera(name).id
         if model.cam_bodyid[cid] != 0:
             raise ValueError(
-                f"camera {name!r} is attached to a moving body; Camera handles world-fixed cameras only"
+                f"camera {name!r} is attached to a moving body; "
+                "Camera handles world-fixed cameras only"
             )
         mat = np.zeros(9)
         mujoco.mju_quat2Mat(mat, model.cam_quat[cid])

@@ -72,7 +72,10 @@ def _part_xml(name: str, p: Part, mass: float) -> str:
         if p.kind in ("capsule", "cylinder")
         else (f'euler="0 0 {p.yaw:.6g}"' if p.yaw else "")
     )
-    return f'<geom name="{name}" type="{p.kind}" size="{size}" pos="{pos}" {orient} rgba="{rgba}" mass="{mass:.6g}" class="obj"/>'
+    return (
+        f'<geom name="{name}" type="{p.kind}" size="{size}" pos="{pos}" {orient} rgba="{rgba}" '
+        f'mass="{mass:.6g}" class="obj"/>'
+    )
 
 
 def _volume(p: Part) -> float:
@@ -94,7 +97,10 @@ def body_xml(inst: Instance) -> str:
         for k, (p, v) in enumerate(zip(parts, vols))
     )
     z = inst.spec.half_extents[2]
-    return f'<body name="{inst.name}" pos="0.3 0 {z:.4f}">\n      <freejoint name="{inst.name}"/>\n      {geoms}\n    </body>'
+    return (
+        f'<body name="{inst.name}" pos="0.3 0 {z:.4f}">\n      <freejoint '
+        f'name="{inst.name}"/>\n      {geoms}\n    </body>'
+    )
 
 
 def scene_xml(instances: list[Instance], pedestal: bool = False) -> str:
@@ -108,7 +114,8 @@ def scene_xml(instances: list[Instance], pedestal: bool = False) -> str:
         h = PEDESTAL_HEIGHT / 2
         ped = (
             f'<body name="pedestal" mocap="true" pos="0.3 0 {h}">'
-            f'<geom name="pedestal" type="box" size="{PEDESTAL_HALF} {PEDESTAL_HALF} {h}" rgba="0.5 0.52 0.58 1" class="obj"/></body>'
+            f'<geom name="pedestal" type="box" size="{PEDESTAL_HALF} {PEDESTAL_HALF} {h}" '
+            'rgba="0.5 0.52 0.58 1" class="obj"/></body>'
         )
     cam = " ".join(f'{k}="{v}"' for k, v in CAMERA.items())
     return f"""<mujoco model="steerlab_scene">
@@ -125,10 +132,14 @@ def scene_xml(instances: list[Instance], pedestal: bool = False) -> str:
     </default>
   </default>
   <worldbody>
-    <light name="top" directional="true" pos="0 0 1.5" dir="0 0 -1" diffuse="0.55 0.55 0.55" specular="0 0 0" castshadow="false"/>
-    <light name="side" directional="true" pos="0 0 1.5" dir="-1 -0.5 -1" diffuse="0.25 0.25 0.25" specular="0 0 0" castshadow="false"/>
-    <geom name="table" type="box" size="0.8 0.8 0.02" pos="0.4 0 -0.02" rgba="{TABLE_RGBA}" class="obj"/>
-    <geom name="floor" type="plane" size="3 3 0.1" pos="0 0 -0.75" rgba="0.3 0.3 0.32 1" contype="0" conaffinity="0"/>
+    <light name="top" directional="true" pos="0 0 1.5" dir="0 0 -1" diffuse="0.55 0.55 0.55"
+           specular="0 0 0" castshadow="false"/>
+    <light name="side" directional="true" pos="0 0 1.5" dir="-1 -0.5 -1" diffuse="0.25 0.25 0.25"
+           specular="0 0 0" castshadow="false"/>
+    <geom name="table" type="box" size="0.8 0.8 0.02" pos="0.4 0 -0.02" rgba="{TABLE_RGBA}"
+          class="obj"/>
+    <geom name="floor" type="plane" size="3 3 0.1" pos="0 0 -0.75" rgba="0.3 0.3 0.32 1"
+          contype="0" conaffinity="0"/>
     <camera name="policy_cam" {cam}/>
     {ped}
     {bodies}
@@ -146,7 +157,8 @@ def build_model(instances: list[Instance], pedestal: bool = False) -> mujoco.MjM
 
 
 def policy_camera() -> Camera:
-    """The fixed policy camera every scene has (what `SteerEnv.camera` reads), without building an env."""
+    """The fixed policy camera every scene has (what `SteerEnv.camera` reads), without building an
+    env."""
     return Camera.from_model(build_model([]))
 
 

@@ -1,4 +1,5 @@
-"""Pictures of the sim and its data: the meshcat 3-D viewer, camera-frame overlays and matplotlib plots."""
+"""Pictures of the sim and its data: the meshcat 3-D viewer, camera-frame overlays and matplotlib
+plots."""
 
 from steerlab.viz.meshcat_view import MeshcatViewer, Recording, close_all
 from steerlab.viz.overlays import (

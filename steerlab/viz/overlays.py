@@ -1,4 +1,5 @@
-"""Camera-frame overlays: points, boxes, gripper traces and motion arrows in command pixel coordinates.
+"""Camera-frame overlays: points, boxes, gripper traces and motion arrows in command pixel
+coordinates.
 
 Inputs use the command convention (`steerlab.conventions`): integers 0..255 written ``[x, y]``
 (column from the left, row from the top) whatever the image size. Pixel ``p`` covers image
@@ -59,7 +60,8 @@ def command_points(points, name: str = "points") -> np.ndarray:
 
 
 def to_image_coords(points, image_shape, name: str = "points") -> np.ndarray:
-    """Command pixels (N, 2) to image pixel-centre coordinates (N, 2) for an image of ``image_shape`` (H, W, ...).
+    """Command pixels (N, 2) to image pixel-centre coordinates (N, 2) for an image of
+    ``image_shape`` (H, W, ...).
 
     The result is in the frame matplotlib's ``imshow`` and PIL use: pixel ``i`` is centred on ``i``.
     """
@@ -69,7 +71,8 @@ def to_image_coords(points, image_shape, name: str = "points") -> np.ndarray:
 
 
 def _box_coords(boxes, image_shape, name: str = "boxes") -> tuple[int, np.ndarray, np.ndarray]:
-    """(box count, indices of visible boxes, their image-frame edges ``[left, top, right, bottom]`` (K, 4)).
+    """(box count, indices of visible boxes, their image-frame edges ``[left, top, right, bottom]``
+    (K, 4)).
 
     Boxes holding -1 (the episode schema's "not visible") are skipped.
     """
@@ -84,7 +87,8 @@ def _box_coords(boxes, image_shape, name: str = "boxes") -> tuple[int, np.ndarra
     flipped = np.flatnonzero((corners[:, 2] < corners[:, 0]) | (corners[:, 3] < corners[:, 1]))
     if flipped.size:
         raise ValueError(
-            f"{name}[{kept[flipped[0]]}] = {corners[flipped[0]].tolist()}: want x0 <= x1 and y0 <= y1"
+            f"{name}[{kept[flipped[0]]}] = {corners[flipped[0]].tolist()}: want x0 <= x1 and y0 "
+            "<= y1"
         )
     height, width = image_shape[:2]
     edges = frame_to_image(corners + [0, 0, 1, 1], np.array([width, height, width, height]))
@@ -114,7 +118,8 @@ def _shape_of(ax, image_shape):
 
 
 def draw_points(ax, points, labels=None, image_shape=None, colors=None, size: float = 60.0) -> list:
-    """Mark command pixels on ``ax`` (which shows the frame) with rings and optional text labels; returns the artists."""
+    """Mark command pixels on ``ax`` (which shows the frame) with rings and optional text labels;
+    returns the artists."""
     xy = to_image_coords(points, _shape_of(ax, image_shape))
     labels = _labels(labels, len(xy), "labels")
     artists = []
@@ -142,7 +147,8 @@ def draw_points(ax, points, labels=None, image_shape=None, colors=None, size: fl
 
 
 def draw_trace(ax, trace, image_shape=None, color: str = TRACE_COLOR, width: float = 2.0) -> list:
-    """Draw a gripper trace (command pixels, in order) as a polyline with an arrowhead on each segment."""
+    """Draw a gripper trace (command pixels, in order) as a polyline with an arrowhead on each
+    segment."""
     xy = to_image_coords(trace, _shape_of(ax, image_shape), "trace")
     artists = [ax.scatter(xy[:1, 0], xy[:1, 1], s=30, color=color, zorder=3)]
     for p, q in zip(xy[:-1], xy[1:]):
@@ -162,7 +168,8 @@ def draw_trace(ax, trace, image_shape=None, color: str = TRACE_COLOR, width: flo
 
 
 def draw_boxes(ax, boxes, labels=None, image_shape=None, colors=None, width: float = 1.5) -> list:
-    """Outline boxes ``[x0, y0, x1, y1]`` (command pixels, inclusive; rows with -1 are skipped as not visible)."""
+    """Outline boxes ``[x0, y0, x1, y1]`` (command pixels, inclusive; rows with -1 are skipped as
+    not visible)."""
     count, kept, edges = _box_coords(boxes, _shape_of(ax, image_shape))
     labels = _labels(labels, count, "labels")
     artists = []
@@ -196,7 +203,8 @@ def draw_boxes(ax, boxes, labels=None, image_shape=None, colors=None, width: flo
 def draw_motion(
     ax, start, end, label: str | None = None, image_shape=None, color: str = MOTION_COLOR
 ) -> list:
-    """A bold arrow from ``start`` to ``end`` (command pixels), e.g. an atomic motion, with an optional label."""
+    """A bold arrow from ``start`` to ``end`` (command pixels), e.g. an atomic motion, with an
+    optional label."""
     (p, q) = to_image_coords([start, end], _shape_of(ax, image_shape), "motion")
     artists = [
         ax.annotate(
@@ -227,7 +235,8 @@ def draw_motion(
 
 
 def upscale(image, size) -> np.ndarray:
-    """Nearest-neighbour resize: ``size`` is the longer side in pixels (aspect kept) or ``(height, width)``."""
+    """Nearest-neighbour resize: ``size`` is the longer side in pixels (aspect kept) or ``(height,
+    width)``."""
     arr = check_image(image)
     height, width = arr.shape[:2]
     if np.ndim(size) == 0:
@@ -279,7 +288,8 @@ def annotate(
     motions=None,
     size=None,
 ) -> np.ndarray:
-    """A copy of ``image`` (uint8 H x W x 3) with overlays drawn in; command pixel coordinates throughout.
+    """A copy of ``image`` (uint8 H x W x 3) with overlays drawn in; command pixel coordinates
+    throughout.
 
     ``points`` (N, 2) with optional ``labels``; ``trace`` (M, 2) drawn as arrows in order;
     ``boxes`` (K, 4) with optional ``box_labels``; ``motions`` a list of ``(start, end, label)``.

@@ -19,7 +19,8 @@ from steerlab.viz.overlays import PALETTE, check_image
 
 
 class PlotFigure(Figure):
-    """A pyplot-free figure that Jupyter shows as PNG (IPython has no formatter for it until pyplot loads)."""
+    """A pyplot-free figure that Jupyter shows as PNG (IPython has no formatter for it until pyplot
+    loads)."""
 
     def _repr_png_(self) -> bytes:
         buf = io.BytesIO()
@@ -36,7 +37,8 @@ def _figure(ax, figsize):
 
 
 def frame_grid(images, titles=None, ncols: int = 8, tile_inches: float = 1.6) -> PlotFigure:
-    """A filmstrip of frames (each uint8 H x W x 3) in rows of ``ncols``, each with an optional title."""
+    """A filmstrip of frames (each uint8 H x W x 3) in rows of ``ncols``, each with an optional
+    title."""
     images = [check_image(im, f"images[{i}]") for i, im in enumerate(images)]
     if not images:
         raise ValueError("images: nothing to show")
@@ -75,7 +77,8 @@ def plot_gripper_paths(paths_xy, labels=None, ax=None, title: str | None = None)
             or not np.all(np.isfinite(arr[:, :2]))
         ):
             raise ValueError(
-                f"paths_xy[{i}]: expected a finite (T >= 1, >= 2) array of x, y, got shape {arr.shape}"
+                f"paths_xy[{i}]: expected a finite (T >= 1, >= 2) array of x, y, got shape "
+                f"{arr.shape}"
             )
         paths.append(arr[:, :2])
     if labels is not None and len(labels) != len(paths):
@@ -106,20 +109,23 @@ def plot_gripper_paths(paths_xy, labels=None, ax=None, title: str | None = None)
 
 
 def _check_results(results) -> tuple[list[str], list[str]]:
-    """(methods, splits in first-seen order) of ``{method: {split: (mean, sem)}}``; ValueError on bad entries."""
+    """(methods, splits in first-seen order) of ``{method: {split: (mean, sem)}}``; ValueError on
+    bad entries."""
     if not isinstance(results, Mapping) or not results:
         raise ValueError("results: expected a non-empty {method: {split: (mean, sem)}} mapping")
     splits: list[str] = []
     for method, per_split in results.items():
         if not isinstance(per_split, Mapping):
             raise ValueError(
-                f"results[{method!r}]: expected {{split: (mean, sem)}}, got {type(per_split).__name__}"
+                f"results[{method!r}]: expected {{split: (mean, sem)}}, got "
+                f"{type(per_split).__name__}"
             )
         for split, value in per_split.items():
             pair = np.asarray(value, dtype=float)
             if pair.shape != (2,) or not np.all(np.isfinite(pair)) or pair[1] < 0:
                 raise ValueError(
-                    f"results[{method!r}][{split!r}] = {value!r}: expected finite (mean, sem) with sem >= 0"
+                    f"results[{method!r}][{split!r}] = {value!r}: expected finite (mean, sem) "
+                    "with sem >= 0"
                 )
             if split not in splits:
                 splits.append(split)
@@ -194,7 +200,8 @@ def bar_chart_with_errors(
 
 
 def _series(history) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], str]:
-    """(x per series, values per series, x label) from either history layout `loss_curves` accepts."""
+    """(x per series, values per series, x label) from either history layout `loss_curves`
+    accepts."""
     if isinstance(history, Mapping):
         ys = {str(k): np.asarray(v, dtype=float) for k, v in history.items()}
         for k, v in ys.items():
@@ -230,7 +237,8 @@ def loss_curves(
     history, keys=None, ax=None, log: bool = False, title: str | None = None
 ) -> PlotFigure:
     """Training curves: ``history`` is ``{name: [value per step]}`` or a list of per-step/epoch
-    records ``[{"epoch": 0, "train_loss": ..., "val_loss": ...}, ...]`` (``step``/``epoch`` is the x axis).
+    records ``[{"epoch": 0, "train_loss": ..., "val_loss": ...}, ...]`` (``step``/``epoch`` is the x
+    axis).
 
     ``keys`` selects series (default: all); ``log`` uses a log y axis.
     """
