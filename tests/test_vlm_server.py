@@ -29,6 +29,7 @@ from steerlab.incontext import VLMClient, VLMPlanner
 from steerlab.sim import SteerEnv, make_task, sample_layout
 
 GGUF = "SmolLM2-135M-Instruct.Q4_1.gguf"
+pytestmark = pytest.mark.slow
 
 
 def find_server() -> str | None:
@@ -114,7 +115,7 @@ def llama_server(tmp_path_factory):
     port = free_port()
     log = tmp_path_factory.mktemp("llama") / "server.log"
     args = [binary, "-m", model, "--host", "127.0.0.1", "--port", str(port)]
-    args += ["-c", "8192", "-np", "1", "-t", "2", "--temp", "0"]
+    args += ["-c", "8192", "-np", "1", "-t", "1"]  # one thread: ggml's threads spin on busy cores
     with open(log, "wb") as out:
         process = subprocess.Popen(args, stdout=out, stderr=subprocess.STDOUT)
     try:
@@ -155,7 +156,7 @@ def episode(url: str, queries: int, images: bool = True):
         api_key="",
         timeout=300,
         max_retries=1,
-        extra_body={"max_tokens": 48},
+        extra_body={"max_tokens": 32},
         images=images,
     )
     planner = VLMPlanner(client, mode="no_reasoning")
@@ -191,6 +192,7 @@ def test_a_text_only_episode_is_answered_and_every_unusable_answer_counted(llama
     statuses = llama_server.statuses[before:]
     stats = planner.stats
     print(f"llama-server answered {statuses}; the planner counted {stats}")
+    print(f"its first answer: {planner.trace[0].result.raw_answer!r}")
     assert len(statuses) == stats["requests"] and stats["queries"] == 6
     assert sum(s == 200 for s in statuses) >= 0.95 * len(statuses)
     # every 200 is a bad body, an unusable answer, or the accepted answer of a query
