@@ -60,7 +60,8 @@ def test_busy_cpus_are_not_counted_and_workers_share_the_free_ones(machine):
 
 def test_the_users_counts_are_respected(machine, monkeypatch):
     machine(8.0)
-    torch.set_num_threads(1)  # the user's torch.set_num_threads caps the pick
+    runtime.use_threads(2)  # whatever earlier tests left, steerlab's own count is now 2 ...
+    torch.set_num_threads(1)  # ... and the user's torch.set_num_threads caps the pick
     assert runtime.threads() == 1
     runtime.use_threads(3)  # a count steerlab set itself does not
     assert runtime.threads() == 8
