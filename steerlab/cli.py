@@ -1,4 +1,5 @@
-"""The ``steerlab`` command: the tour, data collection, labelling, training, evaluation and benchmarks.
+"""The ``steerlab`` command: the tour, data collection, labelling, training, evaluation and
+benchmarks.
 
 Every subcommand takes ``--json`` and then prints a one-line JSON summary as its last line.
 """
@@ -194,7 +195,8 @@ def cmd_bench(args) -> dict:
 
 
 def cmd_learn_affordances(args) -> dict:
-    """`steerlab.affordance.cli_main` with the arguments after the subcommand (see ``--help`` there)."""
+    """`steerlab.affordance.cli_main` with the arguments after the subcommand (see ``--help``
+    there)."""
     from steerlab.affordance import cli_main
 
     return cli_main(args.rest + (["--json"] if args.json else []))
@@ -221,7 +223,8 @@ def cmd_train_reasoner(args) -> dict:
     }
 
 
-# ------------------------------------------------------------------ eval: the three experiments' suites
+# ------------------------------------------------------------------ eval: the three experiments'
+# suites
 
 #: the shipped checkpoints (`data_samples/checkpoints/` of the checkout)
 CHECKPOINTS = data_samples() / "checkpoints"
@@ -385,7 +388,8 @@ def eval_incontext(
 
 
 def oracle_style_names() -> dict[str, str]:
-    """``--style`` name -> `steerlab.control.ORACLE_METHODS` label: each label, or its oracle style (``any``...)."""
+    """``--style`` name -> `steerlab.control.ORACLE_METHODS` label: each label, or its oracle style
+    (``any``...)."""
     from steerlab.control.experiment import ORACLE_METHODS
 
     return {
@@ -889,7 +893,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--detour",
         type=float,
         default=DEFAULT_DETOUR,
-        help="chance an episode starts with a steering detour (the arm moves one way, then the expert takes over)",
+        help="chance an episode starts with a steering detour "
+        "(the arm moves one way, then the expert takes over)",
     )
     p.add_argument(
         "--hold",

@@ -58,14 +58,14 @@ def imports(module: str) -> list[tuple[str, int, bool]]:
         elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
             # ``from steerlab import sim`` imports steerlab.sim
             names = [
-                f"{node.module}.{a.name}"
-                if f"{node.module}.{a.name}" in MODULES
-                else node.module
+                f"{node.module}.{a.name}" if f"{node.module}.{a.name}" in MODULES else node.module
                 for a in node.names
             ]
         else:
             continue
-        out += [(n, node.lineno, id(node) in top_level) for n in names if n.split(".")[0] == "steerlab"]
+        out += [
+            (n, node.lineno, id(node) in top_level) for n in names if n.split(".")[0] == "steerlab"
+        ]
     return out
 
 
@@ -132,7 +132,11 @@ def test_no_private_reach_across_modules():
         tree = ast.parse(path.read_text())
         own = _defined_private_names(tree)
         for node in ast.walk(tree):
-            if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("steerlab"):
+            if (
+                isinstance(node, ast.ImportFrom)
+                and node.module
+                and node.module.startswith("steerlab")
+            ):
                 reach += [
                     f"{m}:{node.lineno} imports {node.module}.{a.name}"
                     for a in node.names

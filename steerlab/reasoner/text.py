@@ -1,4 +1,5 @@
-"""The reasoner's text: the ``RATIONALE: …\\nCOMMAND: …`` format, its token vocabulary and detokenisation.
+"""The reasoner's text: the ``RATIONALE: …\\nCOMMAND: …`` format, its token vocabulary and
+detokenisation.
 
 A target is written as the paper's code writes it::
 
@@ -80,7 +81,8 @@ def check_round_trip(command: str) -> bool:
 
 
 class ReasonerVocab:
-    """Token ids of reasoner text: a `CommandTokenizer` (pad 0, unk 1, coordinates 2..257, words) plus markers.
+    """Token ids of reasoner text: a `CommandTokenizer` (pad 0, unk 1, coordinates 2..257, words)
+    plus markers.
 
     ``command_words``/``rationale_words``: ids that may appear in each part (for the
     constrained decoder). ``max_len``: longest target in tokens, markers included.
@@ -102,7 +104,8 @@ class ReasonerVocab:
     def from_texts(
         cls, commands: Iterable[str], rationales: Iterable[str], margin: int = 8
     ) -> ReasonerVocab:
-        """Vocabulary of training commands and rationales; ``max_len`` = longest target + ``margin``."""
+        """Vocabulary of training commands and rationales; ``max_len`` = longest target +
+        ``margin``."""
         commands, rationales = list(commands), list(rationales)
         if not commands:
             raise ValueError("ReasonerVocab.from_texts: no commands given")

@@ -75,7 +75,8 @@ class ObjectSpec:
             )
         if self.shape not in _BUILDERS:
             raise ValueError(
-                f"ObjectSpec {self.name!r}: unknown shape {self.shape!r}; valid: {sorted(_BUILDERS)}"
+                f"ObjectSpec {self.name!r}: unknown shape {self.shape!r}; valid: "
+                f"{sorted(_BUILDERS)}"
             )
 
     @property
@@ -477,5 +478,6 @@ def get_spec(name: str) -> ObjectSpec:
         return recolour(_BY_NAME[base], colour_of(name), name=name)
     raise ValueError(
         f"unknown object or target {name!r}; valid names: {', '.join(sorted(_BY_NAME))}, or "
-        f"<colour>_<object> with a colour in {', '.join(COLOURS)} for an object whose name holds no colour"
+        f"<colour>_<object> with a colour in {', '.join(COLOURS)} for an object whose name holds "
+        "no colour"
     )
