@@ -19,6 +19,7 @@ from steerlab.affordance import (
     trial_settings,
     trials,
 )
+from steerlab.control import controller_key
 
 
 class StillPolicy:
@@ -117,6 +118,14 @@ def test_an_online_trial_uses_the_chooser_s_pick(still, tmp_path):
         StateSpec("put", "spatial", 7, "reach"), trial_settings(ckpt, chooser.arms, 2, chooser=path)
     )
     assert [t["style"] for t in row["trials"]] == ["trace"]
+
+
+def test_rows_of_other_code_are_not_reused(still, monkeypatch):
+    _, ckpt = still
+    now = trial_settings(ckpt, arms=("subtask",), steps=2)
+    monkeypatch.setattr(rollouts, "code_version", lambda: "0000000")
+    older = trial_settings(ckpt, arms=("subtask",), steps=2)
+    assert controller_key(now) != controller_key(older)
 
 
 def test_collection_resumes_and_keeps_its_file_sound(still, tmp_path, monkeypatch):

@@ -235,6 +235,7 @@ def test_allowed_fallbacks_are_counted_marked_and_warned_about(servers, vlm_env,
     vlm = summarize_rubrics([row])["vlm"]
     assert vlm["fallback_rate"] == 100.0 and vlm["dead_episodes"] == 1
     assert vlm["requests"] == stats["requests"] and vlm["fallbacks"] == 2
+    assert vlm["images_refused"] == stats["images_refused"]
     assert vlm["unusable_answers"] == stats["bad_bodies"] + stats["bad_answers"]
     assert "1 of 1 episodes got no usable command from the VLM" in vlm["warning"]
     text = format_vlm({"vlm": {"vlm": vlm}})

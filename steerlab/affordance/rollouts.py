@@ -31,7 +31,7 @@ import numpy as np
 from steerlab.affordance.chooser import ARMS, StyleChooser
 from steerlab.affordance.situation import Situation, observe
 from steerlab.control.runner import cached_policy, controller_key, run_jobs, select
-from steerlab.io import file_digest
+from steerlab.io import code_version, file_digest
 
 FORMAT_VERSION = 1
 #: first episode seed of the states: far from training (0..), evaluation (10_000..), rubrics
@@ -288,8 +288,9 @@ def trial_settings(
     chooser: str | os.PathLike | None = None,
 ) -> dict:
     """The settings of a collection (JSON-able; its `controller_key` names its rows): the checkpoint
-    and its digest, the arms, the trial and warm-up lengths, and for online trials the chooser file
-    and its digest."""
+    and its digest, the arms, the trial and warm-up lengths, the code version
+    (`steerlab.io.code_version`, so rows of older code are never reused) and for online trials the
+    chooser file and its digest."""
     policy_path = str(policy_path)
     if not Path(policy_path).is_file():
         raise FileNotFoundError(f"policy checkpoint {policy_path!r} does not exist")
@@ -308,6 +309,7 @@ def trial_settings(
         "arms": list(arms),
         "steps": steps,
         "warm_steps": warm_steps,
+        "code_version": code_version(),
     }
     if chooser is not None:
         out.update(chooser=str(chooser), chooser_sha=file_digest(chooser))

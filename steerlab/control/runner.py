@@ -251,8 +251,10 @@ def run_jobs(
     todo = list(
         {_key(s, c): (episode_fn, s, c) for s, c in jobs if _key(s, c) not in done}.values()
     )  # each once
-    bar = tqdm(total=len(todo), desc="evaluating", unit="ep", disable=not progress)
-    with open(results, "a") as sink:
+    with (
+        tqdm(total=len(todo), desc="evaluating", unit="ep", disable=not progress) as bar,
+        open(results, "a") as sink,
+    ):
         if sink.tell() and results.read_bytes()[-1:] != b"\n":
             sink.write("\n")  # end a line torn by a crash, so the next row starts clean
 
@@ -283,7 +285,6 @@ def run_jobs(
                         keep(future.result())
                 finally:  # interrupted: drop what has not started, keep what finished
                     pool.shutdown(cancel_futures=True)
-    bar.close()
     return len(todo)
 
 

@@ -386,6 +386,7 @@ VLM_COUNTS = (
     "bad_bodies",
     "bad_answers",
     "fallbacks",
+    "images_refused",
 )
 
 
