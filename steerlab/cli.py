@@ -223,6 +223,49 @@ def cmd_train_reasoner(args) -> dict:
     }
 
 
+def cmd_pretrain_vlm(args) -> dict:
+    """The tiny VLM: `steerlab.vlm.pretrain_vlm` on the `VLMConfig` of the flags given."""
+    import torch
+
+    from steerlab.policy.trainer import config_from
+    from steerlab.vlm.training import VLMConfig, pretrain_vlm
+
+    t0 = time.perf_counter()
+    path = pretrain_vlm(config_from(VLMConfig, vars(args)))
+    ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    val = ckpt["history"].get("val") or [[None, None]]
+    return {
+        "checkpoint": str(path),
+        "steps": ckpt["train_config"]["steps"],
+        "scenes": ckpt["corpus"]["scenes"],
+        "val_loss": val[-1][1],
+        "corpus_minutes": round(ckpt["info"]["corpus_seconds"] / 60, 2),
+        "minutes": round((time.perf_counter() - t0) / 60, 2),
+    }
+
+
+def cmd_eval_vlm(args) -> dict:
+    """`steerlab.vlm.vlm_results` on the first ``--scenes`` evaluation scenes, written to
+    ``--out``; the summary: the share of points within 10 px and each question kind's accuracy,
+    per group."""
+    from steerlab.io import write_json
+    from steerlab.vlm import cached_corpus, load_vlm_checkpoint, vlm_results
+
+    ckpt, _, _ = load_vlm_checkpoint(args.vlm)  # a bad checkpoint fails before any rendering
+    size = int(ckpt["corpus"]["image_size"])
+    corpus = cached_corpus(args.corpus, "eval", args.scenes, size, args.workers)
+    result = vlm_results(args.vlm, corpus)
+    write_json(args.out, result)
+    summary = {"results": str(args.out), "scenes": result["scenes"]}
+    for group, stats in result["pointing"]["by_name"].items():
+        summary[f"point_within_10px_{group}"] = _pct(stats["within_10px"])
+        summary[f"point_median_px_{group}"] = round(stats["median_px"], 1)
+    for kind, by_group in result["answers"].items():
+        for group, (mean, sem, _) in by_group.items():
+            summary[f"{kind}_accuracy_{group}"] = _pct((mean, sem))
+    return summary
+
+
 # ------------------------------------------------------------------ eval: the three experiments'
 # suites
 
@@ -956,6 +999,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--data", required=True, help="a labelled dataset folder (with rationales)")
     p.add_argument("--out", required=True, help="checkpoint to write (.pt)")
     p.add_argument(
+        "--config", help="JSON file of ReasonerConfig fields; the flags below override it"
+    )
+    p.add_argument(
         "--no-reasoning",
         "--no-rationale",
         action="store_false",
@@ -974,6 +1020,43 @@ def build_parser() -> argparse.ArgumentParser:
         type=thread_count,
         dest="num_threads",
         help="torch CPU threads per process (default: the idle CPUs, or OMP_NUM_THREADS)",
+    )
+    p.add_argument(
+        "--init",
+        help="a VLM checkpoint (`steerlab pretrain-vlm`) to fine-tune (default: from scratch)",
+    )
+
+    p = add("pretrain-vlm", cmd_pretrain_vlm, "pretrain the tiny VLM on the web corpus")
+    p.add_argument("--out", required=True, help="checkpoint to write (.pt)")
+    p.add_argument("--config", help="JSON file of VLMConfig fields; the flags below override it")
+    p.add_argument("--steps", type=positive_int, help="optimiser steps (default: VLMConfig's)")
+    p.add_argument("--scenes", type=positive_int, help="training scenes in the corpus")
+    p.add_argument("--corpus", dest="data", help="corpus cache folder (default runs/vlm/corpus)")
+    p.add_argument("--workers", type=positive_int, help="processes rendering the corpus")
+    p.add_argument("--batch-size", type=positive_int, help="questions per step")
+    p.add_argument("--lr", type=float, help="peak learning rate")
+    p.add_argument("--seed", type=int, help="seeds the split, weights and draws (default 0)")
+    p.add_argument("--no-progress", action="store_false", dest="progress", default=None)
+    p.add_argument(
+        "--threads",
+        type=thread_count,
+        dest="num_threads",
+        help="torch CPU threads (default: the idle CPUs, or OMP_NUM_THREADS)",
+    )
+
+    p = add("eval-vlm", cmd_eval_vlm, "the tiny VLM's pointing and answers on evaluation scenes")
+    p.add_argument("--vlm", required=True, help="a VLM checkpoint (`steerlab pretrain-vlm`)")
+    p.add_argument(
+        "--scenes", type=positive_int, default=400, help="evaluation scenes (default 400)"
+    )
+    p.add_argument(
+        "--corpus", default="runs/vlm/corpus", help="corpus cache folder (default runs/vlm/corpus)"
+    )
+    p.add_argument("--workers", type=positive_int, default=1, help="processes rendering scenes")
+    p.add_argument(
+        "--out",
+        default=str(data_samples() / "results" / "vlm.json"),
+        help="results file (default data_samples/results/vlm.json)",
     )
 
     from steerlab.incontext.experiment import PLANNERS

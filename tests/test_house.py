@@ -21,6 +21,7 @@ FLOORS = (
     ("viz",),
     ("commands",),
     ("policy",),
+    ("vlm",),
     ("control",),
     ("reasoner",),
     ("incontext",),

@@ -1,239 +1,36 @@
-"""The tiny embodied reasoner: a causal transformer decoder of reasoner tokens, on image and task.
+"""The tiny embodied reasoner: the tiny VLM (`steerlab.vlm.TinyVLM`) on image, task and state.
 
-Architecture (`ReasonerNetConfig` holds every size):
-
-* **Task encoder.** The policy's `CommandEncoder` (token + coordinate embeddings, a small
-  transformer) over the task text.
-* **Image encoder.** The policy's FiLM CNN (`steerlab.policy.model.FiLMTrunk`, modulated by
-  the pooled task, with CoordConv channels), ending in a ``G x G`` feature map; each cell
-  becomes one memory token with a learned 2-D position embedding.
-* **Global condition.** The pooled image features and (``use_state``) the normalised
-  7-D robot state, projected to one vector added to every decoder input, so the scene
-  reaches each token directly and not only through attention.
-* **Decoder.** Pre-norm blocks of causal self-attention (with a key/value cache for
-  decoding), cross-attention to [image cells, task tokens] and an MLP. Coordinate tokens
-  also get Fourier features of their value and an x/y role embedding, as in the policy
-  (`steerlab.policy.model.CoordinateTokens`).
-* **Head.** Logits over the whole `ReasonerVocab`.
+The reasoner is the VLM's network with the robot's 7-D state as one more input, so it can start
+from the pretrained VLM's weights (`steerlab.reasoner.ReasonerConfig.init`) or from scratch.
+Its prompt is the task text; its targets the ``RATIONALE: … COMMAND: …`` tokens of
+`steerlab.reasoner.ReasonerVocab`.
 
 Taught in notebook 05_embodied_reasoner.
 """
 
 from __future__ import annotations
 
-import math
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
-import torch
-import torch.nn.functional as F
-from torch import nn
-
-from steerlab.policy.model import CommandEncoder, CoordinateTokens, FiLMTrunk, ModelConfig
-from steerlab.policy.tokens import COORD_OFFSET, NUM_COORDS
+from steerlab.vlm.model import TinyVLM, TinyVLMConfig
 
 
 @dataclass
-class ReasonerNetConfig:
-    """Sizes of `ReasonerNet`.
+class ReasonerNetConfig(TinyVLMConfig):
+    """Sizes of `ReasonerNet`: those of `TinyVLMConfig`, conditioned on the state by default.
 
-    vocab_size, max_len: from the `ReasonerVocab` (max_len = longest target, tokens).
-    task_len: task tokens kept. image_size: square input side in pixels.
-    dim, heads: model width and attention heads. task_layers, layers: task-encoder and
-    decoder depth. channels, strides: CNN widths (the first a stride-2 5x5 stem) and the
-    strides of the 3x3 blocks after it. dropout: on each block's residual branches
-    (not inside attention, which would force PyTorch's slow reference kernel on CPU).
     use_state: condition on the 7-D state [x, y, z, roll, pitch, yaw, gripper] too. The
     paper's 7B reasoner reads progress from pixels; ours, trained for minutes on 64-px
     frames, learned to ignore the image and wrote the same rationale at every step
     (notebook 05), while the gripper's height and opening make progress legible.
+    ground: the VLM's grounding head; off by default (the reasoner trained from scratch as
+    shipped), on in a reasoner fine-tuned from the VLM (whose architecture it takes).
     """
 
-    vocab_size: int
-    max_len: int
-    task_len: int = 24
-    image_size: int = 64
-    dim: int = 128
-    heads: int = 4
-    task_layers: int = 1
-    layers: int = 2
-    channels: tuple[int, ...] = (32, 64, 96)
-    strides: tuple[int, ...] = (2, 1)
-    dropout: float = 0.1
     use_state: bool = True
-
-    def __post_init__(self):
-        self.channels = tuple(int(c) for c in self.channels)
-        self.strides = tuple(int(s) for s in self.strides)
-        if len(self.strides) != len(self.channels) - 1:
-            raise ValueError(
-                f"ReasonerNetConfig: {len(self.channels)} channels need "
-                f"{len(self.channels) - 1} strides"
-            )
-        if self.dim % self.heads:
-            raise ValueError(
-                f"ReasonerNetConfig: dim {self.dim} is not divisible by heads {self.heads}"
-            )
-        if (
-            self.vocab_size <= COORD_OFFSET + NUM_COORDS
-            or min(self.max_len, self.task_len) < 1
-            or self.image_size < 16
-        ):
-            raise ValueError(
-                f"ReasonerNetConfig: bad sizes vocab_size={self.vocab_size} max_len={self.max_len} "
-                f"task_len={self.task_len} image_size={self.image_size}"
-            )
-
-    @property
-    def grid(self) -> int:
-        """Side of the image feature map (memory cells per row)."""
-        side = math.ceil(self.image_size / 2)
-        for s in self.strides:
-            side = math.ceil(side / s)
-        return side
-
-    def to_dict(self) -> dict:
-        d = asdict(self)
-        d["channels"], d["strides"] = list(self.channels), list(self.strides)
-        return d
+    ground: bool = False
 
 
-def _heads(x: torch.Tensor, heads: int) -> torch.Tensor:
-    B, T, D = x.shape
-    return x.view(B, T, heads, D // heads).transpose(1, 2)
-
-
-class DecoderBlock(nn.Module):
-    """Causal self-attention (optionally cached) -> cross-attention to memory -> MLP, pre-norm."""
-
-    def __init__(self, dim: int, heads: int, dropout: float):
-        super().__init__()
-        self.heads = heads
-        self.norm1, self.norm2, self.norm3 = nn.LayerNorm(dim), nn.LayerNorm(dim), nn.LayerNorm(dim)
-        self.qkv, self.self_out = nn.Linear(dim, 3 * dim), nn.Linear(dim, dim)
-        self.q, self.kv, self.cross_out = (
-            nn.Linear(dim, dim),
-            nn.Linear(dim, 2 * dim),
-            nn.Linear(dim, dim),
-        )
-        self.mlp = nn.Sequential(nn.Linear(dim, 4 * dim), nn.GELU(), nn.Linear(4 * dim, dim))
-        self.drop = nn.Dropout(dropout)
-
-    def memory(self, memory: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Cross-attention keys and values ``(B, H, M, D/H)`` of the memory, once per query."""
-        k, v = self.kv(memory).chunk(2, dim=-1)
-        return _heads(k, self.heads), _heads(v, self.heads)
-
-    def forward(self, x, memory_kv, memory_mask, cache: dict | None = None) -> torch.Tensor:
-        """x ``(B, T, D)``; memory_mask ``(B, 1, 1, M)`` bool (True = attend); ``cache`` grows by
-        T."""
-        q, k, v = (_heads(t, self.heads) for t in self.qkv(self.norm1(x)).chunk(3, dim=-1))
-        causal = True
-        if cache is not None:
-            if "k" in cache:
-                if x.shape[1] != 1:
-                    raise ValueError("DecoderBlock: a warm cache takes one new token at a time")
-                k, v, causal = torch.cat([cache["k"], k], 2), torch.cat([cache["v"], v], 2), False
-            cache["k"], cache["v"] = k, v
-        h = F.scaled_dot_product_attention(q, k, v, is_causal=causal and x.shape[1] > 1)
-        x = x + self.drop(self.self_out(h.transpose(1, 2).flatten(2)))
-        q = _heads(self.q(self.norm2(x)), self.heads)
-        h = F.scaled_dot_product_attention(q, *memory_kv, attn_mask=memory_mask)
-        x = x + self.drop(self.cross_out(h.transpose(1, 2).flatten(2)))
-        return x + self.drop(self.mlp(self.norm3(x)))
-
-
-class ReasonerNet(FiLMTrunk, CoordinateTokens):
+class ReasonerNet(TinyVLM):
     """``(images (B,3,S,S) float in [0,1], tasks (B,Lt), tokens (B,T)[, states (B,7)])
-    -> logits (B, T, V)``."""
-
-    def __init__(self, cfg: ReasonerNetConfig, fourier: int = 16):
-        super().__init__()
-        self.cfg = cfg
-        d, ch = cfg.dim, cfg.channels
-        text_cfg = ModelConfig(
-            vocab_size=cfg.vocab_size,
-            max_len=cfg.task_len,
-            image_size=cfg.image_size,
-            text_dim=d,
-            text_layers=cfg.task_layers,
-            text_heads=cfg.heads,
-            dropout=cfg.dropout,
-        )
-        self.task = CommandEncoder(text_cfg)
-        self.init_trunk(ch, cfg.strides, d)
-        self.cell = nn.Linear(ch[-1], d)
-        self.cell_pos = nn.Parameter(torch.randn(cfg.grid * cfg.grid, d) * 0.02)
-        self.kind = nn.Embedding(2, d)  # 0 image cell, 1 task token
-        self.register_buffer("state_mean", torch.zeros(7))
-        self.register_buffer("state_std", torch.ones(7))
-        self.cond = nn.Sequential(
-            nn.Linear(ch[-1] + (7 if cfg.use_state else 0), d), nn.GELU(), nn.Linear(d, d)
-        )
-        self.embed = nn.Embedding(cfg.vocab_size, d, padding_idx=0)
-        self.pos = nn.Parameter(torch.randn(cfg.max_len, d) * 0.02)
-        self.init_coordinates(d, fourier)
-        self.layers = nn.ModuleList(
-            DecoderBlock(d, cfg.heads, cfg.dropout) for _ in range(cfg.layers)
-        )
-        self.norm = nn.LayerNorm(d)
-        self.head = nn.Linear(d, cfg.vocab_size)
-
-    def set_state_stats(self, states) -> None:
-        """Store the mean / std of ``(N, 7)`` training states used to normalise the state input."""
-        states = torch.as_tensor(states, dtype=torch.float32)
-        self.state_mean.copy_(states.mean(0))
-        self.state_std.copy_(states.std(0).clamp(min=1e-3))
-
-    def encode(self, images: torch.Tensor, tasks: torch.Tensor, states: torch.Tensor | None = None):
-        """Memory ``(B, G*G + Lt, D)``, its mask ``(B, 1, 1, G*G + Lt)`` (True = attend) and the
-        condition ``(B, D)``."""
-        cfg = self.cfg
-        self.check_inputs(images, tasks, cfg.task_len, "tasks")
-        task_tokens, pooled = self.task(tasks)
-        x = self.trunk(images, tasks, pooled, 1, 0.06)[-1]
-        cells = self.cell(x.flatten(2).transpose(1, 2)) + self.cell_pos + self.kind.weight[0]
-        memory = torch.cat([cells, task_tokens + self.kind.weight[1]], dim=1)
-        keep = torch.cat(
-            [torch.ones(cells.shape[:2], dtype=torch.bool, device=tasks.device), tasks != 0], dim=1
-        )
-        feats = [x.mean((2, 3))]
-        if cfg.use_state:
-            if states is None or states.shape != (images.shape[0], 7):
-                raise ValueError(
-                    "this reasoner conditions on the 7-D state: pass states "
-                    f"({images.shape[0]}, 7), got {None if states is None else tuple(states.shape)}"
-                )
-            feats.append((states - self.state_mean) / self.state_std)
-        return memory, keep[:, None, None, :], self.cond(torch.cat(feats, dim=1))
-
-    def embed_tokens(self, tokens: torch.Tensor) -> torch.Tensor:
-        """``(B, T)`` ids -> ``(B, T, D)`` input embeddings (positions count from 0)."""
-        if tokens.shape[1] > self.cfg.max_len:
-            raise ValueError(f"tokens: {tokens.shape[1]} > max_len {self.cfg.max_len}")
-        return self.embed(tokens) + self.pos[: tokens.shape[1]] + self.coordinate_embedding(tokens)
-
-    def decode(
-        self,
-        x: torch.Tensor,
-        memory_kv: list,
-        memory_mask: torch.Tensor,
-        cond: torch.Tensor,
-        caches: list | None = None,
-    ):
-        """Run the decoder blocks on embeddings ``x (B, T, D)`` plus ``cond (B, D)`` -> logits
-        ``(B, T, V)``."""
-        x = x + cond[:, None]
-        for i, layer in enumerate(self.layers):
-            x = layer(x, memory_kv[i], memory_mask, None if caches is None else caches[i])
-        return self.head(self.norm(x))
-
-    def forward(
-        self,
-        images: torch.Tensor,
-        tasks: torch.Tensor,
-        tokens: torch.Tensor,
-        states: torch.Tensor | None = None,
-    ) -> torch.Tensor:
-        memory, mask, cond = self.encode(images, tasks, states)
-        kv = [layer.memory(memory) for layer in self.layers]
-        return self.decode(self.embed_tokens(tokens), kv, mask, cond)
+    -> logits (B, T, V)``: a `TinyVLM` of a `ReasonerNetConfig`."""

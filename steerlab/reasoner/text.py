@@ -10,8 +10,9 @@ and tokenised into ``<bos> <rationale> r1 … rn <command> c1 … cm <eos>`` (th
 non-reasoning ablation drops ``<rationale> r1 … rn``). Word pieces come from
 `steerlab.policy.split_command`, so command coordinates are the policy's coordinate
 tokens (one per value 0..255) and `ReasonerVocab` is a `CommandTokenizer` with four
-marker words added. `detokenize` is the exact inverse on command text: every training
-command must round-trip (`check_round_trip`), or it would not reach the policy intact.
+marker words added; a reasoner fine-tuned from the tiny VLM extends the VLM's vocabulary
+(``base_words``), keeping its ids. `detokenize` is the exact inverse on command text: every
+training command must round-trip (`check_round_trip`), or it would not reach the policy intact.
 
 Taught in notebook 05_embodied_reasoner.
 """
@@ -24,11 +25,7 @@ import numpy as np
 
 from steerlab.policy import CommandTokenizer, normalize_command, split_command
 from steerlab.policy.tokens import COORD_OFFSET, NUM_COORDS
-
-BOS, EOS, RATIONALE, COMMAND = "<bos>", "<eos>", "<rationale>", "<command>"
-MARKERS = (BOS, EOS, RATIONALE, COMMAND)
-_NO_SPACE_BEFORE = frozenset(",.;:!?])")
-_NO_SPACE_AFTER = frozenset("[(")
+from steerlab.vlm.vocab import MARKERS, OrderedTokenizer, detokenize
 
 
 class ReasonerOutputError(ValueError):
@@ -65,16 +62,6 @@ def split_output(text: str) -> tuple[str | None, str]:
     return rationale, command
 
 
-def detokenize(pieces: Sequence[str]) -> str:
-    """Join word pieces into text: no space before ``, . ; ] )``, none after ``[ (``."""
-    out: list[str] = []
-    for piece in pieces:
-        if out and piece not in _NO_SPACE_BEFORE and out[-1][-1] not in _NO_SPACE_AFTER:
-            out.append(" ")
-        out.append(piece)
-    return "".join(out)
-
-
 def check_round_trip(command: str) -> bool:
     """Whether ``detokenize(split_command(c)) == normalize_command(c)``."""
     return detokenize(split_command(command)) == normalize_command(command)
@@ -86,14 +73,26 @@ class ReasonerVocab:
 
     ``command_words``/``rationale_words``: ids that may appear in each part (for the
     constrained decoder). ``max_len``: longest target in tokens, markers included.
+    ``base_words``: a pretrained VLM's words (`steerlab.vlm.VLMVocab.words`, in order); given,
+    they keep their ids and the words only the robot data has follow them, sorted.
     """
 
-    def __init__(self, command_words: Iterable[str], rationale_words: Iterable[str], max_len: int):
+    def __init__(
+        self,
+        command_words: Iterable[str],
+        rationale_words: Iterable[str],
+        max_len: int,
+        base_words: Sequence[str] = (),
+    ):
         self.command_words = sorted(set(command_words))
         self.rationale_words = sorted(set(rationale_words))
-        self.tokenizer = CommandTokenizer(
-            [*self.command_words, *self.rationale_words, *MARKERS], max_len
-        )
+        self.base_words = list(base_words)
+        own = [*self.command_words, *self.rationale_words, *MARKERS]
+        if self.base_words:
+            extra = sorted(set(own) - set(self.base_words))
+            self.tokenizer = OrderedTokenizer([*self.base_words, *extra], max_len)
+        else:
+            self.tokenizer = CommandTokenizer(own, max_len)
         self.max_len = max_len
         self.bos, self.eos, self.rationale, self.command = (
             self.tokenizer.token_id(m) for m in MARKERS
@@ -102,10 +101,14 @@ class ReasonerVocab:
 
     @classmethod
     def from_texts(
-        cls, commands: Iterable[str], rationales: Iterable[str], margin: int = 8
+        cls,
+        commands: Iterable[str],
+        rationales: Iterable[str],
+        margin: int = 8,
+        base_words: Sequence[str] = (),
     ) -> ReasonerVocab:
-        """Vocabulary of training commands and rationales; ``max_len`` = longest target +
-        ``margin``."""
+        """Vocabulary of training commands and rationales (after ``base_words``, if any);
+        ``max_len`` = longest target + ``margin``."""
         commands, rationales = list(commands), list(rationales)
         if not commands:
             raise ValueError("ReasonerVocab.from_texts: no commands given")
@@ -113,7 +116,7 @@ class ReasonerVocab:
         rpieces = [split_command(r) for r in rationales] or [[]]
         longest = max(map(len, cpieces)) + max(map(len, rpieces)) + 4
         words = lambda pieces: {p for ps in pieces for p in ps if not p.isdigit()}  # noqa: E731
-        return cls(words(cpieces), words(rpieces), longest + margin)
+        return cls(words(cpieces), words(rpieces), longest + margin, base_words)
 
     @property
     def size(self) -> int:
@@ -157,15 +160,21 @@ class ReasonerVocab:
 
     def state_dict(self) -> dict:
         """JSON-serialisable state."""
-        return {
+        state = {
             "kind": "ReasonerVocab",
             "command_words": self.command_words,
             "rationale_words": self.rationale_words,
             "max_len": self.max_len,
         }
+        return {**state, "base_words": self.base_words} if self.base_words else state
 
     @classmethod
     def from_state(cls, state: dict) -> ReasonerVocab:
         if not isinstance(state, dict) or state.get("kind") != "ReasonerVocab":
             raise ValueError("ReasonerVocab.from_state: not a ReasonerVocab state")
-        return cls(state["command_words"], state["rationale_words"], int(state["max_len"]))
+        return cls(
+            state["command_words"],
+            state["rationale_words"],
+            int(state["max_len"]),
+            state.get("base_words", ()),
+        )

@@ -6,6 +6,9 @@ episodes for validation, trains `ReasonerNet` on ``<bos> <rationale> … <comman
 (`steerlab.reasoner.save_reasoner`); the loop and schedule are `steerlab.policy.trainer`'s,
 the command line is ``steerlab train-reasoner``. Coordinate tokens are trained against a
 Gaussian over neighbouring values (``coord_sigma``), so a near miss costs less than a far one.
+With ``init`` the reasoner is the pretrained tiny VLM fine-tuned (`steerlab.vlm`): its
+vocabulary extended by the words only the robot data has, its weights loaded
+(`steerlab.vlm.TinyVLM.load_pretrained`); without, it starts from scratch.
 
 Taught in notebook 05_embodied_reasoner.
 """
@@ -19,16 +22,19 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from steerlab.data import load_episodes
+from steerlab.io import file_digest
 from steerlab.policy import Augment, load_labels, trainer
-from steerlab.policy.tokens import COORD_OFFSET, NUM_COORDS
 from steerlab.reasoner.checkpoint import save_reasoner
 from steerlab.reasoner.data import ReasonerDataset, collect_reasoner_frames
 from steerlab.reasoner.decode import command_templates
 from steerlab.reasoner.model import ReasonerNet, ReasonerNetConfig
 from steerlab.reasoner.text import ReasonerVocab
+from steerlab.vlm.checkpoint import load_vlm_checkpoint
+from steerlab.vlm.model import ARCHITECTURE, TinyVLM
+from steerlab.vlm.training import token_loss
+from steerlab.vlm.vocab import VLMVocab
 
 
 @dataclass
@@ -43,7 +49,9 @@ class ReasonerConfig(trainer.RunConfig):
         coordinates.
     with_rationale: train on ``RATIONALE + COMMAND`` (False: the non-reasoning ablation).
     coord_sigma: width (in coordinate values, of 256) of the soft target of a coordinate token.
-    net: `ReasonerNetConfig` overrides.
+    net: `ReasonerNetConfig` overrides (with ``init``, only those that keep the VLM's
+        architecture: dropout, use_state).
+    init: a VLM checkpoint (`steerlab pretrain-vlm`) to fine-tune; None: from scratch.
     num_threads: as there; None: `steerlab.policy.trainer.set_threads` picks (the idle CPUs).
     """
 
@@ -57,33 +65,12 @@ class ReasonerConfig(trainer.RunConfig):
     with_rationale: bool = True
     coord_sigma: float = 3.0
     net: dict = field(default_factory=dict)
+    init: str | None = None
 
     def __post_init__(self):
         super().__post_init__()
         if self.coord_sigma < 0:
             raise ValueError(f"ReasonerConfig.coord_sigma must be >= 0, got {self.coord_sigma}")
-
-
-def token_loss(logits: torch.Tensor, targets: torch.Tensor, coord_sigma: float) -> torch.Tensor:
-    """Mean next-token loss of ``(B, T, V)`` logits (predicting ``targets[:, 1:]``) over non-pad
-    targets.
-
-    Word targets are one-hot; a coordinate target ``v`` is a Gaussian over values
-    ``0..255`` centred on ``v`` with width ``coord_sigma`` (0: one-hot).
-    """
-    logp = F.log_softmax(logits[:, :-1].float(), -1)
-    target = targets[:, 1:]
-    keep = target != 0
-    nll = -logp.gather(-1, target[..., None])[..., 0]
-    is_coord = (target >= COORD_OFFSET) & (target < COORD_OFFSET + NUM_COORDS)
-    if coord_sigma > 0 and is_coord.any():
-        value = (target[is_coord] - COORD_OFFSET).float()
-        grid = torch.arange(NUM_COORDS, dtype=torch.float32)
-        soft = torch.softmax(-0.5 * ((grid - value[:, None]) / coord_sigma) ** 2, -1)
-        nll[is_coord] = -(soft * logp[is_coord][:, COORD_OFFSET : COORD_OFFSET + NUM_COORDS]).sum(
-            -1
-        )
-    return (nll * keep).sum() / keep.sum().clamp(min=1)
 
 
 def _validate(net: ReasonerNet, val_set: ReasonerDataset, cfg: ReasonerConfig) -> float:
@@ -106,11 +93,32 @@ def _batches(train_set: ReasonerDataset, cfg: ReasonerConfig) -> Iterator[dict]:
             yield train_set.batch(order[start : start + cfg.batch_size])
 
 
+def _pretrained(cfg: ReasonerConfig) -> tuple[TinyVLM, VLMVocab] | None:
+    """The VLM of ``cfg.init`` and its vocabulary (None without), checked against ``cfg``;
+    raises `CheckpointError` for a file that is not a VLM checkpoint of this version, ValueError
+    for a config the VLM's architecture does not allow."""
+    if cfg.init is None:
+        return None
+    _, vlm, vocab = load_vlm_checkpoint(cfg.init)
+    given = {
+        k: v for k, v in {"image_size": cfg.image_size, **cfg.net}.items() if k in ARCHITECTURE
+    }
+    wanted = type(vlm.cfg)(**{**vlm.cfg.to_dict(), **given})  # lists read as the config does
+    clash = {k: getattr(wanted, k) for k in given if getattr(wanted, k) != getattr(vlm.cfg, k)}
+    if clash:
+        raise ValueError(
+            f"ReasonerConfig: the VLM {cfg.init!r} fixes the architecture: "
+            + ", ".join(f"{k} must be {getattr(vlm.cfg, k)!r}, got {v!r}" for k, v in clash.items())
+        )
+    return vlm, vocab
+
+
 def train_reasoner(config: ReasonerConfig) -> Path:
     """Train per ``config``; returns the checkpoint path."""
     cfg = config
     started = time.perf_counter()
     trainer.set_threads(cfg.num_threads)
+    pretrained = _pretrained(cfg)  # before the data: a bad --init fails at once
     episodes = load_episodes(cfg.data)
     labels = load_labels(cfg.data)
     episodes = [
@@ -140,20 +148,25 @@ def train_reasoner(config: ReasonerConfig) -> Path:
         vocab.command_words,
         vocab.rationale_words,
         ReasonerVocab.from_texts(commands, rationales).max_len,
+        () if pretrained is None else pretrained[1].words,
     )
     templates = command_templates(train_frames.commands(), vocab)
     task_len = max(len(vocab.ids(t)) for t in train_frames.tasks) + 4
 
     torch.manual_seed(cfg.seed)
+    arch = {} if pretrained is None else pretrained[0].cfg.to_dict()
+    arch = {k: v for k, v in arch.items() if k in ARCHITECTURE and k != "image_size"}
     net = ReasonerNet(
         ReasonerNetConfig(
             vocab_size=vocab.size,
             max_len=vocab.max_len,
             task_len=task_len,
             image_size=cfg.image_size,
-            **cfg.net,
+            **{**arch, **cfg.net},
         )
     )
+    if pretrained is not None:
+        net.load_pretrained(pretrained[0].state_dict(), pretrained[0].cfg)
     net.set_state_stats(train_frames.states)
     augment = None if cfg.augment is None else Augment(**cfg.augment)
     train_set = ReasonerDataset(
@@ -186,6 +199,7 @@ def train_reasoner(config: ReasonerConfig) -> Path:
         dropped_commands=train_frames.dropped + (val_frames.dropped if val_frames else 0),
         templates=len(templates),
         threads=torch.get_num_threads(),
+        init=None if cfg.init is None else {"path": cfg.init, "digest": file_digest(cfg.init)},
     )
     return save_reasoner(
         cfg.out, net, vocab, templates, cfg.with_rationale, asdict(cfg), history, info

@@ -8,6 +8,10 @@ gripper yaw equal to the object's yaw (mod pi) grasps it. Graspable objects are
 ``footprint`` (disc radius or box half-extents) and a ``surface`` height (where things
 rest, relative to the body origin) used by the success predicates. A *colour variant*
 ("green_spoon") is a graspable entry painted one of `COLOURS`, for the challenge split.
+
+`WEB_OBJECTS` are kinds that exist only in the VLM's web corpus (`steerlab.vlm.corpus`): no
+robot task can name one (`get_spec` does not know them), so the robot demonstrations keep to
+`TRAIN_OBJECTS` and `TARGETS`, and the held-out kinds are known from the corpus alone.
 """
 
 from __future__ import annotations
@@ -249,6 +253,88 @@ def _slab(s: ObjectSpec):
     return (Part("box", tuple(s.sizes), (0.0, 0.0, 0.0), s.rgba),), (0.0, 0.0, 0.0)
 
 
+def _centred(parts: list[Part]) -> tuple[Part, ...]:
+    """``parts`` shifted so that the centre of their bounding box is the body origin."""
+    lo = [min(p.pos[i] - p.half_extents()[i] for p in parts) for i in range(3)]
+    hi = [max(p.pos[i] + p.half_extents()[i] for p in parts) for i in range(3)]
+    c = [(a + b) / 2 for a, b in zip(lo, hi)]
+    return tuple(replace(p, pos=tuple(p.pos[i] - c[i] for i in range(3))) for p in parts)
+
+
+def _upright(s: ObjectSpec):
+    """sizes = (radius, body_half_height, lid_half_height): a standing cylinder, an accent lid."""
+    r, hh, lid = s.sizes
+    parts = [Part("cylinder", (r, hh), (0.0, 0.0, 0.0), s.rgba)]
+    if lid > 0:
+        parts.append(Part("cylinder", (1.04 * r, lid), (0.0, 0.0, hh + lid), s.accent or s.rgba))
+    return _centred(parts), (0.0, 0.0, 0.0)
+
+
+def _bottle(s: ObjectSpec):
+    """sizes = (radius, body_half_height, neck_radius, neck_half_height): body, accent neck."""
+    r, hh, nr, nh = s.sizes
+    parts = [
+        Part("cylinder", (r, hh), (0.0, 0.0, 0.0), s.rgba),
+        Part("cylinder", (nr, nh), (0.0, 0.0, hh + nh), s.accent or s.rgba),
+    ]
+    return _centred(parts), (0.0, 0.0, 0.0)
+
+
+def _cup(s: ObjectSpec):
+    """sizes as a bowl's (outer_radius, wall_half_height, wall_half_thickness), one handle at +x."""
+    parts, _ = _dish(s)
+    r, wh, _ = s.sizes
+    handle = Part("box", (0.006, 0.005, 0.7 * wh), (r + 0.005, 0.0, _FLOOR), s.accent or s.rgba)
+    return _centred([*parts, handle]), (0.0, 0.0, 0.0)
+
+
+def _ring(s: ObjectSpec):
+    """sizes = (ring_radius, tube_radius): twelve capsules round a circle, lying flat."""
+    R, t = s.sizes
+    n = 12
+    half = R * math.tan(math.pi / n)
+    parts = [
+        Part(
+            "capsule",
+            (t, half),
+            (R * math.cos(2 * math.pi * k / n), R * math.sin(2 * math.pi * k / n), 0.0),
+            s.rgba,
+            axis="y",
+            yaw=2 * math.pi * k / n,
+        )
+        for k in range(n)
+    ]
+    return tuple(parts), (R, 0.0, 0.0)
+
+
+def _duck(s: ObjectSpec):
+    """sizes = (body_radius,): a body sphere, a head sphere ahead and above, an accent beak."""
+    (r,) = s.sizes
+    parts = [
+        Part("sphere", (r,), (0.0, 0.0, 0.0), s.rgba),
+        Part("sphere", (0.55 * r,), (0.65 * r, 0.0, 0.85 * r), s.rgba),
+        Part("box", (0.3 * r, 0.2 * r, 0.1 * r), (1.25 * r, 0.0, 0.8 * r), s.accent or s.rgba),
+    ]
+    return _centred(parts), (0.0, 0.0, 0.0)
+
+
+def _car(s: ObjectSpec):
+    """sizes = (half_x, half_y, half_z): a body box on four black wheels, an accent cabin."""
+    hx, hy, hz = s.sizes
+    w = 0.45 * hz  # wheel radius
+    tyre = (0.08, 0.08, 0.08, 1.0)
+    parts = [
+        Part("box", (hx, hy, 0.3 * hz), (0.0, 0.0, 0.0), s.rgba),
+        Part(
+            "box", (0.55 * hx, 0.9 * hy, 0.25 * hz), (-0.1 * hx, 0.0, 0.55 * hz), s.accent or s.rgba
+        ),
+    ]
+    for x in (-0.6 * hx, 0.6 * hx):
+        for y in (-hy, hy):
+            parts.append(Part("cylinder", (w, 0.15 * hy), (x, y, -0.3 * hz), tyre, axis="y"))
+    return _centred(parts), (0.0, 0.0, 0.0)
+
+
 _BUILDERS = {
     "rod": _rod,
     "block": _block,
@@ -260,6 +346,12 @@ _BUILDERS = {
     "bowl": _dish,
     "pot": _dish,
     "slab": _slab,
+    "upright": _upright,
+    "bottle": _bottle,
+    "cup": _cup,
+    "ring": _ring,
+    "duck": _duck,
+    "car": _car,
 }
 
 _GREEN_LEAF = (0.15, 0.55, 0.15, 1.0)
@@ -429,6 +521,146 @@ HELD_OUT_OBJECTS: tuple[ObjectSpec, ...] = (
         accent=(0.35, 0.35, 0.4, 1),
     ),
 )
+
+
+def _web(name, role, shape, sizes, rgba, mass, category, accent=None) -> ObjectSpec:
+    return ObjectSpec(
+        name, role, shape, sizes, (*rgba, 1.0), mass, category=category, accent=accent
+    )
+
+
+_SILVER, _BLACK = (0.72, 0.72, 0.76, 1.0), (0.1, 0.1, 0.1, 1.0)
+
+#: kinds of the web corpus only (never in a robot task): food, toys, tools, containers
+WEB_OBJECTS: tuple[ObjectSpec, ...] = (
+    _web("apple", "object", "sphere", (0.021,), (0.8, 0.08, 0.08), 0.05, "food"),
+    _web("orange", "object", "sphere", (0.024,), (1.0, 0.55, 0.0), 0.06, "food"),
+    _web("lemon", "object", "rod", (0.017, 0.012, 0.0), (1.0, 0.95, 0.25), 0.04, "food"),
+    _web("cucumber", "object", "rod", (0.015, 0.045, 0.0), (0.1, 0.38, 0.12), 0.05, "food"),
+    _web("bread", "object", "rod", (0.021, 0.035, 0.0), (0.82, 0.58, 0.3), 0.05, "food"),
+    _web("cookie", "object", "upright", (0.024, 0.004, 0.0), (0.62, 0.4, 0.2), 0.02, "food"),
+    _web(
+        "cupcake",
+        "object",
+        "mushroom",
+        (0.017, 0.012, 0.022, 0.009),
+        (1.0, 0.6, 0.8),
+        0.03,
+        "food",
+        accent=(0.5, 0.3, 0.15, 1),
+    ),
+    _web("egg", "object", "sphere", (0.016,), (0.97, 0.95, 0.86), 0.03, "food"),
+    _web("pepper", "object", "banana", (0.01, 0.014, 0.4), (0.85, 0.08, 0.05), 0.02, "food"),
+    _web("donut", "object", "ring", (0.014, 0.008), (0.85, 0.55, 0.3), 0.03, "food"),
+    _web("duck", "object", "duck", (0.02,), (1.0, 0.85, 0.1), 0.03, "toy", (1.0, 0.45, 0.0, 1)),
+    _web("car", "object", "car", (0.04, 0.02, 0.025), (0.15, 0.3, 0.85), 0.06, "toy", _SILVER),
+    _web("ball", "object", "sphere", (0.02,), (0.75, 0.95, 0.2), 0.03, "toy"),
+    _web("die", "object", "block", (0.013, 0.013, 0.013), (0.96, 0.96, 0.96), 0.02, "toy"),
+    _web("marker", "object", "rod", (0.008, 0.04, 0.012), (0.9, 0.1, 0.5), 0.02, "toy", _BLACK),
+    _web(
+        "knife",
+        "object",
+        "handled",
+        (0.03, 0.01, 0.008, 1, 0.045, 0.012, 0.003),
+        (0.1, 0.1, 0.1),
+        0.04,
+        "tool",
+        _SILVER,
+    ),
+    _web(
+        "screwdriver",
+        "object",
+        "rod",
+        (0.012, 0.022, 0.045),
+        (0.9, 0.15, 0.1),
+        0.04,
+        "tool",
+        _SILVER,
+    ),
+    _web(
+        "wrench",
+        "object",
+        "handled",
+        (0.045, 0.009, 0.004, 1, 0.012, 0.02, 0.004),
+        (0.5, 0.52, 0.56),
+        0.06,
+        "tool",
+    ),
+    _web(
+        "key",
+        "object",
+        "handled",
+        (0.02, 0.005, 0.002, 0, 0.013, 0.002, 0.0),
+        (0.85, 0.7, 0.2),
+        0.01,
+        "tool",
+    ),
+    _web("tape", "object", "ring", (0.022, 0.01), (0.55, 0.5, 0.45), 0.04, "tool"),
+    _web(
+        "battery",
+        "object",
+        "rod",
+        (0.011, 0.02, 0.006),
+        (0.12, 0.12, 0.12),
+        0.02,
+        "tool",
+        (0.8, 0.5, 0.15, 1),
+    ),
+    _web(
+        "mug",
+        "object",
+        "cup",
+        (0.03, 0.03, 0.003),
+        (0.8, 0.15, 0.15),
+        0.2,
+        "container",
+    ),
+    _web(
+        "can",
+        "object",
+        "upright",
+        (0.02, 0.045, 0.004),
+        (0.85, 0.1, 0.1),
+        0.05,
+        "container",
+        _SILVER,
+    ),
+    _web(
+        "bottle",
+        "object",
+        "bottle",
+        (0.022, 0.045, 0.01, 0.018),
+        (0.1, 0.5, 0.3),
+        0.06,
+        "container",
+        (0.9, 0.9, 0.9, 1),
+    ),
+    _web(
+        "jar",
+        "object",
+        "upright",
+        (0.03, 0.03, 0.008),
+        (0.7, 0.85, 0.9),
+        0.1,
+        "container",
+        (0.9, 0.75, 0.1, 1),
+    ),
+    _web("box", "target", "block", (0.045, 0.035, 0.03), (0.62, 0.45, 0.28), 0.1, "container"),
+    _web("tray", "target", "slab", (0.075, 0.05, 0.005), (0.12, 0.12, 0.14), 0.2, "container"),
+    _web(
+        "basket",
+        "target",
+        "bowl",
+        (0.07, 0.025, 0.004),
+        (0.6, 0.4, 0.15),
+        0.2,
+        "container",
+    ),
+    _web("book", "target", "slab", (0.05, 0.035, 0.009), (0.1, 0.55, 0.35), 0.2, "container"),
+    _web("board", "target", "slab", (0.07, 0.045, 0.006), (0.85, 0.68, 0.45), 0.2, "container"),
+    _web("phone", "object", "block", (0.035, 0.017, 0.004), (0.08, 0.08, 0.1), 0.1, "tool"),
+)
+WEB_NAMES: tuple[str, ...] = tuple(s.name for s in WEB_OBJECTS)
 
 ALL_SPECS: tuple[ObjectSpec, ...] = TRAIN_OBJECTS + TARGETS + HELD_OUT_OBJECTS
 _BY_NAME = {s.name: s for s in ALL_SPECS}

@@ -1,0 +1,61 @@
+"""The shipped reasoners load and answer exactly as when they were trained: the figures below
+were measured with the reasoner code before it became a `steerlab.vlm.TinyVLM` (commit
+f41164a), so a refactor of the network that changed an output would fail here."""
+
+import numpy as np
+import pytest
+import torch
+
+from steerlab.io import data_samples
+from steerlab.policy import prepare_images
+from steerlab.reasoner import Reasoner
+
+TASKS = ("put the carrot in the pot", "put the mushroom on the towel")
+STATE = np.array([0.3, 0.0, 0.15, 0.0, 0.0, 0.0, 1.0], np.float32)
+#: checkpoint -> (greedy answers to TASKS, sum and sum of |.| of the teacher-forced logits of
+#: the last answer)
+EXPECTED = {
+    "reasoner": (
+        (
+            "RATIONALE: nothing is held yet; to put the carrot in the pot, the gripper must get "
+            "to the carrot, which is to the right of it\nCOMMAND: move to the carrot at [122, 117]",
+            "RATIONALE: nothing is held yet; to put the mushroom on the towel, the gripper must "
+            "get to the mushroom, which is ahead and to the left of it\n"
+            "COMMAND: move to the mushroom at [124, 117]",
+        ),
+        (-18996.1904, 32638.6954),
+    ),
+    "reasoner_noreason": (
+        ("COMMAND: move the gripper to the carrot", "COMMAND: move the gripper to the mushroom"),
+        (-5935.1816, 7602.4899),
+    ),
+}
+
+
+@pytest.fixture
+def one_thread():
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+@pytest.mark.parametrize("name", sorted(EXPECTED))
+def test_shipped_reasoners_answer_as_they_were_trained(name, one_thread):
+    reasoner = Reasoner.load(data_samples() / "checkpoints" / f"{name}.pt")
+    assert not reasoner.net.cfg.ground  # trained from scratch, no grounding head
+    rng = np.random.default_rng(0)
+    texts = []
+    for task in TASKS:
+        image = rng.integers(0, 256, (128, 128, 3), dtype=np.uint8)
+        decoded = reasoner.answer(image, task, STATE)
+        texts.append(decoded.text)
+    answers, (total, magnitude) = EXPECTED[name]
+    assert tuple(texts) == answers
+    net, vocab = reasoner.net, reasoner.vocab
+    x = prepare_images(image, net.cfg.image_size).float() / 255
+    tasks = torch.as_tensor(vocab.encode_task(task, net.cfg.task_len))[None]
+    with torch.no_grad():
+        logits = net(x, tasks, torch.tensor([decoded.tokens]), torch.as_tensor(STATE)[None])
+    assert float(logits.double().sum()) == pytest.approx(total, abs=0.05)
+    assert float(logits.double().abs().sum()) == pytest.approx(magnitude, abs=0.05)
