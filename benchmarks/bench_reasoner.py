@@ -1,11 +1,13 @@
 """Reasoner speed: training steps/s of the default network, and answer latency (rationale +
 command).
 
-    python benchmarks/bench_reasoner.py [--checkpoint CKPT] [--threads 2] [--steps 20] [--json]
+    python benchmarks/bench_reasoner.py [--checkpoint CKPT] [--threads N] [--steps 20] [--json]
 
 Budget (issue 6): the default training run (`ReasonerConfig.steps` steps) in <= 10 min on
-two cores; the printout projects it from the measured step time. The machine's load
-average is reported beside every number, because a shared machine changes them a lot.
+two cores; the printout projects it from the measured step time. Training runs on the threads
+`steerlab.runtime.threads` picks (the idle CPUs) unless ``--threads`` says; answers on one
+thread. The machine's load average is reported beside every number, because a shared machine
+changes them a lot.
 """
 
 import argparse
@@ -18,12 +20,15 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
+from steerlab import runtime  # noqa: E402
+from steerlab.cli import thread_count  # noqa: E402
 from steerlab.reasoner import Reasoner, ReasonerConfig, ReasonerNet, ReasonerNetConfig, token_loss  # noqa: E402
 
 
-def bench_train(threads: int, steps: int, seed: int = 0) -> dict:
-    """Seconds per optimiser step of the default network on random batches of the default shape."""
-    torch.set_num_threads(threads)
+def bench_train(threads: int | None, steps: int, seed: int = 0) -> dict:
+    """Seconds per optimiser step of the default network on random batches of the default shape,
+    on ``threads`` torch threads (None: `steerlab.runtime.threads` picks)."""
+    threads = runtime.use_threads(runtime.threads(threads))
     cfg = ReasonerConfig(data="-", out="-")
     torch.manual_seed(seed)
     net = ReasonerNet(
@@ -56,7 +61,7 @@ def bench_train(threads: int, steps: int, seed: int = 0) -> dict:
 
 def bench_answer(checkpoint: str, threads: int, repeats: int = 5) -> dict:
     """Milliseconds per greedy answer (one camera frame) of a trained reasoner."""
-    torch.set_num_threads(threads)
+    runtime.use_threads(threads)
     thinker = Reasoner.load(checkpoint)
     image = np.random.default_rng(0).integers(0, 255, (128, 128, 3), dtype=np.uint8)
     state = np.array([0.3, 0.0, 0.15, 0, 0, 0, 1.0], np.float32)
@@ -73,7 +78,9 @@ def bench_answer(checkpoint: str, threads: int, repeats: int = 5) -> dict:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--checkpoint", help="a trained reasoner, to time answers")
-    p.add_argument("--threads", type=int, default=2)
+    p.add_argument(
+        "--threads", type=thread_count, help="training's torch threads (default: the idle CPUs)"
+    )
     p.add_argument("--steps", type=int, default=20)
     p.add_argument("--json", action="store_true")
     args = p.parse_args()
