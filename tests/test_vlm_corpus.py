@@ -53,7 +53,7 @@ def test_same_seed_same_scene_and_questions(renderer):
     assert not np.array_equal(a.image, renderer.render(8).image)
     qa = scene_questions(a, np.random.default_rng(3))
     assert qa == scene_questions(b, np.random.default_rng(3))
-    assert {q.kind for q in qa} <= set(QUESTION_KINDS) and qa[0].kind == "list"
+    assert {q.kind for q in qa} == set(QUESTION_KINDS) and qa[0].kind == "point"
 
 
 def test_every_point_answer_is_the_projected_centre_and_parses(renderer):

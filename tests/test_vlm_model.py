@@ -98,15 +98,15 @@ def test_pretraining_writes_a_checkpoint_that_answers(vlm_path):
     image = np.zeros((128, 128, 3), np.uint8)
     x, y = vlm.point(image, "hammer")
     assert 0 <= x <= 255 and 0 <= y <= 255
-    assert isinstance(vlm.ask(np.zeros((32, 32, 3), np.uint8), "what is on the table?"), str)
+    assert isinstance(vlm.ask(np.zeros((32, 32, 3), np.uint8), "how many apples are there?"), str)
 
 
 def test_an_image_of_the_wrong_size_is_refused(vlm_path):
     vlm = PretrainedVLM.load(vlm_path)
     with pytest.raises(ValueError, match=r"\(128, 128, 3\) uint8 .* or \(32, 32, 3\)"):
-        vlm.ask(np.zeros((100, 100, 3), np.uint8), "what is on the table?")
+        vlm.ask(np.zeros((100, 100, 3), np.uint8), "how many apples are there?")
     with pytest.raises(ValueError, match="uint8"):
-        vlm.ask(np.zeros((128, 128, 3), np.float32), "what is on the table?")
+        vlm.ask(np.zeros((128, 128, 3), np.float32), "how many apples are there?")
 
 
 def test_a_question_longer_than_the_context_is_refused(vlm_path):

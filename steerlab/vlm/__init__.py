@@ -1,8 +1,8 @@
 """A tiny vision-language model, pretrained on a procedural web corpus: the reasoner's start.
 
 The corpus (`build_corpus`) renders seeded scenes of every catalogue kind, the four held-out
-kinds and the web-only ones included, and asks the questions VLMs are pretrained on (name,
-point, left of, nearest, on, count). `TinyVLM` reads an image and a prompt and writes text;
+kinds and the web-only ones included, and asks the questions VLMs are pretrained on (point,
+is X on Y, count). `TinyVLM` reads an image and a prompt and writes text;
 `pretrain_vlm` trains it (``steerlab pretrain-vlm``), `evaluate_vlm` measures its pointing and
 answers on evaluation scenes (``steerlab eval-vlm``), and `PretrainedVLM` answers questions.
 The embodied reasoner (`steerlab.reasoner`) is this network fine-tuned on robot data.

@@ -4,7 +4,7 @@ It reads what the corpus was rendered as: a square RGB image of the camera's ren
 (`steerlab.vlm.scenes.RENDER_SIZE`, `SteerEnv`'s default) or already at the network's input
 side; any other size is refused (ValueError naming both), as is a question longer than the
 network's prompt (`TinyVLMConfig.task_len`). Besides free answers (`ask`) it offers what a
-planner's perception needs: the objects on the table, a point on one, whether one is on another.
+planner's perception needs: a point on a named object, whether one is on another.
 """
 
 from __future__ import annotations
@@ -81,11 +81,6 @@ class PretrainedVLM:
     def point(self, image: np.ndarray, phrase: str) -> tuple[int, int]:
         """Where the object ``phrase`` ("hammer") is: ``(x, y)`` in the 0..255 pixel frame."""
         return self.point_batch([image], [point_question(phrase)])[0]
-
-    def objects(self, image: np.ndarray) -> list[str]:
-        """The names of what is on the table, left to right."""
-        answer = self.ask(image, "what is on the table?")
-        return [name.strip() for name in answer.split(",") if name.strip()]
 
     def is_on(self, image: np.ndarray, thing: str, support: str, prep: str = "on") -> bool:
         """Whether ``thing`` rests on (``prep="in"``: in) ``support``."""

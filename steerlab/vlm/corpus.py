@@ -24,7 +24,7 @@ from steerlab.policy import prepare_images
 from steerlab.vlm.questions import QA, scene_questions
 from steerlab.vlm.scenes import SceneRenderer
 
-CORPUS_VERSION = 2
+CORPUS_VERSION = 3
 TRAIN_SEED = 0  # pretraining scene i has seed TRAIN_SEED + i ...
 EVAL_SEED = 50_000  # ... evaluation scene i has seed EVAL_SEED + i
 _QUESTION_SEED = 1  # questions on scene s are drawn from default_rng([s, _QUESTION_SEED])

@@ -8,8 +8,9 @@
   (``by_name``) and the corpus's own referring expressions (``by_expression``), decoded along
   the point grammar: the error in pixels of the 0..255 frame (mean, median) and the share
   within 10 px (mean ± s.e.);
-* **answers**: the exact-match accuracy of every other question kind (a ``list`` answer counts
-  when it names the same objects, in any order), free greedy decoding.
+* **answers**: the exact-match accuracy of every other question kind, free greedy decoding, and
+  beside it (``answer_baselines``) the accuracy of always giving the kind's most frequent true
+  answer ("no", "zero"), the figure an answer must beat to show it read the image.
 
 Run it as ``steerlab eval-vlm``; it writes ``data_samples/results/vlm.json``.
 """
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections import Counter
 
 import numpy as np
 
@@ -34,12 +36,6 @@ HIT_PX = 10.0
 
 def _group(subject: str) -> str:
     return group_of(subject) if subject else "any"
-
-
-def _same(kind: str, answer: str, truth: str) -> bool:
-    if kind == "list":
-        return sorted(a.strip() for a in answer.split(",")) == sorted(truth.split(", "))
-    return answer == truth
 
 
 def _point_stats(errors: list[float]) -> dict:
@@ -78,6 +74,11 @@ def evaluate_vlm(vlm: PretrainedVLM, corpus: Corpus, batch: int = 64) -> dict:
                 errors[group_of(corpus.subjects[r])].append(math.dist(p, corpus.points[r]))
         pointing[mode] = {g: _point_stats(e) for g, e in errors.items()}
     correct: dict[str, dict[str, list[bool]]] = {}
+    guess: dict[str, dict[str, list[bool]]] = {}
+    answers_of: dict[str, Counter] = {}
+    for r in other_rows:
+        answers_of.setdefault(corpus.kinds[r], Counter())[corpus.answers[r]] += 1
+    common = {kind: c.most_common(1)[0][0] for kind, c in answers_of.items()}
     for chunk in _in_batches(len(other_rows), batch):
         rs = [other_rows[i] for i in chunk]
         said = vlm.ask_batch(
@@ -85,16 +86,22 @@ def evaluate_vlm(vlm: PretrainedVLM, corpus: Corpus, batch: int = 64) -> dict:
         )
         for r, a in zip(rs, said):
             kind, group = corpus.kinds[r], _group(corpus.subjects[r])
-            correct.setdefault(kind, {}).setdefault(group, []).append(
-                _same(kind, a, corpus.answers[r])
-            )
-    answers = {
-        kind: {g: [*mean_sem(v), len(v)] for g, v in sorted(by.items())}
-        for kind, by in sorted(correct.items())
-    }
+            truth = corpus.answers[r]
+            correct.setdefault(kind, {}).setdefault(group, []).append(a == truth)
+            guess.setdefault(kind, {}).setdefault(group, []).append(common[kind] == truth)
+
+    def table(hits: dict[str, dict[str, list[bool]]]) -> dict:
+        return {
+            kind: {g: [*mean_sem(v), len(v)] for g, v in sorted(by.items())}
+            for kind, by in sorted(hits.items())
+        }
+
     return {
         "pointing": pointing,
-        "answers": answers,
+        "answers": table(correct),
+        "answer_baselines": {
+            kind: {"answer": common[kind], **table(guess)[kind]} for kind in sorted(common)
+        },
         "scenes": len(corpus.seeds),
         "seeds": [int(corpus.seeds[0]), int(corpus.seeds[-1])],
         "hit_px": HIT_PX,

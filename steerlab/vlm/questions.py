@@ -2,15 +2,16 @@
 
 Kinds (`QUESTION_KINDS`), asked about the visible objects only (`SceneObject.visible`):
 
-* ``list``: "what is on the table?" -> the names, left to right ("apple, bowl, hammer");
 * ``point``: "point at <referring expression>" -> ``[x, y]``, the object's projected centre in
   the 0..255 pixel frame (`steerlab.conventions`); an expression is a name or a synonym,
   colour + name, or the only object of a colour, category or shape;
-* ``left`` / ``right``: "which object is left of the X?" -> the nearest object on that side in
-  the image (asked only when one is clearly nearest);
-* ``nearest``: "which object is nearest to the X?" -> a name (world distance, clear margin);
 * ``on``: "is the X on the Y?" -> "yes" / "no" ("in" for bowls, pots and baskets);
 * ``count``: "how many Xs are there?" -> a number word (of a kind, a category or a colour).
+
+Questions whose answer *names* an object seen in the image (what is on the table, which object
+is left of / right of / nearest to X) are not asked: the tiny VLM did not learn them in its
+pretraining budget (a trial answered the most frequent names whatever the image), and what the
+reasoner needs from it is a point on a named object.
 
 A name is asked about only when the scene holds one visible object of its kind. Each question
 records its ``subject`` (the kind it is about) so evaluation can report held-out kinds apart.
@@ -18,7 +19,6 @@ records its ``subject`` (the kind it is about) so evaluation can report held-out
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,26 +27,15 @@ from steerlab.commands.lexer import format_point
 from steerlab.vlm.lexicon import CATEGORY_PLURALS, COLOUR_WORDS, KINDS, SPECS
 from steerlab.vlm.scenes import Scene, SceneObject
 
-QUESTION_KINDS = ("list", "point", "left", "right", "nearest", "on", "count")
+QUESTION_KINDS = ("point", "on", "count")
 NUMBERS = ("zero", "one", "two", "three", "four", "five", "six", "seven", "eight")
 YES, NO = "yes", "no"
 #: question forms of each kind; ``{ref}`` is a referring expression, ``{a}`` ``{b}`` names
 FORMS = {
-    "list": (
-        "what is on the table?",
-        "what objects do you see?",
-        "list the objects on the table.",
-        "name everything on the table.",
-    ),
     "point": ("point at {ref}.", "point to {ref}.", "where is {ref}?", "find {ref}."),
-    "left": ("which object is left of the {a}?", "what is to the left of the {a}?"),
-    "right": ("which object is right of the {a}?", "what is to the right of the {a}?"),
-    "nearest": ("which object is nearest to the {a}?", "what is closest to the {a}?"),
     "on": ("is the {a} {prep} the {b}?",),
     "count": ("how many {what} are there?", "how many {what} do you see?"),
 }
-SIDE_MARGIN = 8  # px: an object is left of X when its x is this much smaller
-CLEAR = 12  # px (sides) / 1.2 cm (nearest): how much nearer the answer is than the runner-up
 _IN = ("bowl", "pot", "basket")
 
 
@@ -83,10 +72,6 @@ def _nameable(scene: Scene) -> list[SceneObject]:
     return [o for o in seen if counts[o.kind] == 1]
 
 
-def _left_to_right(objs: list[SceneObject]) -> str:
-    return ", ".join(o.label for o in sorted(objs, key=lambda o: (o.pixel[0], o.pixel[1])))
-
-
 def _refs(obj: SceneObject, scene: Scene) -> list[str]:
     """Referring expressions that pick out ``obj`` alone among the visible objects (the plain
     name repeated so that it is drawn half the time)."""
@@ -104,25 +89,9 @@ def _refs(obj: SceneObject, scene: Scene) -> list[str]:
     return [f"the {words.name}"] * max(1, len(refs)) + refs  # the plain name half the time
 
 
-def _side(anchor: SceneObject, others: list[SceneObject], side: str) -> SceneObject | None:
-    sign = -1 if side == "left" else 1
-    cand = [o for o in others if sign * (o.pixel[0] - anchor.pixel[0]) > SIDE_MARGIN]
-    dist = sorted((math.dist(o.pixel, anchor.pixel), i) for i, o in enumerate(cand))
-    if not dist or (len(dist) > 1 and dist[1][0] - dist[0][0] < CLEAR):
-        return None
-    return cand[dist[0][1]]
-
-
-def _nearest(anchor: SceneObject, others: list[SceneObject]) -> SceneObject | None:
-    dist = sorted((math.dist(o.pos[:2], anchor.pos[:2]), i) for i, o in enumerate(others))
-    if not dist or (len(dist) > 1 and dist[1][0] - dist[0][0] < CLEAR / 1000):
-        return None
-    return others[dist[0][1]]
-
-
 def scene_questions(scene: Scene, rng: np.random.Generator) -> list[QA]:
-    """Every kind of question on ``scene``: one list, a point per nameable object, up to two of
-    each other kind (those the scene supports); seeded by ``rng``."""
+    """Every kind of question on ``scene``: a point per nameable object, up to two ``on`` and
+    two ``count`` questions (those the scene supports); seeded by ``rng``."""
     seen, named = scene.visible(), _nameable(scene)
     if not seen:
         return []
@@ -130,24 +99,12 @@ def scene_questions(scene: Scene, rng: np.random.Generator) -> list[QA]:
     def form(kind: str) -> str:
         return str(rng.choice(FORMS[kind]))
 
-    out = [QA("list", form("list"), _left_to_right(seen))]
+    out = []
     for o in named:
         ref = str(rng.choice(_refs(o, scene)))
         out.append(
             QA("point", form("point").format(ref=ref), format_point(o.pixel), o.kind, o.pixel)
         )
-    for kind in ("left", "right", "nearest"):
-        anchors = [int(i) for i in rng.permutation(len(named))]
-        asked = 0
-        for i in anchors:
-            a = named[i]
-            others = [o for o in named if o is not a]
-            hit = _nearest(a, others) if kind == "nearest" else _side(a, others, kind)
-            if hit is not None:
-                out.append(QA(kind, form(kind).format(a=a.label), hit.label, a.kind))
-                asked += 1
-            if asked == 2:
-                break
     out += _on_questions(named, rng)
     out += _count_questions(seen, rng)
     return out

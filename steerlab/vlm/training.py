@@ -33,15 +33,7 @@ from steerlab.vlm.questions import QUESTION_KINDS, question_words
 from steerlab.vlm.scenes import RENDER_SIZE
 from steerlab.vlm.vocab import VLMVocab
 
-DEFAULT_WEIGHTS = {
-    "list": 0.06,
-    "point": 0.5,
-    "left": 0.07,
-    "right": 0.07,
-    "nearest": 0.1,
-    "on": 0.1,
-    "count": 0.1,
-}
+DEFAULT_WEIGHTS = {"point": 0.7, "on": 0.15, "count": 0.15}
 
 
 @dataclass
