@@ -263,6 +263,10 @@ def cmd_eval_vlm(args) -> dict:
     for kind, by_group in result["answers"].items():
         for group, (mean, sem, _) in by_group.items():
             summary[f"{kind}_accuracy_{group}"] = _pct((mean, sem))
+            guess = result["answer_baselines"][kind][group]
+            summary[f"{kind}_always_{result['answer_baselines'][kind]['answer']}_{group}"] = _pct(
+                guess[:2]
+            )
     return summary
 
 
