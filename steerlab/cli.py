@@ -286,6 +286,8 @@ SUITE_FLAGS = {
     "baseline": ("reasoner", "incontext"),
     "reasoner": ("reasoner",),
     "noreason": ("reasoner",),
+    "reasoner_vlm": ("reasoner",),
+    "noreason_vlm": ("reasoner",),
     "chooser": ("oracle",),
 }
 
@@ -346,9 +348,11 @@ def eval_reasoner(
     episodes=None,
     splits=None,
     seed=None,
+    pretrained=None,
 ) -> dict:
     """`steerlab.reasoner.experiment.reasoner_experiment`; ``scores``: success % ± s.e. per
-    (controller, split)."""
+    (controller, split); ``pretrained``: the (reasoner, non-reasoning) pair fine-tuned from the
+    VLM, or None."""
     from steerlab.reasoner.experiment import reasoner_experiment
 
     doc = reasoner_experiment(
@@ -359,7 +363,7 @@ def eval_reasoner(
         workers=workers,
         results_dir=out.parent,
         out=out,
-        **_given(episodes_per_task=episodes, splits=splits, seed=seed),
+        **_given(episodes_per_task=episodes, splits=splits, seed=seed, pretrained=pretrained),
     )
     scores = {
         name: {row["split"]: row[name] for row in doc["table"]} for name in doc["controllers"]
@@ -484,6 +488,9 @@ def cmd_eval(args) -> dict:
             seed=seed,
         )
     elif args.suite == "reasoner":
+        pair = (args.reasoner_vlm, args.noreason_vlm)
+        if (pair[0] is None) != (pair[1] is None):
+            raise ValueError("--reasoner-vlm and --noreason-vlm go together: give both or neither")
         result = eval_reasoner(
             args.policy,
             baseline,
@@ -494,6 +501,7 @@ def cmd_eval(args) -> dict:
             args.episodes,
             args.split,
             seed=seed,
+            pretrained=None if pair[0] is None else pair,
         )
     else:
         result = eval_incontext(
@@ -1136,6 +1144,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--noreason",
         help="reasoner: non-reasoning ablation (default the shipped reasoner_noreason.pt)",
+    )
+    p.add_argument(
+        "--reasoner-vlm",
+        help="reasoner: a reasoner fine-tuned from the VLM (train-reasoner --init), run as two "
+        "more controllers with --noreason-vlm (e.g. the shipped reasoner_vlm.pt)",
+    )
+    p.add_argument(
+        "--noreason-vlm",
+        help="reasoner: the non-reasoning ablation fine-tuned from the VLM, with --reasoner-vlm",
     )
 
     p = add("eval-policy", cmd_eval_policy, "closed-loop task success and steerability of a policy")

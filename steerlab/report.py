@@ -26,6 +26,7 @@ EXPERIMENTS = {
         "Learning which abstraction to use",
         "the open question in the paper's conclusion",
     ),
+    "vlm": ("The tiny VLM", "the web knowledge of the paper's pretrained VLM, in miniature"),
 }
 
 #: the command that regenerates a results file that does not record its own (episode logs go
@@ -38,6 +39,9 @@ COMMANDS = {
         "incontext": "steerlab eval --suite incontext --episodes 10 --workers 2",
     }.items()
 }
+COMMANDS["vlm"] = (
+    "steerlab eval-vlm --vlm data_samples/checkpoints/vlm.pt --scenes 400 --workers 2 --out {file}"
+)
 COMMANDS["affordance"] = (
     "steerlab learn-affordances --policy data_samples/checkpoints/steerable.pt --out runs/aff"
     " && cp runs/aff/affordance.json {file}"
@@ -45,6 +49,8 @@ COMMANDS["affordance"] = (
 
 ORACLE_METHODS = ("task", "subtask", "motion", "trace/point", "combination", "all styles")
 REASONER_CONTROLLERS = {
+    "reasoner_vlm": "steerable + reasoner (from the VLM)",
+    "no_reasoning_vlm": "steerable + non-reasoning (from the VLM)",
     "reasoner": "steerable + reasoner",
     "no_reasoning": "steerable + non-reasoning reasoner",
     "standard": "task-only policy",
@@ -351,11 +357,75 @@ def affordance_section(doc: dict) -> list[str]:
     return lines
 
 
+VLM_GROUPS = {
+    "train": "robot training kinds",
+    "held_out": "held-out kinds",
+    "web": "web-only kinds",
+    "any": "counts of a category or colour",
+}
+
+
+def vlm_section(doc: dict) -> list[str]:
+    """The tiny VLM's pretraining, its pointing error and its answers on evaluation scenes."""
+    pre = doc.get("pretraining", {})
+    corpus = pre.get("corpus", {})
+    minutes = pre.get("total_seconds")
+    lines = [
+        f"- pretraining: {corpus.get('scenes', '?')} scenes, {pre.get('steps', '?')} steps, "
+        + (f"{minutes / 60:.1f} min" if minutes is not None else "time not recorded")
+        + f", {pre.get('num_parameters', '?')} parameters",
+        f"- evaluation: {doc['scenes']} scenes (seeds {doc['seeds'][0]}..{doc['seeds'][1]}) the "
+        "pretraining never saw",
+        "",
+        f"Pointing, by the object's kind: the share of points within {doc['hit_px']:g} px of the "
+        "true centre on the 0..255 grid (%), median error (px):",
+        "",
+    ]
+    header = ["kind", "questions", "by name", "median", "by expression", "median"]
+    body = []
+    for group, label in VLM_GROUPS.items():
+        if group not in doc["pointing"]["by_name"]:
+            continue
+        name, expr = doc["pointing"]["by_name"][group], doc["pointing"]["by_expression"][group]
+        body.append(
+            [
+                label,
+                str(name["n"]),
+                pm(name["within_10px"]),
+                f"{name['median_px']:.1f}",
+                pm(expr["within_10px"]),
+                f"{expr['median_px']:.1f}",
+            ]
+        )
+    lines += table(header, body)
+    lines += [
+        "",
+        "Answers, exact match (%), beside always giving the kind's most frequent answer:",
+        "",
+    ]
+    body = []
+    for kind, by_group in doc["answers"].items():
+        base = doc["answer_baselines"][kind]
+        for group, value in by_group.items():
+            body.append(
+                [
+                    kind,
+                    VLM_GROUPS.get(group, group),
+                    str(value[2]),
+                    pm(value[:2]),
+                    f'{pm(base[group][:2])} ("{base["answer"]}")',
+                ]
+            )
+    lines += table(["question", "about", "questions", "the VLM", "always the same"], body)
+    return lines
+
+
 SECTIONS = {
     "oracle": oracle_section,
     "reasoner": reasoner_section,
     "incontext": incontext_section,
     "affordance": affordance_section,
+    "vlm": vlm_section,
 }
 
 

@@ -4,6 +4,7 @@ run here)."""
 import pytest
 
 from steerlab import sim
+from steerlab.cli import main
 from steerlab.reasoner import (
     PAPER_AGGREGATE,
     available_splits,
@@ -77,3 +78,18 @@ def test_bad_arguments_raise(tmp_path):
         reasoner_experiment(*paths, episodes_per_task=0, results_dir=tmp_path)
     with pytest.raises(ValueError, match="not available"):
         reasoner_experiment(*paths, splits=["moon"], results_dir=tmp_path)
+
+
+def test_the_pair_fine_tuned_from_the_vlm_adds_two_controllers(tmp_path, capsys):
+    c = controllers("s.pt", "b.pt", "r.pt", "n.pt", pretrained=("rv.pt", "nv.pt"))
+    assert list(c)[:2] == ["reasoner_vlm", "no_reasoning_vlm"] and len(c) == 6
+    assert c["no_reasoning_vlm"]["high_level"] == "reasoner:nv.pt"
+    out = tmp_path / "r.json"
+    argv = ["eval", "--suite", "reasoner", "--reasoner-vlm", "rv.pt", "--out", str(out)]
+    assert main(argv) == 2 and not out.exists()
+    assert "--reasoner-vlm and --noreason-vlm go together" in capsys.readouterr().err
+    paths = [tmp_path / f"{n}.pt" for n in "sbrn"]
+    for path in paths:
+        path.write_bytes(b"")
+    with pytest.raises(FileNotFoundError, match="reasoner_vlm checkpoint 'rv'"):
+        reasoner_experiment(*paths, results_dir=tmp_path, pretrained=("rv", "nv"))

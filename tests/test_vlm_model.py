@@ -18,6 +18,7 @@ from steerlab.reasoner import (
     ReasonerNetConfig,
     load_reasoner_checkpoint,
 )
+from steerlab.report import render_results
 from steerlab.vlm import (
     PretrainedVLM,
     TinyVLM,
@@ -182,6 +183,9 @@ def test_eval_vlm_writes_its_results(vlm_path, tmp_path, capsys):
     assert main([*argv, "--out", str(out), "--json"]) == 0
     result = json.loads(out.read_text())
     assert set(result["pointing"]["by_name"]) == {"train", "held_out", "web"}
-    assert result["seeds"] == [50_000, 50_001] and result["checkpoint"]["digest"]
+    assert result["seeds"] == [50_000, 50_001] and result["checkpoints"]["vlm"]["digest"]
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert summary["results"] == str(out)
+    page = render_results(tmp_path)  # the results page's section
+    assert "## The tiny VLM" in page and "| held-out kinds | " in page
+    assert f"- checkpoints: vlm `{vlm_path}`" in page

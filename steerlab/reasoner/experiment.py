@@ -8,7 +8,11 @@ object; a split runs when the sim offers it):
 * ``reasoner``: steerable policy + embodied reasoner, re-queried every N = 5 steps;
 * ``no_reasoning``: steerable policy + the non-reasoning ablation, every 5 steps;
 * ``standard``: the task-only policy given the task instruction (the paper's OpenVLA);
-* ``steerable_task``: the steerable policy given the task instruction alone.
+* ``steerable_task``: the steerable policy given the task instruction alone;
+
+and, given the pair fine-tuned from the tiny VLM (``steerlab train-reasoner --init``, as the
+paper's reasoner is a pretrained VLM fine-tuned), ``reasoner_vlm`` and ``no_reasoning_vlm``
+the same way (the pair above then trained from scratch: the ablation of pretraining).
 
 Each controller's episodes go to ``results_dir/<name>.jsonl`` (resumable, see
 `steerlab.control.run_suite`); the summary, the per-split table and the paper's
@@ -37,12 +41,16 @@ TABLE_FAMILIES = {
 #: paper Table I aggregate success, % ± s.e. (OpenVLA-based; the task-only steerable run is ours
 #: alone)
 PAPER_AGGREGATE = {
+    "reasoner_vlm": (84.6, 3.4),
+    "no_reasoning_vlm": (66.7, 4.5),
     "reasoner": (84.6, 3.4),
     "no_reasoning": (66.7, 4.5),
     "standard": (50.5, 4.7),
     "steerable_task": None,
 }
 CONTROLLER_LABELS = {
+    "reasoner_vlm": "steerable + reasoner (from the VLM)",
+    "no_reasoning_vlm": "steerable + non-reasoning (from the VLM)",
     "reasoner": "steerable + reasoner",
     "no_reasoning": "steerable + non-reasoning",
     "standard": "standard (task-only policy)",
@@ -73,8 +81,11 @@ def make_table_suite(splits: list[str], episodes_per_task: int, seed: int = 10_0
     ]
 
 
-def controllers(steerable_ckpt, baseline_ckpt, reasoner_ckpt, noreason_ckpt) -> dict[str, dict]:
-    """The four JSON-able controllers of the experiment, by name.
+def controllers(
+    steerable_ckpt, baseline_ckpt, reasoner_ckpt, noreason_ckpt, pretrained=None
+) -> dict[str, dict]:
+    """The four JSON-able controllers of the experiment, by name, and the two of the
+    ``pretrained`` pair ``(reasoner, non-reasoning)`` checkpoints when given.
 
     A reasoner controller carries its checkpoint's digest (``reasoner_checkpoint``), so
     results of a retrained reasoner at the same path are never mixed with older ones
@@ -93,7 +104,9 @@ def controllers(steerable_ckpt, baseline_ckpt, reasoner_ckpt, noreason_ckpt) -> 
             "reasoner_checkpoint": digest,
         }
 
+    vlm = {} if pretrained is None else dict(zip(("reasoner_vlm", "no_reasoning_vlm"), pretrained))
     return {
+        **{name: steered(path) for name, path in vlm.items()},
         "reasoner": steered(reasoner_ckpt),
         "no_reasoning": steered(noreason_ckpt),
         "standard": {"policy": b, "high_level": "task"},
@@ -113,8 +126,10 @@ def reasoner_experiment(
     seed: int = SEEDS["report"].start,
     splits: list[str] | None = None,
     progress: bool = True,
+    pretrained: tuple[str | os.PathLike, str | os.PathLike] | None = None,
 ) -> dict:
-    """Run (or resume) all four controllers on the suite; returns and writes the result dict.
+    """Run (or resume) all four controllers (six with the ``pretrained`` pair of reasoner and
+    non-reasoning checkpoints) on the suite; returns and writes the result dict.
 
     The result holds ``splits`` run, ``missing_splits``, ``episodes_per_task``, per
     controller the `steerlab.control.run_suite` summary (``styles``: command styles that
@@ -137,6 +152,8 @@ def reasoner_experiment(
         "reasoner": reasoner_ckpt,
         "noreason": noreason_ckpt,
     }
+    if pretrained is not None:
+        checkpoints.update(zip(("reasoner_vlm", "noreason_vlm"), pretrained))
     for name, path in checkpoints.items():
         if not Path(path).is_file():
             raise FileNotFoundError(
@@ -153,18 +170,12 @@ def reasoner_experiment(
             f"reasoner_experiment: splits {unknown} are not available; available: {have}"
         )
     for name, path in checkpoints.items():  # a corrupt or foreign file fails before any results
-        (load_reasoner_checkpoint if name in ("reasoner", "noreason") else load_checkpoint)(path)
+        (load_checkpoint if name in ("steerable", "baseline") else load_reasoner_checkpoint)(path)
     splits = [s for s in have if s in splits] if splits else have
     specs = make_table_suite(splits, episodes_per_task, seed)
     results_dir = Path(results_dir)
     from steerlab.io import file_digest
 
-    paths = {
-        "steerable": steerable_ckpt,
-        "baseline": baseline_ckpt,
-        "reasoner": reasoner_ckpt,
-        "noreason": noreason_ckpt,
-    }
     result = {
         "splits": splits,
         "missing_splits": missing,
@@ -172,10 +183,12 @@ def reasoner_experiment(
         "query_every": QUERY_EVERY,
         "controllers": {},
         "paper": PAPER_AGGREGATE,
-        "checkpoints": {k: {"path": str(v), "digest": file_digest(v)} for k, v in paths.items()},
+        "checkpoints": {
+            k: {"path": str(v), "digest": file_digest(v)} for k, v in checkpoints.items()
+        },
     }
     for name, controller in controllers(
-        steerable_ckpt, baseline_ckpt, reasoner_ckpt, noreason_ckpt
+        steerable_ckpt, baseline_ckpt, reasoner_ckpt, noreason_ckpt, pretrained
     ).items():
         path = results_dir / f"{name}.jsonl"
         summary = run_suite(specs, controller, path, workers=workers, progress=progress)

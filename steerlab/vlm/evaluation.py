@@ -118,7 +118,7 @@ def vlm_results(path: str | os.PathLike, corpus: Corpus, batch: int = 64) -> dic
     info = ckpt["info"]
     return {
         **evaluate_vlm(vlm, corpus, batch),
-        "checkpoint": {"path": str(path), "digest": file_digest(path)},
+        "checkpoints": {"vlm": {"path": str(path), "digest": file_digest(path)}},
         "pretraining": {
             "corpus": ckpt["corpus"],
             "steps": ckpt["train_config"]["steps"],
