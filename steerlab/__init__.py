@@ -25,6 +25,7 @@ _MODULES = (
     "viz",
     "commands",
     "policy",
+    "vlm",
     "control",
     "reasoner",
     "incontext",
