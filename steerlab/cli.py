@@ -83,15 +83,15 @@ def cmd_export_lerobot(args) -> dict:
 
 
 def cmd_train(args) -> dict:
-    """`steerlab.policy.train` on the `TrainConfig` of ``--config`` and the flags given (under
-    ``torchrun -m steerlab.cli train`` too: each process runs it)."""
+    """`steerlab.policy.train` on the `TrainConfig` of ``--preset``, then ``--config``, then the
+    flags given (under ``torchrun -m steerlab.cli train`` too: each process runs it)."""
     import torch
 
     from steerlab.policy.trainer import config_from
-    from steerlab.policy.training import TrainConfig, train
+    from steerlab.policy.training import TrainConfig, preset_fields, train
 
     t0 = time.perf_counter()
-    path = train(config_from(TrainConfig, vars(args)))
+    path = train(config_from(TrainConfig, vars(args), preset_fields(args.preset)))
     ckpt = torch.load(path, map_location="cpu", weights_only=True)
     val = ckpt["history"].get("val_metrics") or [[None, {}]]
     return {
@@ -987,8 +987,14 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="train on the task instruction only (the standard policy)",
     )
+    p.add_argument(
+        "--preset",
+        default="lesson",
+        help="lesson (default): TrainConfig's defaults, the course's 10-minute run; full: the "
+        "shipped checkpoints' recipe, every field pinned; --config and the flags override it",
+    )
     p.add_argument("--config", help="JSON file of TrainConfig fields; the flags below override it")
-    p.add_argument("--steps", type=positive_int, help="optimiser steps (default: TrainConfig's)")
+    p.add_argument("--steps", type=positive_int, help="optimiser steps (default: the preset's)")
     p.add_argument("--batch-size", type=positive_int, help="frames per step, all processes")
     p.add_argument("--lr", type=float, help="peak learning rate")
     p.add_argument("--seed", type=int, help="seeds the split, weights and draws (default 0)")

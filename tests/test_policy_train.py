@@ -5,6 +5,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,11 +14,13 @@ import torch
 from steerlab.cli import build_parser
 from steerlab.data import load_episodes
 from steerlab.policy import (
+    TRAIN_PRESETS,
     LabelsError,
     TrainConfig,
     dropped_steps,
     load_checkpoint,
     load_policy,
+    preset_fields,
     split_episodes,
     synthetic_dataset,
     train,
@@ -142,6 +145,49 @@ def test_command_line_config_file_and_flags(folder, tmp_path):
     (tmp_path / "c.json").write_text(json.dumps({"stepz": 3}))
     with pytest.raises(ValueError, match=r"unknown TrainConfig fields \['stepz'\]"):
         config_from(TrainConfig, vars(args))
+
+
+def test_presets_resolve_and_the_file_and_flags_override_them(tmp_path):
+    """lesson = TrainConfig's defaults; full pins every recipe field; --config, then flags, win."""
+    argv = ["train", "--data", "d", "--out", "o.pt"]
+    lesson = config_from(
+        TrainConfig, vars(build_parser().parse_args(argv)), preset_fields("lesson")
+    )
+    assert lesson == TrainConfig(data="d", out="o.pt")
+    args = build_parser().parse_args([*argv, "--preset", "full", "--steps", "7"])
+    full = config_from(TrainConfig, vars(args), preset_fields(args.preset))
+    assert (full.steps, full.device, full.lr) == (7, "cpu", 3e-3)
+    (tmp_path / "c.json").write_text(json.dumps({"lr": 0.5, "device": "auto"}))
+    args = build_parser().parse_args(
+        [*argv, "--preset", "full", "--config", str(tmp_path / "c.json"), "--device", "cuda"]
+    )
+    cfg = config_from(TrainConfig, vars(args), preset_fields(args.preset))
+    assert (cfg.steps, cfg.lr, cfg.device) == (3000, 0.5, "cuda")
+    preset_fields("full")["model"]["x"] = 1  # a caller's edit does not reach the table
+    assert TRAIN_PRESETS["full"]["model"] == {}
+    with pytest.raises(ValueError, match="--preset 'fast': choose one of lesson, full"):
+        preset_fields("fast")
+
+
+def test_an_unknown_preset_is_one_error_line_and_exit_2(tmp_path, capsys):
+    from steerlab import cli
+
+    code = cli.main(
+        ["train", "--data", str(tmp_path), "--out", str(tmp_path / "o.pt"), "--preset", "fast"]
+    )
+    assert code == 2 and "choose one of lesson, full" in capsys.readouterr().err
+    assert not (tmp_path / "o.pt").exists()
+
+
+@pytest.mark.parametrize("name", ["steerable", "baseline"])
+def test_the_full_preset_is_the_shipped_checkpoints_recipe(name):
+    """Every field `full` pins is what the shipped checkpoint's stored train_config says."""
+    path = Path(__file__).resolve().parents[1] / "data_samples" / "checkpoints" / f"{name}.pt"
+    stored = torch.load(path, map_location="cpu", weights_only=True)["train_config"]
+    pinned = {k: v for k, v in preset_fields("full").items() if k in stored}
+    assert pinned == {k: stored[k] for k in pinned}
+    assert set(preset_fields("full")) - set(stored) <= {"task_share"}  # the baseline has none
+    assert set(preset_fields("full")) <= set(TrainConfig.__dataclass_fields__)
 
 
 def test_torchrun_two_processes_match_one_process_in_expectation(folder, tmp_path):

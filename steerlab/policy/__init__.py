@@ -28,7 +28,7 @@ from steerlab.policy.tokens import (
     split_command,
 )
 from steerlab.policy.trainer import CheckpointError, split_episodes
-from steerlab.policy.training import TrainConfig, train
+from steerlab.policy.training import TRAIN_PRESETS, TrainConfig, preset_fields, train
 
 __all__ = [
     "ARM_DECODING",
@@ -45,7 +45,9 @@ __all__ = [
     "REST_ACTION",
     "SteerablePolicyNet",
     "TEMPERATURE",
+    "TRAIN_PRESETS",
     "TrainConfig",
+    "preset_fields",
     "collect_frames",
     "dropped_steps",
     "frame_keypoints",

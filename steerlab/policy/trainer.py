@@ -94,11 +94,11 @@ class CheckpointError(ValueError):
     """A checkpoint file is corrupt, of another format version, or does not fit the model."""
 
 
-def config_from(cls: type, given: Mapping[str, Any]):
-    """A ``cls`` config from the JSON object of its fields in the file ``given["config"]`` (if
-    any), overridden by the entries of ``given`` that name a field and are not None (parsed
-    command-line flags, ``vars(args)``). Raises ValueError for an unreadable file or unknown
-    fields."""
+def config_from(cls: type, given: Mapping[str, Any], base: Mapping[str, Any] | None = None):
+    """A ``cls`` config from ``base`` (a preset's fields, say), overridden by the JSON object of
+    its fields in the file ``given["config"]`` (if any), overridden by the entries of ``given``
+    that name a field and are not None (parsed command-line flags, ``vars(args)``). Raises
+    ValueError for an unreadable file or unknown fields."""
     known, fields = cls.__dataclass_fields__, {}
     if given.get("config"):
         path = Path(given["config"])
@@ -113,6 +113,7 @@ def config_from(cls: type, given: Mapping[str, Any]):
         unknown = sorted(set(fields) - set(known))
         if unknown:
             raise ValueError(f"config {str(path)!r}: unknown {cls.__name__} fields {unknown}")
+    fields = {**(base or {}), **fields}
     fields.update({k: v for k, v in given.items() if k in known and v is not None})
     return cls(**fields)
 

@@ -97,6 +97,49 @@ class TrainConfig(trainer.RunConfig):
                 )
 
 
+#: named recipes (``steerlab train --preset``): `TrainConfig` fields beneath ``--config`` and the
+#: flags. ``lesson``: `TrainConfig`'s defaults, the 10-minute run the course trains.
+#: ``full``: the recipe of the shipped checkpoints, every field pinned (their stored
+#: ``train_config``; a test holds them equal), so later changes to the defaults cannot change it;
+#: today it is the same run as ``lesson`` on the CPU.
+TRAIN_PRESETS: dict[str, dict] = {
+    "lesson": {},
+    "full": {
+        "steps": 3000,
+        "batch_size": 64,
+        "lr": 3e-3,
+        "weight_decay": 0.01,
+        "warmup_steps": 100,
+        "final_lr_fraction": 0.1,
+        "grad_clip": 1.0,
+        "label_sigma": 6.0,
+        "point_weight": 10.0,
+        "forget_last": 0.3,
+        "keypoint_forcing": 0.5,
+        "task_share": 0.5,
+        "seed": 0,
+        "val_fraction": 0.1,
+        "val_every": 250,
+        "val_frames": 2048,
+        "log_every": 10,
+        "image_size": 64,
+        "model": {},
+        "augment": {},
+        "only_successful": True,
+        "drop_noops": True,
+        "device": "cpu",
+    },
+}
+
+
+def preset_fields(name: str) -> dict:
+    """The `TrainConfig` fields of preset ``name`` (`TRAIN_PRESETS`); ValueError names the
+    presets for an unknown one."""
+    if name not in TRAIN_PRESETS:
+        raise ValueError(f"--preset {name!r}: choose one of {', '.join(TRAIN_PRESETS)}")
+    return {k: (dict(v) if isinstance(v, dict) else v) for k, v in TRAIN_PRESETS[name].items()}
+
+
 def _success(ep) -> bool:
     result = ep.meta.get("success")
     return bool(result.get("success", False)) if isinstance(result, dict) else bool(result)
