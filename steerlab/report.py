@@ -367,13 +367,13 @@ VLM_GROUPS = {
 
 def vlm_section(doc: dict) -> list[str]:
     """The tiny VLM's pretraining, its pointing error and its answers on evaluation scenes."""
-    pre = doc.get("pretraining", {})
-    corpus = pre.get("corpus", {})
+    pre = doc["pretraining"]
+    corpus = pre["corpus"]
     minutes = pre.get("total_seconds")
     lines = [
-        f"- pretraining: {corpus.get('scenes', '?')} scenes, {pre.get('steps', '?')} steps, "
+        f"- pretraining: {corpus['scenes']:,} scenes, {pre['steps']:,} steps, "
         + (f"{minutes / 60:.1f} min" if minutes is not None else "time not recorded")
-        + f", {pre.get('num_parameters', '?')} parameters",
+        + f", {pre['num_parameters']:,} parameters",
         f"- evaluation: {doc['scenes']} scenes (seeds {doc['seeds'][0]}..{doc['seeds'][1]}) the "
         "pretraining never saw",
         "",
