@@ -56,7 +56,7 @@ class VLMConfig(trainer.RunConfig):
 
     data: str = "runs/vlm/corpus"
     out: str = "runs/vlm/vlm.pt"
-    steps: int = 2500
+    steps: int = 1800
     batch_size: int = 48
     lr: float = 2e-3
     warmup_steps: int = 100
