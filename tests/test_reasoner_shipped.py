@@ -1,14 +1,16 @@
 """The shipped reasoners load and answer exactly as when they were trained: the figures below
 were measured with the reasoner code before it became a `steerlab.vlm.TinyVLM` (commit
-f41164a), so a refactor of the network that changed an output would fail here."""
+f41164a), so a refactor of the network that changed an output would fail here; the pair
+fine-tuned from the shipped VLM started from that very file and reads held-out names."""
 
 import numpy as np
 import pytest
 import torch
 
-from steerlab.io import data_samples
+from steerlab.io import data_samples, file_digest
 from steerlab.policy import prepare_images
-from steerlab.reasoner import Reasoner
+from steerlab.reasoner import Reasoner, load_reasoner_checkpoint
+from steerlab.sim.catalog import HELD_OUT_NAMES
 
 TASKS = ("put the carrot in the pot", "put the mushroom on the towel")
 STATE = np.array([0.3, 0.0, 0.15, 0.0, 0.0, 0.0, 1.0], np.float32)
@@ -59,3 +61,13 @@ def test_shipped_reasoners_answer_as_they_were_trained(name, one_thread):
         logits = net(x, tasks, torch.tensor([decoded.tokens]), torch.as_tensor(STATE)[None])
     assert float(logits.double().sum()) == pytest.approx(total, abs=0.05)
     assert float(logits.double().abs().sum()) == pytest.approx(magnitude, abs=0.05)
+
+
+@pytest.mark.parametrize("name", ["reasoner_vlm", "reasoner_vlm_noreason"])
+def test_the_pair_fine_tuned_from_the_shipped_vlm_reads_held_out_names(name):
+    path = data_samples() / "checkpoints" / f"{name}.pt"
+    ckpt, net, vocab = load_reasoner_checkpoint(path)
+    vlm = data_samples() / "checkpoints" / "vlm.pt"
+    assert ckpt["info"]["init"]["digest"] == file_digest(vlm) and net.cfg.ground
+    for held_out in HELD_OUT_NAMES:
+        assert "<unk>" not in [vocab.piece(i) for i in vocab.ids(f"reach for the {held_out}")]
