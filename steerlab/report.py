@@ -35,7 +35,9 @@ COMMANDS = {
     name: f"{run} --out runs/{name}/{name}.json && cp runs/{name}/{name}.json {{file}}"
     for name, run in {
         "oracle": "steerlab eval --suite oracle --episodes 24 --workers 2",
-        "reasoner": "steerlab eval --suite reasoner --episodes 24 --workers 2",
+        "reasoner": "steerlab eval --suite reasoner --episodes 24 --workers 2"
+        " --reasoner-vlm data_samples/checkpoints/reasoner_vlm.pt"
+        " --noreason-vlm data_samples/checkpoints/reasoner_vlm_noreason.pt",
         "incontext": "steerlab eval --suite incontext --episodes 10 --workers 2",
     }.items()
 }
