@@ -774,6 +774,7 @@ def cmd_tour(args) -> dict:
         device="auto",
         seed=args.seed,
         baseline=False,
+        preset="lesson",
     )
     check = argparse.Namespace(
         policy=train.out,
