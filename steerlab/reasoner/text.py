@@ -24,8 +24,7 @@ from collections.abc import Iterable, Sequence
 import numpy as np
 
 from steerlab.policy import CommandTokenizer, normalize_command, split_command
-from steerlab.policy.tokens import COORD_OFFSET, NUM_COORDS
-from steerlab.vlm.vocab import MARKERS, OrderedTokenizer, detokenize
+from steerlab.vlm.vocab import MARKERS, OrderedTokenizer, WordPieceText, detokenize
 
 
 class ReasonerOutputError(ValueError):
@@ -67,7 +66,7 @@ def check_round_trip(command: str) -> bool:
     return detokenize(split_command(command)) == normalize_command(command)
 
 
-class ReasonerVocab:
+class ReasonerVocab(WordPieceText):
     """Token ids of reasoner text: a `CommandTokenizer` (pad 0, unk 1, coordinates 2..257, words)
     plus markers.
 
@@ -97,7 +96,6 @@ class ReasonerVocab:
         self.bos, self.eos, self.rationale, self.command = (
             self.tokenizer.token_id(m) for m in MARKERS
         )
-        self._piece = {self.tokenizer.token_id(w): w for w in self.tokenizer.words}
 
     @classmethod
     def from_texts(
@@ -117,20 +115,6 @@ class ReasonerVocab:
         longest = max(map(len, cpieces)) + max(map(len, rpieces)) + 4
         words = lambda pieces: {p for ps in pieces for p in ps if not p.isdigit()}  # noqa: E731
         return cls(words(cpieces), words(rpieces), longest + margin, base_words)
-
-    @property
-    def size(self) -> int:
-        return self.tokenizer.vocab_size
-
-    def ids(self, text: str) -> list[int]:
-        """Ids of one text's word pieces (unknown words -> ``<unk>``)."""
-        return [self.tokenizer.token_id(p) for p in split_command(text)]
-
-    def piece(self, token: int) -> str:
-        """Text of one id: a coordinate value, a word, a marker or ``<unk>``."""
-        if COORD_OFFSET <= token < COORD_OFFSET + NUM_COORDS:
-            return str(token - COORD_OFFSET)
-        return self._piece.get(int(token), "<unk>")
 
     def encode_target(self, command: str, rationale: str | None) -> np.ndarray:
         """``(max_len,)`` int64: ``<bos> [<rationale> r…] <command> c… <eos>``, zero-padded."""
@@ -152,11 +136,6 @@ class ReasonerVocab:
         out = np.zeros(max_len, dtype=np.int64)
         out[: len(ids)] = ids
         return out
-
-    def text(self, ids: Iterable[int]) -> str:
-        """Detokenised text of ids (markers, padding dropped)."""
-        markers = {0, self.bos, self.eos, self.rationale, self.command}
-        return detokenize([self.piece(i) for i in map(int, ids) if i not in markers])
 
     def state_dict(self) -> dict:
         """JSON-serialisable state."""

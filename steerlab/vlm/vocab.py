@@ -12,6 +12,7 @@ embedding rows stay where they were. The four markers are reserved from pretrain
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
+from functools import cached_property
 
 import numpy as np
 
@@ -50,7 +51,37 @@ def words_of(texts: Iterable[str]) -> set[str]:
     return {p for t in texts for p in split_command(t) if not p.isdigit()}
 
 
-class VLMVocab:
+class WordPieceText:
+    """Ids <-> text over ``self.tokenizer`` (a `CommandTokenizer` whose words hold `MARKERS`):
+    what the VLM's and the reasoner's vocabularies share."""
+
+    tokenizer: CommandTokenizer
+
+    @property
+    def size(self) -> int:
+        return self.tokenizer.vocab_size
+
+    @cached_property
+    def _words_by_id(self) -> dict[int, str]:
+        return {self.tokenizer.token_id(w): w for w in self.tokenizer.words}
+
+    def ids(self, text: str) -> list[int]:
+        """Ids of one text's word pieces (unknown words -> ``<unk>``)."""
+        return [self.tokenizer.token_id(p) for p in split_command(text)]
+
+    def piece(self, token: int) -> str:
+        """Text of one id: a coordinate value, a word, a marker or ``<unk>``."""
+        if COORD_OFFSET <= token < COORD_OFFSET + NUM_COORDS:
+            return str(token - COORD_OFFSET)
+        return self._words_by_id.get(int(token), "<unk>")
+
+    def text(self, ids: Iterable[int]) -> str:
+        """Detokenised text of ids (markers and padding dropped)."""
+        markers = {0, *(self.tokenizer.token_id(m) for m in MARKERS)}
+        return detokenize([self.piece(i) for i in map(int, ids) if i not in markers])
+
+
+class VLMVocab(WordPieceText):
     """Token ids of VLM text: an `OrderedTokenizer` of ``words`` (the markers included).
 
     max_len: longest answer in tokens, ``<bos>`` and ``<eos>`` included.
@@ -64,7 +95,6 @@ class VLMVocab:
         self.words = self.tokenizer.words
         self.max_len = max_len
         self.bos, self.eos = self.tokenizer.token_id(BOS), self.tokenizer.token_id(EOS)
-        self._piece = {self.tokenizer.token_id(w): w for w in self.words}
 
     @classmethod
     def from_texts(
@@ -78,20 +108,6 @@ class VLMVocab:
         words = sorted(words_of(texts) | words_of(more) | set(RESERVED))
         longest = max(len(split_command(t)) for t in texts)
         return cls([*words, *MARKERS], longest + 2 + margin)
-
-    @property
-    def size(self) -> int:
-        return self.tokenizer.vocab_size
-
-    def ids(self, text: str) -> list[int]:
-        """Ids of one text's word pieces (unknown words -> ``<unk>``)."""
-        return [self.tokenizer.token_id(p) for p in split_command(text)]
-
-    def piece(self, token: int) -> str:
-        """Text of one id: a coordinate value, a word, a marker or ``<unk>``."""
-        if COORD_OFFSET <= token < COORD_OFFSET + NUM_COORDS:
-            return str(token - COORD_OFFSET)
-        return self._piece.get(int(token), "<unk>")
 
     def encode_prompt(self, text: str, length: int) -> np.ndarray:
         """``(length,)`` int64 ids of a prompt, zero-padded; ValueError if it is longer."""
@@ -114,11 +130,6 @@ class VLMVocab:
         out = np.zeros(self.max_len, dtype=np.int64)
         out[: len(ids)] = ids
         return out
-
-    def text(self, ids: Iterable[int]) -> str:
-        """Detokenised text of ids (markers and padding dropped)."""
-        markers = {0, *(self.tokenizer.token_id(m) for m in MARKERS)}
-        return detokenize([self.piece(i) for i in map(int, ids) if i not in markers])
 
     def state_dict(self) -> dict:
         """JSON-serialisable state."""
