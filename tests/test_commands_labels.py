@@ -256,3 +256,17 @@ def test_rationales_follow_the_progress_across_cycles(episodes):
     why = rationale(f, 8, rng, segments=two_objects)
     assert f"put the {obj}" in why and f"reached the {other}" in why and "attempt" not in why
     assert "So far" not in rationale(f, 0, rng, segments=two_objects)
+
+
+def test_an_object_never_in_view_gets_no_point_command():
+    """An object pixel of -1 (behind the camera, every frame) gives no point, not a crash."""
+    from steerlab.commands.generate import focus, point_commands
+
+    f = extract_features(make_episode(0))
+    seg = f.segments[0]
+    i = f.object_index(focus(seg))
+    assert point_commands(f, seg, np.random.default_rng(0))  # in view: points
+    f.object_pixels[:, i] = -1
+    f.object_visible[:, i] = False
+    assert point_commands(f, seg, np.random.default_rng(0)) == []
+    assert segment_pool(f, seg, {"family": "put"}, np.random.default_rng(0))  # the rest stays

@@ -232,6 +232,8 @@ def point_commands(
     if obj is None:
         return []
     p = features.object_point(obj, seg.start)
+    if min(p) < 0:  # never projectable (behind the camera): nothing to point at
+        return []
     grip = SKILL_GRIPPER.get(seg.skill)
     verbs = _choice(rng, _point_verbs(seg), k)
     forms = _choice(rng, range(len(forms_for(Point))), k)
