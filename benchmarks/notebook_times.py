@@ -9,7 +9,7 @@ machine's load average before and after, and the slowest cells. A claim holds wh
 time is within ±25 % of it (of the range's ends for a range). The course aims: each notebook
 at most 15 minutes, all of them at most 60.
 
-    python benchmarks/notebook_times.py                  # every notebook (about 45 minutes)
+    python benchmarks/notebook_times.py                  # every notebook (about half an hour)
     python benchmarks/notebook_times.py 03 05            # by number
     python benchmarks/notebook_times.py --fast           # the test mode (STEERLAB_FAST=1)
 
