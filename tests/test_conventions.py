@@ -30,6 +30,9 @@ OTHER_MEANINGS = {
     "viz/mujoco_geoms.py": (1, "8-bit colour channels"),
     "commands/lerobot_export.py": (1, "uint8 intensities to [0, 1]"),
     "bench/policy.py": (3, "256 random actions, uint8 intensities, bin ids"),
+    "vlm/answerer.py": (1, "uint8 intensities to [0, 1]"),
+    "vlm/training.py": (1, "uint8 intensities to [0, 1]"),
+    "vlm/corpus.py": (2, "renders resized 256 at a time"),
 }
 #: frame literals still written out in modules that were being changed elsewhere (issue 17):
 #: shrink this as they move onto steerlab.conventions
