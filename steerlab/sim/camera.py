@@ -98,6 +98,17 @@ class Camera:
         return self.pos + ray * t[:, None]
 
 
+def geom_ids(renderer: mujoco.Renderer) -> np.ndarray:
+    """``(H, W)`` int geom id seen at each pixel of ``renderer``'s current scene (-1: none)."""
+    renderer.enable_segmentation_rendering()
+    try:
+        seg = renderer.render()
+    finally:
+        renderer.disable_segmentation_rendering()
+    ids, types = seg[..., 0], seg[..., 1]
+    return np.where((types == mujoco.mjtObj.mjOBJ_GEOM) & (ids >= 0), ids, -1)
+
+
 def _as_points(a, dim: int, what: str) -> np.ndarray:
     arr = np.asarray(a, dtype=np.float64)
     if arr.ndim == 1:

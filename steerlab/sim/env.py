@@ -26,7 +26,7 @@ from steerlab.conventions import (
     GRIPPER_OPEN,
     to_pixels,
 )
-from steerlab.sim.camera import Camera
+from steerlab.sim.camera import Camera, geom_ids
 from steerlab.sim.kinematics import (
     ARM_JOINTS,
     ArmKinematics,
@@ -333,14 +333,8 @@ class SteerEnv(gym.Env):
             raise RuntimeError("segmentation needs render=True")
         r = self._renderer
         r.update_scene(self.data, camera="policy_cam")
-        r.enable_segmentation_rendering()
-        try:
-            seg = r.render()
-        finally:
-            r.disable_segmentation_rendering()
-        ids, types = seg[..., 0], seg[..., 1]
-        is_geom = (types == mujoco.mjtObj.mjOBJ_GEOM) & (ids >= 0)
-        return np.where(is_geom, self._geom_obj[np.clip(ids, 0, None)], -1)
+        ids = geom_ids(r)
+        return np.where(ids >= 0, self._geom_obj[np.clip(ids, 0, None)], -1)
 
     # ----------------------------------------------------------------- internals
     def _observe(self) -> dict:

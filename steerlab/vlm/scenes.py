@@ -20,7 +20,7 @@ import mujoco
 import numpy as np
 
 from steerlab.conventions import FRAME
-from steerlab.sim.camera import Camera, to_pixels
+from steerlab.sim.camera import Camera, geom_ids, to_pixels
 from steerlab.sim.catalog import COLOURS, colour_of, recolour
 from steerlab.sim.kinematics import ARM_JOINTS, FINGER_RANGE, ArmKinematics, tool_mat
 from steerlab.sim.scene import (
@@ -269,13 +269,7 @@ class SceneRenderer:
 
     def _areas(self) -> np.ndarray:
         """``(instances,)`` render pixels each body covers."""
-        r = self.renderer
-        r.enable_segmentation_rendering()
-        try:
-            seg = r.render()
-        finally:
-            r.disable_segmentation_rendering()
-        ids, types = seg[..., 0], seg[..., 1]
-        geom = ids[(types == int(mujoco.mjtObj.mjOBJ_GEOM)) & (ids >= 0)]
+        ids = geom_ids(self.renderer)
+        geom = ids[ids >= 0]
         owner = self.geom_owner[geom]
         return np.bincount(owner[owner >= 0], minlength=len(self.names))
