@@ -91,12 +91,20 @@ def cmd_train(args) -> dict:
     from steerlab.policy.training import TrainConfig, preset_fields, train
 
     t0 = time.perf_counter()
-    path = train(config_from(TrainConfig, vars(args), preset_fields(args.preset)))
+    cfg = config_from(TrainConfig, vars(args), preset_fields(args.preset))
+    start = None
+    if cfg.init is not None:  # the VLA recipe: the VLM's trunk and text encoder, then actions
+        from steerlab.vlm.vla import VLAStart
+
+        start = VLAStart(cfg.init)
+        cfg = start.config(cfg)
+    path = train(cfg, start)
     ckpt = torch.load(path, map_location="cpu", weights_only=True)
     val = ckpt["history"].get("val_metrics") or [[None, {}]]
     return {
         "checkpoint": str(path),
         "baseline": ckpt["train_config"]["baseline"],
+        "init": ckpt["train_config"].get("init"),
         "steps": ckpt["train_config"]["steps"],
         "val": {k: round(v, 3) for k, v in val[-1][1].items()},
         "minutes": round((time.perf_counter() - t0) / 60, 2),
@@ -995,6 +1003,11 @@ def build_parser() -> argparse.ArgumentParser:
         "shipped checkpoints' recipe, every field pinned; --config and the flags override it",
     )
     p.add_argument("--config", help="JSON file of TrainConfig fields; the flags below override it")
+    p.add_argument(
+        "--init",
+        help="a VLM checkpoint (`steerlab pretrain-vlm`) whose image trunk and text encoder the "
+        "policy starts from, the VLA recipe (default: from scratch)",
+    )
     p.add_argument("--steps", type=positive_int, help="optimiser steps (default: the preset's)")
     p.add_argument("--batch-size", type=positive_int, help="frames per step, all processes")
     p.add_argument("--lr", type=float, help="peak learning rate")

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -64,6 +64,10 @@ class TrainConfig(trainer.RunConfig):
         the least informative command, is one draw among a whole pool's and the policy follows
         it poorly. The baseline ignores it (its only command is the task).
     model: `ModelConfig` overrides (e.g. ``{"use_state": True}``).
+    init: a VLM checkpoint (`steerlab pretrain-vlm`) whose image trunk and text encoder the
+        network starts from, the VLA recipe (``steerlab train --init``); None: from scratch. This
+        floor cannot read a VLM's file: `train` takes the copier, `steerlab.vlm.VLAStart`,
+        which also sets ``model`` to the sizes the VLM fixes.
     drop_noops: leave out the steps that neither move the arm nor change the gripper, but
         the episode's final ones (`steerlab.policy.frames.dropped_steps`).
     device: "cpu", "cuda", "cuda:1" or "auto" (CUDA when available).
@@ -85,6 +89,7 @@ class TrainConfig(trainer.RunConfig):
     keypoint_forcing: float = 0.5
     task_share: float = 0.5
     model: dict = field(default_factory=dict)
+    init: str | None = None
     drop_noops: bool = True
     device: str = "auto"
 
@@ -294,12 +299,23 @@ def _validate(model, setup: TrainingSetup, run: _Run, cfg: TrainConfig) -> dict:
     }
 
 
-def train(config: TrainConfig) -> Path:
-    """Train per ``config`` and return the checkpoint path (written by rank 0)."""
+#: ``(fresh network, its command tokenizer) -> facts``: copies pretrained weights into the
+#: network in place (`steerlab.vlm.VLAStart`); the facts go to the checkpoint's ``info["init"]``
+Start = Callable[[SteerablePolicyNet, CommandTokenizer], dict]
+
+
+def train(config: TrainConfig, start: Start | None = None) -> Path:
+    """Train per ``config`` and return the checkpoint path (written by rank 0); ``start``: the
+    copier of ``config.init`` (ValueError if one is given without the other)."""
     cfg = config
+    if (cfg.init is None) != (start is None):
+        raise ValueError(
+            "TrainConfig.init names the VLM to start from and train's start copies it: give "
+            "both or neither (steerlab train --init does both)"
+        )
     run = _Run(cfg)
     try:
-        return _train(cfg, run)
+        return _train(cfg, run, start)
     finally:
         run.close()
 
@@ -313,15 +329,18 @@ class TrainingSetup:
     command_tokenizer: CommandTokenizer
     action_tokenizer: ActionTokenizer
     model: SteerablePolicyNet
+    init: dict | None
     train_set: FrameDataset
     val_set: FrameDataset | None
     sampler: DistributedSampler
     loader: DataLoader
 
 
-def prepare_training(cfg: TrainConfig, rank: int = 0, world: int = 1) -> TrainingSetup:
-    """Load and split the data, fit the tokenizers, build the seeded network and this rank's
-    loader."""
+def prepare_training(
+    cfg: TrainConfig, rank: int = 0, world: int = 1, start: Start | None = None
+) -> TrainingSetup:
+    """Load and split the data, fit the tokenizers, build the seeded network (copying into it
+    with ``start``, whose facts become ``init``) and this rank's loader."""
     episodes = load_episodes(cfg.data)
     if cfg.only_successful:
         episodes = [ep for ep in episodes if _success(ep)]
@@ -361,6 +380,7 @@ def prepare_training(cfg: TrainConfig, rank: int = 0, world: int = 1) -> Trainin
         **cfg.model,
     )
     model = SteerablePolicyNet(model_cfg)
+    init = None if start is None else start(model, command_tokenizer)
     model.set_input_stats(train_table.states, train_table.actions)
 
     augment = None if cfg.augment is None else Augment(**cfg.augment)
@@ -393,6 +413,7 @@ def prepare_training(cfg: TrainConfig, rank: int = 0, world: int = 1) -> Trainin
         command_tokenizer=command_tokenizer,
         action_tokenizer=action_tokenizer,
         model=model,
+        init=init,
         train_set=train_set,
         val_set=val_set,
         sampler=sampler,
@@ -409,9 +430,9 @@ def _batches(setup: TrainingSetup) -> Iterator[dict[str, torch.Tensor]]:
         epoch += 1
 
 
-def _train(cfg: TrainConfig, run: _Run) -> Path:
+def _train(cfg: TrainConfig, run: _Run, start: Start | None) -> Path:
     started = time.perf_counter()
-    setup = prepare_training(cfg, run.rank, run.world)
+    setup = prepare_training(cfg, run.rank, run.world, start)
     model = setup.model.to(run.device)
     net = DistributedDataParallel(model) if run.world > 1 else model
     val_metrics = []
@@ -444,6 +465,7 @@ def _train(cfg: TrainConfig, run: _Run) -> Path:
             world_size=run.world,
             device=str(run.device),
             samples_per_second=cfg.steps * cfg.batch_size / train_seconds,
+            init=setup.init,
         )
         history = {**history, "val_metrics": val_metrics}
         save_checkpoint(
