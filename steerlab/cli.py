@@ -296,6 +296,8 @@ SUITE_FLAGS = {
     "noreason": ("reasoner",),
     "reasoner_vlm": ("reasoner",),
     "noreason_vlm": ("reasoner",),
+    "baseline_vlm": ("reasoner",),
+    "only": ("reasoner",),
     "chooser": ("oracle",),
 }
 
@@ -357,10 +359,13 @@ def eval_reasoner(
     splits=None,
     seed=None,
     pretrained=None,
+    baseline_vlm=None,
+    only=None,
 ) -> dict:
     """`steerlab.reasoner.experiment.reasoner_experiment`; ``scores``: success % ± s.e. per
     (controller, split); ``pretrained``: the (reasoner, non-reasoning) pair fine-tuned from the
-    VLM, or None."""
+    VLM, or None; ``baseline_vlm``: the task-only policy from the VLM, or None; ``only``: the
+    controllers to run, the others' rows kept from ``out``."""
     from steerlab.reasoner.experiment import reasoner_experiment
 
     doc = reasoner_experiment(
@@ -371,7 +376,14 @@ def eval_reasoner(
         workers=workers,
         results_dir=out.parent,
         out=out,
-        **_given(episodes_per_task=episodes, splits=splits, seed=seed, pretrained=pretrained),
+        **_given(
+            episodes_per_task=episodes,
+            splits=splits,
+            seed=seed,
+            pretrained=pretrained,
+            baseline_vlm=baseline_vlm,
+            only=only,
+        ),
     )
     scores = {
         name: {row["split"]: row[name] for row in doc["table"]} for name in doc["controllers"]
@@ -510,6 +522,8 @@ def cmd_eval(args) -> dict:
             args.split,
             seed=seed,
             pretrained=None if pair[0] is None else pair,
+            baseline_vlm=args.baseline_vlm,
+            only=args.only,
         )
     else:
         result = eval_incontext(
@@ -1173,6 +1187,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--noreason-vlm",
         help="reasoner: the non-reasoning ablation fine-tuned from the VLM, with --reasoner-vlm",
+    )
+    p.add_argument(
+        "--baseline-vlm",
+        help="reasoner: a task-only policy started from the VLM (train --baseline --init), run "
+        "as one more controller, standard_vlm (e.g. the shipped baseline_vlm.pt)",
+    )
+    p.add_argument(
+        "--only",
+        nargs="+",
+        metavar="CONTROLLER",
+        help="reasoner: run only these controllers (e.g. standard_vlm) and keep the others' rows "
+        "from the --out file already there, which must hold the same splits, episodes, seeds "
+        "and checkpoints",
     )
 
     p = add("eval-policy", cmd_eval_policy, "closed-loop task success and steerability of a policy")

@@ -8,6 +8,9 @@ object; a split runs when the sim offers it):
 * ``reasoner``: steerable policy + embodied reasoner, re-queried every N = 5 steps;
 * ``no_reasoning``: steerable policy + the non-reasoning ablation, every 5 steps;
 * ``standard``: the task-only policy given the task instruction (the paper's OpenVLA);
+* ``standard_vlm``, given its checkpoint: the task-only policy whose image trunk and text encoder
+  started from the tiny VLM (``steerlab train --init``, the VLA recipe: OpenVLA is a pretrained
+  VLM fine-tuned to actions), given the task instruction;
 * ``steerable_task``: the steerable policy given the task instruction alone;
 
 and, given the pair fine-tuned from the tiny VLM (``steerlab train-reasoner --init``, as the
@@ -16,7 +19,10 @@ the same way (the pair above then trained from scratch: the ablation of pretrain
 
 Each controller's episodes go to ``results_dir/<name>.jsonl`` (resumable, see
 `steerlab.control.run_suite`); the summary, the per-split table and the paper's
-aggregate numbers beside ours go to one JSON file. Run it as ``steerlab eval --suite reasoner``.
+aggregate numbers beside ours go to one JSON file. Results are keyed by code version too, so
+after a commit a rerun starts afresh; ``only`` runs some controllers and keeps the others' rows
+from the JSON file already there (`kept_controllers`: same suite, seeds and checkpoints), each
+row with the code version it was run at. Run it as ``steerlab eval --suite reasoner``.
 
 Taught in notebook 05_embodied_reasoner.
 """
@@ -46,6 +52,7 @@ PAPER_AGGREGATE = {
     "reasoner": (84.6, 3.4),
     "no_reasoning": (66.7, 4.5),
     "standard": (50.5, 4.7),
+    "standard_vlm": (50.5, 4.7),
     "steerable_task": None,
 }
 CONTROLLER_LABELS = {
@@ -54,6 +61,7 @@ CONTROLLER_LABELS = {
     "reasoner": "steerable + reasoner",
     "no_reasoning": "steerable + non-reasoning",
     "standard": "standard (task-only policy)",
+    "standard_vlm": "task-only policy from the VLM",
     "steerable_task": "steerable + task text",
 }
 QUERY_EVERY = 5
@@ -82,10 +90,11 @@ def make_table_suite(splits: list[str], episodes_per_task: int, seed: int = 10_0
 
 
 def controllers(
-    steerable_ckpt, baseline_ckpt, reasoner_ckpt, noreason_ckpt, pretrained=None
+    steerable_ckpt, baseline_ckpt, reasoner_ckpt, noreason_ckpt, pretrained=None, baseline_vlm=None
 ) -> dict[str, dict]:
-    """The four JSON-able controllers of the experiment, by name, and the two of the
-    ``pretrained`` pair ``(reasoner, non-reasoning)`` checkpoints when given.
+    """The four JSON-able controllers of the experiment, by name, the two of the
+    ``pretrained`` pair ``(reasoner, non-reasoning)`` checkpoints when given, and
+    ``standard_vlm``, the task-only policy ``baseline_vlm``, when given.
 
     A reasoner controller carries its checkpoint's digest (``reasoner_checkpoint``), so
     results of a retrained reasoner at the same path are never mixed with older ones
@@ -110,8 +119,60 @@ def controllers(
         "reasoner": steered(reasoner_ckpt),
         "no_reasoning": steered(noreason_ckpt),
         "standard": {"policy": b, "high_level": "task"},
+        **(
+            {}
+            if baseline_vlm is None
+            else {"standard_vlm": {"policy": str(baseline_vlm), "high_level": "task"}}
+        ),
         "steerable_task": {"policy": s, "high_level": "task"},
     }
+
+
+#: what a kept row's results file must share with this run (`kept_controllers`)
+SAME_SUITE = ("splits", "episodes_per_task", "query_every", "seed")
+
+
+def kept_controllers(path: str | os.PathLike, header: dict, wanted: dict[str, dict]) -> dict:
+    """The summaries of the ``wanted`` controllers (name -> controller, as `controllers`) in the
+    results file ``path``, to keep beside a run of the others.
+
+    ValueError, naming what differs, unless the file's `SAME_SUITE` fields equal ``header``'s and
+    each kept row's controller is the wanted one pinned to the same checkpoint digests and arm
+    decoding (`steerlab.control.runner.pin_checkpoint`; the code version may differ: each row
+    keeps its own).
+    """
+    from steerlab.control.runner import pin_checkpoint
+    from steerlab.io import read_json
+
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(
+            f"--only keeps the other controllers' rows from {str(path)!r}, which does not exist: "
+            "run every controller once first"
+        )
+    old = read_json(path, "results file")
+    for key in SAME_SUITE:
+        if old.get(key) != header[key]:
+            raise ValueError(
+                f"{str(path)!r} has {key} {old.get(key)!r}, this run {header[key]!r}: its rows "
+                "cannot stand beside this run's; run every controller"
+            )
+    kept = {}
+    for name, controller in wanted.items():
+        summary = old.get("controllers", {}).get(name)
+        if summary is None:
+            raise ValueError(f"{str(path)!r} has no {name} row to keep: run it too")
+        want = {k: v for k, v in pin_checkpoint(controller).items() if k != "code_version"}
+        found = {k: v for k, v in summary["controller"].items() if k != "code_version"}
+        if found != want:
+            differ = sorted(k for k in want.keys() | found.keys() if want.get(k) != found.get(k))
+            was = ", ".join(f"{found.get(k)!r} for {want.get(k)!r}" for k in differ)
+            raise ValueError(
+                f"{str(path)!r}: its {name} row was run with other {', '.join(differ)} "
+                f"({was}): run it too"
+            )
+        kept[name] = summary
+    return kept
 
 
 def reasoner_experiment(
@@ -127,11 +188,16 @@ def reasoner_experiment(
     splits: list[str] | None = None,
     progress: bool = True,
     pretrained: tuple[str | os.PathLike, str | os.PathLike] | None = None,
+    baseline_vlm: str | os.PathLike | None = None,
+    only: list[str] | None = None,
 ) -> dict:
     """Run (or resume) all four controllers (six with the ``pretrained`` pair of reasoner and
-    non-reasoning checkpoints) on the suite; returns and writes the result dict.
+    non-reasoning checkpoints, one more with the task-only policy from the VLM,
+    ``baseline_vlm``) on the suite; returns and writes the result dict. ``only``: run just
+    these controllers and keep the others' summaries from the file at ``out``
+    (`kept_controllers`).
 
-    The result holds ``splits`` run, ``missing_splits``, ``episodes_per_task``, per
+    The result holds ``splits`` run, ``missing_splits``, ``episodes_per_task``, ``seed``, per
     controller the `steerlab.control.run_suite` summary (``styles``: command styles that
     reached the policy) plus ``refused`` (commands the loop's gate refused) and
     ``high_level_stats`` (reasoner fallbacks, when the rows carry them),
@@ -154,6 +220,8 @@ def reasoner_experiment(
     }
     if pretrained is not None:
         checkpoints.update(zip(("reasoner_vlm", "noreason_vlm"), pretrained))
+    if baseline_vlm is not None:
+        checkpoints["baseline_vlm"] = baseline_vlm
     for name, path in checkpoints.items():
         if not Path(path).is_file():
             raise FileNotFoundError(
@@ -170,7 +238,16 @@ def reasoner_experiment(
             f"reasoner_experiment: splits {unknown} are not available; available: {have}"
         )
     for name, path in checkpoints.items():  # a corrupt or foreign file fails before any results
-        (load_checkpoint if name in ("steerable", "baseline") else load_reasoner_checkpoint)(path)
+        policy = name in ("steerable", "baseline", "baseline_vlm")
+        (load_checkpoint if policy else load_reasoner_checkpoint)(path)
+    table = controllers(
+        steerable_ckpt, baseline_ckpt, reasoner_ckpt, noreason_ckpt, pretrained, baseline_vlm
+    )
+    unknown = sorted(set(only or []) - set(table))
+    if unknown:
+        raise ValueError(
+            f"reasoner_experiment: no controllers {unknown} to run; this run has {list(table)}"
+        )
     splits = [s for s in have if s in splits] if splits else have
     specs = make_table_suite(splits, episodes_per_task, seed)
     results_dir = Path(results_dir)
@@ -181,15 +258,21 @@ def reasoner_experiment(
         "missing_splits": missing,
         "episodes_per_task": episodes_per_task,
         "query_every": QUERY_EVERY,
+        "seed": seed,
         "controllers": {},
         "paper": PAPER_AGGREGATE,
         "checkpoints": {
             k: {"path": str(v), "digest": file_digest(v)} for k, v in checkpoints.items()
         },
     }
-    for name, controller in controllers(
-        steerable_ckpt, baseline_ckpt, reasoner_ckpt, noreason_ckpt, pretrained
-    ).items():
+    out = Path(out or results_dir / "reasoner.json")
+    kept = {}
+    if only:
+        kept = kept_controllers(out, result, {n: c for n, c in table.items() if n not in only})
+    for name, controller in table.items():
+        if name in kept:
+            result["controllers"][name] = kept[name]
+            continue
         path = results_dir / f"{name}.jsonl"
         summary = run_suite(specs, controller, path, workers=workers, progress=progress)
         rows = select(read_results(path), specs, summary["controller"])
@@ -201,7 +284,7 @@ def reasoner_experiment(
         summary["results"] = str(path)
         result["controllers"][name] = summary
     result["table"] = table_rows(result)
-    write_json(out or results_dir / "reasoner.json", result)
+    write_json(out, result)
     return result
 
 
