@@ -71,3 +71,47 @@ def test_the_pair_fine_tuned_from_the_shipped_vlm_reads_held_out_names(name):
     assert ckpt["info"]["init"]["digest"] == file_digest(vlm) and net.cfg.ground
     for held_out in HELD_OUT_NAMES:
         assert "<unk>" not in [vocab.piece(i) for i in vocab.ids(f"reach for the {held_out}")]
+
+
+#: checkpoint -> greedy answers to TASKS, then one drawn at temperature 1.5 (seed 7) for the
+#: last, as the decoder wrote them before `steerlab.vlm.decode.Stepper` (commit 5b65908)
+DECODED = {
+    "reasoner": (
+        EXPECTED["reasoner"][0][0],
+        EXPECTED["reasoner"][0][1],
+        "RATIONALE: nothing is held yet; behind and the; to the mushroom lies to the right of the "
+        "right of the robot brings it, the gripper can be carried to the mushroom, reach for the "
+        "towel and to the mushroom is done is done; to the right of the corn is not part of the "
+        "task\nCOMMAND: follow [181, 235], [117, 142], [100, 106], [17, 141]",
+    ),
+    "reasoner_vlm": (
+        "RATIONALE: nothing is held yet; to put the carrot in the pot, the gripper must get to the "
+        "carrot, which is ahead and to the left of it. the carrot is not part of the task\n"
+        "COMMAND: move down",
+        "RATIONALE: the gripper is empty and the mushroom lies ahead and to the left of it, so the "
+        "robot first moves to the mushroom. the mushroom and the mushroom and the mushroom and "
+        "the mushroom and the mushroom are not part of the task\n"
+        "COMMAND: move the mushroom to the right of the towel",
+        "RATIONALE: so far the robot has holds part but and over;, so part of move the task open, "
+        "leaving the other, leaving the task asks for\n"
+        "COMMAND: follow [41, 125], [30, 175] and close the gripper",
+    ),
+    "reasoner_vlm_noreason": (
+        "COMMAND: move the gripper to the carrot",
+        "COMMAND: move the gripper through [57, 106], [61, 106], [61, 106], [61, 106], [61, 106]",
+        "COMMAND: go to the mushroom",
+    ),
+}
+
+
+@pytest.mark.parametrize("name", sorted(DECODED))
+def test_the_fast_decoder_answers_as_the_one_before_it(name, one_thread):
+    reasoner = Reasoner.load(data_samples() / "checkpoints" / f"{name}.pt")
+    rng = np.random.default_rng(0)
+    texts = []
+    for task in TASKS:
+        image = rng.integers(0, 256, (128, 128, 3), dtype=np.uint8)
+        texts.append(reasoner.answer(image, task, STATE).text)
+    drawn = reasoner.answer(image, task, STATE, torch.Generator().manual_seed(7), 1.5)
+    assert (*texts, drawn.text) == DECODED[name]
+    assert (drawn.grounded is None) == (not reasoner.net.cfg.ground)

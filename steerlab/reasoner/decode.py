@@ -21,10 +21,13 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from steerlab.conventions import to_pixels, unit_to_pixels
 from steerlab.policy import prepare_images
 from steerlab.policy.tokens import COORD_OFFSET, NUM_COORDS
 from steerlab.reasoner.model import ReasonerNet
 from steerlab.reasoner.text import ReasonerVocab, format_output
+from steerlab.vlm.decode import Stepper
+from steerlab.vlm.model import peak_point
 
 #: placeholder id of a coordinate slot in a template
 WILDCARD = -1
@@ -71,6 +74,7 @@ class CommandTrie:
                 node = node.setdefault(t, {})
         self.eos = eos
         self._coords = list(range(COORD_OFFSET, COORD_OFFSET + NUM_COORDS))
+        self._masks: dict[tuple[int, int], torch.Tensor] = {}
 
     def step(self, node: dict, token: int) -> dict:
         """The node after ``token`` (a coordinate id follows the wildcard branch)."""
@@ -85,28 +89,48 @@ class CommandTrie:
         ids = [t for t in node if t != WILDCARD]
         return ids + self._coords if WILDCARD in node else ids
 
+    def mask(self, node: dict, size: int) -> torch.Tensor:
+        """`allowed_mask` of ``allowed(node)`` over a vocabulary of ``size``, made once per
+        node."""
+        key = (id(node), size)
+        if key not in self._masks:
+            self._masks[key] = allowed_mask(self.allowed(node), size)
+        return self._masks[key]
+
 
 @dataclass
 class Decoded:
-    """One decoded reasoner answer: the text (``RATIONALE: …\\nCOMMAND: …``) and its parts."""
+    """One decoded reasoner answer: the text (``RATIONALE: …\\nCOMMAND: …``) and its parts.
+
+    grounded: ``(2,)`` int pixel (0..255 frame) where a network with a grounding head (one
+    fine-tuned from the tiny VLM) located what the task names, read into its memory before
+    it wrote a token; None without one.
+    """
 
     command: str
     rationale: str | None
     text: str
     forced: bool = False
     tokens: list[int] = field(default_factory=list, repr=False)
+    grounded: np.ndarray | None = None
 
 
-def _pick(logits: torch.Tensor, allowed: list[int] | None, temperature: float, generator) -> int:
-    if allowed is not None:
-        masked = torch.full_like(logits, float("-inf"))
-        idx = torch.as_tensor(allowed)
-        masked[idx] = logits[idx]
-        logits = masked
+def _pick(logits: torch.Tensor, mask: torch.Tensor | None, temperature: float, generator) -> int:
+    """The next id: ``mask`` (0 allowed, -inf not; None: any) added to the logits, then the
+    arg-max (``generator`` None) or a draw at ``temperature``."""
+    if mask is not None:
+        logits = logits + mask
     if generator is None:
         return int(logits.argmax())
     probs = torch.softmax(logits / temperature, -1)
     return int(torch.multinomial(probs, 1, generator=generator))
+
+
+def allowed_mask(ids: list[int], size: int) -> torch.Tensor:
+    """``(size,)`` float: 0 at ``ids``, -inf elsewhere (added to logits, it keeps only those)."""
+    mask = torch.full((size,), float("-inf"))
+    mask[torch.as_tensor(ids)] = 0.0
+    return mask
 
 
 @torch.inference_mode()
@@ -140,23 +164,26 @@ def generate(
         if state is None
         else torch.as_tensor(np.asarray(state, dtype=np.float32).reshape(1, -1))
     )
-    memory, mask, cond = net.encode(x, tasks, states)
-    kv = [layer.memory(memory) for layer in net.layers]
-    caches = [{} for _ in net.layers]
     tokens = [vocab.bos, vocab.rationale if with_rationale else vocab.command]
+    memory, mask, cond, heat = net.encode_grounded(x, tasks, states)
+    stepper = Stepper(net, memory, mask, cond, torch.tensor([tokens]))
+    grounded = None if heat is None else to_pixels(unit_to_pixels(peak_point(heat)).numpy())[0]
     in_command, node, forced = not with_rationale, trie.root, False
     budget = cfg.max_len - trie.depth - 1
+    size = cfg.vocab_size
     rationale_ids = [vocab.tokenizer.token_id(w) for w in vocab.rationale_words] + [vocab.command]
-    logits = net.decode(net.embed_tokens(torch.tensor([tokens])), kv, mask, cond, caches)[0, -1]
+    rationale_mask = allowed_mask(rationale_ids, size)
+    command_mask = allowed_mask([vocab.command], size)
+    logits = stepper.logits[0]
     while len(tokens) < cfg.max_len:
         if not constrained:
             allowed = None
         elif in_command:
-            allowed = trie.allowed(node)
+            allowed = trie.mask(node, size)
         elif len(tokens) >= budget:
-            allowed, forced = [vocab.command], True
+            allowed, forced = command_mask, True
         else:
-            allowed = rationale_ids
+            allowed = rationale_mask
         token = _pick(logits, allowed, temperature, generator)
         tokens.append(token)
         if token == vocab.eos and (in_command or not constrained):
@@ -165,8 +192,7 @@ def generate(
             node = trie.step(node, token)
         if token == vocab.command and not in_command:
             in_command = True
-        ids = torch.tensor([tokens])
-        logits = net.decode(net.embed_tokens(ids)[:, -1:], kv, mask, cond, caches)[0, -1]
+        logits = stepper.step(torch.tensor([token]))[0]
     marker = tokens.index(vocab.command) if vocab.command in tokens else len(tokens)
     rationale = vocab.text(tokens[2:marker]) if with_rationale else None
     command = vocab.text(tokens[marker + 1 :]) if marker < len(tokens) else ""
@@ -177,6 +203,7 @@ def generate(
             text=f"RATIONALE: {vocab.text(tokens[2:])}",
             forced=forced,
             tokens=tokens,
+            grounded=grounded,
         )
     return Decoded(
         command=command,
@@ -184,4 +211,5 @@ def generate(
         text=format_output(command, rationale),
         forced=forced,
         tokens=tokens,
+        grounded=grounded,
     )

@@ -1,17 +1,19 @@
-"""Greedy decoding of the tiny VLM, batched, free or along a template of allowed ids per step.
+"""Greedy decoding of the tiny VLM, batched, free or along a template of allowed ids per step;
+`Stepper`, the one-token-at-a-time decoder under it and under the reasoner's decoder.
 
 `greedy` encodes a batch of images and prompts once, then extends ``<bos>`` one token at a time
-with the decoder's key/value caches until every row has written ``<eos>`` (or the network's
-``max_len``). A ``template`` gives the ids allowed at each step: `point_template` is the
-``[x, y]`` of the pixel grammar, so a pointing answer always parses.
+until every row has written ``<eos>`` (or the network's ``max_len``). A ``template`` gives the
+ids allowed at each step: `point_template` is the ``[x, y]`` of the pixel grammar, so a pointing
+answer always parses.
 """
 
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 
 from steerlab.policy.tokens import COORD_OFFSET, NUM_COORDS
-from steerlab.vlm.model import TinyVLM
+from steerlab.vlm.model import DecoderBlock, TinyVLM
 from steerlab.vlm.vocab import VLMVocab
 
 
@@ -20,6 +22,95 @@ def point_template(vocab: VLMVocab) -> list[list[int]]:
     coords = list(range(COORD_OFFSET, COORD_OFFSET + NUM_COORDS))
     word = vocab.tokenizer.token_id
     return [[word("[")], coords, [word(",")], coords, [word("]")], [vocab.eos]]
+
+
+def _norm(m: torch.nn.LayerNorm, x: torch.Tensor) -> torch.Tensor:
+    return F.layer_norm(x, m.normalized_shape, m.weight, m.bias, m.eps)
+
+
+def _linear(m: torch.nn.Linear, x: torch.Tensor) -> torch.Tensor:
+    return F.linear(x, m.weight, m.bias)
+
+
+class Stepper:
+    """A `TinyVLM` (in eval mode) decoding one token at a time after one encoding.
+
+    The same arithmetic as `TinyVLM.decode` on `TinyVLM.embed_tokens` of the whole prefix with
+    `DecoderBlock` caches, so the same logits bit for bit (tests/test_vlm_decode.py), at a
+    fraction of the cost at batch 1, where per-call overhead outweighs the arithmetic: the
+    memory's keys and values and the float form of its mask are made once, the self-attention
+    keys and values go into preallocated ``max_len`` buffers, a new word is embedded alone,
+    and the blocks run as functional ops (no module calls, no dropout).
+
+    memory ``(B, M, D)``, mask ``(B, 1, 1, M)`` bool and cond ``(B, D)``: `TinyVLM.encode`'s;
+    prefix ``(B, T)`` ids, run in one pass. ``logits`` ``(B, V)``: the next token's, updated by
+    `step`.
+    """
+
+    def __init__(self, net: TinyVLM, memory, mask, cond, prefix: torch.Tensor):
+        if net.training:
+            raise ValueError("Stepper: the network must be in eval mode (net.eval())")
+        self.net, self.cond = net, cond[:, None]
+        self.kv = [layer.memory(memory) for layer in net.layers]
+        self.mask = torch.where(mask, 0.0, float("-inf")).to(memory.dtype)
+        caches = [{} for _ in net.layers]
+        self.logits = net.decode(net.embed_tokens(prefix), self.kv, mask, cond, caches)[:, -1]
+        T = prefix.shape[1]
+        self.keys, self.values = [], []
+        for cache in caches:
+            for buffers, part in ((self.keys, cache["k"]), (self.values, cache["v"])):
+                buffer = part.new_empty(*part.shape[:2], net.cfg.max_len, part.shape[3])
+                buffer[:, :, :T] = part
+                buffers.append(buffer)
+        self.tokens = prefix
+
+    @property
+    def length(self) -> int:
+        """Tokens decoded so far, the prefix included."""
+        return self.tokens.shape[1]
+
+    def _embed(self, tokens: torch.Tensor) -> torch.Tensor:
+        """``(B,)`` ids at position ``length`` -> ``(B, 1, D)``, as `TinyVLM.embed_tokens` of
+        the whole sequence embeds them. The coordinate embedding (zero but on coordinates; its
+        x / y role counts the coordinates before) is made only for a step that has a
+        coordinate, and then of the whole sequence: a linear layer's last bits depend on how
+        many rows it is given."""
+        net, T = self.net, self.length
+        x = net.embed(tokens[:, None]) + net.pos[T : T + 1]
+        if ((tokens >= COORD_OFFSET) & (tokens < COORD_OFFSET + NUM_COORDS)).any():
+            whole = torch.cat([self.tokens, tokens[:, None]], 1)
+            x = x + net.coordinate_embedding(whole)[:, -1:]
+        return x
+
+    def _block(self, i: int, x: torch.Tensor) -> torch.Tensor:
+        """`DecoderBlock.forward` of one new token ``x (B, 1, D)`` on a warm cache, in eval."""
+        b: DecoderBlock = self.net.layers[i]
+        B, _, D = x.shape
+        heads = lambda t: t.view(B, 1, b.heads, D // b.heads).transpose(1, 2)  # noqa: E731
+        q, k, v = (heads(t) for t in _linear(b.qkv, _norm(b.norm1, x)).chunk(3, dim=-1))
+        T = self.length
+        self.keys[i][:, :, T : T + 1], self.values[i][:, :, T : T + 1] = k, v
+        h = F.scaled_dot_product_attention(
+            q, self.keys[i][:, :, : T + 1], self.values[i][:, :, : T + 1]
+        )
+        x = x + _linear(b.self_out, h.transpose(1, 2).flatten(2))
+        q = heads(_linear(b.q, _norm(b.norm2, x)))
+        h = F.scaled_dot_product_attention(q, *self.kv[i], attn_mask=self.mask)
+        x = x + _linear(b.cross_out, h.transpose(1, 2).flatten(2))
+        up, _, down = b.mlp
+        return x + _linear(down, F.gelu(_linear(up, _norm(b.norm3, x))))
+
+    def step(self, tokens: torch.Tensor) -> torch.Tensor:
+        """Append ``(B,)`` ids; returns (and keeps in ``logits``) the next token's ``(B, V)``."""
+        net = self.net
+        if self.length >= net.cfg.max_len:
+            raise ValueError(f"Stepper: the sequence is full (max_len {net.cfg.max_len})")
+        x = self._embed(tokens) + self.cond
+        for i in range(len(net.layers)):
+            x = self._block(i, x)
+        self.tokens = torch.cat([self.tokens, tokens[:, None]], 1)
+        self.logits = _linear(net.head, _norm(net.norm, x))[:, -1]
+        return self.logits
 
 
 @torch.inference_mode()
@@ -34,12 +125,10 @@ def greedy(
     """Answer ids (``<bos>`` and ``<eos>`` dropped) of images ``(B, 3, S, S)`` float in [0, 1]
     and prompt ids ``(B, Lq)``; ``template``: allowed ids at each step (its length bounds the
     answer)."""
-    memory, mask, cond = net.encode(images, prompts, states)
-    kv = [layer.memory(memory) for layer in net.layers]
-    caches = [{} for _ in net.layers]
     B = len(images)
     tokens = torch.full((B, 1), vocab.bos, dtype=torch.long)
-    logits = net.decode(net.embed_tokens(tokens), kv, mask, cond, caches)[:, -1]
+    stepper = Stepper(net, *net.encode(images, prompts, states), tokens)
+    logits = stepper.logits
     done = torch.zeros(B, dtype=torch.bool)
     steps = len(template) if template is not None else net.cfg.max_len - 1
     for k in range(steps):
@@ -52,8 +141,7 @@ def greedy(
         done |= nxt == vocab.eos
         if bool(done.all()) or k == steps - 1:
             break
-        x = net.embed_tokens(tokens)[:, -1:]
-        logits = net.decode(x, kv, mask, cond, caches)[:, -1]
+        logits = stepper.step(nxt)
     out = []
     for row in tokens[:, 1:].tolist():
         row = [t for t in row if t != 0]
