@@ -24,7 +24,7 @@ from steerlab.reasoner.high_level import (
     build_reasoner_high_level,
 )
 from steerlab.reasoner.model import ReasonerNet, ReasonerNetConfig
-from steerlab.reasoner.show import answers_figure, command_marks
+from steerlab.reasoner.show import answers_figure, command_marks, held_out_scene, pointed_pixels
 from steerlab.reasoner.text import (
     ReasonerOutputError,
     ReasonerVocab,
@@ -42,6 +42,8 @@ __all__ = [
     "command_marks",
     "controllers",
     "format_table",
+    "held_out_scene",
+    "pointed_pixels",
     "reasoner_experiment",
     "CommandTrie",
     "Decoded",
