@@ -16,19 +16,19 @@ def net(ground: bool, use_state: bool) -> TinyVLM:
     return TinyVLM(cfg).eval()
 
 
-@pytest.mark.parametrize("ground, use_state", [(True, False), (False, True)])
-def test_each_step_gives_the_modules_logits_bit_for_bit(ground, use_state):
+@pytest.mark.parametrize("ground, use_state, B", [(True, False, 3), (False, True, 1)])
+def test_each_step_gives_the_modules_logits_bit_for_bit(ground, use_state, B):
     model, g = net(ground, use_state), torch.Generator().manual_seed(1)
-    B, L = 3, model.cfg.max_len
+    L = model.cfg.max_len
     images = torch.rand(B, 3, 32, 32, generator=g)
     prompts = torch.randint(COORD_OFFSET + 256, 300, (B, 6), generator=g)
-    prompts[0, 4:] = 0  # a padded prompt: the memory mask matters
+    prompts[-1, 4:] = 0  # a padded prompt: the memory mask matters
     states = torch.rand(B, 7, generator=g) if use_state else None
     # words, coordinates in runs of odd and even length (the x / y roles), padding
     seq = torch.randint(COORD_OFFSET + 256, 300, (B, L), generator=g)
     seq[:, 3:6] = torch.randint(COORD_OFFSET, COORD_OFFSET + 256, (B, 3), generator=g)
-    seq[1, 8:11] = COORD_OFFSET + 5
-    seq[2, 14:] = 0
+    seq[-1, 8:11] = COORD_OFFSET + 5
+    seq[0, 14:] = 0  # a row that ended (greedy pads it)
     with torch.inference_mode():
         encoded = model.encode(images, prompts, states)
         stepper = Stepper(model, *encoded, seq[:, :2])

@@ -13,7 +13,7 @@ import torch
 import torch.nn.functional as F
 
 from steerlab.policy.tokens import COORD_OFFSET, NUM_COORDS
-from steerlab.vlm.model import DecoderBlock, TinyVLM
+from steerlab.vlm.model import TinyVLM
 from steerlab.vlm.vocab import VLMVocab
 
 
@@ -24,12 +24,15 @@ def point_template(vocab: VLMVocab) -> list[list[int]]:
     return [[word("[")], coords, [word(",")], coords, [word("]")], [vocab.eos]]
 
 
-def _norm(m: torch.nn.LayerNorm, x: torch.Tensor) -> torch.Tensor:
-    return F.layer_norm(x, m.normalized_shape, m.weight, m.bias, m.eps)
+def _norm(m: torch.nn.LayerNorm) -> tuple:
+    """The arguments after the input of ``F.layer_norm``, as ``m`` calls it."""
+    return m.normalized_shape, m.weight, m.bias, m.eps
 
 
-def _linear(m: torch.nn.Linear, x: torch.Tensor) -> torch.Tensor:
-    return F.linear(x, m.weight, m.bias)
+def _linear(m: torch.nn.Linear) -> tuple:
+    """``(bias, weight.T)``: ``torch.addmm(bias, x, weight.T)`` is what ``m`` computes for a
+    contiguous ``(B, D)`` or ``(B, 1, D)`` ``x``."""
+    return m.bias, m.weight.t()
 
 
 class Stepper:
@@ -40,7 +43,8 @@ class Stepper:
     fraction of the cost at batch 1, where per-call overhead outweighs the arithmetic: the
     memory's keys and values and the float form of its mask are made once, the self-attention
     keys and values go into preallocated ``max_len`` buffers, a new word is embedded alone,
-    and the blocks run as functional ops (no module calls, no dropout).
+    and the blocks run as the kernels their modules call, on parameters looked up once (no
+    module calls, no dropout).
 
     memory ``(B, M, D)``, mask ``(B, 1, 1, M)`` bool and cond ``(B, D)``: `TinyVLM.encode`'s;
     prefix ``(B, T)`` ids, run in one pass. ``logits`` ``(B, V)``: the next token's, updated by
@@ -50,7 +54,7 @@ class Stepper:
     def __init__(self, net: TinyVLM, memory, mask, cond, prefix: torch.Tensor):
         if net.training:
             raise ValueError("Stepper: the network must be in eval mode (net.eval())")
-        self.net, self.cond = net, cond[:, None]
+        self.net, self.cond = net, cond
         self.kv = [layer.memory(memory) for layer in net.layers]
         self.mask = torch.where(mask, 0.0, float("-inf")).to(memory.dtype)
         caches = [{} for _ in net.layers]
@@ -63,6 +67,13 @@ class Stepper:
                 buffer[:, :, :T] = part
                 buffers.append(buffer)
         self.tokens = prefix
+        self.blocks = [
+            (b.heads, _norm(b.norm1), _linear(b.qkv), _linear(b.self_out), _norm(b.norm2))
+            + (_linear(b.q), _linear(b.cross_out), _norm(b.norm3), _linear(b.mlp[0]))
+            + (_linear(b.mlp[2]),)
+            for b in net.layers
+        ]
+        self.out = _norm(net.norm), _linear(net.head)
 
     @property
     def length(self) -> int:
@@ -70,35 +81,37 @@ class Stepper:
         return self.tokens.shape[1]
 
     def _embed(self, tokens: torch.Tensor) -> torch.Tensor:
-        """``(B,)`` ids at position ``length`` -> ``(B, 1, D)``, as `TinyVLM.embed_tokens` of
-        the whole sequence embeds them. The coordinate embedding (zero but on coordinates; its
+        """``(B,)`` ids at position ``length`` -> ``(B, D)``, as `TinyVLM.embed_tokens` of the
+        whole sequence embeds them. The coordinate embedding (zero but on coordinates; its
         x / y role counts the coordinates before) is made only for a step that has a
         coordinate, and then of the whole sequence: a linear layer's last bits depend on how
         many rows it is given."""
         net, T = self.net, self.length
-        x = net.embed(tokens[:, None]) + net.pos[T : T + 1]
+        x = net.embed(tokens) + net.pos[T]
         if ((tokens >= COORD_OFFSET) & (tokens < COORD_OFFSET + NUM_COORDS)).any():
             whole = torch.cat([self.tokens, tokens[:, None]], 1)
-            x = x + net.coordinate_embedding(whole)[:, -1:]
+            x = x + net.coordinate_embedding(whole)[:, -1]
         return x
 
     def _block(self, i: int, x: torch.Tensor) -> torch.Tensor:
-        """`DecoderBlock.forward` of one new token ``x (B, 1, D)`` on a warm cache, in eval."""
-        b: DecoderBlock = self.net.layers[i]
-        B, _, D = x.shape
-        heads = lambda t: t.view(B, 1, b.heads, D // b.heads).transpose(1, 2)  # noqa: E731
-        q, k, v = (heads(t) for t in _linear(b.qkv, _norm(b.norm1, x)).chunk(3, dim=-1))
+        """`DecoderBlock.forward` of one new token ``x (B, D)`` on a warm cache, in eval."""
+        heads, norm1, qkv, self_out, norm2, q_in, cross_out, norm3, up, down = self.blocks[i]
+        B, D = x.shape
+        split = lambda t: t.view(B, 1, heads, D // heads).transpose(1, 2)  # noqa: E731
+        merge = lambda h: h.transpose(1, 2).reshape(B, D)  # noqa: E731
+        mixed = torch.addmm(qkv[0], F.layer_norm(x, *norm1), qkv[1])
+        q, k, v = (split(t) for t in mixed.chunk(3, dim=-1))
         T = self.length
         self.keys[i][:, :, T : T + 1], self.values[i][:, :, T : T + 1] = k, v
         h = F.scaled_dot_product_attention(
             q, self.keys[i][:, :, : T + 1], self.values[i][:, :, : T + 1]
         )
-        x = x + _linear(b.self_out, h.transpose(1, 2).flatten(2))
-        q = heads(_linear(b.q, _norm(b.norm2, x)))
+        x = x + torch.addmm(self_out[0], merge(h), self_out[1])
+        q = split(torch.addmm(q_in[0], F.layer_norm(x, *norm2), q_in[1]))
         h = F.scaled_dot_product_attention(q, *self.kv[i], attn_mask=self.mask)
-        x = x + _linear(b.cross_out, h.transpose(1, 2).flatten(2))
-        up, _, down = b.mlp
-        return x + _linear(down, F.gelu(_linear(up, _norm(b.norm3, x))))
+        x = x + torch.addmm(cross_out[0], merge(h), cross_out[1])
+        hidden = F.gelu(torch.addmm(up[0], F.layer_norm(x, *norm3), up[1]))
+        return x + torch.addmm(down[0], hidden, down[1])
 
     def step(self, tokens: torch.Tensor) -> torch.Tensor:
         """Append ``(B,)`` ids; returns (and keeps in ``logits``) the next token's ``(B, V)``."""
@@ -109,7 +122,8 @@ class Stepper:
         for i in range(len(net.layers)):
             x = self._block(i, x)
         self.tokens = torch.cat([self.tokens, tokens[:, None]], 1)
-        self.logits = _linear(net.head, _norm(net.norm, x))[:, -1]
+        (norm, (bias, weight)) = self.out
+        self.logits = torch.addmm(bias, F.layer_norm(x, *norm), weight)
         return self.logits
 
 
