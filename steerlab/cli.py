@@ -291,6 +291,8 @@ SUITE_FLAGS = {
     "task": ("incontext",),
     "queries": ("incontext",),
     "allow_fallback": ("incontext",),
+    "perception": ("incontext",),
+    "vlm": ("incontext",),
     "baseline": ("reasoner", "incontext"),
     "reasoner": ("reasoner",),
     "noreason": ("reasoner",),
@@ -407,15 +409,24 @@ def eval_incontext(
     queries=None,
     allow_fallback=False,
     seed=None,
+    perception=None,
+    vlm=None,
 ) -> dict:
     """`steerlab.incontext.incontext_experiment` (one planner, or Table II's four controllers);
-    ``scores``: task progress % ± s.e. per (controller, task); for the VLM ``vlm`` (its fallback
-    rate and counts) and ``warnings``. An episode the VLM gave no usable command is an error
-    unless ``allow_fallback``."""
+    ``scores``: task progress % ± s.e. per (controller, task); ``perception``: the offline
+    planners' (``vlm``, the default, or ``privileged``; ``vlm``: its checkpoint); for the VLM
+    ``vlm`` (its fallback rate and counts) and ``warnings``. An episode the VLM gave no usable
+    command is an error unless ``allow_fallback``."""
     from steerlab.incontext.experiment import PLANNERS, incontext_experiment
 
     if allow_fallback and planner != "vlm":
         raise ValueError("--allow-fallback is for --planner vlm")
+    if planner == "vlm" and (perception is not None or vlm is not None):
+        raise ValueError(
+            "--perception and --vlm are for the offline planners: --planner vlm reads the image"
+        )
+    if vlm is not None and perception == "privileged":
+        raise ValueError("--vlm is for --perception vlm")
     if planner == "vlm":
         from steerlab.incontext import VLMClient
 
@@ -436,6 +447,8 @@ def eval_incontext(
                 tasks=tasks,
                 controllers=planner and [PLANNERS[planner]],
                 seed=seed,
+                perception=perception,
+                vlm=vlm,
             ),
         )
     except VLMRunError as exc:  # the endpoint gave nothing usable: a bad setting, exit code 2
@@ -451,6 +464,7 @@ def eval_incontext(
     return {
         "metric": "progress %",
         "episodes": sum(s["episodes"] for s in doc["summaries"].values()),
+        "perception": doc["perception"],
         "scores": scores,
         **({"vlm": vlm} if vlm else {}),
         **({"warnings": doc["warnings"]} if doc["warnings"] else {}),
@@ -537,6 +551,8 @@ def cmd_eval(args) -> dict:
             args.queries,
             args.allow_fallback,
             seed=seed,
+            perception=args.perception,
+            vlm=args.vlm,
         )
     doc = result.pop("doc")
     summary = {
@@ -1106,6 +1122,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
 
     from steerlab.incontext.experiment import PLANNERS
+    from steerlab.incontext.perception import PERCEPTIONS
     from steerlab.incontext.rubrics import SUITE_TASKS
 
     p = add(
@@ -1168,6 +1185,18 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="incontext, --planner vlm: score episodes in which the VLM gave no usable command "
         "(every query fell back), with a warning, instead of stopping with an error",
+    )
+    p.add_argument(
+        "--perception",
+        choices=list(PERCEPTIONS),
+        help="incontext: what the offline planners see through: the tiny VLM pointing at the "
+        "objects the task names (vlm, the default) or the simulator's segmentation and true "
+        "labels (privileged)",
+    )
+    p.add_argument(
+        "--vlm",
+        help="incontext, --perception vlm: the tiny VLM checkpoint (default the shipped "
+        "data_samples/checkpoints/vlm.pt)",
     )
     p.add_argument(
         "--baseline", help="reasoner, incontext: task-only policy (default the shipped baseline.pt)"

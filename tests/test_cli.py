@@ -164,14 +164,14 @@ def test_eval_incontext_runs_one_planner(capsys, tmp_path, checkpoints):
         "--out",
         str(tmp_path / "ic.json"),
     )
-    assert out["metric"] == "progress %" and out["episodes"] == 1
+    assert out["metric"] == "progress %" and out["episodes"] == 1 and out["perception"] == "vlm"
     assert set(out["scores"]) == {"saycan"} and set(out["scores"]["saycan"]) == {
         "spatial",
         "aggregate",
     }
     row = json.loads((tmp_path / "incontext.jsonl").read_text().splitlines()[0])
     assert (
-        json.loads(row["controller"])["high_level"] == "incontext:saycan"
+        json.loads(row["controller"])["high_level"] == "incontext:saycan:vlm"
         and len(row["timeline"]) == 2
     )
 

@@ -171,7 +171,7 @@ def test_motion_directions_point_the_right_way():
 def run(mode, policy_for, steps=100, every=20, seed=3, **task):
     env, layout = put_env(seed=seed, steps=steps, **task)
     try:
-        planner = InContextPlanner(mode)
+        planner = InContextPlanner(mode, perception="privileged")
         rollout = run_hierarchical(
             env,
             policy_for(env),
@@ -219,7 +219,7 @@ def test_move_near_is_a_goal_beside_the_target_on_its_side(side):
     task = make_task("move_near", ["carrot", "corn"], "plate", side=side)
     env = SteerEnv(task, max_steps=60)
     try:
-        planner = InContextPlanner("full")
+        planner = InContextPlanner("full", perception="privileged")
         rollout = run_hierarchical(
             env,
             ExpertPolicy(env),
@@ -256,7 +256,7 @@ def test_undone_progress_is_noticed_and_the_style_changes():
     env, layout = put_env()
     try:
         obs, _ = env.reset(seed=3, options={"layout": layout})
-        planner = InContextPlanner("full")
+        planner = InContextPlanner("full", perception="privileged")
         planner.reset(env)
         plate = env.privileged()["object_pos"][2]
         env.place("carrot", [plate[0], plate[1], plate[2] + 0.03])
@@ -277,18 +277,37 @@ def test_planner_is_deterministic_and_built_by_name():
     assert [d.reasoning for d in a.trace] == [d.reasoning for d in b.trace]
     assert ra.timeline() == rb.timeline()
     assert make_high_level("incontext:saycan").mode == "saycan"
-    assert make_high_level("incontext:offline").mode == "full"
+    assert make_high_level("incontext:offline").perception.name == "vlm"  # the default
+    assert make_high_level("incontext:offline:privileged").perception.name == "privileged"
+    assert make_high_level("incontext:no-reasoning:vlm").mode == "no-reasoning"
+    with pytest.raises(ValueError, match="unknown perception 'sam'"):
+        make_high_level("incontext:offline:sam")
+    with pytest.raises(ValueError, match="takes no perception"):
+        make_high_level("incontext:vlm:privileged")
     with pytest.raises(ValueError, match="unknown in-context planner 'gpt'"):
         make_high_level("incontext:gpt")
     with pytest.raises(ValueError, match="unknown mode"):
         InContextPlanner("greedy")
 
 
-def test_wrong_grasp_and_slip_are_judged_undone(monkeypatch):
+class Scripted:
+    """A perception that gives scripted scenes."""
+
+    stats: dict = {}
+
+    def __init__(self, scenes):
+        self.scenes = scenes
+
+    def reset(self, env):
+        pass
+
+    def scene(self, obs):
+        return next(self.scenes)
+
+
+def test_wrong_grasp_and_slip_are_judged_undone():
     """Scripted scenes (as the segmentation would show them): wrong object in hand, then the right
     one slips."""
-    from steerlab.incontext import planner as planner_module
-
     env, _ = put_env()
     try:
         px = lambda p: tuple(int(v) for v in env.project(np.array([p]))[0])  # noqa: E731
@@ -320,8 +339,7 @@ def test_wrong_grasp_and_slip_are_judged_undone(monkeypatch):
                 scene([0.28, 0.0, 0.10], 0.10),
             ]
         )  # ... and dropped
-        monkeypatch.setattr(planner_module, "scene_from_env", lambda env, obs: next(script))
-        planner = InContextPlanner("full")
+        planner = InContextPlanner("full", perception=Scripted(script))
         planner.reset(env)
         for _ in range(4):
             parse(planner.command({}, []))

@@ -144,7 +144,9 @@ def test_episode_row_scores_every_query_and_the_end():
     assert row["steps"] == 60 and len(row["timeline"]) == 3 and len(row["scores"]) == 4
     assert row["progress"] == 0.0 and row["credits"] == [False, False] and not row["complete"]
     assert sum(row["styles"].values()) == 3 and len(row["frames"]) == 3
-    assert row["high_level_stats"] == {} and not any(t["fallback"] for t in row["timeline"])
+    assert not any(t["fallback"] for t in row["timeline"])
+    stats = row["high_level_stats"]  # the planner saw through the tiny VLM, the default
+    assert set(stats) == {"vlm_questions", "vlm_unparsed"} and stats["vlm_questions"] >= 9
     assert row["high_level"].trace[0].style == "point"  # two plates: a point names the right one
     json.dumps({k: v for k, v in row.items() if k not in ("frames", "high_level")})
 
@@ -211,8 +213,9 @@ def test_incontext_experiment_writes_the_table(tmp_path, monkeypatch):
         progress=False,
     )
     assert set(out["summaries"]) == set(incontext.CONTROLLERS) and out["episodes_per_task"] == 2
-    assert out["warnings"] == []
+    assert out["warnings"] == [] and out["perception"] == "vlm"
     assert out["checkpoints"]["baseline"]["path"] == str(paths["baseline"])
+    assert out["checkpoints"]["vlm"]["sha256"] and out["summaries"]["full"]["perception"]
     saved = json.loads((tmp_path / "ic" / "incontext.json").read_text())
     assert (
         saved["table"][-1]["row"] == "aggregate"
@@ -229,11 +232,19 @@ def test_incontext_experiment_writes_the_table(tmp_path, monkeypatch):
         out=tmp_path / "one.json",
         controllers=[incontext.PLANNERS["saycan"]],
         progress=False,
+        perception="privileged",
     )
     assert (
         list(one["summaries"]) == ["saycan"]
         and json.loads((tmp_path / "one.json").read_text())["episodes_per_task"] == 1
     )
+    assert one["perception"] == "privileged" and "vlm" not in one["checkpoints"]
+    high = one["summaries"]["saycan"]["controller"]["high_level"]
+    assert high == "incontext:saycan:privileged" and "perception" not in one["summaries"]["saycan"]
+    with pytest.raises(ValueError, match="unknown perception 'sam'"):
+        incontext.incontext_experiment(
+            paths["steerable"], paths["baseline"], results_dir=tmp_path, perception="sam"
+        )
     assert set(incontext.PLANNERS.values()) <= set(incontext.ALL_CONTROLLERS)
     with pytest.raises(ValueError, match="allow_fallback is for a VLM controller"):
         incontext.incontext_experiment(

@@ -49,8 +49,8 @@ PAPER_PATTERN = {
 CONTROLLERS = {
     "oracle rules": ("oracle", "oracle:any"),
     "oracle + learned": ("oracle", "oracle{learned}"),
-    "planner rules": ("both", "incontext:offline"),
-    "planner + learned": ("both", "incontext:offline{learned}"),
+    "planner rules": ("both", "incontext:offline:privileged"),
+    "planner + learned": ("both", "incontext:offline:privileged{learned}"),
 }
 PAIRS = (("oracle + learned", "oracle rules"), ("planner + learned", "planner rules"))
 

@@ -1,7 +1,7 @@
 """In-context steering (notebook 06): a planner that reads the scene and its history and picks
-the abstraction of the next command, its prompts, the offline scene parser, the
-OpenAI-compatible VLM client and the point conventions of real VLMs, the rubric suite and
-the Table-II experiment."""
+the abstraction of the next command, its perception (the tiny VLM's, or the privileged scene
+parser's), its prompts, the OpenAI-compatible VLM client and the point conventions of real
+VLMs, the rubric suite and the Table-II experiment."""
 
 from steerlab.incontext.experiment import (
     ALL_CONTROLLERS,
@@ -12,6 +12,12 @@ from steerlab.incontext.experiment import (
     format_vlm,
     incontext_experiment,
     table2,
+)
+from steerlab.incontext.perception import (
+    PERCEPTIONS,
+    PrivilegedPerception,
+    VLMPerception,
+    make_perception,
 )
 from steerlab.incontext.planner import PLANNER_MODES, Decision, Goal, InContextPlanner
 from steerlab.incontext.points import (

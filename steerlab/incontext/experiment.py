@@ -3,9 +3,12 @@
 ``full`` (the paper's prompt, every style), ``saycan`` (subtasks only), ``no_reasoning``
 (no rationale) and ``task`` (the task-only policy with the instruction), each over
 `steerlab.incontext.make_rubric_suite`; a real VLM (``vlm``) can stand in for the offline
-planner. A VLM's summary says how often it failed and the run fell back (`format_vlm`); an
-episode the VLM gave no usable command stops the run unless fallbacks are allowed. Taught in
-notebook 06_in_context_steering.
+planner. The offline planners see through the tiny VLM by default (``perception="vlm"``) or
+through the simulator's segmentation and true labels (``"privileged"``,
+`steerlab.incontext.perception`); the results file records which, with the VLM's digest. A
+VLM's summary says how often it failed and the run fell back (`format_vlm`); an episode the VLM
+gave no usable command stops the run unless fallbacks are allowed. Taught in notebook
+06_in_context_steering.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from steerlab.conventions import SEEDS
+from steerlab.incontext.perception import PERCEPTIONS, default_vlm, load_answerer
 from steerlab.incontext.rubrics import QUERY_EVERY, SUITE_TASKS, make_rubric_suite, run_rubric_suite
 from steerlab.io import code_version, file_digest, write_json
 
@@ -137,6 +141,8 @@ def incontext_experiment(
     out: str | os.PathLike | None = None,
     allow_fallback: bool = False,
     seed: int = SEEDS["rubric_report"].start,
+    perception: str = "vlm",
+    vlm: str | os.PathLike | None = None,
 ) -> dict:
     """Run the multi-step suite for the Table II controllers; writes ``results_dir/incontext.jsonl``
     and ``out`` (default ``results_dir/incontext.json``).
@@ -147,11 +153,25 @@ def incontext_experiment(
     from the VLM raises `VLMRunError` (the episodes before it are kept) unless
     ``allow_fallback``, which keys its rows apart and puts the summary's warning in
     ``warnings``. ``seed``: the suite's first seed (default the rubric report range's,
-    `steerlab.conventions.SEEDS`). Returns ``{"summaries", "table", "warnings", "seconds",
-    "episodes_per_task", "seed", "code_version", "checkpoints"}``; an interrupted run resumes
-    from the JSONL file.
+    `steerlab.conventions.SEEDS`). ``perception``: the offline planners' (`PERCEPTIONS`);
+    ``vlm``: the VLM checkpoint of ``"vlm"`` perception (default the shipped one). Returns
+    ``{"summaries", "table", "warnings", "seconds", "episodes_per_task", "seed", "perception",
+    "code_version", "checkpoints"}`` (``checkpoints["vlm"]`` under VLM perception); an
+    interrupted run resumes from the JSONL file.
     """
+    if perception not in PERCEPTIONS:
+        raise ValueError(
+            f"incontext_experiment: unknown perception {perception!r}; known: "
+            f"{', '.join(PERCEPTIONS)}"
+        )
+    if vlm is not None and perception != "vlm":
+        raise ValueError("incontext_experiment: a VLM checkpoint is for perception 'vlm'")
     ckpt = {"steerable": str(steerable_ckpt), "baseline": str(baseline_ckpt)}
+    spec = perception
+    if perception == "vlm":
+        ckpt["vlm"] = str(vlm or default_vlm())
+        load_answerer(ckpt["vlm"])  # a missing, corrupt or foreign file fails here, once
+        spec = "vlm" if vlm is None else f"vlm={ckpt['vlm']}"
     results_dir = Path(results_dir)
     specs = make_rubric_suite(episodes, seed=seed, tasks=tasks)
     for name in controllers:
@@ -170,6 +190,10 @@ def incontext_experiment(
     for name in controllers:
         role, high = ALL_CONTROLLERS[name]
         controller = {"policy": ckpt[role], "high_level": high, "query_every": QUERY_EVERY}
+        if high.startswith("incontext:") and not is_vlm(high):  # an offline planner
+            controller["high_level"] = f"{high}:{spec}"
+            if perception == "vlm":
+                controller["vlm"] = file_digest(ckpt["vlm"])
         if queries is not None:
             controller["queries"] = int(queries)
         if allow_fallback and is_vlm(high):
@@ -184,10 +208,17 @@ def incontext_experiment(
             f"{name}: {s['vlm']['warning']}"
             for name, s in summaries.items()
             if "warning" in s.get("vlm", {})
+        ]
+        + [
+            f"{name}: {s['perception']['vlm_unparsed']} of {s['perception']['vlm_questions']} "
+            "answers of the tiny VLM did not parse (taken as not found)"
+            for name, s in summaries.items()
+            if s.get("perception", {}).get("vlm_unparsed")
         ],
         "seconds": round(time.perf_counter() - t0, 1),
         "episodes_per_task": int(episodes),
         "seed": int(seed),
+        "perception": perception,
         "code_version": code_version(),
         "checkpoints": {
             role: {"path": p, "sha256": file_digest(p)}

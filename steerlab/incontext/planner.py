@@ -2,7 +2,9 @@
 step and style.
 
 It stands in for the paper's in-context VLM without a network, and is deterministic.
-Each query it (1) parses the scene from the segmentation render (`scene_from_env`), (2)
+Each query it (1) perceives the scene (`steerlab.incontext.perception`: by default it asks the
+tiny VLM to point at the objects the task names; ``perception="privileged"`` reads the
+simulator's segmentation and true labels instead, `scene_from_env`), (2)
 reads the task text into goals (object -> place), (3) judges what the previous command
 did by comparing this scene with the one stored at the previous query (progress, no
 progress, or undone: a placed object moved off, an object slipped, the wrong one was
@@ -28,6 +30,7 @@ import re
 from dataclasses import dataclass, field
 
 from steerlab.commands import Subtask, render
+from steerlab.incontext.perception import make_perception
 from steerlab.incontext.phrasebook import (
     STYLE_ORDER,
     Dest,
@@ -37,7 +40,7 @@ from steerlab.incontext.phrasebook import (
     dest_point,
     near,
 )
-from steerlab.incontext.scene_parse import HOLD_OPENING, Scene, scene_from_env
+from steerlab.incontext.scene_parse import HOLD_OPENING, Scene
 from steerlab.sim.catalog import get_spec
 
 PLANNER_MODES = ("full", "saycan", "no-reasoning")
@@ -113,19 +116,28 @@ def _held(scene: Scene):
 
 class InContextPlanner:
     """The offline in-context high level (see the module docstring); ``mode`` is one of
-    `PLANNER_MODES`; ``chooser`` picks the style (None: the planner's own rules)."""
+    `PLANNER_MODES`; ``chooser`` picks the style (None: the planner's own rules);
+    ``perception``: a spec of `make_perception` (``"vlm"``, ``"vlm=<checkpoint>"``,
+    ``"privileged"``) or a perception object (``reset(env)``, ``scene(obs)``, ``stats``)."""
 
-    def __init__(self, mode: str = "full", seed: int = 0, chooser=None):
+    def __init__(self, mode: str = "full", seed: int = 0, chooser=None, perception="vlm"):
         if mode not in PLANNER_MODES:
             raise ValueError(
                 f"InContextPlanner: unknown mode {mode!r}; modes: {', '.join(PLANNER_MODES)}"
             )
         self.mode, self.chooser = mode, chooser
+        self.perception = make_perception(perception) if isinstance(perception, str) else perception
         self.seed = seed  # the planner is deterministic; kept for the factory's signature
         self.trace: list[Decision] = []
 
+    @property
+    def stats(self) -> dict[str, int]:
+        """The perception's counts this episode (the VLM's questions and unparsed answers)."""
+        return dict(self.perception.stats)
+
     def reset(self, env) -> None:
         self._env = env
+        self.perception.reset(env)
         self.task = env.task.instruction
         self._axes = ViewAxes(env)
         self._plan: list[Goal] | None = None
@@ -136,7 +148,7 @@ class InContextPlanner:
 
     # ---------------------------------------------------------------- one query
     def command(self, obs: dict, history: list) -> str:
-        scene = self._remember(scene_from_env(self._env, obs))
+        scene = self._remember(self.perception.scene(obs))
         goals = self._goals(scene)
         if goals is None:  # a task the planner cannot read: say the task itself
             return self._decide(
@@ -459,8 +471,10 @@ class InContextPlanner:
 
 
 def build_planner(arg: str, seed: int):
-    """``incontext:offline|saycan|no-reasoning`` (offline planners) or
-    ``incontext:vlm[-saycan|-no-reasoning]``."""
+    """``incontext:offline|saycan|no-reasoning[:<perception>]`` (offline planners; perception
+    ``vlm``, the default, ``vlm=<checkpoint>`` or ``privileged``) or
+    ``incontext:vlm[-saycan|-no-reasoning]`` (a real VLM through `VLMClient`)."""
+    arg, _, perception = arg.partition(":")
     offline = {
         "": "full",
         "offline": "full",
@@ -470,7 +484,12 @@ def build_planner(arg: str, seed: int):
     }
     vlm = {"vlm": "full", "vlm-saycan": "saycan", "vlm-no-reasoning": "no_reasoning"}
     if arg in offline:
-        return InContextPlanner(offline[arg], seed=seed)
+        return InContextPlanner(offline[arg], seed=seed, perception=perception or "vlm")
+    if arg in vlm and perception:
+        raise ValueError(
+            f"in-context planner {arg!r} reads the camera image itself: it takes no perception "
+            f"({perception!r})"
+        )
     if arg in vlm:
         from steerlab.incontext.vlm_planner import VLMPlanner
 

@@ -346,7 +346,8 @@ def run_rubric_suite(
 
 def summarize_rubrics(rows: list[dict]) -> dict:
     """Task progress in percent, mean ± s.e., per (task, prompt), per task and over all episodes;
-    styles used; ``vlm`` (`summarize_vlm`) when a VLM drove the episodes."""
+    styles used; ``vlm`` (`summarize_vlm`) when a VLM drove the episodes; ``perception`` (the
+    tiny VLM's questions and unparsed answers, summed) when the planner saw through it."""
     pct = lambda sel: [100.0 * r["progress"] for r in sel]  # noqa: E731
     out = {"episodes": len(rows), "tasks": {}, "prompts": {}, "styles": {}}
     for task in SUITE_TASKS:
@@ -372,7 +373,19 @@ def summarize_rubrics(rows: list[dict]) -> dict:
     vlm = summarize_vlm(rows)
     if vlm is not None:
         out["vlm"] = vlm
+    perception = [
+        r["high_level_stats"] for r in rows if "vlm_questions" in r.get("high_level_stats", {})
+    ]
+    if perception:  # the offline planner saw through the tiny VLM
+        out["perception"] = {
+            "episodes": len(perception),
+            **{k: sum(int(s[k]) for s in perception) for k in PERCEPTION_COUNTS},
+        }
     return out
+
+
+#: `steerlab.incontext.perception.VLMPerception.stats` counts a summary adds up over episodes
+PERCEPTION_COUNTS = ("vlm_questions", "vlm_unparsed")
 
 
 #: `VLMPlanner.stats` counts a VLM summary adds up over episodes

@@ -135,6 +135,13 @@ def parse_scene(
         )
         box = image_box_to_pixels((cols.min(), rows.min(), cols.max(), rows.max()), w, h)
         objects.append(SceneObject(k, str(label), point, box, len(rows) / seg.size))
+    return build_scene(objects, gripper, opening, height)
+
+
+def build_scene(objects, gripper=None, opening=None, height=None) -> Scene:
+    """A `Scene` of ``objects`` (`SceneObject`) and the robot's view of itself (see `parse_scene`):
+    what the gripper holds is the smallest object within `HOLD_REACH` px of the gripper's pixel
+    while the fingers are stopped part-way (`HOLD_OPENING`)."""
     if gripper is not None:
         gripper = _check_pixel(gripper, "gripper")
     if opening is not None and not 0.0 - 1e-6 <= float(opening) <= 1.0 + 1e-6:
@@ -166,14 +173,19 @@ def scene_from_env(env, obs: dict | None = None) -> Scene:
     ``[2]``: the robot's own state, never an object's pose.
     """
     labels = [inst.spec.label for inst in env.instances]
+    return parse_scene(env.segmentation(), labels, *robot_view(env, obs))
+
+
+def robot_view(env, obs: dict | None = None) -> tuple[tuple[int, int] | None, float, float]:
+    """``(gripper pixel or None, finger opening 0..1, gripper height m)`` of a `SteerEnv`: the
+    tool point projected by the known camera (None out of the picture) and the robot's own state
+    (``obs["state"][6]`` and ``[2]``); no object is read."""
     tool = np.asarray(env.tool_pose()[0], dtype=np.float64)[None]
     uv = env.project(tool)[0]
     seen = np.isfinite(uv).all() and (0 <= uv).all() and (uv < FRAME).all()
     gripper = (int(uv[0]), int(uv[1])) if seen else None  # out of the picture: not seen
     state = obs["state"] if obs is not None else env.state()
-    return parse_scene(
-        env.segmentation(), labels, gripper, float(np.clip(state[6], 0.0, 1.0)), float(state[2])
-    )
+    return gripper, float(np.clip(state[6], 0.0, 1.0)), float(state[2])
 
 
 def resolve_point(description: str, scene: Scene) -> tuple[int, int]:
