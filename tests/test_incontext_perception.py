@@ -185,3 +185,14 @@ def test_a_bad_vlm_checkpoint_is_one_clear_error(tmp_path, capsys):
     assert not out.exists() and not (tmp_path / "incontext.jsonl").exists()
     assert cli.main([*argv[:3], "--perception", "privileged", "--vlm", str(VLM)]) == 2
     assert "--vlm is for --perception vlm" in capsys.readouterr().err
+
+
+def test_an_image_the_vlm_cannot_read_is_an_error_not_a_miss():
+    env, obs = suite_env("semantic")
+    try:
+        perception = make_perception("vlm")
+        perception.reset(env)
+        with pytest.raises(ValueError, match=r"image must be \(128, 128, 3\) uint8"):
+            perception.scene({**obs, "image": obs["image"][:64]})
+    finally:
+        env.close()

@@ -156,6 +156,8 @@ class VLMPerception:
     def scene(self, obs: dict) -> Scene:
         image = np.asarray(obs["image"])
         if self.labels is None:
+            if hasattr(self.answerer, "images"):  # an image the VLM cannot read: its clear error
+                self.answerer.images([image])
             self.labels = self._inventory(image)
         found = self._locate(image)
         objects = [
