@@ -101,3 +101,20 @@ def test_bad_inputs_raise(reasoners, frame):
     assert reasoners[0].uses_state
     with pytest.raises(ValueError, match="7-D state"):
         reasoners[0].answer(image, task)
+
+
+def test_an_answer_decodes_on_one_thread_and_leaves_the_count_as_it_was(
+    reasoners, frame, monkeypatch
+):
+    seen = []
+    real = torch.set_num_threads
+    monkeypatch.setattr(torch, "set_num_threads", lambda n: (seen.append(n), real(n))[1])
+    before = torch.get_num_threads()
+    try:
+        real(2)
+        one = reasoners[0].answer(*frame).tokens
+        assert torch.get_num_threads() == 2 and seen == [1, 2]
+        real(1)
+        assert reasoners[0].answer(*frame).tokens == one
+    finally:
+        real(before)

@@ -11,6 +11,11 @@ length budget the ``<command>`` marker is forced (and ``Decoded.forced`` says so
 constraint prevents. Checking the result against the grammar, and falling back, is the
 high level's job (`steerlab.reasoner.ReasonerHighLevel`).
 
+An answer decodes on one torch thread, whatever the process uses elsewhere: at batch 1 each
+step's operations are too small to share, and beside another busy program two threads wait on
+each other at every one of them (`steerlab.runtime`). Decoding runs the network one token at a
+time with `steerlab.vlm.decode.Stepper`.
+
 Taught in notebook 05_embodied_reasoner.
 """
 
@@ -21,6 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from steerlab import runtime
 from steerlab.conventions import to_pixels, unit_to_pixels
 from steerlab.policy import prepare_images
 from steerlab.policy.tokens import COORD_OFFSET, NUM_COORDS
@@ -164,35 +170,36 @@ def generate(
         if state is None
         else torch.as_tensor(np.asarray(state, dtype=np.float32).reshape(1, -1))
     )
-    tokens = [vocab.bos, vocab.rationale if with_rationale else vocab.command]
-    memory, mask, cond, heat = net.encode_grounded(x, tasks, states)
-    stepper = Stepper(net, memory, mask, cond, torch.tensor([tokens]))
-    grounded = None if heat is None else to_pixels(unit_to_pixels(peak_point(heat)).numpy())[0]
-    in_command, node, forced = not with_rationale, trie.root, False
-    budget = cfg.max_len - trie.depth - 1
-    size = cfg.vocab_size
-    rationale_ids = [vocab.tokenizer.token_id(w) for w in vocab.rationale_words] + [vocab.command]
-    rationale_mask = allowed_mask(rationale_ids, size)
-    command_mask = allowed_mask([vocab.command], size)
-    logits = stepper.logits[0]
-    while len(tokens) < cfg.max_len:
-        if not constrained:
-            allowed = None
-        elif in_command:
-            allowed = trie.mask(node, size)
-        elif len(tokens) >= budget:
-            allowed, forced = command_mask, True
-        else:
-            allowed = rationale_mask
-        token = _pick(logits, allowed, temperature, generator)
-        tokens.append(token)
-        if token == vocab.eos and (in_command or not constrained):
-            break
-        if in_command and constrained:
-            node = trie.step(node, token)
-        if token == vocab.command and not in_command:
-            in_command = True
-        logits = stepper.step(torch.tensor([token]))[0]
+    with runtime.using_threads(1):  # see the module's docstring
+        tokens = [vocab.bos, vocab.rationale if with_rationale else vocab.command]
+        memory, mask, cond, heat = net.encode_grounded(x, tasks, states)
+        stepper = Stepper(net, memory, mask, cond, torch.tensor([tokens]))
+        grounded = None if heat is None else to_pixels(unit_to_pixels(peak_point(heat)).numpy())[0]
+        in_command, node, forced = not with_rationale, trie.root, False
+        budget = cfg.max_len - trie.depth - 1
+        size = cfg.vocab_size
+        words = [vocab.tokenizer.token_id(w) for w in vocab.rationale_words]
+        rationale_mask = allowed_mask(words + [vocab.command], size)
+        command_mask = allowed_mask([vocab.command], size)
+        logits = stepper.logits[0]
+        while len(tokens) < cfg.max_len:
+            if not constrained:
+                allowed = None
+            elif in_command:
+                allowed = trie.mask(node, size)
+            elif len(tokens) >= budget:
+                allowed, forced = command_mask, True
+            else:
+                allowed = rationale_mask
+            token = _pick(logits, allowed, temperature, generator)
+            tokens.append(token)
+            if token == vocab.eos and (in_command or not constrained):
+                break
+            if in_command and constrained:
+                node = trie.step(node, token)
+            if token == vocab.command and not in_command:
+                in_command = True
+            logits = stepper.step(torch.tensor([token]))[0]
     marker = tokens.index(vocab.command) if vocab.command in tokens else len(tokens)
     rationale = vocab.text(tokens[2:marker]) if with_rationale else None
     command = vocab.text(tokens[marker + 1 :]) if marker < len(tokens) else ""
