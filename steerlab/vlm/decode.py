@@ -4,14 +4,19 @@
 `greedy` encodes a batch of images and prompts once, then extends ``<bos>`` one token at a time
 until every row has written ``<eos>`` (or the network's ``max_len``). A ``template`` gives the
 ids allowed at each step: `point_template` is the ``[x, y]`` of the pixel grammar, so a pointing
-answer always parses.
+answer always parses. A batch of one decodes on one torch thread, as the reasoner's answers do
+(`steerlab.reasoner.decode`): its operations are too small to share, and beside another busy
+program two threads wait on each other at every one.
 """
 
 from __future__ import annotations
 
+from contextlib import nullcontext
+
 import torch
 import torch.nn.functional as F
 
+from steerlab import runtime
 from steerlab.policy.tokens import COORD_OFFSET, NUM_COORDS
 from steerlab.vlm.model import TinyVLM
 from steerlab.vlm.vocab import VLMVocab
@@ -139,6 +144,12 @@ def greedy(
     """Answer ids (``<bos>`` and ``<eos>`` dropped) of images ``(B, 3, S, S)`` float in [0, 1]
     and prompt ids ``(B, Lq)``; ``template``: allowed ids at each step (its length bounds the
     answer)."""
+    B = len(images)
+    with runtime.using_threads(1) if B == 1 else nullcontext():  # see the module's docstring
+        return _greedy(net, vocab, images, prompts, template, states)
+
+
+def _greedy(net, vocab, images, prompts, template, states) -> list[list[int]]:
     B = len(images)
     tokens = torch.full((B, 1), vocab.bos, dtype=torch.long)
     stepper = Stepper(net, *net.encode(images, prompts, states), tokens)
