@@ -84,6 +84,8 @@ def test_steerlab_train_init_records_the_vlm(vlm_path, folder, tmp_path, capsys)
     assert ckpt["info"]["init"]["digest"] == VLAStart(vlm_path).digest
     assert ckpt["model_config"]["channels"] == [8, 16, 128, 128]
     assert ckpt["model_config"]["text_dim"] == 32 and ckpt["model_config"]["hidden"] == 64
+    words = ckpt["command_tokenizer"]["words"]
+    assert "carrot" in words and "<bos>" not in words  # the VLM's words, its markers not
 
 
 def test_a_wrong_init_is_one_clear_error_and_nothing_written(vlm_path, folder, tmp_path, capsys):

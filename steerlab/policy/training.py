@@ -15,9 +15,10 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 import torch
@@ -299,9 +300,14 @@ def _validate(model, setup: TrainingSetup, run: _Run, cfg: TrainConfig) -> dict:
     }
 
 
-#: ``(fresh network, its command tokenizer) -> facts``: copies pretrained weights into the
-#: network in place (`steerlab.vlm.VLAStart`); the facts go to the checkpoint's ``info["init"]``
-Start = Callable[[SteerablePolicyNet, CommandTokenizer], dict]
+class Start(Protocol):
+    """Pretrained weights to start from (`steerlab.vlm.VLAStart`): ``words`` join the data's in
+    the command tokenizer; calling it on the fresh network and that tokenizer copies the weights
+    in place and returns the facts kept in the checkpoint's ``info["init"]``."""
+
+    words: Sequence[str]
+
+    def __call__(self, net: SteerablePolicyNet, tokenizer: CommandTokenizer) -> dict: ...
 
 
 def train(config: TrainConfig, start: Start | None = None) -> Path:
@@ -339,8 +345,9 @@ class TrainingSetup:
 def prepare_training(
     cfg: TrainConfig, rank: int = 0, world: int = 1, start: Start | None = None
 ) -> TrainingSetup:
-    """Load and split the data, fit the tokenizers, build the seeded network (copying into it
-    with ``start``, whose facts become ``init``) and this rank's loader."""
+    """Load and split the data, fit the tokenizers (with ``start``'s words), build the seeded
+    network (copying into it with ``start``, whose facts become ``init``) and this rank's
+    loader."""
     episodes = load_episodes(cfg.data)
     if cfg.only_successful:
         episodes = [ep for ep in episodes if _success(ep)]
@@ -370,6 +377,8 @@ def prepare_training(
     texts = train_table.texts() + (val_table.texts() if val_table else [])
     longest = max(len(split_command(t)) for t in texts)
     command_tokenizer = CommandTokenizer.from_texts(train_table.texts(), max_len=longest + 8)
+    if start is not None:  # the pretrained words too: a name no demonstration says keeps its row
+        command_tokenizer = CommandTokenizer([*command_tokenizer.words, *start.words], longest + 8)
     action_tokenizer = ActionTokenizer.fit(train_table.actions)
 
     torch.manual_seed(cfg.seed)

@@ -11,11 +11,14 @@ What is copied: the FiLM image trunk (``stem``, ``blocks.0..``) and the prompt e
 last block the policy adds two fresh stride-2 blocks (`EXTRA_CHANNELS`), down to the 4 x 4 grid
 its head flattens, then its own keypoints, geometry and action head, all fresh.
 
-The vocabularies are not shared ids: both cut text with `steerlab.policy.split_command` and
+The vocabularies do not share ids: both cut text with `steerlab.policy.split_command` and
 give the padding, ``<unk>`` and the 256 coordinates the same ids, but the policy numbers its
-words in sorted order and the VLM in its own. So the embedding rows are copied by word: a
-policy word the VLM knows gets the VLM's row, one it does not (``stack``: no web question
-says it) keeps its fresh row; the position rows are copied as far as the VLM's prompt is long.
+words in sorted order and the VLM in its own. The policy's words are the robot data's and the
+VLM's (``words``, as the reasoner's vocabulary extends the VLM's), so a held-out object's name,
+which no demonstration says, reaches the policy with the embedding the VLM learned for it (a
+policy from scratch reads it as ``<unk>``). The embedding rows are copied by word; a word only
+the robot data has (``stack``: no web question says it) keeps its fresh row. The position rows
+are copied as far as the VLM's prompt is long.
 """
 
 from __future__ import annotations
@@ -30,7 +33,7 @@ from steerlab.policy import CommandTokenizer, SteerablePolicyNet, TrainConfig
 from steerlab.policy.tokens import COORD_OFFSET, NUM_COORDS
 from steerlab.vlm.checkpoint import KIND, load_vlm_checkpoint
 from steerlab.vlm.model import TinyVLM, TinyVLMConfig
-from steerlab.vlm.vocab import VLMVocab
+from steerlab.vlm.vocab import MARKERS, VLMVocab
 
 #: widths of the fresh stride-2 blocks after the VLM's trunk (the policy's own last widths)
 EXTRA_CHANNELS = (128, 128)
@@ -61,7 +64,8 @@ class VLAStart:
 
     Raises `steerlab.policy.CheckpointError` (naming the expected kind ``steerlab.vlm``) for a
     file that is not a VLM checkpoint of this version, FileNotFoundError for none.
-    ``model_fields``: as `vla_model_fields`; ``image_size``: the VLM's input side.
+    ``model_fields``: as `vla_model_fields`; ``image_size``: the VLM's input side; ``words``:
+    the VLM's words (not its markers), for the policy's tokenizer.
     """
 
     def __init__(self, path: str | os.PathLike):
@@ -70,6 +74,7 @@ class VLAStart:
         self.digest = file_digest(path)
         self.model_fields = vla_model_fields(self.vlm.cfg)
         self.image_size = self.vlm.cfg.image_size
+        self.words = [w for w in self.vocab.words if w not in MARKERS]
 
     def config(self, cfg: TrainConfig) -> TrainConfig:
         """``cfg`` with ``init`` this file and ``model`` holding `model_fields`; ValueError if
