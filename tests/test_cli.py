@@ -56,7 +56,7 @@ def test_train_reads_a_config_file_under_its_flags(capsys, tmp_path):
     (tmp_path / "c.json").write_text(json.dumps(config))
     argv = ["train", "--data", str(data), "--out", str(tmp_path / "p.pt"), "--baseline"]
     out = run(capsys, *argv, "--config", str(tmp_path / "c.json"), "--steps", "2", "--no-progress")
-    assert set(out) == {"checkpoint", "baseline", "steps", "val", "minutes"}
+    assert set(out) == {"checkpoint", "baseline", "init", "steps", "val", "minutes"}
     assert out["baseline"] is True and out["steps"] == 2 and (tmp_path / "p.pt").is_file()
     assert set(out["val"]) == {"loss", "xyz_error_mm", "gripper_accuracy", "point_error_px"}
 
