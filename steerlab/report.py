@@ -22,6 +22,10 @@ EXPERIMENTS = {
     "oracle": ("Oracle steering", "the paper's figure 'command-type results'"),
     "reasoner": ("The embodied reasoner", "the paper's Table I"),
     "incontext": ("In-context steering", "the paper's Table II"),
+    "incontext_privileged": (
+        "In-context steering, perfect perception",
+        "the paper's Table II, the planners reading the simulator's segmentation and true labels",
+    ),
     "affordance": (
         "Learning which abstraction to use",
         "the open question in the paper's conclusion",
@@ -38,9 +42,15 @@ COMMANDS = {
         "reasoner": "steerlab eval --suite reasoner --episodes 24 --workers 2"
         " --reasoner-vlm data_samples/checkpoints/reasoner_vlm.pt"
         " --noreason-vlm data_samples/checkpoints/reasoner_vlm_noreason.pt",
-        "incontext": "steerlab eval --suite incontext --episodes 10 --workers 2",
+        "incontext": "steerlab eval --suite incontext --perception vlm --episodes 10 --workers 2",
     }.items()
 }
+#: perfect perception: its episode log beside the VLM run's, so the task-only rows are shared
+COMMANDS["incontext_privileged"] = (
+    "steerlab eval --suite incontext --perception privileged --episodes 10 --workers 2"
+    " --out runs/incontext/incontext_privileged.json"
+    " && cp runs/incontext/incontext_privileged.json {file}"
+)
 COMMANDS["vlm"] = (
     "steerlab eval-vlm --vlm data_samples/checkpoints/vlm.pt --scenes 400 --workers 2 --out {file}"
 )
@@ -63,6 +73,11 @@ INCONTEXT_CONTROLLERS = {
     "no_reasoning": "no reasoning",
     "saycan": "SayCan-like",
     "task_only": "task-only policy",
+}
+
+INCONTEXT_PERCEPTION = {
+    "vlm": "the tiny VLM (`vlm`), pointing at the objects the task names",
+    "privileged": "the simulator's segmentation and true labels (`privileged`)",
 }
 
 HEADER = """\
@@ -244,8 +259,18 @@ def incontext_section(doc: dict) -> list[str]:
     names = [n for n in INCONTEXT_CONTROLLERS if any(n in row for row in rows)]
     summaries = doc.get("summaries", {})
     episodes = [s["episodes"] for s in summaries.values() if "episodes" in s]
+    perception = doc.get("perception", "privileged")  # files made before the choice: privileged
+    asked = [s["perception"] for s in summaries.values() if "perception" in s]
     lines = [
         _run_line(doc.get("seconds"), None, sum(episodes) or None),
+        "- the offline planners' perception: "
+        + INCONTEXT_PERCEPTION[perception]
+        + (
+            f" ({sum(a['vlm_questions'] for a in asked)} questions to the VLM, "
+            f"{sum(a['vlm_unparsed'] for a in asked)} answers that did not parse)"
+            if asked
+            else ""
+        ),
         "",
         "Task progress (the share of rubric steps done), %, ours / the paper's; "
         f"{doc.get('episodes_per_task', '?')} episodes per task, half on each of its two prompts:",
@@ -426,6 +451,7 @@ SECTIONS = {
     "oracle": oracle_section,
     "reasoner": reasoner_section,
     "incontext": incontext_section,
+    "incontext_privileged": incontext_section,
     "affordance": affordance_section,
     "vlm": vlm_section,
 }
