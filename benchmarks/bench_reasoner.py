@@ -1,13 +1,16 @@
 """Reasoner speed: training steps/s of the default network, and answer latency (rationale +
 command).
 
-    python benchmarks/bench_reasoner.py [--checkpoint CKPT] [--threads N] [--steps 20] [--json]
+    python benchmarks/bench_reasoner.py [--checkpoint CKPT ...] [--answers-only] [--threads N]
+        [--steps 20] [--repeats 5] [--json]
 
-Budget (issue 6): the default training run (`ReasonerConfig.steps` steps) in <= 10 min on
-two cores; the printout projects it from the measured step time. Training runs on the threads
+Budgets: the default training run (`ReasonerConfig.steps` steps) in <= 10 min on two cores
+(issue 6; the printout projects it from the measured step time); one query, a greedy answer
+with its rationale, in <= 50 ms (issue 19). Training runs on the threads
 `steerlab.runtime.threads` picks (the idle CPUs) unless ``--threads`` says; answers on one
-thread. The machine's load average is reported beside every number, because a shared machine
-changes them a lot.
+thread, each on the policy camera's first frame of four seeded tasks (put, move_near, stack,
+reach), ``--repeats`` times. The machine's load average is reported beside every number,
+because a shared machine changes them a lot.
 """
 
 import argparse
@@ -20,7 +23,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from steerlab import runtime  # noqa: E402
+from steerlab import runtime, sim  # noqa: E402
 from steerlab.cli import thread_count  # noqa: E402
 from steerlab.reasoner import Reasoner, ReasonerConfig, ReasonerNet, ReasonerNetConfig, token_loss  # noqa: E402
 
@@ -59,38 +62,61 @@ def bench_train(threads: int | None, steps: int, seed: int = 0) -> dict:
     }
 
 
-def bench_answer(checkpoint: str, threads: int, repeats: int = 5) -> dict:
-    """Milliseconds per greedy answer (one camera frame) of a trained reasoner."""
+def scenes() -> list[tuple[np.ndarray, str, np.ndarray]]:
+    """``(image, task, state)`` at the start of four seeded in-distribution tasks."""
+    out = []
+    for family in ("put", "move_near", "stack", "reach"):
+        task, layout = sim.sample_task(family, np.random.default_rng(0))
+        env = sim.SteerEnv(task)
+        obs, _ = env.reset(seed=0, options={"layout": layout})
+        env.close()
+        out.append((obs["image"], task.instruction, obs["state"]))
+    return out
+
+
+def bench_answer(checkpoint: str, queries: list, threads: int, repeats: int) -> dict:
+    """Milliseconds per greedy answer (one camera frame) of a trained reasoner: median and
+    90th percentile over ``repeats`` rounds of ``queries``, after one unmeasured round."""
     runtime.use_threads(threads)
     thinker = Reasoner.load(checkpoint)
-    image = np.random.default_rng(0).integers(0, 255, (128, 128, 3), dtype=np.uint8)
-    state = np.array([0.3, 0.0, 0.15, 0, 0, 0, 1.0], np.float32)
-    thinker.answer(image, "put the carrot on the plate", state)
-    t0 = time.perf_counter()
-    for _ in range(repeats):
-        answer = thinker.answer(image, "put the carrot on the plate", state)
+    times, tokens = [], []
+    for round_ in range(repeats + 1):
+        for image, task, state in queries:
+            t0 = time.perf_counter()
+            answer = thinker.answer(image, task, state)
+            if round_:
+                times.append(time.perf_counter() - t0)
+                tokens.append(len(answer.tokens))
     return {
-        "ms_per_answer": round(1000 * (time.perf_counter() - t0) / repeats, 1),
-        "tokens": len(answer.tokens),
+        "checkpoint": checkpoint,
+        "ms_per_answer": round(1000 * float(np.median(times)), 1),
+        "ms_per_answer_p90": round(1000 * float(np.percentile(times, 90)), 1),
+        "tokens_per_answer": round(float(np.mean(tokens)), 1),
+        "load_average_1min": round(os.getloadavg()[0], 2),
     }
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--checkpoint", help="a trained reasoner, to time answers")
+    p.add_argument("--checkpoint", action="append", default=[], help="a trained reasoner")
+    p.add_argument("--answers-only", action="store_true", help="time answers, not training")
     p.add_argument(
         "--threads", type=thread_count, help="training's torch threads (default: the idle CPUs)"
     )
     p.add_argument("--steps", type=int, default=20)
+    p.add_argument("--repeats", type=int, default=5, help="rounds of the four answers")
     p.add_argument("--json", action="store_true")
     args = p.parse_args()
-    result = {
-        "load_average_1min": round(os.getloadavg()[0], 2),
-        "cores": os.cpu_count(),
-        **bench_train(args.threads, args.steps),
-    }
+    if args.answers_only and not args.checkpoint:
+        p.error("--answers-only needs a --checkpoint")
+    result = {"load_average_1min": round(os.getloadavg()[0], 2), "cores": os.cpu_count()}
+    if not args.answers_only:
+        result.update(bench_train(args.threads, args.steps))
     if args.checkpoint:
-        result.update(bench_answer(args.checkpoint, threads=1))
+        queries = scenes()
+        result["answers"] = [
+            bench_answer(c, queries, threads=1, repeats=args.repeats) for c in args.checkpoint
+        ]
     print(
         json.dumps(result) if args.json else "\n".join(f"{k:>28}: {v}" for k, v in result.items())
     )
