@@ -41,7 +41,8 @@ COMMANDS = {
         "oracle": "steerlab eval --suite oracle --episodes 24 --workers 2",
         "reasoner": "steerlab eval --suite reasoner --episodes 24 --workers 2"
         " --reasoner-vlm data_samples/checkpoints/reasoner_vlm.pt"
-        " --noreason-vlm data_samples/checkpoints/reasoner_vlm_noreason.pt",
+        " --noreason-vlm data_samples/checkpoints/reasoner_vlm_noreason.pt"
+        " --baseline-vlm data_samples/checkpoints/baseline_vlm.pt",
         "incontext": "steerlab eval --suite incontext --perception vlm --episodes 10 --workers 2",
     }.items()
 }
@@ -66,6 +67,7 @@ REASONER_CONTROLLERS = {
     "reasoner": "steerable + reasoner",
     "no_reasoning": "steerable + non-reasoning reasoner",
     "standard": "task-only policy",
+    "standard_vlm": "task-only policy from the VLM",
     "steerable_task": "steerable + task text",
 }
 INCONTEXT_CONTROLLERS = {
@@ -250,6 +252,12 @@ def reasoner_section(doc: dict) -> list[str]:
         "The paper's Table I gives no figure for the steerable policy under the task text alone "
         "(a run of ours only).",
     ]
+    if "standard_vlm" in names:
+        lines[-1] += (
+            " The paper's OpenVLA figure stands beside both task-only rows: ours from scratch, and "
+            "ours with the tiny VLM's image trunk and text encoder (`steerlab train --init`), "
+            "OpenVLA's recipe of a pretrained VLM fine-tuned to actions."
+        )
     return lines
 
 
