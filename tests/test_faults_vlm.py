@@ -263,7 +263,9 @@ def test_offline_planners_have_no_vlm_summary():
         {"policy": "unused.pt", "high_level": "incontext:offline", "queries": 1},
         policy=StillPolicy(),
     )
-    assert row["high_level_stats"] == {} and row["timeline"][0]["fallback"] is False
+    # the tiny VLM's perception counts, never a VLM client's summary
+    assert set(row["high_level_stats"]) == {"vlm_questions", "vlm_unparsed"}
+    assert row["timeline"][0]["fallback"] is False
     assert "vlm" not in summarize_rubrics([row]) and format_vlm({"full": {}}) == ""
 
 
