@@ -54,6 +54,7 @@ def cmd_collect(args) -> dict:
         perturb=args.perturb,
         detour=args.detour,
         hold=args.hold,
+        held_detour=args.held_detour,
         resume=args.resume,
         overwrite=args.overwrite,
     )
@@ -995,6 +996,12 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=DEFAULT_HOLD,
         help="still steps recorded after the expert is done (where a policy learns to stop)",
+    )
+    p.add_argument(
+        "--held-detour",
+        type=float,
+        default=0.0,
+        help="chance of a steering detour with the object in hand, once the expert has lifted it",
     )
 
     p = add(

@@ -98,6 +98,13 @@ class Episode:
     def instruction(self) -> str:
         return self.meta["task"]["instruction"]
 
+    @property
+    def detours(self) -> list[dict]:
+        """The episode's steering detours (`record_episode`), in time order: each ``{"direction",
+        "start", "end"}`` in action steps; ``meta["detour"]`` at the start, ``meta["held_detour"]``
+        once the object is lifted (either absent or None when there was none)."""
+        return [d for d in (self.meta.get("detour"), self.meta.get("held_detour")) if d]
+
     def validate(self) -> None:
         """Raise `EpisodeError` naming this episode and the first bad field."""
         for key in META_FIELDS:
@@ -298,6 +305,7 @@ def record_episode(
     perturb: float = 0.0,
     detour: float = 0.0,
     hold: int = 0,
+    held_detour: float = 0.0,
 ) -> Episode:
     """Run the scripted expert once on a seeded task and record everything (see `ARRAY_FIELDS`).
 
@@ -307,6 +315,10 @@ def record_episode(
     way a teleoperator wanders, before the expert takes over from wherever it led;
     ``meta["detour"]`` is then ``{"direction", "start": 0, "end"}`` (action steps), else None.
     Its steps carry subtask index 0, a placeholder (`frame_keypoints` leaves them without object).
+    held_detour: chance of a detour with the object in hand, at the moment the expert has lifted
+    it and would start to carry it (``meta["held_detour"]``, its steps carrying the lift's subtask
+    index); the expert then carries it on from wherever the detour left it. Its own random stream:
+    an episode without one is the same whatever ``held_detour`` is.
     hold: still steps (hand open) recorded once the expert is done, inside the horizon; they belong
     to no subtask (``meta["hold"] = {"start", "end"}``, else None), so the labels give them the task
     instruction alone. Success is read at an episode's last step: a policy has to learn to stop
@@ -351,9 +363,25 @@ def record_episode(
                     break
             detour_meta = {"direction": word, "start": 0, "end": len(actions)}
         expert.reset(env)  # plans from here
-        for step in range(len(actions), 0 if over else env.max_steps):
+        held_rng = np.random.default_rng([seed, 3])
+        held_due, held_meta = held_detour > 0 and held_rng.random() < held_detour, None
+        while not over and len(actions) < env.max_steps:
+            step = len(actions)
             action = expert.act(env)
             sub = expert.subtask  # what the action just returned does
+            if held_due and sub["name"] == "move":  # the expert carries only what it lifted
+                held_due = False  # wander instead of this carry step
+                word, moves = detour_actions(obs["state"], held_rng)
+                for move in moves:
+                    obs, _, terminated, truncated, info = env.step(move)
+                    actions.append(move)
+                    subtask_index.append(len(subtasks) - 1)
+                    observe(obs)
+                    over = terminated or truncated
+                    if over:
+                        break
+                held_meta = {"direction": word, "start": step, "end": len(actions)}
+                continue  # the expert's next action carries on from where the detour left the arm
             if not subtasks or any(
                 subtasks[-1][k] != sub.get(k) for k in ("name", "object", "target")
             ):
@@ -413,6 +441,7 @@ def record_episode(
         "split": split,
         "perturb": float(perturb),
         "detour": detour_meta,
+        "held_detour": held_meta,
         "hold": hold_meta,
     }
     return Episode(arrays, meta, name=f"episode_{seed:05d}")
@@ -420,9 +449,16 @@ def record_episode(
 
 def _record_and_save(job: tuple) -> dict:
     """Worker entry point: record one episode, save it, return its summary line."""
-    family, seed, split, image_size, perturb, detour, hold, path = job
+    family, seed, split, image_size, perturb, detour, hold, held_detour, path = job
     episode = record_episode(
-        family, seed, split=split, image_size=image_size, perturb=perturb, detour=detour, hold=hold
+        family,
+        seed,
+        split=split,
+        image_size=image_size,
+        perturb=perturb,
+        detour=detour,
+        hold=hold,
+        held_detour=held_detour,
     )
     episode.save(path)
     return _summary_line(episode)
@@ -520,6 +556,7 @@ def collect(
     perturb: float = DEFAULT_PERTURB,
     detour: float = DEFAULT_DETOUR,
     hold: int = DEFAULT_HOLD,
+    held_detour: float = 0.0,
     progress: bool = True,
     resume: bool = False,
     overwrite: bool = False,
@@ -527,7 +564,8 @@ def collect(
     """Collect ``episodes`` expert demonstrations into ``out/episode_NNNNN.npz``.
 
     perturb: DART noise std in metres; detour: chance of a starting steering detour; hold:
-    still steps after the expert is done (all three `record_episode`).
+    still steps after the expert is done; held_detour: chance of a detour with the lifted object
+    in hand (all four `record_episode`).
 
     Families are interleaved round-robin; episode ``i`` uses seed ``seed + i``. The run's
     settings go to ``out/collection.json`` before its first episode. A folder that holds
@@ -557,10 +595,17 @@ def collect(
             )
     if resume and overwrite:
         raise ValueError("resume and overwrite exclude each other: pick one")
-    if perturb < 0 or not 0 <= detour <= 1 or hold < 0 or image_size < 1:
+    if (
+        perturb < 0
+        or not 0 <= detour <= 1
+        or not 0 <= held_detour <= 1
+        or hold < 0
+        or image_size < 1
+    ):
         raise ValueError(
-            f"want perturb >= 0, 0 <= detour <= 1, hold >= 0, image_size >= 1; got perturb="
-            f"{perturb}, detour={detour}, hold={hold}, image_size={image_size}"
+            "want perturb >= 0, 0 <= detour <= 1, 0 <= held_detour <= 1, hold >= 0, image_size >= "
+            f"1; got perturb={perturb}, detour={detour}, held_detour={held_detour}, hold={hold}, "
+            f"image_size={image_size}"
         )
     settings = {
         "episodes": int(episodes),
@@ -571,6 +616,7 @@ def collect(
         "perturb": float(perturb),
         "detour": float(detour),
         "hold": int(hold),
+        "held_detour": float(held_detour),
     }
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -584,6 +630,7 @@ def collect(
             perturb,
             detour,
             hold,
+            held_detour,
             out / f"episode_{seed + i:05d}.npz",
         )
         for i in range(episodes)

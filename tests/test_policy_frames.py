@@ -269,6 +269,42 @@ def test_a_detour_is_labelled_with_its_motion_and_hidden_from_the_baseline_and_t
     assert reasoner.step_of_frame.min() == detour["end"]
 
 
+def test_a_held_detour_moves_the_lifted_object_and_belongs_to_no_subtask(tmp_path):
+    from steerlab.commands import label_dataset
+    from steerlab.data import record_episode
+    from steerlab.reasoner.data import collect_reasoner_frames
+
+    plain = record_episode("put", 4, image_size=64)
+    episode = record_episode("put", 4, image_size=64, held_detour=1.0)
+    np.testing.assert_array_equal(
+        record_episode("put", 4, image_size=64, held_detour=0.0)["actions"], plain["actions"]
+    )
+    assert plain.detours == [] and [d["start"] for d in episode.detours] == [
+        episode.meta["held_detour"]["start"]
+    ]
+    held = episode.meta["held_detour"]
+    lift, move = (
+        next(s for s in episode.meta["subtasks"] if s["name"] == n) for n in ("lift", "move")
+    )
+    assert lift["end"] == held["start"] < held["end"] == move["start"]
+    assert episode["grasped"][held["start"] : held["end"] + 1].any(axis=1).all()
+    episode.save(tmp_path / f"{episode.name}.npz")
+    label_dataset(tmp_path)
+    segments = load_labels(tmp_path)[episode.name]
+    detours = [s for s in segments if s.get("detour")]
+    assert [(d["start"], d["end"]) for d in detours] == [(held["start"], held["end"])]
+    assert any(c.endswith(held["direction"]) for c in detours[0]["commands"])
+    covered = [range(s["start"], s["end"]) for s in segments if not s.get("detour")]
+    assert not any(t in r for r in covered for t in range(held["start"], held["end"]))
+    steerable, baseline = (
+        collect_frames([episode], labels, 32, drop_noops=False)
+        for labels in ({episode.name: segments}, None)
+    )
+    assert len(steerable.states) - len(baseline.states) == held["end"] - held["start"]
+    reasoner = collect_reasoner_frames([episode], {episode.name: segments}, 32)
+    assert not set(range(held["start"], held["end"])) & set(reasoner.step_of_frame.tolist())
+
+
 def test_the_hold_after_the_expert_is_done_is_kept_and_carries_the_task_alone(tmp_path):
     from steerlab.commands import label_dataset
     from steerlab.data import record_episode

@@ -308,7 +308,8 @@ def segment_subtasks(ep: Episode) -> list[Segment]:
     """Subtask segments: the expert's, boundaries moved to the events, empty segments skipped
     (warned).
 
-    Segments are taken as contiguous: segment k ends where segment k + 1 starts.
+    Segments are taken as contiguous: segment k ends where segment k + 1 starts, except at a
+    steering detour (`steerlab.data.Episode.detours`): its steps belong to no segment.
     """
     objects = [
         object_phrase(n, f"episode {ep.name!r}: meta['object_names']")
@@ -323,6 +324,11 @@ def segment_subtasks(ep: Episode) -> list[Segment]:
         bounds[-1] = max(bounds[-1], bounds[-2])
     out = []
     for k, s in enumerate(segs):
+        for detour in ep.detours:  # a segment stops where a detour starts, or starts where it ends
+            if bounds[k] < detour["start"] < bounds[k + 1]:
+                bounds[k + 1] = detour["start"]
+            elif detour["start"] <= bounds[k] < detour["end"]:
+                bounds[k] = min(detour["end"], bounds[k + 1])
         if bounds[k + 1] <= bounds[k]:
             warnings.warn(
                 f"episode {ep.name!r}: subtask {k} ({s.skill}) is empty after refinement; skipped",

@@ -6,7 +6,8 @@
 (task instruction and subtask label included, as the paper's recipe) with the style of each
 entry, and why this subtask comes next. An episode that starts with a steering detour
 (`steerlab.data.record_episode`) starts with a detour segment: ``"detour": true``, empty subtask
-and rationale, a pool of its motion and trace only (`detour_pool`). `frame_commands` fixes one
+and rationale, a pool of its motion and trace only (`detour_pool`); a detour with the object in
+hand (``held_detour``) is one more such segment (detours come first). `frame_commands` fixes one
 command per step, drawn uniformly from its segment's pool (the paper's recipe; the LeRobot export
 writes these); policy training draws afresh every time a frame is used
 (`steerlab.policy.FrameDataset`, which gives the task label a larger share). No text that names a
@@ -104,13 +105,13 @@ def label_episode(
         4
     )  # a paraphraser does not shift the pools' draws
     out = []
-    if ep.meta.get("detour"):
-        pool = detour_pool(features, ep.meta["detour"], detour_rng)
+    for detour in ep.detours:
+        pool = detour_pool(features, detour, detour_rng)
         out.append(
             {
                 "subtask": "",
-                "start": ep.meta["detour"]["start"],
-                "end": ep.meta["detour"]["end"],
+                "start": detour["start"],
+                "end": detour["end"],
                 "detour": True,
                 "commands": [t for t, _ in pool],
                 "styles": [s for _, s in pool],

@@ -174,11 +174,10 @@ def dropped_steps(actions: np.ndarray, states: np.ndarray) -> np.ndarray:
 
 
 def detour_steps(episode: Episode) -> np.ndarray:
-    """``(T,)`` bool: the action steps of the episode's steering detour (``meta["detour"]``), if
-    any."""
+    """``(T,)`` bool: the action steps of the episode's steering detours (`Episode.detours`)."""
     out = np.zeros(episode.num_steps, dtype=bool)
-    if episode.meta.get("detour"):
-        out[episode.meta["detour"]["start"] : episode.meta["detour"]["end"]] = True
+    for detour in episode.detours:
+        out[detour["start"] : detour["end"]] = True
     return out
 
 
