@@ -26,7 +26,8 @@ style of `STYLE_CHECKS` (a run passes or not; the table is the pass rate per sty
   the trace (standing at the trace's start does not score); pass: at most `TRACE_TOL`.
 * subtask: the task's next subtask in words, judged by the sim's predicates: reach (empty; the
   tool within `steerlab.sim.tasks.REACH_DIST` of the object), grasp (low beside; the object
-  held), move (holding; held over the target, `steerlab.sim.tasks.is_over`), place (above the
+  held), move (holding; the object ends over the target, `steerlab.sim.tasks.is_over`, still
+  held or already set down: a policy that goes on to place it has done the move), place (above the
   target; the object on it, `steerlab.sim.tasks.is_on`).
 
 Task success under the task command is `steerlab.control.run_suite` with the ``"task"``
@@ -384,7 +385,7 @@ def _subtask(policy, start: PhaseStart) -> dict:
         done = {
             "reach": lambda: np.linalg.norm(world.tool_pos - world.pos[i]) <= REACH_DIST,
             "grasp": lambda: priv["grasped"][i],
-            "move": lambda: priv["grasped"][i] and is_over(world, obj, target),
+            "move": lambda: is_over(world, obj, target),  # carried there, held or set down
             "place": lambda: is_on(world, obj, target),
         }[skill]()
         return {"passed": bool(done), "skill": skill}
