@@ -7,6 +7,7 @@ import re
 
 import pytest
 import torch
+from reasoner_tiny import TINY_NET
 
 from steerlab.cli import main
 from steerlab.policy import (
@@ -21,22 +22,13 @@ from steerlab.policy import (
 from steerlab.vlm import TinyVLM, TinyVLMConfig, VLMVocab, save_vlm
 from steerlab.vlm.vla import VLAStart
 
-TINY_VLM = {
-    "dim": 32,
-    "heads": 2,
-    "task_layers": 1,
-    "layers": 1,
-    "channels": [8, 16],
-    "strides": [2],
-}
-
 
 @pytest.fixture(scope="module")
 def vlm_path(tmp_path_factory):
     """A tiny untrained VLM (random weights are as good as any for copying) on 32 px images."""
     vocab = VLMVocab.from_texts(["point at the red block", "is the carrot on the plate"])
     torch.manual_seed(3)
-    net = TinyVLM(TinyVLMConfig(vocab.size, vocab.max_len, 6, 32, **TINY_VLM))
+    net = TinyVLM(TinyVLMConfig(vocab.size, vocab.max_len, 6, 32, **TINY_NET))
     path = tmp_path_factory.mktemp("vlm") / "vlm.pt"
     return save_vlm(path, net, vocab, {}, {}, {}, {})
 
