@@ -348,20 +348,27 @@ def record_episode(
                 truth[key].append(priv[key])
             return priv
 
-        priv = observe(obs)
-        detour_meta, over = None, False
-        detour_rng = np.random.default_rng([seed, 2])  # its own stream, as the pushes
-        if detour > 0 and detour_rng.random() < detour:
-            word, moves = detour_actions(obs["state"], detour_rng)
-            for action in moves:
-                obs, _, terminated, truncated, info = env.step(action)
-                actions.append(action)
-                subtask_index.append(0)
+        def wander(rng: np.random.Generator, index: int) -> dict:
+            """A steering detour from here (`detour_actions`), its steps under subtask ``index``;
+            returns its meta."""
+            nonlocal obs, info, over
+            start = len(actions)
+            word, moves = detour_actions(obs["state"], rng)
+            for move in moves:
+                obs, _, terminated, truncated, info = env.step(move)
+                actions.append(move)
+                subtask_index.append(index)
                 observe(obs)
                 over = terminated or truncated
                 if over:
                     break
-            detour_meta = {"direction": word, "start": 0, "end": len(actions)}
+            return {"direction": word, "start": start, "end": len(actions)}
+
+        priv = observe(obs)
+        detour_meta, over = None, False
+        detour_rng = np.random.default_rng([seed, 2])  # its own stream, as the pushes
+        if detour > 0 and detour_rng.random() < detour:
+            detour_meta = wander(detour_rng, 0)
         expert.reset(env)  # plans from here
         held_rng = np.random.default_rng([seed, 3])
         held_due, held_meta = held_detour > 0 and held_rng.random() < held_detour, None
@@ -371,16 +378,7 @@ def record_episode(
             sub = expert.subtask  # what the action just returned does
             if held_due and sub["name"] == "move":  # the expert carries only what it lifted
                 held_due = False  # wander instead of this carry step
-                word, moves = detour_actions(obs["state"], held_rng)
-                for move in moves:
-                    obs, _, terminated, truncated, info = env.step(move)
-                    actions.append(move)
-                    subtask_index.append(len(subtasks) - 1)
-                    observe(obs)
-                    over = terminated or truncated
-                    if over:
-                        break
-                held_meta = {"direction": word, "start": step, "end": len(actions)}
+                held_meta = wander(held_rng, len(subtasks) - 1)
                 continue  # the expert's next action carries on from where the detour left the arm
             if not subtasks or any(
                 subtasks[-1][k] != sub.get(k) for k in ("name", "object", "target")
