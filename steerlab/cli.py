@@ -55,6 +55,8 @@ def cmd_collect(args) -> dict:
         detour=args.detour,
         hold=args.hold,
         held_detour=args.held_detour,
+        visit=args.visit,
+        detour_stop=args.detour_stop,
         resume=args.resume,
         overwrite=args.overwrite,
     )
@@ -1002,6 +1004,18 @@ def build_parser() -> argparse.ArgumentParser:
         type=float,
         default=0.0,
         help="chance of a steering detour with the object in hand, once the expert has lifted it",
+    )
+    p.add_argument(
+        "--visit",
+        type=float,
+        default=0.0,
+        help="chance that a detour with the object in hand carries it above another object",
+    )
+    p.add_argument(
+        "--detour-stop",
+        type=int,
+        default=0,
+        help='still steps after each detour, said "stop" (where a policy learns to stop)',
     )
 
     p = add(

@@ -59,6 +59,17 @@ META_FIELDS = (
 )
 
 
+#: `record_episode`'s options a collection passes on (its settings of the same names)
+RECORD_OPTIONS = (
+    "split",
+    "image_size",
+    "perturb",
+    "detour",
+    "hold",
+    "held_detour",
+    "visit",
+    "detour_stop",
+)
 #: a dataset folder's record of the run that collected it (`collect`)
 COLLECTION_FILE = "collection.json"
 COLLECTION_VERSION = 1
@@ -102,8 +113,11 @@ class Episode:
     def detours(self) -> list[dict]:
         """The episode's steering detours (`record_episode`), in time order: each ``{"direction",
         "start", "end"}`` in action steps; ``meta["detour"]`` at the start, ``meta["held_detour"]``
-        once the object is lifted (either absent or None when there was none)."""
-        return [d for d in (self.meta.get("detour"), self.meta.get("held_detour")) if d]
+        once the object is lifted (either absent or None when there was none), and the still runs
+        ``meta["stops"]`` after them (``"direction": "stop"``). A detour that carries the held
+        object above another one has ``"direction": None`` and ``"object"``, its scene name."""
+        moves = [d for d in (self.meta.get("detour"), self.meta.get("held_detour")) if d]
+        return sorted([*moves, *(self.meta.get("stops") or [])], key=lambda d: d["start"])
 
     def validate(self) -> None:
         """Raise `EpisodeError` naming this episode and the first bad field."""
@@ -251,6 +265,8 @@ DETOUR_STEPS = (3, 6)  # steps of one detour (both ends included)
 DETOUR_SPEED = (0.012, 0.025)  # m per step, the expert's fine-to-travel range
 DETOUR_MARGIN = 0.03  # m: a detour ends at least this far inside the clamp box on the tool target
 DETOUR_FLOOR = 0.05  # m: ... and at least this high above the table
+VISIT_STEPS = (2, 12)  # steps of a detour carrying the held object above another object
+VISIT_MIN = 0.04  # m (xy): an object closer than this to the held one is not worth a visit
 
 
 def perturb_action(action: np.ndarray, std: float, rng: np.random.Generator) -> np.ndarray:
@@ -297,6 +313,26 @@ def detour_actions(state: np.ndarray, rng: np.random.Generator) -> tuple[str, np
     return word, actions
 
 
+def visit_actions(
+    state: np.ndarray, offset: np.ndarray, goal: np.ndarray, rng: np.random.Generator
+) -> np.ndarray:
+    """``(k, 7)`` actions carrying what the hand holds from ``state`` (7,) to above ``goal`` (2,
+    m, xy): the tool goes level to ``goal + offset`` (``offset``: tool minus held object, xy),
+    kept `DETOUR_MARGIN` inside the clamp box, in k = distance / a speed from `DETOUR_SPEED`
+    steps (within `VISIT_STEPS`); a millimetre of noise per axis, no rotation, the hand closed."""
+    from steerlab.sim.env import TARGET_HIGH, TARGET_LOW
+
+    low, high = TARGET_LOW[:2] + DETOUR_MARGIN, TARGET_HIGH[:2] - DETOUR_MARGIN
+    way = np.clip(np.asarray(goal) + offset, low, high) - np.asarray(state[:2], dtype=np.float64)
+    k = int(np.clip(np.ceil(np.linalg.norm(way) / rng.uniform(*DETOUR_SPEED)), *VISIT_STEPS))
+    actions = np.zeros((k, ACTION_DIM), dtype=np.float32)
+    actions[:, :2] = way / k
+    actions[:, :3] += rng.normal(0.0, 0.001, size=(k, 3))
+    actions[:, :3] = np.clip(actions[:, :3], -MAX_TRANSLATION, MAX_TRANSLATION)
+    actions[:, 6] = GRIPPER_CLOSED
+    return actions
+
+
 def record_episode(
     family: str,
     seed: int,
@@ -306,6 +342,8 @@ def record_episode(
     detour: float = 0.0,
     hold: int = 0,
     held_detour: float = 0.0,
+    visit: float = 0.0,
+    detour_stop: int = 0,
 ) -> Episode:
     """Run the scripted expert once on a seeded task and record everything (see `ARRAY_FIELDS`).
 
@@ -319,6 +357,11 @@ def record_episode(
     it and would start to carry it (``meta["held_detour"]``, its steps carrying the lift's subtask
     index); the expert then carries it on from wherever the detour left it. Its own random stream:
     an episode without one is the same whatever ``held_detour`` is.
+    visit: chance that a held detour carries the object above another scene object (not the
+    subtask's target, `visit_actions`) instead of one way: ``"direction": None, "object"`` in its
+    meta. Its own random stream, as ``held_detour``'s.
+    detour_stop: still steps after each detour (the hand kept as it is), ``meta["stops"]``: where
+    a policy learns that "stop" ends a motion; the expert carries on afterwards.
     hold: still steps (hand open) recorded once the expert is done, inside the horizon; they belong
     to no subtask (``meta["hold"] = {"start", "end"}``, else None), so the labels give them the task
     instruction alone. Success is read at an episode's last step: a policy has to learn to stop
@@ -348,12 +391,10 @@ def record_episode(
                 truth[key].append(priv[key])
             return priv
 
-        def wander(rng: np.random.Generator, index: int) -> dict:
-            """A steering detour from here (`detour_actions`), its steps under subtask ``index``;
-            returns its meta."""
+        def run(moves: np.ndarray, index: int) -> tuple[int, int]:
+            """Step ``moves`` under subtask ``index`` (until the episode ends); their span."""
             nonlocal obs, info, over
             start = len(actions)
-            word, moves = detour_actions(obs["state"], rng)
             for move in moves:
                 obs, _, terminated, truncated, info = env.step(move)
                 actions.append(move)
@@ -362,23 +403,63 @@ def record_episode(
                 over = terminated or truncated
                 if over:
                     break
-            return {"direction": word, "start": start, "end": len(actions)}
+            return start, len(actions)
+
+        def wander(rng: np.random.Generator, index: int, visit_to: str | None = None) -> dict:
+            """A steering detour from here, its steps under subtask ``index``: one way
+            (`detour_actions`), or carrying the held object above ``visit_to`` (`visit_actions`);
+            then `detour_stop` still steps (``stops``). Returns its meta."""
+            if visit_to is None:
+                word, moves = detour_actions(obs["state"], rng)
+                meta = {"direction": word}
+            else:
+                p = env.privileged()
+                held = p["object_pos"][list(p["object_names"]).index(sub["object"])]
+                goal = p["object_pos"][list(p["object_names"]).index(visit_to)]
+                offset = p["tool_pos"][:2] - held[:2]
+                moves = visit_actions(obs["state"], offset, goal[:2], rng)
+                meta = {"direction": None, "object": visit_to}
+            start, end = run(moves, index)
+            if detour_stop and not over:
+                still = np.zeros((detour_stop, ACTION_DIM), dtype=np.float32)
+                still[:, 6] = GRIPPER_OPEN if obs["state"][6] > 0.5 else GRIPPER_CLOSED
+                first, last = run(still, index)
+                stops.append({"direction": "stop", "start": first, "end": last})
+            return {**meta, "start": start, "end": end}
+
+        def visit_choice() -> str | None:
+            """Another scene object to carry the held one above (not the subtask's target), far
+            enough away and near enough for `VISIT_STEPS`; None when none qualifies."""
+            p = env.privileged()
+            names = list(p["object_names"])
+            held = p["object_pos"][names.index(sub["object"])][:2]
+            reach = VISIT_STEPS[1] * DETOUR_SPEED[1]
+            options = [
+                n
+                for n, pos in zip(names, p["object_pos"])
+                if n not in (sub["object"], sub.get("target"))
+                and VISIT_MIN <= np.linalg.norm(pos[:2] - held) <= reach
+            ]
+            return str(visit_rng.choice(options)) if options else None
 
         priv = observe(obs)
-        detour_meta, over = None, False
+        detour_meta, over, stops, sub = None, False, [], {}
         detour_rng = np.random.default_rng([seed, 2])  # its own stream, as the pushes
         if detour > 0 and detour_rng.random() < detour:
             detour_meta = wander(detour_rng, 0)
         expert.reset(env)  # plans from here
         held_rng = np.random.default_rng([seed, 3])
         held_due, held_meta = held_detour > 0 and held_rng.random() < held_detour, None
+        visit_rng = np.random.default_rng([seed, 4])
+        visiting = held_due and visit > 0 and visit_rng.random() < visit
         while not over and len(actions) < env.max_steps:
             step = len(actions)
             action = expert.act(env)
             sub = expert.subtask  # what the action just returned does
             if held_due and sub["name"] == "move":  # the expert carries only what it lifted
                 held_due = False  # wander instead of this carry step
-                held_meta = wander(held_rng, len(subtasks) - 1)
+                to = visit_choice() if visiting else None
+                held_meta = wander(held_rng, len(subtasks) - 1, to)
                 continue  # the expert's next action carries on from where the detour left the arm
             if not subtasks or any(
                 subtasks[-1][k] != sub.get(k) for k in ("name", "object", "target")
@@ -440,6 +521,7 @@ def record_episode(
         "perturb": float(perturb),
         "detour": detour_meta,
         "held_detour": held_meta,
+        "stops": stops,
         "hold": hold_meta,
     }
     return Episode(arrays, meta, name=f"episode_{seed:05d}")
@@ -447,17 +529,8 @@ def record_episode(
 
 def _record_and_save(job: tuple) -> dict:
     """Worker entry point: record one episode, save it, return its summary line."""
-    family, seed, split, image_size, perturb, detour, hold, held_detour, path = job
-    episode = record_episode(
-        family,
-        seed,
-        split=split,
-        image_size=image_size,
-        perturb=perturb,
-        detour=detour,
-        hold=hold,
-        held_detour=held_detour,
-    )
+    family, seed, options, path = job
+    episode = record_episode(family, seed, **options)
     episode.save(path)
     return _summary_line(episode)
 
@@ -555,6 +628,8 @@ def collect(
     detour: float = DEFAULT_DETOUR,
     hold: int = DEFAULT_HOLD,
     held_detour: float = 0.0,
+    visit: float = 0.0,
+    detour_stop: int = 0,
     progress: bool = True,
     resume: bool = False,
     overwrite: bool = False,
@@ -563,7 +638,8 @@ def collect(
 
     perturb: DART noise std in metres; detour: chance of a starting steering detour; hold:
     still steps after the expert is done; held_detour: chance of a detour with the lifted object
-    in hand (all four `record_episode`).
+    in hand; visit: chance such a detour goes above another object; detour_stop: still steps
+    after each detour (all `record_episode`).
 
     Families are interleaved round-robin; episode ``i`` uses seed ``seed + i``. The run's
     settings go to ``out/collection.json`` before its first episode. A folder that holds
@@ -597,12 +673,15 @@ def collect(
         perturb < 0
         or not 0 <= detour <= 1
         or not 0 <= held_detour <= 1
+        or not 0 <= visit <= 1
+        or detour_stop < 0
         or hold < 0
         or image_size < 1
     ):
         raise ValueError(
-            "want perturb >= 0, 0 <= detour <= 1, 0 <= held_detour <= 1, hold >= 0, image_size >= "
-            f"1; got perturb={perturb}, detour={detour}, held_detour={held_detour}, hold={hold}, "
+            "want perturb >= 0, 0 <= detour <= 1, 0 <= held_detour <= 1, 0 <= visit <= 1, "
+            f"detour_stop >= 0, hold >= 0, image_size >= 1; got perturb={perturb}, detour={detour}"
+            f", held_detour={held_detour}, visit={visit}, detour_stop={detour_stop}, hold={hold}, "
             f"image_size={image_size}"
         )
     settings = {
@@ -615,22 +694,15 @@ def collect(
         "detour": float(detour),
         "hold": int(hold),
         "held_detour": float(held_detour),
+        "visit": float(visit),
+        "detour_stop": int(detour_stop),
     }
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     kept = _prepare_folder(out, settings, resume, overwrite)
+    options = {k: settings[k] for k in RECORD_OPTIONS}
     jobs = [
-        (
-            families[i % len(families)],
-            seed + i,
-            split,
-            image_size,
-            perturb,
-            detour,
-            hold,
-            held_detour,
-            out / f"episode_{seed + i:05d}.npz",
-        )
+        (families[i % len(families)], seed + i, options, out / f"episode_{seed + i:05d}.npz")
         for i in range(episodes)
         if f"episode_{seed + i:05d}.npz" not in kept
     ]

@@ -291,5 +291,7 @@ def test_bad_states_and_images_are_refused_before_the_network_runs(ckpt):  # noq
 def test_bad_collection_settings_write_nothing(capsys, tmp_path):
     out = tmp_path / "data"
     refused(capsys, [*RUN, "--out", str(out), "--detour", "2"], "detour=2.0")
+    refused(capsys, [*RUN, "--out", str(out), "--visit", "-0.5"], "visit=-0.5")
+    refused(capsys, [*RUN, "--out", str(out), "--detour-stop", "-1"], "detour_stop=-1")
     refused(capsys, [*RUN[:6], "juggle", "--out", str(out)], "'juggle'")
     assert not out.exists()

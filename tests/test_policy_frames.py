@@ -305,6 +305,50 @@ def test_a_held_detour_moves_the_lifted_object_and_belongs_to_no_subtask(tmp_pat
     assert not set(range(held["start"], held["end"])) & set(reasoner.step_of_frame.tolist())
 
 
+def test_a_visit_carries_the_held_object_above_another_and_a_still_stop_follows(tmp_path):
+    from steerlab.commands import label_dataset, parse
+    from steerlab.data import record_episode
+
+    plain = record_episode("put", 4, image_size=64, held_detour=1.0)
+    episode = record_episode("put", 4, image_size=64, held_detour=1.0, visit=1.0, detour_stop=3)
+    np.testing.assert_array_equal(
+        record_episode("put", 4, image_size=64, held_detour=1.0, visit=0.0)["actions"],
+        plain["actions"],
+    )  # the visit draws from its own stream
+    visit, (stop,) = episode.meta["held_detour"], episode.meta["stops"]
+    names, task = episode.meta["object_names"], episode.meta["task"]
+    assert visit["direction"] is None
+    assert visit["object"] not in (task["objects"][0], task["target"])
+    i, j = names.index(task["objects"][0]), names.index(visit["object"])
+    end = episode["object_pos"][visit["end"]]
+    assert np.linalg.norm(end[i, :2] - end[j, :2]) < 0.015  # carried above the visited object
+    assert (stop["start"], stop["end"]) == (visit["end"], visit["end"] + 3)
+    assert (episode["actions"][stop["start"] : stop["end"], :6] == 0).all()
+    assert episode["grasped"][visit["start"] : stop["end"] + 1, i].all()  # held all along
+    assert episode.detours == [visit, stop] and episode.meta["success"]["success"]
+    episode.save(tmp_path / f"{episode.name}.npz")
+    label_dataset(tmp_path)
+    segments = load_labels(tmp_path)[episode.name]
+    detours = [s for s in segments if s.get("detour")]
+    assert [(d["start"], d["end"]) for d in detours] == [
+        (visit["start"], visit["end"]),
+        (stop["start"], stop["end"]),
+    ]
+    phrase = visit["object"].replace("_", " ")
+    points = [c for c, s in zip(detours[0]["commands"], detours[0]["styles"]) if s == "point"]
+    assert points and all(phrase in c and parse(c) for c in points)
+    assert set(detours[1]["styles"]) == {"motion"}
+    assert all(not parse(c).directions for c in detours[1]["commands"])  # "stop" alone
+    covered = [range(s["start"], s["end"]) for s in segments if not s.get("detour")]
+    assert not any(t in r for r in covered for t in range(visit["start"], stop["end"]))
+    steerable, baseline = (
+        collect_frames([episode], labels, 32) for labels in ({episode.name: segments}, None)
+    )
+    stop_states = episode["states"][stop["start"] : stop["end"]]
+    assert all((steerable.states == s).all(1).any() for s in stop_states)  # still, yet kept
+    assert not any((baseline.states == s).all(1).any() for s in stop_states)
+
+
 def test_the_hold_after_the_expert_is_done_is_kept_and_carries_the_task_alone(tmp_path):
     from steerlab.commands import label_dataset
     from steerlab.data import record_episode

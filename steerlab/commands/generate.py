@@ -17,9 +17,17 @@ from dataclasses import replace
 
 import numpy as np
 
-from steerlab.commands.features import IN_TARGETS, WINDOW, EpisodeFeatures, Segment, net_motion
+from steerlab.commands.features import (
+    IN_TARGETS,
+    WINDOW,
+    EpisodeFeatures,
+    Segment,
+    net_motion,
+    object_phrase,
+)
 from steerlab.commands.grammar import (
     MOTION_VERBS,
+    STOP_PHRASES,
     Combination,
     Command,
     Motion,
@@ -287,14 +295,30 @@ def combination_commands(
 def detour_pool(
     features: EpisodeFeatures, detour: dict, rng: np.random.Generator, k: int = 3
 ) -> list[tuple[str, str]]:
-    """``[(text, style), ...]`` for a steering detour ``{"direction", "start", "end"}``: ``k``
-    wordings of its motion and a trace of it; no task, no subtask (the arm is not doing the
-    task)."""
-    motions = [
-        Motion((detour["direction"],), form=int(f))
-        for f in _choice(rng, range(len(MOTION_VERBS)), k)
-    ]
-    pairs = [(render(m), "motion") for m in motions]
+    """``[(text, style), ...]`` for a steering detour ``{"direction", "start", "end"}``
+    (`steerlab.data.Episode.detours`): ``k`` wordings of its motion and a trace of it; for one
+    carrying the held object above another (``"object"``), its net motion, the trace and ``k``
+    points at that object; for a still run (``"stop"``), ``k`` wordings of "stop" alone. No task,
+    no subtask (the arm is not doing the task)."""
+    direction, obj = detour["direction"], detour.get("object")
+    if direction == "stop":
+        forms = _choice(rng, range(len(STOP_PHRASES)), k)
+        return [(render(Motion(form=int(f))), "motion") for f in forms]
+    if obj is None:
+        directions = (direction,)
+    else:
+        directions = net_motion(features.states, detour["start"], detour["end"]).directions
+    forms = _choice(rng, range(len(MOTION_VERBS)), k) if directions else []
+    pairs = [(render(Motion(directions, form=int(f))), "motion") for f in forms]
+    if obj is not None:
+        phrase = object_phrase(obj)
+        p = features.object_point(phrase, detour["start"])
+        if min(p) >= 0:
+            verbs = _choice(rng, POINT_VERBS_BY_SKILL["move"], k)
+            pairs += [
+                (render(Point(v, phrase, p, form=int(f))), "point")
+                for v, f in zip(verbs, _choice(rng, range(len(forms_for(Point))), k))
+            ]
     n = int(rng.integers(TRACE_POINTS[0], TRACE_POINTS[1] + 1))
     pts = features.gripper_trace(detour["start"], detour["end"], n)
     if pts:

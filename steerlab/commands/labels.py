@@ -7,7 +7,8 @@
 entry, and why this subtask comes next. An episode that starts with a steering detour
 (`steerlab.data.record_episode`) starts with a detour segment: ``"detour": true``, empty subtask
 and rationale, a pool of its motion and trace only (`detour_pool`); a detour with the object in
-hand (``held_detour``) is one more such segment (detours come first). `frame_commands` fixes one
+hand (``held_detour``) is one more such segment, and so is each still run said "stop" after a
+detour (detours come first). `frame_commands` fixes one
 command per step, drawn uniformly from its segment's pool (the paper's recipe; the LeRobot export
 writes these); policy training draws afresh every time a frame is used
 (`steerlab.policy.FrameDataset`, which gives the task label a larger share). No text that names a
@@ -106,7 +107,7 @@ def label_episode(
     )  # a paraphraser does not shift the pools' draws
     out = []
     for detour in ep.detours:
-        pool = detour_pool(features, detour, detour_rng)
+        pool = [(t, s) for t, s in detour_pool(features, detour, detour_rng) if not held_out(t)]
         out.append(
             {
                 "subtask": "",

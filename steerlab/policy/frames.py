@@ -14,7 +14,8 @@ the scene as it was, so their frames look exactly like frames where the expert m
 and a single-frame policy that learns "sometimes stand still" from them stalls for ever
 (the greedy arg-max bin of a spread-out motion is easily beaten by the spike at zero).
 Bridge-trained VLAs filter these the same way. The episode's final still steps stay
-(`dropped_steps`): the task is done there, and standing still is the lesson.
+(`dropped_steps`): the task is done there, and standing still is the lesson; so do the still
+runs after a steering detour, whose only command is "stop".
 
 Frames are resized once and kept as uint8 tensors; a batch is gathered, augmented
 (random resized crop, colour jitter) and tokenised with a few vectorised tensor ops, so
@@ -173,11 +174,13 @@ def dropped_steps(actions: np.ndarray, states: np.ndarray) -> np.ndarray:
     return noop & ~np.logical_and.accumulate(noop[::-1])[::-1]
 
 
-def detour_steps(episode: Episode) -> np.ndarray:
-    """``(T,)`` bool: the action steps of the episode's steering detours (`Episode.detours`)."""
+def detour_steps(episode: Episode, stops_only: bool = False) -> np.ndarray:
+    """``(T,)`` bool: the action steps of the episode's steering detours (`Episode.detours`), or
+    only of its still runs said "stop" (``stops_only``)."""
     out = np.zeros(episode.num_steps, dtype=bool)
     for detour in episode.detours:
-        out[detour["start"] : detour["end"]] = True
+        if detour["direction"] == "stop" or not stops_only:
+            out[detour["start"] : detour["end"]] = True
     return out
 
 
@@ -240,8 +243,9 @@ def collect_frames(
 ) -> FrameTable:
     """Gather the frames of ``episodes``; ``labels=None`` gives the task-only baseline.
 
-    drop_noops: leave out the `dropped_steps` (pool assignment is unaffected). The baseline
-    also leaves out the `detour_steps`: under the task label alone they would teach wandering.
+    drop_noops: leave out the `dropped_steps` (pool assignment is unaffected), except the still
+    runs said "stop" after a detour. The baseline also leaves out the `detour_steps`: under the
+    task label alone they would teach wandering (and stopping).
     """
     if not episodes:
         raise ValueError("collect_frames: no episodes given")
@@ -266,6 +270,8 @@ def collect_frames(
         keep = ~dropped_steps(ep_actions, ep_states) if drop_noops else np.ones(T, dtype=bool)
         if labels is None:
             keep &= ~detour_steps(ep)
+        else:
+            keep |= detour_steps(ep, stops_only=True)  # still on purpose: the lesson of "stop"
         images.append(prepare_images(ep["images"][:T][keep], image_size))
         states.append(ep_states[keep])
         actions.append(ep_actions[keep])
