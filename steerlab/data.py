@@ -70,6 +70,8 @@ RECORD_OPTIONS = (
     "visit",
     "detour_stop",
 )
+#: options added after collections were first recorded, at the value a record without them ran
+LATER_OPTIONS = {"held_detour": 0.0, "visit": 0.0, "detour_stop": 0}
 #: a dataset folder's record of the run that collected it (`collect`)
 COLLECTION_FILE = "collection.json"
 COLLECTION_VERSION = 1
@@ -563,6 +565,7 @@ def _check_settings(out: Path, settings: dict) -> None:
             f"collection file {str(path)!r} is not a steerlab collection record (format_version "
             f"{COLLECTION_VERSION} with 'settings'); start over with --overwrite"
         )
+    recorded = {**LATER_OPTIONS, **recorded}
     differ = [
         k for k in sorted(settings.keys() | recorded.keys()) if recorded.get(k) != settings.get(k)
     ]

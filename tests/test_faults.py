@@ -119,6 +119,25 @@ def test_a_killed_collection_resumes_to_the_run_it_would_have_been(capsys, tmp_p
     assert [p.name for p in tmp_path.iterdir()] == ["data"]  # no checkpoint, no export
 
 
+def test_a_run_recorded_before_the_later_options_resumes_as_one_without_them(
+    capsys, tmp_path, whole
+):
+    from steerlab.data import LATER_OPTIONS
+
+    out = tmp_path / "data"
+    out.mkdir()
+    for p in whole.iterdir():
+        (out / p.name).write_bytes(p.read_bytes())
+    record = json.loads((out / "collection.json").read_text())
+    for key in LATER_OPTIONS:
+        del record["settings"][key]
+    (out / "collection.json").write_text(json.dumps(record))
+    assert cli.main([*RUN, "--out", str(out), "--resume", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["resumed"] == summary["episodes"]
+    refused(capsys, [*RUN, "--out", str(out), "--resume", "--visit", "0.5"], "visit=0.0")
+
+
 def test_overwrite_replaces_only_steerlabs_own_files(capsys, tmp_path, whole):
     out = tmp_path / "data"
     out.mkdir()
