@@ -116,8 +116,8 @@ class Episode:
         """The episode's steering detours (`record_episode`), in time order: each ``{"direction",
         "start", "end"}`` in action steps; ``meta["detour"]`` at the start, ``meta["held_detour"]``
         once the object is lifted (either absent or None when there was none), and the still runs
-        ``meta["stops"]`` after them (``"direction": "stop"``). A detour that carries the held
-        object above another one has ``"direction": None`` and ``"object"``, its scene name."""
+        ``meta["stops"]`` after them (``"direction"``: `STOP_DIRECTION`). A detour that carries the
+        held object above another one has ``"direction": None`` and ``"object"``, its scene name."""
         moves = [d for d in (self.meta.get("detour"), self.meta.get("held_detour")) if d]
         return sorted([*moves, *(self.meta.get("stops") or [])], key=lambda d: d["start"])
 
@@ -267,6 +267,8 @@ DETOUR_STEPS = (3, 6)  # steps of one detour (both ends included)
 DETOUR_SPEED = (0.012, 0.025)  # m per step, the expert's fine-to-travel range
 DETOUR_MARGIN = 0.03  # m: a detour ends at least this far inside the clamp box on the tool target
 DETOUR_FLOOR = 0.05  # m: ... and at least this high above the table
+#: the ``"direction"`` of a still run said "stop" after a detour (`Episode.detours`)
+STOP_DIRECTION = "stop"
 VISIT_STEPS = (2, 12)  # steps of a detour carrying the held object above another object
 VISIT_MIN = 0.04  # m (xy): an object closer than this to the held one is not worth a visit
 
@@ -291,6 +293,11 @@ def perturb_action(action: np.ndarray, std: float, rng: np.random.Generator) -> 
     return out
 
 
+def _hand_kept(state: np.ndarray) -> float:
+    """The gripper command that keeps the hand of ``state`` (7,) as it is."""
+    return GRIPPER_OPEN if state[6] > 0.5 else GRIPPER_CLOSED
+
+
 def detour_actions(state: np.ndarray, rng: np.random.Generator) -> tuple[str, np.ndarray]:
     """A steering detour from ``state`` (7,): a direction word and ``(k, 7)`` actions going that
     way.
@@ -311,7 +318,7 @@ def detour_actions(state: np.ndarray, rng: np.random.Generator) -> tuple[str, np
     speed = min(rng.uniform(*DETOUR_SPEED), max(float(room), 0.0) / k)
     actions = np.zeros((k, ACTION_DIM), dtype=np.float32)
     actions[:, :3] = speed * axis + rng.normal(0.0, 0.001, size=(k, 3))
-    actions[:, 6] = GRIPPER_OPEN if state[6] > 0.5 else GRIPPER_CLOSED
+    actions[:, 6] = _hand_kept(state)
     return word, actions
 
 
@@ -416,17 +423,17 @@ def record_episode(
                 meta = {"direction": word}
             else:
                 p = env.privileged()
-                held = p["object_pos"][list(p["object_names"]).index(sub["object"])]
-                goal = p["object_pos"][list(p["object_names"]).index(visit_to)]
-                offset = p["tool_pos"][:2] - held[:2]
-                moves = visit_actions(obs["state"], offset, goal[:2], rng)
+                names = list(p["object_names"])
+                held = p["object_pos"][names.index(sub["object"]), :2]
+                goal = p["object_pos"][names.index(visit_to), :2]
+                moves = visit_actions(obs["state"], p["tool_pos"][:2] - held, goal, rng)
                 meta = {"direction": None, "object": visit_to}
             start, end = run(moves, index)
             if detour_stop and not over:
                 still = np.zeros((detour_stop, ACTION_DIM), dtype=np.float32)
-                still[:, 6] = GRIPPER_OPEN if obs["state"][6] > 0.5 else GRIPPER_CLOSED
+                still[:, 6] = _hand_kept(obs["state"])
                 first, last = run(still, index)
-                stops.append({"direction": "stop", "start": first, "end": last})
+                stops.append({"direction": STOP_DIRECTION, "start": first, "end": last})
             return {**meta, "start": start, "end": end}
 
         def visit_choice() -> str | None:
@@ -445,7 +452,7 @@ def record_episode(
             return str(visit_rng.choice(options)) if options else None
 
         priv = observe(obs)
-        detour_meta, over, stops, sub = None, False, [], {}
+        detour_meta, over, stops = None, False, []
         detour_rng = np.random.default_rng([seed, 2])  # its own stream, as the pushes
         if detour > 0 and detour_rng.random() < detour:
             detour_meta = wander(detour_rng, 0)

@@ -39,6 +39,7 @@ from steerlab.commands.grammar import (
     render,
     style_of,
 )
+from steerlab.data import STOP_DIRECTION
 
 TRACE_POINTS = (3, 5)  # a trace has 3 to 5 gripper pixels, like ECoT's next-5 gripper positions
 TRACE_HORIZON = (
@@ -298,10 +299,10 @@ def detour_pool(
     """``[(text, style), ...]`` for a steering detour ``{"direction", "start", "end"}``
     (`steerlab.data.Episode.detours`): ``k`` wordings of its motion and a trace of it; for one
     carrying the held object above another (``"object"``), its net motion, the trace and ``k``
-    points at that object; for a still run (``"stop"``), ``k`` wordings of "stop" alone. No task,
-    no subtask (the arm is not doing the task)."""
+    points at that object; for a still run (`STOP_DIRECTION`), ``k`` wordings of "stop" alone.
+    No task, no subtask (the arm is not doing the task)."""
     direction, obj = detour["direction"], detour.get("object")
-    if direction == "stop":
+    if direction == STOP_DIRECTION:
         forms = _choice(rng, range(len(STOP_PHRASES)), k)
         return [(render(Motion(form=int(f))), "motion") for f in forms]
     if obj is None:

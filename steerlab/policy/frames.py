@@ -39,7 +39,7 @@ from torch.utils.data import Dataset
 from steerlab.commands.labels import FORMAT_VERSION as LABELS_FORMAT_VERSION  # noqa: F401
 from steerlab.commands.labels import LABELS_FILE, LabelsError, read_labels
 from steerlab.conventions import REST_ACTION, pixels_to_unit
-from steerlab.data import Episode
+from steerlab.data import STOP_DIRECTION, Episode
 from steerlab.policy.model import prepare_images
 from steerlab.policy.tokens import ActionTokenizer, CommandTokenizer, normalize_command
 
@@ -179,7 +179,7 @@ def detour_steps(episode: Episode, stops_only: bool = False) -> np.ndarray:
     only of its still runs said "stop" (``stops_only``)."""
     out = np.zeros(episode.num_steps, dtype=bool)
     for detour in episode.detours:
-        if detour["direction"] == "stop" or not stops_only:
+        if detour["direction"] == STOP_DIRECTION or not stops_only:
             out[detour["start"] : detour["end"]] = True
     return out
 
