@@ -29,6 +29,7 @@ def ckpt(tmp_path):
             image_size=32,
             use_state=False,
             use_camera=False,
+            use_grasp_axis=False,
         )
     )
     actions = np.random.default_rng(0).uniform(-0.05, 0.05, size=(50, 7))
@@ -64,6 +65,16 @@ def _tamper(path, **changes):
     data = torch.load(path, weights_only=True)
     data.update(changes)
     torch.save(data, path)
+
+
+def test_a_checkpoint_from_before_the_grasp_axis_loads_as_the_network_without_it(ckpt):
+    path, model = ckpt
+    data = torch.load(path, weights_only=True)
+    del data["model_config"]["use_grasp_axis"]  # as written before the field existed
+    _tamper(path, model_config=data["model_config"])
+    policy = load_policy(path, parse=lambda s: s)
+    assert policy.model.cfg.use_grasp_axis is False
+    assert policy.model.state_dict().keys() == model.state_dict().keys()
 
 
 def test_other_format_version_is_refused(ckpt):

@@ -18,6 +18,7 @@ from steerlab.policy import (
     TrainConfig,
     collect_frames,
     dropped_steps,
+    frame_grasp_yaw,
     frame_keypoints,
     frame_pools,
     load_labels,
@@ -181,6 +182,25 @@ def test_keypoint_forcing_hands_the_head_true_valid_keypoints_on_its_share_of_fr
     )  # moved with the crop too
     share = given[batch["point_valid"]].float().mean().item()
     assert 0.4 < share < 0.6
+
+
+def test_the_grasp_yaw_is_the_tool_yaw_at_the_next_closing_and_rides_along_forced(folder):
+    ep, _ = synthetic_episode(0, steps=8)
+    states, actions = ep["states"].copy(), ep["actions"].copy()
+    states[:, 5] = np.linspace(0.0, 0.8, 9)  # the hand turns as it goes
+    states[:, 6], actions[:, 6] = 1.0, 1.0
+    actions[2, 6] = 0.0  # a grasp at step 2, the hand reopened, a second grasp at step 5
+    states[3:5, 6], actions[5, 6] = 0.0, 0.0
+    ep.arrays.update(states=states, actions=actions)
+    np.testing.assert_allclose(
+        frame_grasp_yaw(ep), [0.2] * 3 + [0.5] * 3 + [0.8] * 2, atol=1e-6
+    )  # after the last grasp: the final yaw
+    ds, table, _ = _dataset(folder, keypoint_forcing=0.5)
+    batch = ds.__getitems__(list(range(len(table))) * 20)
+    np.testing.assert_allclose(batch["grasp_axis"].norm(dim=-1), 1.0, atol=1e-6)
+    forced = ~torch.isnan(batch["head_axis"]).any(-1)
+    torch.testing.assert_close(batch["head_axis"][forced], batch["grasp_axis"][forced])
+    assert 0.4 < forced.float().mean().item() < 0.6
 
 
 def test_every_draw_picks_uniformly_from_the_frames_pool(folder):

@@ -34,6 +34,7 @@ def make_policy(use_state=False, parse=strict_parse, temperature=0.0, arm="draw"
         image_size=32,
         use_state=use_state,
         use_camera=use_state,
+        use_grasp_axis=use_state,
     )
     actions = np.random.default_rng(0).uniform(-0.05, 0.05, size=(100, 7))
     return Policy(

@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from steerlab.policy import CommandTokenizer, ModelConfig, SteerablePolicyNet, prepare_images
-from steerlab.policy.model import command_points, coordinate_channels
+from steerlab.policy.model import command_points, coordinate_channels, grasp_axis, grasp_turn
 
 TEXTS = [
     "put the carrot in the pot",
@@ -90,6 +90,7 @@ def test_the_image_only_variant_needs_no_state(tok):
             image_size=32,
             use_state=False,
             use_camera=False,
+            use_grasp_axis=False,
             use_last_action=False,
         )
     )
@@ -223,3 +224,50 @@ def test_head_points_replace_the_keypoints_the_head_reads_where_given(tok):
     torch.testing.assert_close(points, own)  # the returned keypoints stay the network's own
     assert not torch.allclose(logits[0], own_logits[0])
     torch.testing.assert_close(logits[1:], own_logits[1:])
+
+
+def test_the_grasp_turn_lines_the_fingers_up_the_nearer_way():
+    yaw = torch.tensor([0.0, 0.0, 0.0, 1.0, -1.5])
+    target = torch.tensor([1.5, -1.5, 1.7, 1.0, 1.5])
+    turn = grasp_turn(3.0 * grasp_axis(target), yaw)  # an axis of any length
+    np.testing.assert_allclose(
+        turn[:, 0].numpy(), [1.5, -1.5, 1.7 - np.pi, 0.0, 3.0 - np.pi], atol=1e-5
+    )  # 1.7 rad one way is 1.44 the other; -1.5 and 1.5 are 0.14 apart across the tie
+    np.testing.assert_allclose(turn[:, 1].numpy(), np.cos(2 * turn[:, 0].numpy()), atol=1e-5)
+
+
+def test_the_grasp_axis_is_predicted_and_the_head_reads_a_given_one(tok):
+    cfg = ModelConfig(
+        vocab_size=tok.vocab_size, max_len=tok.max_len, image_size=32, use_grasp_axis=True
+    )
+    model = SteerablePolicyNet(cfg).eval()
+    torch.nn.init.normal_(model.geometry[0].weight)
+    images, tokens = torch.rand(3, 3, 32, 32), torch.as_tensor(tok.encode_batch(TEXTS))
+    args = dict(states=torch.zeros(3, 7), last_actions=torch.zeros(3, 7), return_axis=True)
+    logits, points, axis = model(images, tokens, **args)
+    assert logits.shape == (3, 7, 256) and points.shape == (3, 3, 2) and axis.shape == (3, 2)
+    given = torch.full((3, 2), float("nan"))
+    given[0] = grasp_axis(torch.tensor([1.2]))[0]
+    forced, _, own = model(images, tokens, head_axis=given, **args)
+    torch.testing.assert_close(own, axis)  # the returned axis stays the network's own
+    assert not torch.allclose(forced[0], logits[0])
+    torch.testing.assert_close(forced[1:], logits[1:])
+    plain = SteerablePolicyNet(
+        ModelConfig(vocab_size=tok.vocab_size, max_len=tok.max_len, use_grasp_axis=False)
+    )
+    assert (
+        plain(
+            torch.rand(1, 3, 64, 64),
+            tokens[:1],
+            **{**args, "states": torch.zeros(1, 7), "last_actions": torch.zeros(1, 7)},
+        )[2]
+        is None
+    )
+    with pytest.raises(ValueError, match="use_grasp_axis needs use_state"):
+        ModelConfig(
+            vocab_size=tok.vocab_size,
+            max_len=tok.max_len,
+            use_state=False,
+            use_camera=False,
+            use_grasp_axis=True,
+        )

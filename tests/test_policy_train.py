@@ -84,6 +84,17 @@ def test_training_lowers_the_loss_and_records_history(folder, tmp_path):
     ).shape == (7,)
 
 
+def test_a_grasp_axis_network_learns_the_axis_and_reports_its_error(folder, tmp_path):
+    model = {**TINY_MODEL, "use_grasp_axis": True}
+    ckpt = load_checkpoint(train(tiny(folder, tmp_path / "axis.pt", model=model)))
+    (_, first), (_, last) = ckpt["history"]["val_metrics"]
+    assert last["grasp_axis_error_deg"] < first["grasp_axis_error_deg"]
+    plain = tiny(folder, tmp_path / "plain.pt", steps=6, model={**model, "use_grasp_axis": False})
+    assert (
+        "grasp_axis_error_deg" not in load_checkpoint(train(plain))["history"]["val_metrics"][0][1]
+    )
+
+
 def test_same_seed_same_weights(folder, tmp_path):
     a = load_checkpoint(train(tiny(folder, tmp_path / "a.pt", steps=6)))
     b = load_checkpoint(train(tiny(folder, tmp_path / "b.pt", steps=6)))
@@ -164,7 +175,7 @@ def test_presets_resolve_and_the_file_and_flags_override_them(tmp_path):
     cfg = config_from(TrainConfig, vars(args), preset_fields(args.preset))
     assert (cfg.steps, cfg.lr, cfg.device) == (3000, 0.5, "cuda")
     preset_fields("full")["model"]["x"] = 1  # a caller's edit does not reach the table
-    assert TRAIN_PRESETS["full"]["model"] == {}
+    assert TRAIN_PRESETS["full"]["model"] == {"use_grasp_axis": True}
     with pytest.raises(ValueError, match="--preset 'fast': choose one of lesson, full"):
         preset_fields("fast")
 

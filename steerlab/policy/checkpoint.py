@@ -4,7 +4,8 @@ The file is a plain dict loadable with ``torch.load(weights_only=True)`` (no pic
 code): ``format_version``, ``kind``, ``model_config``, ``train_config``,
 ``command_tokenizer``, ``action_tokenizer`` (JSON-able states), ``state_dict``,
 ``history`` (``{"train": [[step, loss], ...], "val": [[step, loss], ...], "val_metrics":
-[[step, {"loss", "xyz_error_mm", "gripper_accuracy", "point_error_px"}], ...]}``) and
+[[step, {"loss", "xyz_error_mm", "gripper_accuracy", "point_error_px"(,
+"grasp_axis_error_deg")}], ...]}``) and
 ``info`` (timings, sample counts, versions). File handling and errors:
 `steerlab.policy.trainer`, shared with the reasoner's checkpoints.
 
@@ -26,6 +27,9 @@ from steerlab.policy.tokens import ActionTokenizer, CommandTokenizer
 
 FORMAT_VERSION = 3  # 2: the previous action as input; 3: the calibrated camera and `decision_order`
 KIND = "steerlab.policy"
+#: `ModelConfig` fields newer than the format: a checkpoint written before one was added has not
+#: got it, and its network is the one without
+WITHOUT_LATER = {"use_grasp_axis": False}
 _KEYS = (
     "model_config",
     "train_config",
@@ -75,7 +79,7 @@ def load_policy(
     and the problem on any failure."""
     ckpt = load_checkpoint(path)
     with trainer.checkpoint_part("policy", path, "has a bad config or tokenizer"):
-        cfg = ModelConfig(**ckpt["model_config"])
+        cfg = ModelConfig(**{**WITHOUT_LATER, **ckpt["model_config"]})
         command_tokenizer = CommandTokenizer.from_state(ckpt["command_tokenizer"])
         action_tokenizer = ActionTokenizer.from_state(ckpt["action_tokenizer"])
         sizes = (command_tokenizer.vocab_size, command_tokenizer.max_len)

@@ -40,7 +40,7 @@ from steerlab.commands.labels import FORMAT_VERSION as LABELS_FORMAT_VERSION  # 
 from steerlab.commands.labels import LABELS_FILE, LabelsError, read_labels
 from steerlab.conventions import REST_ACTION, pixels_to_unit
 from steerlab.data import STOP_DIRECTION, Episode
-from steerlab.policy.model import prepare_images
+from steerlab.policy.model import grasp_axis, prepare_images
 from steerlab.policy.tokens import ActionTokenizer, CommandTokenizer, normalize_command
 
 
@@ -128,7 +128,7 @@ class FrameTable:
     images (N, 3, S, S) uint8; states (N, 7), actions (N, 7) and last_actions (N, 7, the
     episode's previous step, `REST_ACTION` at its start) float32; points (N, 3, 2)
     float32, the `KEYPOINTS` in normalised image units [-1, 1], and point_valid (N, 3)
-    bool (`frame_keypoints`); pool_of_frame
+    bool (`frame_keypoints`); grasp_yaw (N,) float32 rad (`frame_grasp_yaw`); pool_of_frame
     (N,) index into ``pools``; pool_has_task (P,) bool, the pool's first command is its
     episode's task instruction (every pool but a detour's); episode_of_frame (N,) index into
     ``episode_names``.
@@ -140,6 +140,7 @@ class FrameTable:
     last_actions: np.ndarray
     points: np.ndarray
     point_valid: np.ndarray
+    grasp_yaw: np.ndarray
     pool_of_frame: np.ndarray
     pools: list[list[str]]
     pool_has_task: np.ndarray
@@ -235,6 +236,25 @@ def frame_keypoints(episode: Episode) -> tuple[np.ndarray, np.ndarray]:
     return pixels_to_unit(points), valid
 
 
+def frame_grasp_yaw(episode: Episode) -> np.ndarray:
+    """``(T,)`` float32: the tool yaw (rad) at the episode's next grasp, per step.
+
+    A grasp starts where the hand is open and the action closes it; after the last one (and in an
+    episode without any) it is the yaw the episode ends with. The expert turns the hand on the
+    way to an object so the fingers close across its narrow axis: this is where it is turning
+    to, read in hindsight, as `frame_keypoints` reads a move_near's spot."""
+    T = episode.num_steps
+    states = np.asarray(episode["states"][: T + 1], dtype=np.float32)
+    actions = np.asarray(episode["actions"], dtype=np.float32)
+    closes = np.flatnonzero((states[:T, 6] >= 0.5) & (actions[:, 6] < 0.5))
+    yaw = np.full(T, states[-1, 5], dtype=np.float32)
+    start = 0
+    for t in closes:
+        yaw[start : t + 1] = states[t, 5]
+        start = t + 1
+    return yaw
+
+
 def collect_frames(
     episodes: list[Episode],
     labels: dict[str, list[dict]] | None,
@@ -259,6 +279,7 @@ def collect_frames(
         [],
         [],
     )
+    grasp_yaw = []
     pools, has_task = [], []
     for e, ep in enumerate(episodes):
         if labels is not None and ep.name not in labels:
@@ -279,6 +300,7 @@ def collect_frames(
         ep_points, ep_valid = frame_keypoints(ep)
         points.append(ep_points[keep])
         point_valid.append(ep_valid[keep])
+        grasp_yaw.append(frame_grasp_yaw(ep)[keep])
         pool_idx.append(pool_of_step[keep] + len(pools))
         ep_idx.append(np.full(int(keep.sum()), e, dtype=np.int64))
         pools.extend(ep_pools)
@@ -290,6 +312,7 @@ def collect_frames(
         last_actions=np.concatenate(last_actions),
         points=np.concatenate(points),
         point_valid=np.concatenate(point_valid),
+        grasp_yaw=np.concatenate(grasp_yaw),
         pool_of_frame=np.concatenate(pool_idx),
         pools=pools,
         pool_has_task=np.array(has_task, dtype=bool),
@@ -348,13 +371,15 @@ class FrameDataset(Dataset):
 
     A fetched batch is a dict: ``images (B, 3, S, S)`` float in [0, 1], ``tokens (B, L)``
     int64, ``states (B, 7)`` and ``last_actions (B, 7)`` float32, ``bins (B, 7)`` int64, ``points
-    (B, 3, 2)`` float32 (moved with the augmentation's crop) and ``point_valid (B, 3)`` bool.
+    (B, 3, 2)`` float32 (moved with the augmentation's crop), ``point_valid (B, 3)`` bool and
+    ``grasp_axis (B, 2)`` float32 (`steerlab.policy.model.grasp_axis` of `frame_grasp_yaw`).
     ``seed`` drives the command draws and the augmentation; ``augment=None`` serves the plain
     images. ``forget_last`` is the chance that a frame's previous action is replaced by
     `REST_ACTION` (so the network cannot lean on copying it: the copycat problem of
     history-conditioned cloning). ``keypoint_forcing`` is the chance that a frame also carries
     ``head_points (B, 3, 2)``: its true keypoints, for the head to read in place of the network's
-    own (NaN where not forced or not valid; no key at 0). ``task_share`` is the chance that a frame
+    own (NaN where not forced or not valid; no key at 0), and ``head_axis (B, 2)``, its grasp axis
+    likewise. ``task_share`` is the chance that a frame
     whose pool holds the task instruction gets it, instead of a uniform draw from the pool (0: the
     paper's uniform draw).
     """
@@ -387,6 +412,7 @@ class FrameDataset(Dataset):
         self.last_actions = torch.as_tensor(table.last_actions)
         self.points = torch.as_tensor(table.points)
         self.point_valid = torch.as_tensor(table.point_valid)
+        self.grasp_axis = grasp_axis(torch.as_tensor(table.grasp_yaw))
         self.bins = torch.as_tensor(action_tokenizer.encode(table.actions))
 
     def __len__(self) -> int:
@@ -416,12 +442,14 @@ class FrameDataset(Dataset):
             "bins": self.bins[idx],
             "points": points,
             "point_valid": self.point_valid[idx],
+            "grasp_axis": self.grasp_axis[idx],
         }
         if self.keypoint_forcing:
             forced = torch.rand(len(idx), generator=self.generator)[:, None] < self.keypoint_forcing
             batch["head_points"] = torch.where(
                 (forced & self.point_valid[idx])[..., None], points, torch.nan
             )
+            batch["head_axis"] = torch.where(forced, batch["grasp_axis"], torch.nan)
         return batch
 
     def __getitem__(self, index: int) -> dict[str, torch.Tensor]:

@@ -33,8 +33,14 @@ Architecture (``ModelConfig`` holds every size):
   in between. Without it the head has to learn the camera's perspective from the
   demonstrations, and what it gets wrong there stops the hand beside an object whose
   keypoint it found.
+* **Grasp axis** (``use_grasp_axis=True``). The features under the object keypoint's heat map
+  (a glimpse of the object) give the axis the fingers will close across, as ``(cos 2φ, sin 2φ)``
+  of the tool yaw φ at the next grasp (`steerlab.policy.frames.frame_grasp_yaw` supervises it),
+  and the head reads the turn that lines the fingers up from the state's yaw (`grasp_turn`).
+  Without it the policy turned the hand for a spoon or an eggplant about as often the wrong
+  way as the right one, and the open fingers then landed on the object instead of around it.
 * **Head.** An MLP on [flattened grid, keypoints, geometry, pooled command (, state, lifted
-  positions)], then the seven action dimensions one after another, as OpenVLA's
+  positions, grasp turn)], then the seven action dimensions one after another, as OpenVLA's
   autoregressive action tokens are (`ActionHead`): each dimension's 256 logits also see the
   bins picked for the dimensions before it, so the picks form one action. (Seven independent
   arg-maxes of a frame where the expert sometimes still travels and sometimes already
@@ -77,6 +83,8 @@ from steerlab.policy.tokens import ACTION_DIM, COORD_OFFSET, NUM_BINS, NUM_COORD
 from steerlab.sim.scene import policy_camera
 
 NUM_KEYPOINTS = 3  # gripper, object, target: `steerlab.policy.frames.KEYPOINTS`
+OBJECT_KEYPOINT = 1  # the keypoint whose heat map the grasp axis glimpses
+AXIS_HIDDEN = 64  # width of the grasp-axis MLP
 GEOMETRY_DIM = 128  # width of the keypoints + state MLP
 #: heights (m) of the planes the object and target keypoints are lifted onto
 #: (`SteerablePolicyNet.lift`): graspable objects' centres rest 1.8-2.1 cm above the table,
@@ -108,6 +116,8 @@ class ModelConfig:
         positions relative to the tool (needs ``use_state``; `SteerablePolicyNet.set_camera`).
     decision_order: the order `ActionHead` decides the 7 action dimensions in (0..5 the arm
         deltas dx .. dyaw, 6 the gripper).
+    use_grasp_axis: predict the grasp axis from a glimpse of the object and feed the head the
+        turn to it (needs ``use_state``: the tool's yaw).
     """
 
     vocab_size: int
@@ -126,6 +136,7 @@ class ModelConfig:
     use_last_action: bool = True
     use_camera: bool = True
     decision_order: tuple[int, ...] = (6, 2, 0, 1, 3, 4, 5)
+    use_grasp_axis: bool = True
 
     def __post_init__(self):
         self.channels = tuple(int(c) for c in self.channels)
@@ -154,6 +165,8 @@ class ModelConfig:
             raise ValueError("ModelConfig: max_points must be >= 1")
         if self.use_camera and not self.use_state:
             raise ValueError("ModelConfig: use_camera needs use_state (the tool position)")
+        if self.use_grasp_axis and not self.use_state:
+            raise ValueError("ModelConfig: use_grasp_axis needs use_state (the tool's yaw)")
         if self.text_dim % self.text_heads:
             raise ValueError("ModelConfig: text_dim must be divisible by text_heads")
 
@@ -351,6 +364,21 @@ class FiLMTrunk(nn.Module):
         return sum(p.numel() for p in self.parameters())
 
 
+def grasp_axis(yaw: torch.Tensor) -> torch.Tensor:
+    """Tool yaws ``(B,)`` (rad) -> the axis the fingers close across, ``(B, 2)`` = (cos 2φ, sin
+    2φ): a yaw and the yaw half a turn away grasp alike."""
+    return torch.stack([torch.cos(2 * yaw), torch.sin(2 * yaw)], -1)
+
+
+def grasp_turn(axis: torch.Tensor, yaw: torch.Tensor) -> torch.Tensor:
+    """Grasp axes ``(B, 2)`` (their direction as `grasp_axis`; any length) and tool yaws ``(B,)``
+    (rad) -> ``(B, 2)``: the turn Δ (rad, in [-π/2, π/2]) that lines the fingers up the nearer
+    way, and cos 2Δ (1 lined up, -1 square across, where the two ways tie)."""
+    twice = torch.atan2(axis[:, 1], axis[:, 0]) - 2 * yaw
+    twice = torch.atan2(torch.sin(twice), torch.cos(twice))
+    return torch.stack([twice / 2, torch.cos(twice)], -1)
+
+
 class SpatialSoftmax(nn.Module):
     """``(B, C, H, W)`` -> ``(B, K, 2)`` expected (x, y) in [-1, 1] of K learned 1x1 heat maps."""
 
@@ -358,12 +386,21 @@ class SpatialSoftmax(nn.Module):
         super().__init__()
         self.proj = nn.Conv2d(channels, keypoints, 1)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def attention(self, x: torch.Tensor) -> torch.Tensor:
+        """``(B, C, H, W)`` -> the K heat maps ``(B, K, H, W)``, each summing to 1."""
         B, _, H, W = x.shape
-        attn = torch.softmax(self.proj(x).flatten(2), dim=-1).view(B, -1, H, W)
-        ys = (torch.arange(H, device=x.device, dtype=x.dtype) + 0.5) / H * 2 - 1
-        xs = (torch.arange(W, device=x.device, dtype=x.dtype) + 0.5) / W * 2 - 1
+        return torch.softmax(self.proj(x).flatten(2), dim=-1).view(B, -1, H, W)
+
+    @staticmethod
+    def expected(attn: torch.Tensor) -> torch.Tensor:
+        """Heat maps ``(B, K, H, W)`` -> their expected (x, y) ``(B, K, 2)`` in [-1, 1]."""
+        _, _, H, W = attn.shape
+        ys = (torch.arange(H, device=attn.device, dtype=attn.dtype) + 0.5) / H * 2 - 1
+        xs = (torch.arange(W, device=attn.device, dtype=attn.dtype) + 0.5) / W * 2 - 1
         return torch.stack([(attn.sum(2) * xs).sum(-1), (attn.sum(3) * ys).sum(-1)], dim=-1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.expected(self.attention(x))
 
 
 class ActionHead(nn.Module):
@@ -451,6 +488,8 @@ class SteerablePolicyNet(FiLMTrunk):
     of the greedy action (`ActionHead`). ``return_points=True`` also returns the keypoints
     ``(B, 3, 2)`` in [-1, 1]. ``head_points (B, 3, 2)``: keypoints the head reads instead of its
     own, NaN where it reads its own (training's keypoint forcing); the returned ones are its own.
+    ``head_axis (B, 2)`` likewise for the grasp axis; ``return_axis=True`` returns ``(logits,
+    keypoints, grasp axis (B, 2) or None)`` (`features`).
     """
 
     def __init__(self, cfg: ModelConfig):
@@ -472,19 +511,25 @@ class SteerablePolicyNet(FiLMTrunk):
         self.keypoints = SpatialSoftmax(ch[1], NUM_KEYPOINTS)
         grid = cfg.image_size // (2 * math.prod(cfg.strides))
         lifted = 3 * (NUM_KEYPOINTS - 1) * cfg.use_camera
-        geometry_in = 2 * NUM_KEYPOINTS + ACTION_DIM * cfg.use_state + lifted
+        turn = 2 * cfg.use_grasp_axis  # `grasp_turn`'s two numbers
+        geometry_in = 2 * NUM_KEYPOINTS + ACTION_DIM * cfg.use_state + lifted + turn
         self.geometry = nn.Sequential(
             nn.Linear(geometry_in, GEOMETRY_DIM),
             nn.ReLU(),
             nn.Linear(GEOMETRY_DIM, GEOMETRY_DIM),
             nn.ReLU(),
         )
+        if cfg.use_grasp_axis:
+            self.axis = nn.Sequential(
+                nn.Linear(ch[1], AXIS_HIDDEN), nn.ReLU(), nn.Linear(AXIS_HIDDEN, 2)
+            )
         head_in = (
             ch[-1] * grid * grid
             + 2 * NUM_KEYPOINTS
             + GEOMETRY_DIM
             + d
             + lifted
+            + turn
             + ACTION_DIM * (cfg.use_state + cfg.use_last_action)
         )
         self.head = ActionHead(head_in, cfg.hidden, cfg.dropout, cfg.decision_order)
@@ -537,9 +582,15 @@ class SteerablePolicyNet(FiLMTrunk):
         return_points: bool = False,
         last_actions: torch.Tensor | None = None,
         head_points: torch.Tensor | None = None,
-    ) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
-        feats, points = self.features(images, tokens, states, last_actions, head_points)
+        head_axis: torch.Tensor | None = None,
+        return_axis: bool = False,
+    ) -> torch.Tensor | tuple[torch.Tensor, ...]:
+        feats, points, axis = self.features(
+            images, tokens, states, last_actions, head_points, head_axis
+        )
         logits = self.head(feats, bins)
+        if return_axis:
+            return logits, points, axis
         return (logits, points) if return_points else logits
 
     def sample(
@@ -564,13 +615,17 @@ class SteerablePolicyNet(FiLMTrunk):
         states: torch.Tensor | None = None,
         last_actions: torch.Tensor | None = None,
         head_points: torch.Tensor | None = None,
-    ) -> tuple[torch.Tensor, torch.Tensor]:
-        """The head's input ``(B, F)`` and the network's own keypoints ``(B, 3, 2)``."""
+        head_axis: torch.Tensor | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        """The head's input ``(B, F)``, the network's own keypoints ``(B, 3, 2)`` and its grasp
+        axis ``(B, 2)`` (None without ``use_grasp_axis``). ``head_axis (B, 2)``: an axis the
+        head reads instead of its own, NaN where it reads its own (training's forcing)."""
         cfg = self.cfg
         self.check_inputs(images, tokens, cfg.max_len, "tokens")
         _, cond = self.text(tokens)
         maps = self.trunk(images, tokens, cond, cfg.max_points, cfg.point_sigma)
-        x, points = maps[-1], self.keypoints(maps[0])
+        attn = self.keypoints.attention(maps[0])
+        x, points = maps[-1], self.keypoints.expected(attn)
         seen = (
             points
             if head_points is None
@@ -586,6 +641,15 @@ class SteerablePolicyNet(FiLMTrunk):
         if cfg.use_camera:
             feats.append(self.lift(seen, states[:, :3]))
             geometry.append(feats[-1])
+        axis = None
+        if cfg.use_grasp_axis:
+            glimpse = torch.einsum("bhw,bchw->bc", attn[:, OBJECT_KEYPOINT], maps[0])
+            axis = self.axis(glimpse)
+            read = axis.detach()  # the axis learns from its own loss only
+            if head_axis is not None:
+                read = torch.where(torch.isnan(head_axis), read, head_axis)
+            feats.append(grasp_turn(read, states[:, 5]))
+            geometry.append(feats[-1])
         feats.append(self.geometry(torch.cat(geometry, dim=1)))
         if cfg.use_last_action:
             if last_actions is None:
@@ -593,4 +657,4 @@ class SteerablePolicyNet(FiLMTrunk):
                     "this policy was trained with use_last_action=True: pass last_actions (B, 7)"
                 )
             feats.append((last_actions - self.action_mean) / self.action_std)
-        return torch.cat(feats, dim=1), points
+        return torch.cat(feats, dim=1), points, axis

@@ -55,6 +55,8 @@ class TrainConfig(trainer.RunConfig):
     label_sigma: std (in bins) of the Gaussian targets of the arm dimensions (`bin_loss`);
         0 gives plain one-hot cross-entropy.
     point_weight: weight of the auxiliary keypoint loss (`point_loss`); 0 turns it off.
+    axis_weight: weight of the auxiliary grasp-axis loss (`axis_loss`), for a network with
+        ``use_grasp_axis``.
     forget_last: chance that a training frame's previous action is replaced by the rest action
         (`FrameDataset`).
     keypoint_forcing: chance that a training frame's head reads the true keypoints instead of
@@ -86,6 +88,7 @@ class TrainConfig(trainer.RunConfig):
     baseline: bool = False
     label_sigma: float = 6.0
     point_weight: float = 10.0
+    axis_weight: float = 1.0
     forget_last: float = 0.3
     keypoint_forcing: float = 0.5
     task_share: float = 0.5
@@ -120,6 +123,7 @@ TRAIN_PRESETS: dict[str, dict] = {
         "grad_clip": 1.0,
         "label_sigma": 6.0,
         "point_weight": 10.0,
+        "axis_weight": 1.0,
         "forget_last": 0.3,
         "keypoint_forcing": 0.5,
         "task_share": 0.5,
@@ -129,7 +133,7 @@ TRAIN_PRESETS: dict[str, dict] = {
         "val_frames": 2048,
         "log_every": 10,
         "image_size": 64,
-        "model": {},
+        "model": {"use_grasp_axis": True},
         "augment": {},
         "only_successful": True,
         "drop_noops": True,
@@ -194,20 +198,36 @@ def point_loss(points: torch.Tensor, target: torch.Tensor, valid: torch.Tensor) 
     return (dist * valid).sum() / valid.sum().clamp(min=1)
 
 
+def axis_loss(axis: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Mean squared distance of ``(B, 2)`` predicted grasp axes to their unit targets."""
+    return ((axis - target) ** 2).sum(-1).mean()
+
+
+def axis_error_deg(axis: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """``(B,)`` angle (degrees, 0..90) between the grasp axes ``(B, 2)`` predicted and true: half
+    the angle of the doubled-angle vectors."""
+    twice = torch.atan2(axis[:, 1], axis[:, 0]) - torch.atan2(target[:, 1], target[:, 0])
+    return torch.atan2(torch.sin(twice), torch.cos(twice)).abs().rad2deg() / 2
+
+
 def batch_loss(net, batch: dict[str, torch.Tensor], cfg: TrainConfig) -> torch.Tensor:
-    """The training objective on one batch: action-bin loss + ``point_weight`` x keypoint loss."""
-    logits, points = net(
+    """The training objective on one batch: action-bin loss + ``point_weight`` x keypoint loss
+    (+ ``axis_weight`` x grasp-axis loss)."""
+    logits, points, axis = net(
         batch["images"],
         batch["tokens"],
         batch["states"],
         bins=batch["bins"],
-        return_points=True,
         last_actions=batch["last_actions"],
         head_points=batch.get("head_points"),
+        head_axis=batch.get("head_axis"),
+        return_axis=True,
     )
     loss = bin_loss(logits, batch["bins"], cfg.label_sigma)
     if cfg.point_weight:
         loss = loss + cfg.point_weight * point_loss(points, batch["points"], batch["point_valid"])
+    if axis is not None:
+        loss = loss + cfg.axis_weight * axis_loss(axis, batch["grasp_axis"])
     return loss
 
 
@@ -270,7 +290,7 @@ def _validate(model, setup: TrainingSetup, run: _Run, cfg: TrainConfig) -> dict:
     def measure(indices: list[int]) -> list[float]:
         """loss * n, xyz abs error (m) summed over dims, gripper hits, n, point error, points."""
         batch = _on(setup.val_set.__getitems__(indices), run.device)
-        feats, points = model.features(
+        feats, points, axis = model.features(
             batch["images"], batch["tokens"], batch["states"], batch["last_actions"]
         )
         logits = model.head(feats, batch["bins"])  # one encoder pass for both
@@ -287,17 +307,21 @@ def _validate(model, setup: TrainingSetup, run: _Run, cfg: TrainConfig) -> dict:
             n,
             (dist * valid).sum().item(),
             valid.sum().item(),
+            0.0 if axis is None else axis_error_deg(axis, batch["grasp_axis"]).sum().item(),
         ]
 
-    sums = trainer.validation_sums(model, setup.val_set, cfg, measure, 6, 256, run.rank, run.world)
-    loss, err, hits, n, point_err, n_points = run.sum(*sums)
+    sums = trainer.validation_sums(model, setup.val_set, cfg, measure, 7, 256, run.rank, run.world)
+    loss, err, hits, n, point_err, n_points, axis_err = run.sum(*sums)
     n = max(n, 1)
-    return {
+    metrics = {
         "loss": loss / n,
         "xyz_error_mm": 1000 * err / n,
         "gripper_accuracy": hits / n,
         "point_error_px": point_err / max(n_points, 1),
     }
+    if model.cfg.use_grasp_axis:
+        metrics["grasp_axis_error_deg"] = axis_err / n
+    return metrics
 
 
 class Start(Protocol):
