@@ -269,7 +269,8 @@ def collect_frames(
     """
     if not episodes:
         raise ValueError("collect_frames: no episodes given")
-    images, states, actions, last_actions, points, point_valid, pool_idx, ep_idx = (
+    images, states, actions, last_actions, points, point_valid, grasp_yaw, pool_idx, ep_idx = (
+        [],
         [],
         [],
         [],
@@ -279,7 +280,6 @@ def collect_frames(
         [],
         [],
     )
-    grasp_yaw = []
     pools, has_task = [], []
     for e, ep in enumerate(episodes):
         if labels is not None and ep.name not in labels:
@@ -379,9 +379,8 @@ class FrameDataset(Dataset):
     history-conditioned cloning). ``keypoint_forcing`` is the chance that a frame also carries
     ``head_points (B, 3, 2)``: its true keypoints, for the head to read in place of the network's
     own (NaN where not forced or not valid; no key at 0), and ``head_axis (B, 2)``, its grasp axis
-    likewise. ``task_share`` is the chance that a frame
-    whose pool holds the task instruction gets it, instead of a uniform draw from the pool (0: the
-    paper's uniform draw).
+    likewise. ``task_share`` is the chance that a frame whose pool holds the task instruction gets
+    it, instead of a uniform draw from the pool (0: the paper's uniform draw).
     """
 
     def __init__(
