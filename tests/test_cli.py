@@ -58,7 +58,13 @@ def test_train_reads_a_config_file_under_its_flags(capsys, tmp_path):
     out = run(capsys, *argv, "--config", str(tmp_path / "c.json"), "--steps", "2", "--no-progress")
     assert set(out) == {"checkpoint", "baseline", "init", "steps", "val", "minutes"}
     assert out["baseline"] is True and out["steps"] == 2 and (tmp_path / "p.pt").is_file()
-    assert set(out["val"]) == {"loss", "xyz_error_mm", "gripper_accuracy", "point_error_px"}
+    assert set(out["val"]) == {
+        "loss",
+        "xyz_error_mm",
+        "gripper_accuracy",
+        "point_error_px",
+        "grasp_axis_error_deg",
+    }
 
 
 def test_eval_oracle_writes_results_and_resumes(capsys, tmp_path, checkpoints):

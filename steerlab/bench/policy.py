@@ -149,6 +149,7 @@ def bench_train(
             "bins": torch.randint(0, 256, first["bins"].shape),
             "points": torch.rand_like(first["points"]) * 2 - 1,
             "point_valid": torch.ones_like(first["point_valid"]),
+            "grasp_axis": first["grasp_axis"].clone(),
         }
 
         def batches():
