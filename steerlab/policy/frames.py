@@ -247,12 +247,8 @@ def frame_grasp_yaw(episode: Episode) -> np.ndarray:
     states = np.asarray(episode["states"][: T + 1], dtype=np.float32)
     actions = np.asarray(episode["actions"], dtype=np.float32)
     closes = np.flatnonzero((states[:T, 6] >= 0.5) & (actions[:, 6] < 0.5))
-    yaw = np.full(T, states[-1, 5], dtype=np.float32)
-    start = 0
-    for t in closes:
-        yaw[start : t + 1] = states[t, 5]
-        start = t + 1
-    return yaw
+    at = np.append(states[closes, 5], states[-1, 5])  # each grasp's yaw, then the final one
+    return at[np.searchsorted(closes, np.arange(T))].astype(np.float32)
 
 
 def collect_frames(

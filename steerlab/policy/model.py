@@ -379,6 +379,11 @@ def grasp_turn(axis: torch.Tensor, yaw: torch.Tensor) -> torch.Tensor:
     return torch.stack([twice / 2, torch.cos(twice)], -1)
 
 
+def _read(own: torch.Tensor, given: torch.Tensor | None) -> torch.Tensor:
+    """What the head reads: ``given`` where it is not NaN (training's forcing), else ``own``."""
+    return own if given is None else torch.where(torch.isnan(given), own, given)
+
+
 class SpatialSoftmax(nn.Module):
     """``(B, C, H, W)`` -> ``(B, K, 2)`` expected (x, y) in [-1, 1] of K learned 1x1 heat maps."""
 
@@ -626,11 +631,7 @@ class SteerablePolicyNet(FiLMTrunk):
         maps = self.trunk(images, tokens, cond, cfg.max_points, cfg.point_sigma)
         attn = self.keypoints.attention(maps[0])
         x, points = maps[-1], self.keypoints.expected(attn)
-        seen = (
-            points
-            if head_points is None
-            else torch.where(torch.isnan(head_points), points, head_points)
-        )
+        seen = _read(points, head_points)
         feats = [x.flatten(1), seen.flatten(1), cond]
         geometry = [seen.flatten(1)]
         if cfg.use_state:
@@ -645,9 +646,7 @@ class SteerablePolicyNet(FiLMTrunk):
         if cfg.use_grasp_axis:
             glimpse = torch.einsum("bhw,bchw->bc", attn[:, OBJECT_KEYPOINT], maps[0])
             axis = self.axis(glimpse)
-            read = axis.detach()  # the axis learns from its own loss only
-            if head_axis is not None:
-                read = torch.where(torch.isnan(head_axis), read, head_axis)
+            read = _read(axis.detach(), head_axis)  # the axis learns from its own loss only
             feats.append(grasp_turn(read, states[:, 5]))
             geometry.append(feats[-1])
         feats.append(self.geometry(torch.cat(geometry, dim=1)))

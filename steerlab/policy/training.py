@@ -38,7 +38,7 @@ from steerlab.policy.frames import (
     collect_frames,
     load_labels,
 )
-from steerlab.policy.model import ModelConfig, SteerablePolicyNet
+from steerlab.policy.model import ModelConfig, SteerablePolicyNet, grasp_turn
 from steerlab.policy.tokens import NUM_BINS, ActionTokenizer, CommandTokenizer, split_command
 
 
@@ -204,10 +204,10 @@ def axis_loss(axis: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
 
 
 def axis_error_deg(axis: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """``(B,)`` angle (degrees, 0..90) between the grasp axes ``(B, 2)`` predicted and true: half
-    the angle of the doubled-angle vectors."""
-    twice = torch.atan2(axis[:, 1], axis[:, 0]) - torch.atan2(target[:, 1], target[:, 0])
-    return torch.atan2(torch.sin(twice), torch.cos(twice)).abs().rad2deg() / 2
+    """``(B,)`` angle (degrees, 0..90) between the grasp axes ``(B, 2)`` predicted and true: the
+    turn (`grasp_turn`) from the true axis's yaw onto the predicted one."""
+    yaw = torch.atan2(target[:, 1], target[:, 0]) / 2
+    return grasp_turn(axis, yaw)[:, 0].abs().rad2deg()
 
 
 def batch_loss(net, batch: dict[str, torch.Tensor], cfg: TrainConfig) -> torch.Tensor:
@@ -288,7 +288,8 @@ def _validate(model, setup: TrainingSetup, run: _Run, cfg: TrainConfig) -> dict:
     """
 
     def measure(indices: list[int]) -> list[float]:
-        """loss * n, xyz abs error (m) summed over dims, gripper hits, n, point error, points."""
+        """loss * n, xyz abs error (m) summed over dims, gripper hits, n, point error, points,
+        grasp-axis error (degrees, summed; 0 without the axis)."""
         batch = _on(setup.val_set.__getitems__(indices), run.device)
         feats, points, axis = model.features(
             batch["images"], batch["tokens"], batch["states"], batch["last_actions"]
