@@ -3,8 +3,10 @@
     python benchmarks/bench_policy.py infer [--checkpoint CKPT] [--json]
     python benchmarks/bench_policy.py train [--data DIR] [--threads N] [--json]
 
-Budgets (shared/DESIGN.md): inference <= 10 ms; the pipeline >= 80 % of the raw
-forward+backward throughput measured in the same run; the default run <= 10 min.
+Budgets (shared/DESIGN.md): inference <= 10 ms and <= 1.5x the raw network's own decoding,
+timed alternately in the same run (and timed again with one core busy); the training
+pipeline >= 80 % of the raw forward+backward throughput measured in the same run; the default
+run <= 10 min.
 """
 
 import argparse

@@ -267,3 +267,13 @@ def test_bench_train_times_the_pipeline_against_the_raw_ceiling():
         and out["raw_samples_per_s"] > 0
         and out["pipeline_vs_raw"] > 0
     )
+
+
+def test_bench_infer_times_act_beside_the_raw_network():
+    from steerlab.bench.policy import bench_infer
+
+    out = bench_infer(steps=3, busy=False)
+    assert out["infer_ms_median"] > 0 and out["raw_ms_median"] > 0
+    assert out["act_vs_raw"] == round(out["infer_ms_median"] / out["raw_ms_median"], 3)
+    assert "busy_infer_ms_median" not in out
+    assert bench_infer(steps=2)["busy_infer_ms_median"] > 0

@@ -36,6 +36,9 @@ BENCH_COMMAND = "move along [82, 78], [97, 97], [121, 134], [178, 118] toward th
 BUSY_AIM = 0.45
 #: seconds the busy loop runs before the threads are picked (so the pick can see it)
 BUSY_START_S = 0.5
+#: inference budgets (DESIGN.md): ms per ``Policy.act``, and its most over the raw network
+INFER_BUDGET_MS = 10.0
+INFER_RATIO_BUDGET = 1.5
 
 
 @contextmanager
@@ -68,9 +71,14 @@ def bench_infer(
     threads: int = 1,
     render_size: int = 128,
     seed: int = 0,
+    busy: bool = True,
 ) -> dict:
-    """Milliseconds per ``Policy.act`` at batch 1 (resize + cached tokens + network + decode).
+    """Milliseconds per ``Policy.act`` at batch 1 (resize + cached tokens + network + decode),
+    beside its raw ceiling: the network's own ``sample`` on input tensors already made.
 
+    The two alternate call by call in one run, so a slow moment of the machine slows both;
+    ``act_vs_raw`` is their ratio of medians (budget `INFER_RATIO_BUDGET`). ``busy``: time
+    ``act`` again while another program takes one core (a learner's laptop).
     checkpoint: a trained policy (default: an untrained one of the default size).
     render_size: side of the camera image handed to ``act``.
     """
@@ -81,24 +89,46 @@ def bench_infer(
         0, 256, size=(render_size, render_size, 3), dtype=np.uint8
     )
     state = np.zeros(7, dtype=np.float32)
-    times = []
+    command = BENCH_COMMAND if not checkpoint else "move left"
+    inputs = policy._inputs(image[None], [command], state[None], policy._last_action[None])
+
+    @torch.inference_mode()
+    def raw():
+        policy.model.sample(*inputs, policy.temperature, policy.generator, policy.arm)
+
+    def timed(fn) -> float:
+        t0 = time.perf_counter()
+        fn()
+        return time.perf_counter() - t0
+
+    act = lambda: policy.act(image, command, state)  # noqa: E731
+    act_s, raw_s, busy_s = [], [], []
     with runtime.using_threads(threads):
         for k in range(steps + 10):
-            t0 = time.perf_counter()
-            policy.act(image, BENCH_COMMAND if not checkpoint else "move left", state)
+            a, r = timed(act), timed(raw)
             if k >= 10:
-                times.append(time.perf_counter() - t0)
-    ms = np.array(times) * 1000
-    return {
-        "infer_ms_median": round(float(np.median(ms)), 3),
-        "infer_ms_p90": round(float(np.percentile(ms, 90)), 3),
+                act_s.append(a)
+                raw_s.append(r)
+        if busy:
+            with _busy_core():
+                busy_s = [timed(act) for _ in range(steps)]
+    ms = lambda xs, q=50: round(float(np.percentile(np.array(xs) * 1000, q)), 3)  # noqa: E731
+    out = {
+        "infer_ms_median": ms(act_s),
+        "infer_ms_p90": ms(act_s, 90),
+        "raw_ms_median": ms(raw_s),
+        "act_vs_raw": round(ms(act_s) / ms(raw_s), 3),
         "threads": threads,
         "render_size": render_size,
         "image_size": policy.image_size,
         "parameters": policy.model.num_parameters(),
         "checkpoint": checkpoint or "untrained default-size model",
-        "budget_ms": 10.0,
+        "budget_ms": INFER_BUDGET_MS,
+        "ratio_budget": INFER_RATIO_BUDGET,
     }
+    if busy:
+        out["busy_infer_ms_median"] = ms(busy_s)
+    return out
 
 
 def bench_train(
