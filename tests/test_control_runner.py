@@ -208,6 +208,32 @@ def test_rows_of_other_code_are_run_again_not_reused(ckpt, tmp_path, monkeypatch
     ] * 2
 
 
+def test_grasp_milestone_needs_the_hand_closed_on_the_object():
+    from steerlab.sim import SteerEnv, make_task
+
+    class Hand:
+        grip = 1.0
+
+        def act(self, image, command, state=None):
+            return np.array([0, 0, 0, 0, 0, 0, self.grip])
+
+    env = SteerEnv(make_task("put", ["carrot"], "plate"), render=False)
+    obs, _ = env.reset(seed=0)
+    hand = Hand()
+    watched = runner._Progress(hand, env)
+    watched.reset(seed=0)
+    touching = env.privileged()
+    env.privileged = lambda: {**touching, "grasped": np.ones(len(env.object_names), bool)}
+    watched.act(obs["image"], "x", obs["state"])  # both fingers on it, the hand commanded open
+    watched.see()
+    assert not watched.closing and "grasp" not in watched.reached
+    hand.grip = 0.0
+    watched.act(obs["image"], "x", obs["state"])  # ... now commanded closed
+    watched.see()
+    assert watched.closing and "grasp" in watched.reached
+    env.close()
+
+
 def test_failure_phase_is_the_first_milestone_never_reached():
     from steerlab.sim import SteerEnv, make_task
 

@@ -26,16 +26,19 @@ from steerlab import runtime
 from steerlab.control.high_levels import make_high_level
 from steerlab.control.loop import run_hierarchical
 from steerlab.control.suites import EpisodeSpec
+from steerlab.conventions import GRIPPER_CLOSED, GRIPPER_OPEN
 from steerlab.io import code_version, file_digest
 from steerlab.sim.tasks import REACH_DIST, evaluate, is_near, is_over, target_instance
 from steerlab.stats import mean_sem
 
 BACKENDS = ("process", "ray")
 #: where a failed episode went wrong: the first milestone of the task's first object it never
-#: reached (reach: the tool within REACH_DIST of it; grasp; lift: `LIFT` above its start; carry:
-#: over its destination, beside it for move_near, while lifted; place: the task done), "release"
-#: when it was done at some step and undone by the end, or "gave up": the steering oracle had
-#: something to say and no words for it in its styles (`steerlab.control.Oracle.gave_up`)
+#: reached (reach: the tool within REACH_DIST of it; grasp: both fingers on it while the policy
+#: commands the hand closed, so open fingers resting on it do not count; lift: `LIFT` above its
+#: start; carry: over its destination, beside it for move_near, while lifted; place: the task
+#: done), "release" when it was done at some step and undone by the end, or "gave up": the
+#: steering oracle had something to say and no words for it in its styles
+#: (`steerlab.control.Oracle.gave_up`)
 FAILURE_PHASES = ("reach", "grasp", "lift", "carry", "place", "release", "gave up")
 LIFT = 0.03  # m above its start: the object is lifted (as the oracle reads it)
 SET_DOWN = 0.015  # m above its start: a move_near object is set down
@@ -125,12 +128,15 @@ class _Progress:
         world = self.env.world_state()
         self.rest = float(world.bottom[world.index(self.obj)])
         self.reached: set[str] = set()
+        self.closing = False  # the policy's latest action closes the hand
         if hasattr(self.policy, "reset"):
             self.policy.reset(seed=seed)
 
     def act(self, image, command, state=None):
         self.see()
-        return self.policy.act(image, command, state)
+        action = self.policy.act(image, command, state)
+        self.closing = bool(action[6] < (GRIPPER_OPEN + GRIPPER_CLOSED) / 2)
+        return action
 
     def see(self) -> None:
         task, world = self.env.task, self.env.world_state()
@@ -147,7 +153,7 @@ class _Progress:
         )
         for phase, hit in (
             ("reach", np.linalg.norm(world.tool_pos - world.pos[i]) <= REACH_DIST),
-            ("grasp", world.ever_grasped[i]),
+            ("grasp", self.closing and self.env.privileged()["grasped"][i]),
             ("lift", lifted),
             ("carry", over and lifted),
             ("place", done),
