@@ -416,3 +416,23 @@ def test_the_target_point_is_the_target_for_put_and_the_spot_left_beside_it_for_
             assert len({tuple(p) for p in points[:, 2]}) == 1
             target = episode["object_pixels"][-1, names.index(carry["target"])].astype(np.float32)
             assert np.linalg.norm(pixel - target) > 5
+
+
+def test_a_point_commands_pixel_is_the_keypoint_it_names_at_the_segments_start():
+    from steerlab.commands import label_episode, parse
+    from steerlab.data import record_episode
+    from steerlab.policy.frames import command_keypoints
+
+    for family in ("put", "move_near"):
+        episode = record_episode(family, 1, image_size=64)
+        segments, _ = label_episode(episode, np.random.default_rng(0))
+        points = frame_keypoints(episode)[0]
+        pointed = [
+            (command_keypoints(parse(c)), s["start"]) for s in segments for c in s["commands"]
+        ]
+        named = [(k, start) for k, start in pointed if not np.isnan(k).all()]
+        assert len(named) >= 4, family  # reach and carry points, not the lift's or "next to"
+        for k, start in named:
+            slot = np.flatnonzero(~np.isnan(k[:, 0]))
+            assert len(slot) == 1 and slot[0] in (1, 2)
+            np.testing.assert_allclose(k[slot], points[start, slot], atol=0.5 / 128)

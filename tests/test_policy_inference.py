@@ -74,7 +74,9 @@ def test_greedy_picks_the_arg_max_and_sampling_follows_the_distribution():
     policy = make_policy(temperature=1.0)
     n = 400
     inputs = policy._inputs(np.repeat(IMAGE[None], n, 0), ["move left"] * n, None, None)
-    bins = policy.model.sample(*inputs, temperature=1.0, generator=torch.Generator().manual_seed(0))
+    bins = policy.model.sample(
+        *inputs[:4], temperature=1.0, generator=torch.Generator().manual_seed(0)
+    )
     first = policy.model.cfg.decision_order[
         0
     ]  # the first decision's distribution is the greedy path's
@@ -202,3 +204,18 @@ def test_keypoints_are_pixel_coordinates_of_the_three_landmarks():
     assert points.shape == (3, 2) and (points >= 0).all() and (points <= 255).all()
     with pytest.raises(Rejected):
         policy.keypoints(IMAGE, "grasp the banana")
+
+
+def test_grounded_points_reach_the_head_for_point_commands_only():
+    from steerlab.commands import parse
+
+    plain, grounded = make_policy(parse=parse), make_policy(parse=parse)
+    grounded.ground_points = True
+    point = "grasp the object at [10, 20]"
+    for command, moved in ((point, True), ("move left", False)):
+        same = np.allclose(
+            plain.probabilities(IMAGE, command), grounded.probabilities(IMAGE, command)
+        )
+        assert same != moved, command
+    # what it reports is still its own estimate
+    np.testing.assert_array_equal(plain.keypoints(IMAGE, point), grounded.keypoints(IMAGE, point))

@@ -30,7 +30,7 @@ import numpy as np
 
 from steerlab.affordance.chooser import ARMS, StyleChooser
 from steerlab.affordance.situation import Situation, observe
-from steerlab.control.runner import cached_policy, controller_key, run_jobs, select
+from steerlab.control.runner import controller_key, controller_policy, run_jobs, select
 from steerlab.io import code_version, file_digest
 
 FORMAT_VERSION = 1
@@ -202,7 +202,7 @@ def run_state(spec: StateSpec, controller: dict) -> dict:
     from steerlab.sim import SteerEnv, sample_task
 
     t0 = time.perf_counter()
-    policy = cached_policy(controller["policy"])
+    policy = controller_policy(controller)
     steps, warm_steps = int(controller["steps"]), int(controller["warm_steps"])
     vocabulary = set(policy.command_tokenizer.words)
     pick = (

@@ -94,7 +94,10 @@ def bench_infer(
 
     @torch.inference_mode()
     def raw():
-        policy.model.sample(*inputs, policy.temperature, policy.generator, policy.arm)
+        x, tokens, s, last, pointed = inputs
+        policy.model.sample(
+            x, tokens, s, last, policy.temperature, policy.generator, policy.arm, pointed
+        )
 
     def timed(fn) -> float:
         t0 = time.perf_counter()

@@ -47,18 +47,37 @@ SET_DOWN = 0.015  # m above its start: a move_near object is set down
 _POLICIES: dict = {}
 
 
-def cached_policy(path: str, temperature: float | None = None, arm: str | None = None):
-    """One loaded policy per worker process, checkpoint, sampling temperature and arm decoding
-    (None: the defaults, `steerlab.policy.TEMPERATURE` and `steerlab.policy.ARM_DECODING`). Its
-    torch threads are the caller's (`run_jobs` sets them)."""
-    if (path, temperature, arm) not in _POLICIES:
-        from steerlab.policy import ARM_DECODING, TEMPERATURE, load_policy
+def cached_policy(
+    path: str,
+    temperature: float | None = None,
+    arm: str | None = None,
+    ground_points: bool | None = None,
+):
+    """One loaded policy per worker process, checkpoint, sampling temperature, arm decoding and
+    point grounding (None: the defaults, `steerlab.policy.TEMPERATURE`, `ARM_DECODING` and
+    `GROUND_POINTS`). Its torch threads are the caller's (`run_jobs` sets them)."""
+    key = (path, temperature, arm, ground_points)
+    if key not in _POLICIES:
+        from steerlab.policy import ARM_DECODING, GROUND_POINTS, TEMPERATURE, load_policy
 
-        temperature_or_default = TEMPERATURE if temperature is None else temperature
-        _POLICIES[path, temperature, arm] = load_policy(
-            path, temperature=temperature_or_default, arm=ARM_DECODING if arm is None else arm
+        _POLICIES[key] = load_policy(
+            path,
+            temperature=TEMPERATURE if temperature is None else temperature,
+            arm=ARM_DECODING if arm is None else arm,
+            ground_points=GROUND_POINTS if ground_points is None else ground_points,
         )
-    return _POLICIES[path, temperature, arm]
+    return _POLICIES[key]
+
+
+def controller_policy(controller: dict):
+    """`cached_policy` for a controller dict's ``"policy"``, ``"temperature"``, ``"arm"`` and
+    ``"ground_points"``."""
+    return cached_policy(
+        str(controller["policy"]),
+        controller.get("temperature"),
+        controller.get("arm"),
+        controller.get("ground_points"),
+    )
 
 
 def styles_of(queries) -> dict[str, int]:
@@ -78,9 +97,7 @@ def run_episode(spec: EpisodeSpec, controller: dict) -> dict:
     env = SteerEnv(task)
     try:
         high = make_high_level(controller.get("high_level", "task"), seed=spec.seed)
-        policy = cached_policy(
-            controller["policy"], controller.get("temperature"), controller.get("arm")
-        )
+        policy = controller_policy(controller)
         # the gate is the policy's own encoder: the grammar, then the tokenizer's length limit
         watched = _Progress(policy, env)
         rollout = run_hierarchical(
@@ -181,19 +198,21 @@ def controller_key(controller: dict) -> str:
 
 
 def pin_checkpoint(controller: dict) -> dict:
-    """``controller`` with ``"checkpoint"``, the policy file's digest, ``"arm"``, its arm decoding
-    (the default unless given), and ``"code_version"`` (`steerlab.io.code_version`), so results
-    of a retrained checkpoint at the same path, of another decoding or of older code are never
-    mixed with these (a row's controller key names all three)."""
-    from steerlab.policy import ARM_DECODING
+    """``controller`` with ``"checkpoint"``, the policy file's digest, ``"arm"`` and
+    ``"ground_points"``, its arm decoding and point grounding (the defaults unless given), and
+    ``"code_version"`` (`steerlab.io.code_version`), so results of a retrained checkpoint at the
+    same path, of another decoding or of older code are never mixed with these (a row's
+    controller key names them all)."""
+    from steerlab.policy import ARM_DECODING, GROUND_POINTS
 
     path = controller.get("policy")
     if not path:
         raise FileNotFoundError("the controller names no policy checkpoint")
     # a missing, corrupt or foreign file fails here, before any results file is opened
-    cached_policy(str(path), controller.get("temperature"), controller.get("arm"))
+    controller_policy(controller)
     return {
         "arm": ARM_DECODING,
+        "ground_points": GROUND_POINTS,
         **controller,
         "checkpoint": file_digest(path),
         "code_version": code_version(),

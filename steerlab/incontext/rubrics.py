@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from steerlab.control.runner import cached_policy, controller_key, run_suite, styles_of
+from steerlab.control.runner import controller_key, controller_policy, run_suite, styles_of
 from steerlab.incontext.vlm import VLMRunError
 from steerlab.sim.tasks import FOOD, TOYS, TaskSpec, WorldState, is_on, make_task, sample_layout
 from steerlab.stats import mean_sem
@@ -282,7 +282,7 @@ def run_rubric_episode(
     try:
         rollout = run_hierarchical(
             env,
-            policy or cached_policy(controller["policy"]),
+            policy or controller_policy(controller),
             high,
             seed=spec.seed,
             layout=layout,

@@ -19,7 +19,7 @@ from steerlab.policy.frames import (
     load_labels,
     noop_steps,
 )
-from steerlab.policy.inference import ARM_DECODING, TEMPERATURE, Policy
+from steerlab.policy.inference import ARM_DECODING, GROUND_POINTS, TEMPERATURE, Policy
 from steerlab.policy.model import ModelConfig, SteerablePolicyNet, prepare_images
 from steerlab.policy.synthetic import synthetic_dataset, synthetic_episode
 from steerlab.policy.tokens import (
@@ -33,6 +33,7 @@ from steerlab.policy.training import TRAIN_PRESETS, TrainConfig, preset_fields, 
 
 __all__ = [
     "ARM_DECODING",
+    "GROUND_POINTS",
     "KEYPOINTS",
     "ActionTokenizer",
     "Augment",

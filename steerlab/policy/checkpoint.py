@@ -21,7 +21,7 @@ from pathlib import Path
 import torch
 
 from steerlab.policy import trainer
-from steerlab.policy.inference import ARM_DECODING, TEMPERATURE, Policy
+from steerlab.policy.inference import ARM_DECODING, GROUND_POINTS, TEMPERATURE, Policy
 from steerlab.policy.model import ModelConfig, SteerablePolicyNet
 from steerlab.policy.tokens import ActionTokenizer, CommandTokenizer
 
@@ -74,9 +74,10 @@ def load_policy(
     device: str | torch.device = "cpu",
     temperature: float = TEMPERATURE,
     arm: str = ARM_DECODING,
+    ground_points: bool = GROUND_POINTS,
 ) -> Policy:
-    """A ready `Policy` from a checkpoint (``temperature``, ``arm`` as `Policy`); names the path
-    and the problem on any failure."""
+    """A ready `Policy` from a checkpoint (``temperature``, ``arm``, ``ground_points`` as
+    `Policy`); names the path and the problem on any failure."""
     ckpt = load_checkpoint(path)
     with trainer.checkpoint_part("policy", path, "has a bad config or tokenizer"):
         cfg = ModelConfig(**{**WITHOUT_LATER, **ckpt["model_config"]})
@@ -93,4 +94,5 @@ def load_policy(
         device=device,
         temperature=temperature,
         arm=arm,
+        ground_points=ground_points,
     )

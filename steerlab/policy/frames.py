@@ -35,6 +35,8 @@ import torch
 import torch.nn.functional as F
 from torch.utils.data import Dataset
 
+from steerlab.commands.generate import POINT_VERBS_BY_SKILL
+
 # LABELS_FORMAT_VERSION: the labels format's version under the name policy.synthetic imports
 from steerlab.commands.labels import FORMAT_VERSION as LABELS_FORMAT_VERSION  # noqa: F401
 from steerlab.commands.labels import LABELS_FILE, LabelsError, read_labels
@@ -234,6 +236,30 @@ def frame_keypoints(episode: Episode) -> tuple[np.ndarray, np.ndarray]:
         ]
     valid[detour_steps(episode), 1:] = False
     return pixels_to_unit(points), valid
+
+
+#: a point command's verb -> the keypoint its pixel is, as `frame_keypoints` labels it: the
+#: object while the hand goes to it, the target while the object goes to it. Not a lift's (the
+#: object rises from the pixel), nor "next to" (move_near's target point is the spot beside).
+POINTED_KEYPOINT = {
+    **{verb: 1 for skill in ("reach", "grasp") for verb in POINT_VERBS_BY_SKILL[skill]},
+    **{
+        verb: 2
+        for skill in ("move", "place/on", "place/in", "release/on", "release/in")
+        for verb in POINT_VERBS_BY_SKILL[skill]
+    },
+}
+
+
+def command_keypoints(command) -> np.ndarray:
+    """``(3, 2)`` float32 keypoints (`KEYPOINTS`, unit coordinates) a parsed command gives: its
+    pixel in the slot `POINTED_KEYPOINT` names for a `Point` (or a `Combination` with a verb,
+    an object and a point), NaN everywhere else."""
+    out = np.full((3, 2), np.nan, dtype=np.float32)
+    slot = POINTED_KEYPOINT.get(getattr(command, "verb", None))
+    if slot is not None and getattr(command, "obj", None) and command.point is not None:
+        out[slot] = pixels_to_unit(np.asarray(command.point, dtype=np.float32))
+    return out
 
 
 def frame_grasp_yaw(episode: Episode) -> np.ndarray:

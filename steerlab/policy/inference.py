@@ -34,12 +34,14 @@ import numpy as np
 import torch
 
 from steerlab.conventions import COORD_MAX, REST_ACTION, unit_to_pixels
+from steerlab.policy.frames import command_keypoints
 from steerlab.policy.model import ARM_DECODINGS, SteerablePolicyNet, prepare_images
 from steerlab.policy.tokens import ActionTokenizer, CommandTokenizer, normalize_command
 
 _CACHE_SIZE = 4096
 TEMPERATURE = 1.0  # default sampling temperature of `Policy` (0: greedy)
 ARM_DECODING = "mean"  # default arm decoding of `Policy`: "mean" or "draw" (`ActionHead.decode`)
+GROUND_POINTS = False  # default of `Policy`'s ``ground_points``
 
 
 def _finite_rows(values, rows: int, what: str) -> np.ndarray:
@@ -72,6 +74,8 @@ class Policy:
     arm: "mean" (each arm dimension takes its distribution's mean bin) or "draw" (drawn like the
         gripper).
     seed: seeds the draws (`reset` can re-seed).
+    ground_points: the head reads a point command's pixel as the keypoint it names
+        (`steerlab.policy.frames.command_keypoints`) instead of the network's own estimate.
     """
 
     def __init__(
@@ -84,6 +88,7 @@ class Policy:
         temperature: float = TEMPERATURE,
         seed: int = 0,
         arm: str = ARM_DECODING,
+        ground_points: bool = GROUND_POINTS,
     ):
         if not temperature >= 0:
             raise ValueError(f"temperature must be >= 0, got {temperature!r}")
@@ -91,13 +96,14 @@ class Policy:
             raise ValueError(f"arm must be one of {ARM_DECODINGS}, got {arm!r}")
         self.temperature = float(temperature)
         self.arm = arm
+        self.ground_points = bool(ground_points)
         self.device = torch.device(device)
         self.generator = torch.Generator(device=self.device).manual_seed(int(seed))
         self.model = model.to(self.device).eval()
         self.command_tokenizer = command_tokenizer
         self.action_tokenizer = action_tokenizer
         self.parse = parse or _default_parse
-        self._tokens: dict[str, np.ndarray] = {}
+        self._encoded: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         self._last_action = REST_ACTION.copy()
 
     @property
@@ -110,15 +116,18 @@ class Policy:
 
     def encode_command(self, command: str) -> np.ndarray:
         """Parse (raising the grammar's error if it fails) and tokenise one command -> ``(L,)``."""
+        return self._encode(command)[0]
+
+    def _encode(self, command: str) -> tuple[np.ndarray, np.ndarray]:
+        """``(L,)`` token ids and ``(3, 2)`` `command_keypoints` of one command, cached."""
         key = normalize_command(command)
-        ids = self._tokens.get(key)
-        if ids is None:
-            self.parse(key)
-            ids = self.command_tokenizer.encode(key)
-            if len(self._tokens) >= _CACHE_SIZE:
-                self._tokens.clear()
-            self._tokens[key] = ids
-        return ids
+        entry = self._encoded.get(key)
+        if entry is None:
+            entry = (self.command_tokenizer.encode(key), command_keypoints(self.parse(key)))
+            if len(self._encoded) >= _CACHE_SIZE:
+                self._encoded.clear()
+            self._encoded[key] = entry
+        return entry
 
     def logits_batch(
         self,
@@ -144,14 +153,19 @@ class Policy:
         return unit_to_pixels(points).clamp(0.0, COORD_MAX).cpu().numpy()
 
     def _inputs(self, images, commands, states, last_actions) -> tuple[torch.Tensor, ...]:
-        """Checked network inputs: images, tokens, states (or None), previous actions."""
+        """Checked network inputs: images, tokens, states (or None), previous actions, and the
+        keypoints the head reads from the commands (None without ``ground_points``)."""
         if isinstance(commands, str):
             raise ValueError("commands must be a sequence of str, one per image; use act() for one")
         x = prepare_images(images, self.image_size).to(self.device).float().div_(255.0)
         if len(commands) != x.shape[0]:
             raise ValueError(f"{x.shape[0]} images but {len(commands)} commands")
-        tokens = torch.as_tensor(np.stack([self.encode_command(c) for c in commands])).to(
-            self.device
+        encoded = [self._encode(c) for c in commands]
+        tokens = torch.as_tensor(np.stack([ids for ids, _ in encoded])).to(self.device)
+        pointed = (
+            torch.as_tensor(np.stack([points for _, points in encoded])).to(self.device)
+            if self.ground_points
+            else None
         )
         s = None
         if states is not None:
@@ -164,12 +178,12 @@ class Policy:
             if last_actions is None
             else _finite_rows(last_actions, x.shape[0], "last_actions")
         )
-        return x, tokens, s, torch.as_tensor(last).to(self.device)
+        return x, tokens, s, torch.as_tensor(last).to(self.device), pointed
 
     @torch.inference_mode()
     def _forward(self, images, commands, states, last_actions) -> tuple[torch.Tensor, torch.Tensor]:
-        x, tokens, s, last = self._inputs(images, commands, states, last_actions)
-        return self.model(x, tokens, s, return_points=True, last_actions=last)
+        x, tokens, s, last, pointed = self._inputs(images, commands, states, last_actions)
+        return self.model(x, tokens, s, return_points=True, last_actions=last, head_points=pointed)
 
     @torch.inference_mode()
     def act_batch(
@@ -181,8 +195,10 @@ class Policy:
     ) -> np.ndarray:
         """Actions ``(B, 7)`` float32 for a batch, decoded at the policy's temperature and arm
         decoding (``last_actions`` as in `logits_batch`)."""
-        x, tokens, s, last = self._inputs(images, commands, states, last_actions)
-        bins = self.model.sample(x, tokens, s, last, self.temperature, self.generator, self.arm)
+        x, tokens, s, last, pointed = self._inputs(images, commands, states, last_actions)
+        bins = self.model.sample(
+            x, tokens, s, last, self.temperature, self.generator, self.arm, pointed
+        )
         return self.action_tokenizer.decode(bins.cpu().numpy())
 
     def act(self, image: np.ndarray, command: str, state: np.ndarray | None = None) -> np.ndarray:

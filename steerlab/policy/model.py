@@ -607,10 +607,11 @@ class SteerablePolicyNet(FiLMTrunk):
         temperature: float = 1.0,
         generator: torch.Generator | None = None,
         arm: str = "draw",
+        head_points: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """Action bins ``(B, 7)`` decoded as `ActionHead.decode` (``temperature`` 0: greedy);
-        inputs as `forward`."""
-        feats = self.features(images, tokens, states, last_actions)[0]
+        inputs as `forward`; ``head_points`` as `features`."""
+        feats = self.features(images, tokens, states, last_actions, head_points)[0]
         return self.head.decode(feats, temperature, generator, arm)[1]
 
     def features(
