@@ -153,7 +153,7 @@ def cmd_eval_policy(args) -> dict:
         style_steerability,
     )
     from steerlab.control.suites import make_suite
-    from steerlab.policy import ARM_DECODING, TEMPERATURE, load_policy
+    from steerlab.policy import ARM_DECODING, GROUND_POINTS, TEMPERATURE, load_policy
 
     seed = start_seed(getattr(args, "seed", None), getattr(args, "seeds", None))
     specs = make_suite(
@@ -161,17 +161,21 @@ def cmd_eval_policy(args) -> dict:
     )
     temperature = TEMPERATURE if args.temperature is None else args.temperature
     arm = args.arm or ARM_DECODING
+    ground = ground_points(args)
+    ground = GROUND_POINTS if ground is None else ground
     out = {"checkpoint": args.policy, "temperature": temperature, "arm": arm, "seed": seed}
+    out["ground_points"] = ground
     controller = {
         "policy": args.policy,
         "high_level": "task",
         "temperature": temperature,
         "arm": arm,
+        "ground_points": ground,
     }
     suite = run_suite(specs, controller, Path(args.results), workers=args.workers)
     out["task_success"] = suite["success"]
     if args.steerability:
-        policy = load_policy(args.policy, temperature=temperature, arm=arm)
+        policy = load_policy(args.policy, temperature=temperature, arm=arm, ground_points=ground)
         seeds = range(seed, seed + args.steer_seeds)
         motion = motion_agreement(policy, seeds)
         point = point_reaching(policy, seeds)
@@ -289,6 +293,7 @@ CHECKPOINTS = data_samples() / "checkpoints"
 #: flag -> the suites it applies to (others refuse it)
 SUITE_FLAGS = {
     "style": ("oracle",),
+    "own_keypoints": ("oracle",),
     "split": ("oracle", "reasoner"),
     "planner": ("incontext",),
     "task": ("incontext",),
@@ -311,6 +316,22 @@ def _pct(mean_sem, scale: float = 100.0) -> list[float]:
     return [round(scale * float(v), 1) for v in mean_sem]
 
 
+def own_keypoints(parser: argparse.ArgumentParser, which: str = "") -> None:
+    """``--own-keypoints``: True, else None (`ground_points` reads it)."""
+    parser.add_argument(
+        "--own-keypoints",
+        action="store_const",
+        const=True,
+        help=f"{which}the policy's head reads its own keypoints even for a point command, "
+        "instead of the command's pixel (steerlab.policy.Policy's ground_points)",
+    )
+
+
+def ground_points(args) -> bool | None:
+    """False with ``--own-keypoints``, else None (`steerlab.policy.GROUND_POINTS` stands)."""
+    return False if getattr(args, "own_keypoints", None) else None
+
+
 def _given(**kwargs) -> dict:
     """The keyword arguments that are not None: the runner's own defaults stand for the rest."""
     return {k: v for k, v in kwargs.items() if v is not None}
@@ -325,6 +346,7 @@ def eval_oracle(
     splits=None,
     chooser=None,
     seed=None,
+    ground_points=None,
 ) -> dict:
     """`steerlab.control.oracle_experiment`; ``scores``: success % ± s.e. per (method, split);
     ``failures``: per method and split, the failed episodes per phase where they went wrong."""
@@ -341,7 +363,12 @@ def eval_oracle(
         results_dir=out.parent,
         out=out,
         **_given(
-            episodes_per_task=episodes, methods=methods, splits=splits, chooser=chooser, seed=seed
+            episodes_per_task=episodes,
+            methods=methods,
+            splits=splits,
+            chooser=chooser,
+            seed=seed,
+            ground_points=ground_points,
         ),
     )
     return {
@@ -523,6 +550,7 @@ def cmd_eval(args) -> dict:
             args.split,
             args.chooser,
             seed=seed,
+            ground_points=ground_points(args),
         )
     elif args.suite == "reasoner":
         pair = (args.reasoner_vlm, args.noreason_vlm)
@@ -1178,6 +1206,7 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"oracle: methods to run, of {', '.join(oracle_style_names())} (default all)",
     )
     p.add_argument("--split", nargs="+", help="oracle, reasoner: splits to run (default all)")
+    own_keypoints(p, "oracle: ")
     p.add_argument(
         "--chooser",
         help="oracle: a style chooser from `steerlab learn-affordances` (its chooser.json); "
@@ -1292,6 +1321,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="arm dimensions: the mean bin of their distribution, or "
         "drawn like the gripper (default steerlab.policy.ARM_DECODING)",
     )
+    own_keypoints(p)
 
     p = add("report", cmd_report, "regenerate docs/results.md from the experiments' results files")
     p.add_argument("--results", default="data_samples/results", help="folder of results JSON")

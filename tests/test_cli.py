@@ -231,6 +231,10 @@ def test_bad_flags_are_argparse_errors(capsys, argv, message):
             "--style is for --suite oracle, not --suite incontext",
         ),
         (
+            ["eval", "--suite", "reasoner", "--own-keypoints"],
+            "--own-keypoints is for --suite oracle, not --suite reasoner",
+        ),
+        (
             ["eval", "--suite", "oracle", "--planner", "saycan"],
             "--planner is for --suite incontext",
         ),
@@ -286,9 +290,11 @@ def test_eval_policy_keys_its_results_by_temperature_and_arm_decoding(capsys, tm
     default = run(capsys, *argv)
     greedy = run(capsys, *argv, "--temperature", "0")
     drawn = run(capsys, *argv, "--arm", "draw")
+    own = run(capsys, *argv, "--own-keypoints")
     assert default["temperature"] == 1.0 and greedy["temperature"] == 0.0
     assert default["arm"] == "mean" and drawn["arm"] == "draw"
+    assert default["ground_points"] is True and own["ground_points"] is False
     rows = [json.loads(line) for line in (tmp_path / "r.jsonl").read_text().splitlines()]
     assert (
-        len(rows) == 3 and len({r["controller"] for r in rows}) == 3
+        len(rows) == 4 and len({r["controller"] for r in rows}) == 4
     )  # no run reused another's row

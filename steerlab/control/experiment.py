@@ -52,6 +52,7 @@ def oracle_experiment(
     progress: bool = True,
     out: str | os.PathLike | None = None,
     chooser: str | os.PathLike | None = None,
+    ground_points: bool | None = None,
 ) -> dict:
     """Success per split of the scripted oracle with any style, with each style alone, and of the
     task command alone, all on the same seeded episodes (paper Fig. "command-type results").
@@ -63,7 +64,8 @@ def oracle_experiment(
     ``SEEDS["dev"].start``, `steerlab.conventions.SEEDS`). ``failures``: per method and split,
     where the failed episodes went wrong (`steerlab.control.runner.failure_counts`).
     ``chooser``: a saved `steerlab.affordance.StyleChooser`; adds the method "learned chooser",
-    the any-style oracle asking it which style to use.
+    the any-style oracle asking it which style to use. ``ground_points``: the policy's (None:
+    `steerlab.policy.GROUND_POINTS`).
     """
     methods = (
         list(ORACLE_METHODS)
@@ -78,7 +80,10 @@ def oracle_experiment(
             f"oracle_experiment: unknown methods {unknown}; methods: {list(ORACLE_METHODS)}"
         )
     specs = make_suite(splits, episodes_per_task, seed)
-    base = pin_checkpoint({"policy": str(policy_ckpt), "query_every": int(query_every)})
+    base = {"policy": str(policy_ckpt), "query_every": int(query_every)}
+    if ground_points is not None:
+        base["ground_points"] = bool(ground_points)
+    base = pin_checkpoint(base)
     controllers = {m: {**base, "high_level": ORACLE_METHODS[m]} for m in methods}
     if chooser is not None:
         controllers[LEARNED_METHOD] = {

@@ -41,7 +41,7 @@ from steerlab.policy.tokens import ActionTokenizer, CommandTokenizer, normalize_
 _CACHE_SIZE = 4096
 TEMPERATURE = 1.0  # default sampling temperature of `Policy` (0: greedy)
 ARM_DECODING = "mean"  # default arm decoding of `Policy`: "mean" or "draw" (`ActionHead.decode`)
-GROUND_POINTS = False  # default of `Policy`'s ``ground_points``
+GROUND_POINTS = True  # default of `Policy`'s ``ground_points`` (evaluate notes (r))
 
 
 def _finite_rows(values, rows: int, what: str) -> np.ndarray:
@@ -75,7 +75,8 @@ class Policy:
         gripper).
     seed: seeds the draws (`reset` can re-seed).
     ground_points: the head reads a point command's pixel as the keypoint it names
-        (`steerlab.policy.frames.command_keypoints`) instead of the network's own estimate.
+        (`steerlab.policy.frames.command_keypoints`) instead of the network's own estimate, as
+        training's keypoint forcing has it read the true keypoints.
     """
 
     def __init__(
