@@ -140,13 +140,13 @@ def test_commands_are_grounded_like_the_training_pools():
     [
         ("in_distribution", "reach", "subtask"),
         ("semantic", "reach", "point"),
-        ("spatial", "move", "motion"),
+        ("spatial", "move", "point"),
         ("motion", "move", "trace"),
     ],
 )
 def test_any_style_fits_the_situation(split, skill, style):
-    """Subtasks for familiar parts, points for held-out objects, motions for left/right, traces for
-    heights."""
+    """Subtasks for familiar parts, points for held-out objects and for the one of two
+    look-alikes, traces for heights."""
     _, oracle = rollout(split=split, style="any", seed=0)
     first = next(r for r in oracle.log if r["skill"] == skill)
     assert first["style"] == style, oracle.log

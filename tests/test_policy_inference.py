@@ -210,7 +210,7 @@ def test_grounded_points_reach_the_head_for_point_commands_only():
     from steerlab.commands import parse
 
     plain, grounded = make_policy(parse=parse), make_policy(parse=parse)
-    grounded.ground_points = True
+    plain.ground_points, grounded.ground_points = False, True
     point = "grasp the object at [10, 20]"
     for command, moved in ((point, True), ("move left", False)):
         same = np.allclose(

@@ -10,9 +10,11 @@ lengths and motion thresholds that made the training pools. It speaks only when
 something changed: a new subtask, or no progress since its last command. At most one
 command per ``min_gap`` steps (10 = 2 s, the paper's rule).
 
-Styles: ``any`` chooses per situation the way the paper reports people did (points for
-held-out objects, motions for left/right targets, traces for unusual heights, subtasks for
-familiar parts, something more specific when the policy stalls); ``task`` says the
+Styles: ``any`` chooses per situation much as the paper reports people did (points for
+held-out objects, traces for unusual heights, subtasks for familiar parts, something more
+specific when the policy stalls), but points, not motions, at the one of two look-alike
+targets: our policy reads a point's pixel as its target keypoint and follows a motion while
+holding poorly (evaluate notes (o2)); ``task`` says the
 instruction once; ``subtask``, ``motion``, ``trace``, ``point``, ``combination`` restrict
 it to one grammar style; ``trace_point`` is the paper's "trace/point" bar. With a
 ``chooser`` (a `steerlab.affordance.StyleChooser`), ``any`` asks it to rank the styles
@@ -328,10 +330,8 @@ class Oracle:
     def _styles(self, phase: Phase) -> tuple[str, ...]:
         """Grammar styles to try, best first, for this situation and this oracle's restriction."""
         skill, split = phase.skill, self.env.task.split
-        if self.style == "trace_point":
-            traced = skill in ("lift", "move", "retreat") or (
-                split == "motion" and skill == "place"
-            )
+        if self.style == "trace_point":  # a point for wherever it names a keypoint to go to
+            traced = skill in ("lift", "retreat") or (split == "motion" and skill == "place")
             return ("trace", "point") if traced else ("point", "trace")
         if self.style != "any":
             return (self.style,)
@@ -349,7 +349,7 @@ class Oracle:
         elif novel and skill in ("lift", "release"):
             prefs = ("motion", "point", "trace")
         elif split == "spatial" and skill in ("move", "place"):
-            prefs = ("motion", "combination", "point", "trace")  # left/right: say which way
+            prefs = ("point", "combination", "motion", "trace")  # which look-alike: point at it
         elif split == "motion" and skill in ("lift", "move", "place"):
             prefs = ("trace", "combination", "point", "motion")  # an unusual height: draw the path
         else:
