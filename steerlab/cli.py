@@ -293,7 +293,7 @@ CHECKPOINTS = data_samples() / "checkpoints"
 #: flag -> the suites it applies to (others refuse it)
 SUITE_FLAGS = {
     "style": ("oracle",),
-    "own_keypoints": ("oracle",),
+    "own_keypoints": ("oracle", "reasoner"),
     "split": ("oracle", "reasoner"),
     "planner": ("incontext",),
     "task": ("incontext",),
@@ -393,6 +393,7 @@ def eval_reasoner(
     pretrained=None,
     baseline_vlm=None,
     only=None,
+    ground_points=None,
 ) -> dict:
     """`steerlab.reasoner.experiment.reasoner_experiment`; ``scores``: success % ± s.e. per
     (controller, split); ``pretrained``: the (reasoner, non-reasoning) pair fine-tuned from the
@@ -415,6 +416,7 @@ def eval_reasoner(
             pretrained=pretrained,
             baseline_vlm=baseline_vlm,
             only=only,
+            ground_points=ground_points,
         ),
     )
     scores = {
@@ -569,6 +571,7 @@ def cmd_eval(args) -> dict:
             pretrained=None if pair[0] is None else pair,
             baseline_vlm=args.baseline_vlm,
             only=args.only,
+            ground_points=ground_points(args),
         )
     else:
         result = eval_incontext(
@@ -1206,7 +1209,7 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"oracle: methods to run, of {', '.join(oracle_style_names())} (default all)",
     )
     p.add_argument("--split", nargs="+", help="oracle, reasoner: splits to run (default all)")
-    own_keypoints(p, "oracle: ")
+    own_keypoints(p, "oracle, reasoner: ")
     p.add_argument(
         "--chooser",
         help="oracle: a style chooser from `steerlab learn-affordances` (its chooser.json); "

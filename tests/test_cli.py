@@ -231,8 +231,8 @@ def test_bad_flags_are_argparse_errors(capsys, argv, message):
             "--style is for --suite oracle, not --suite incontext",
         ),
         (
-            ["eval", "--suite", "reasoner", "--own-keypoints"],
-            "--own-keypoints is for --suite oracle, not --suite reasoner",
+            ["eval", "--suite", "incontext", "--own-keypoints"],
+            "--own-keypoints is for --suite oracle or reasoner, not --suite incontext",
         ),
         (
             ["eval", "--suite", "oracle", "--planner", "saycan"],

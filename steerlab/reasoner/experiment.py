@@ -90,11 +90,18 @@ def make_table_suite(splits: list[str], episodes_per_task: int, seed: int = 10_0
 
 
 def controllers(
-    steerable_ckpt, baseline_ckpt, reasoner_ckpt, noreason_ckpt, pretrained=None, baseline_vlm=None
+    steerable_ckpt,
+    baseline_ckpt,
+    reasoner_ckpt,
+    noreason_ckpt,
+    pretrained=None,
+    baseline_vlm=None,
+    ground_points=None,
 ) -> dict[str, dict]:
     """The four JSON-able controllers of the experiment, by name, the two of the
     ``pretrained`` pair ``(reasoner, non-reasoning)`` checkpoints when given, and
-    ``standard_vlm``, the task-only policy ``baseline_vlm``, when given.
+    ``standard_vlm``, the task-only policy ``baseline_vlm``, when given. ``ground_points``: the
+    steered policy's (None: `steerlab.policy.GROUND_POINTS`).
 
     A reasoner controller carries its checkpoint's digest (``reasoner_checkpoint``), so
     results of a retrained reasoner at the same path are never mixed with older ones
@@ -111,6 +118,7 @@ def controllers(
             "high_level": f"reasoner:{path}",
             "query_every": QUERY_EVERY,
             "reasoner_checkpoint": digest,
+            **({} if ground_points is None else {"ground_points": bool(ground_points)}),
         }
 
     vlm = {} if pretrained is None else dict(zip(("reasoner_vlm", "no_reasoning_vlm"), pretrained))
@@ -190,12 +198,14 @@ def reasoner_experiment(
     pretrained: tuple[str | os.PathLike, str | os.PathLike] | None = None,
     baseline_vlm: str | os.PathLike | None = None,
     only: list[str] | None = None,
+    ground_points: bool | None = None,
 ) -> dict:
     """Run (or resume) all four controllers (six with the ``pretrained`` pair of reasoner and
     non-reasoning checkpoints, one more with the task-only policy from the VLM,
     ``baseline_vlm``) on the suite; returns and writes the result dict. ``only``: run just
     these controllers and keep the others' summaries from the file at ``out``
-    (`kept_controllers`).
+    (`kept_controllers`). ``ground_points``: whether the reasoners' point commands reach the
+    policy's head as keypoints (`controllers`).
 
     The result holds ``splits`` run, ``missing_splits``, ``episodes_per_task``, ``seed``, per
     controller the `steerlab.control.run_suite` summary (``styles``: command styles that
@@ -241,7 +251,13 @@ def reasoner_experiment(
         policy = name in ("steerable", "baseline", "baseline_vlm")
         (load_checkpoint if policy else load_reasoner_checkpoint)(path)
     table = controllers(
-        steerable_ckpt, baseline_ckpt, reasoner_ckpt, noreason_ckpt, pretrained, baseline_vlm
+        steerable_ckpt,
+        baseline_ckpt,
+        reasoner_ckpt,
+        noreason_ckpt,
+        pretrained,
+        baseline_vlm,
+        ground_points,
     )
     unknown = sorted(set(only or []) - set(table))
     if unknown:
