@@ -42,7 +42,7 @@ COMMANDS = {
         "reasoner": "steerlab eval --suite reasoner --episodes 24 --workers 2"
         " --reasoner-vlm data_samples/checkpoints/reasoner_vlm.pt"
         " --noreason-vlm data_samples/checkpoints/reasoner_vlm_noreason.pt"
-        " --baseline-vlm data_samples/checkpoints/baseline_vlm.pt",
+        " --baseline-vlm data_samples/checkpoints/baseline_vlm.pt --own-keypoints",
         "incontext": "steerlab eval --suite incontext --perception vlm --episodes 10 --workers 2",
     }.items()
 }
