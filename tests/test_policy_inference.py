@@ -73,7 +73,7 @@ def test_greedy_picks_the_arg_max_and_sampling_follows_the_distribution():
     )
     policy = make_policy(temperature=1.0)
     n = 400
-    inputs = policy._inputs(np.repeat(IMAGE[None], n, 0), ["move left"] * n, None, None)
+    inputs = policy.network_inputs(np.repeat(IMAGE[None], n, 0), ["move left"] * n, None, None)
     bins = policy.model.sample(
         *inputs[:4], temperature=1.0, generator=torch.Generator().manual_seed(0)
     )
@@ -92,7 +92,7 @@ def test_greedy_picks_the_arg_max_and_sampling_follows_the_distribution():
 def test_mean_arm_takes_each_distributions_mean_bin_and_draws_the_gripper():
     policy = make_policy(temperature=1.0, arm="mean")
     n = 200
-    inputs = policy._inputs(np.repeat(IMAGE[None], n, 0), ["move left"] * n, None, None)
+    inputs = policy.network_inputs(np.repeat(IMAGE[None], n, 0), ["move left"] * n, None, None)
     with torch.no_grad():
         feats = policy.model.features(*inputs[:2], None, inputs[3])[0]
         logits, bins = policy.model.head.decode(

@@ -24,6 +24,7 @@ import numpy as np
 import torch
 
 from steerlab import runtime
+from steerlab.conventions import REST_ACTION
 from steerlab.policy.checkpoint import load_policy
 from steerlab.policy.inference import Policy
 from steerlab.policy.model import ModelConfig, SteerablePolicyNet
@@ -90,7 +91,7 @@ def bench_infer(
     )
     state = np.zeros(7, dtype=np.float32)
     command = BENCH_COMMAND if not checkpoint else "move left"
-    inputs = policy._inputs(image[None], [command], state[None], policy._last_action[None])
+    inputs = policy.network_inputs(image[None], [command], state[None], REST_ACTION[None])
 
     @torch.inference_mode()
     def raw():

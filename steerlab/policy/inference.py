@@ -153,9 +153,10 @@ class Policy:
         ][0]
         return unit_to_pixels(points).clamp(0.0, COORD_MAX).cpu().numpy()
 
-    def _inputs(self, images, commands, states, last_actions) -> tuple[torch.Tensor, ...]:
-        """Checked network inputs: images, tokens, states (or None), previous actions, and the
-        keypoints the head reads from the commands (None without ``ground_points``)."""
+    def network_inputs(self, images, commands, states, last_actions) -> tuple[torch.Tensor, ...]:
+        """Checked network inputs for a batch (arguments as `logits_batch`): images, tokens,
+        states (or None), previous actions, and the keypoints the head reads from the commands
+        (None without ``ground_points``); what `act_batch` hands the network's ``sample``."""
         if isinstance(commands, str):
             raise ValueError("commands must be a sequence of str, one per image; use act() for one")
         x = prepare_images(images, self.image_size).to(self.device).float().div_(255.0)
@@ -183,7 +184,7 @@ class Policy:
 
     @torch.inference_mode()
     def _forward(self, images, commands, states, last_actions) -> tuple[torch.Tensor, torch.Tensor]:
-        x, tokens, s, last, pointed = self._inputs(images, commands, states, last_actions)
+        x, tokens, s, last, pointed = self.network_inputs(images, commands, states, last_actions)
         return self.model(x, tokens, s, return_points=True, last_actions=last, head_points=pointed)
 
     @torch.inference_mode()
@@ -196,7 +197,7 @@ class Policy:
     ) -> np.ndarray:
         """Actions ``(B, 7)`` float32 for a batch, decoded at the policy's temperature and arm
         decoding (``last_actions`` as in `logits_batch`)."""
-        x, tokens, s, last, pointed = self._inputs(images, commands, states, last_actions)
+        x, tokens, s, last, pointed = self.network_inputs(images, commands, states, last_actions)
         bins = self.model.sample(
             x, tokens, s, last, self.temperature, self.generator, self.arm, pointed
         )
