@@ -18,6 +18,13 @@ moving and precise, the drawn gripper keeps the hand deciding. ``steerlab eval-p
 and ``--temperature`` compare the decodings on seeded episodes; `data_samples/README.md`
 records how the shipped checkpoints fare under each.
 
+A point command's pixel is one of the keypoints the network locates itself (the object the hand
+goes to, the target the object goes to), and the head was trained to read given keypoints in
+place of its own (`steerlab.policy.TrainConfig.keypoint_forcing`): with ``ground_points`` (the
+default, `GROUND_POINTS`) `Policy` hands it that pixel, so "grasp the toothbrush at [10, 136]"
+reaches an object the network has never seen. It trusts the pixel: a high level that guesses
+pixels badly (the tiny learned reasoner) does better with ``ground_points=False``.
+
 The one thing a policy remembers is its last action, which the network reads
 (``use_last_action``): `Policy.act` feeds it back and `Policy.reset` starts an episode (with
 the arm at rest, or with the action that brought it where it is). The batch methods take
