@@ -9,7 +9,6 @@ import pytest
 from steerlab import affordance
 from steerlab.affordance import experiment, rollouts
 from steerlab.control import runner
-from steerlab.incontext import rubrics
 
 
 class StillPolicy:
@@ -28,8 +27,8 @@ def result(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("affordance")
     policy = StillPolicy()
     with pytest.MonkeyPatch.context() as mp:
-        for module in (rollouts, experiment, runner, rubrics):
-            mp.setattr(module, "cached_policy", lambda path, temperature=None, arm=None: policy)
+        for module in (experiment, runner):  # the rollouts and rubrics load through runner's
+            mp.setattr(module, "cached_policy", lambda path, *settings: policy)
         ckpt = tmp / "policy.pt"
         ckpt.write_bytes(b"a stand-in checkpoint")
         kwargs = dict(

@@ -19,7 +19,7 @@ from steerlab.affordance import (
     trial_settings,
     trials,
 )
-from steerlab.control import controller_key
+from steerlab.control import controller_key, runner
 
 
 class StillPolicy:
@@ -43,7 +43,7 @@ class StillPolicy:
 @pytest.fixture
 def still(monkeypatch, tmp_path):
     policy = StillPolicy()
-    monkeypatch.setattr(rollouts, "cached_policy", lambda path, temperature=None, arm=None: policy)
+    monkeypatch.setattr(runner, "cached_policy", lambda path, *settings: policy)
     ckpt = tmp_path / "policy.pt"
     ckpt.write_bytes(b"a stand-in checkpoint")
     return policy, ckpt
@@ -87,9 +87,7 @@ def test_opening_the_gripper_finishes_a_release_and_a_closed_one_does_not(still,
     settings = trial_settings(ckpt, arms=("motion",), steps=4)
     spec = StateSpec("put", "in_distribution", 3, "release")
     opened = run_state(spec, settings)["trials"][0]
-    monkeypatch.setattr(
-        rollouts, "cached_policy", lambda path, temperature=None, arm=None: StillPolicy(grip=0.0)
-    )
+    monkeypatch.setattr(runner, "cached_policy", lambda path, *settings: StillPolicy(grip=0.0))
     closed = run_state(spec, settings)["trials"][0]
     assert (
         opened["success"] and opened["steps"] <= 4 and opened["progress"][1] > opened["progress"][0]
