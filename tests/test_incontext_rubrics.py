@@ -154,7 +154,8 @@ def test_episode_row_scores_every_query_and_the_end():
 def test_run_rubric_suite_appends_resumes_and_summarises(tmp_path, monkeypatch):
     ckpt = tmp_path / "still.pt"
     ckpt.write_bytes(b"")
-    monkeypatch.setitem(runner._POLICIES, (str(ckpt), None, None), StillPolicy())
+    still = StillPolicy()
+    monkeypatch.setattr(runner, "cached_policy", lambda path, *settings: still)
     controller = {"policy": str(ckpt), "high_level": "task", "queries": 1}
     specs = make_rubric_suite(2, tasks=["semantic", "spatial"])
     out = tmp_path / "r.jsonl"
@@ -197,11 +198,12 @@ def test_summary_and_table_put_ours_beside_the_papers():
 
 
 def test_incontext_experiment_writes_the_table(tmp_path, monkeypatch):
-    paths = {}
+    paths, policies = {}, {}
     for role in ("steerable", "baseline"):
         paths[role] = tmp_path / f"{role}.pt"
         paths[role].write_bytes(role.encode())
-        monkeypatch.setitem(runner._POLICIES, (str(paths[role]), None, None), StillPolicy())
+        policies[str(paths[role])] = StillPolicy()
+    monkeypatch.setattr(runner, "cached_policy", lambda path, *settings: policies[str(path)])
     out = incontext.incontext_experiment(
         paths["steerable"],
         paths["baseline"],
