@@ -161,8 +161,7 @@ def cmd_eval_policy(args) -> dict:
     )
     temperature = TEMPERATURE if args.temperature is None else args.temperature
     arm = args.arm or ARM_DECODING
-    ground = ground_points(args)
-    ground = GROUND_POINTS if ground is None else ground
+    ground = GROUND_POINTS if ground_points(args) is None else False
     out = {"checkpoint": args.policy, "temperature": temperature, "arm": arm, "seed": seed}
     out["ground_points"] = ground
     controller = {
